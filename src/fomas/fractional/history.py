@@ -1,0 +1,299 @@
+"""History (memory) of the fractional steppers: direct sums and compressed ones.
+
+A *history* turns the node values ``x_0..x_n`` of a scheme (right-hand sides for the
+product-integration methods, ``y_j - y_0`` for Grünwald–Letnikov) into the
+convolution sum that the next step needs. Two strategies share one implementation:
+
+``"direct"``
+    the exact sum over all nodes: ``O(n)`` work per step and ``O(N)`` memory. It is
+    the reference that the fast strategy is tested against.
+``"soe"``
+    the last ``window`` nodes exactly, everything older through a sum-of-exponentials
+    compression of the kernel (:mod:`fomas.fractional.soe`), with each mode advanced
+    exactly over a step: ``O(window + P)`` work and memory per state, independent of
+    the number of steps, and the same result as ``"direct"`` up to the kernel's
+    relative tolerance.
+
+States may have different orders ``q``; states of equal order form a *group* that
+shares one row of every table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fomas.fractional import _kernels as K_
+from fomas.fractional.soe import gl_soe, power_law_soe
+from fomas.fractional.weights import (
+    gl_weights,
+    rect_weights,
+    trap_first_weights,
+    trap_weights,
+)
+
+__all__ = ["Groups", "PeceHistory", "SingleHistory"]
+
+
+def phi01(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``φ0(z) = ∫_0^1 e^{-zu} du`` and ``φ1(z) = ∫_0^1 u e^{-zu} du`` without cancellation."""
+    z = np.asarray(z, dtype=float)
+    phi0 = np.where(z > 0, -np.expm1(-z) / np.where(z > 0, z, 1.0), 1.0)
+    big = z >= 0.5
+    zb = np.where(big, z, 1.0)
+    phi1_big = (-np.expm1(-zb) - zb * np.exp(-zb)) / (zb * zb)
+    # series: φ1(z) = Σ_k (-z)^k / (k! (k + 2)), |z| < 0.5: 24 terms reach 1e-30
+    zs = np.where(big, 0.0, z)
+    acc = np.zeros_like(zs)
+    term = np.ones_like(zs)
+    for k in range(24):
+        acc += term / (k + 2)
+        term = term * (-zs) / (k + 1)
+    return phi0, np.where(big, phi1_big, acc)
+
+
+@dataclass(frozen=True)
+class Groups:
+    """States grouped by their order: ``q[group[i]]`` is the order of state ``i``."""
+
+    q: np.ndarray  # (G,)
+    group: np.ndarray  # (d,) int64
+
+    @classmethod
+    def from_orders(cls, q_flat: np.ndarray) -> Groups:
+        qs, inv = np.unique(np.asarray(q_flat, dtype=float), return_inverse=True)
+        return cls(qs, inv.astype(np.int64).ravel())
+
+    @property
+    def n_groups(self) -> int:
+        return int(self.q.size)
+
+
+@dataclass
+class _Layout:
+    """Window and ring geometry shared by every history kind."""
+
+    d: int
+    n_steps: int
+    strategy: str  # "direct" | "soe"
+    window: int
+    R: int = field(init=False)
+    wrap: bool = field(init=False)
+
+    def __post_init__(self):
+        if self.strategy == "direct" or self.n_steps <= self.window:
+            self.strategy = "direct"
+            self.window = max(1, self.n_steps)
+        self.R = self.window + 1
+        # the ring wraps only when more nodes are pushed than it holds
+        self.wrap = self.n_steps + 1 > self.R
+
+    def ring(self) -> np.ndarray:
+        return np.zeros((self.d, 2 * self.R if self.wrap else self.R))
+
+    @property
+    def uses_modes(self) -> bool:
+        return self.strategy == "soe"
+
+
+def _pad(rows: list[np.ndarray], width: int) -> np.ndarray:
+    out = np.zeros((len(rows), max(width, 1)))
+    for g, r in enumerate(rows):
+        out[g, : r.size] = r
+    return out
+
+
+class _Base:
+    layout: _Layout
+    count: int
+
+    def _arrays(self) -> list[np.ndarray]:
+        raise NotImplementedError
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the history state (ring and modes), not counting tables."""
+        return int(sum(a.nbytes for a in self._arrays()))
+
+    @property
+    def strategy(self) -> str:
+        return self.layout.strategy
+
+    @property
+    def window(self) -> int:
+        return self.layout.window
+
+
+class SingleHistory(_Base):
+    """History with one weight per node: rectangle (``"rect"``) or Grünwald–Letnikov (``"gl"``).
+
+    ``push(x)`` appends node ``n`` and returns the sum for step ``n + 1``:
+
+    * ``"rect"``: ``h^q/Γ(q+1) Σ_{j<=n} b_{n-j} x_j`` (kernel ``(t-s)^{q-1}/Γ(q)``),
+    * ``"gl"``: ``Σ_{j=1}^{n+1} w_j x_{n+1-j}``.
+    """
+
+    def __init__(self, kind: str, groups: Groups, h: float, n_steps: int, *,
+                 strategy: str = "soe", window: int = 32, tol: float = 1e-12):
+        self.kind = kind
+        self.groups = groups
+        d = groups.group.size
+        self.layout = lay = _Layout(d, int(n_steps), strategy, int(window))
+        Kw = lay.window
+        rows_L, rates, dec, c0, om, nm = [], [], [], [], [], []
+        self.soe_error = 0.0
+        for q in groups.q:
+            q = float(q)
+            if kind == "rect":
+                Lw = rect_weights(q, Kw) * h**q / math.gamma(q + 1.0)  # Lw[m]: node n - m
+                rows_L.append(Lw[::-1].copy())
+            elif kind == "gl":
+                w = gl_weights(q, Kw + 1)
+                rows_L.append(w[1:][::-1].copy())  # node n - m gets w_{m+1}
+            else:  # pragma: no cover - internal misuse
+                raise ValueError(kind)
+            lam = np.zeros(0)
+            wk = np.zeros(0)
+            if lay.uses_modes:
+                if kind == "rect":
+                    ker = power_law_soe(q, Kw * h, n_steps * h, tol)
+                    lam, wk = ker.rates, ker.weights
+                    z = lam * h
+                    p0, _ = phi01(z)
+                    dec.append(np.exp(-z))
+                    c0.append(h * p0)
+                    om.append(wk * np.exp(-lam * Kw * h))
+                elif q < 1.0:
+                    ker = gl_soe(q, Kw + 1, n_steps + 1, tol)
+                    lam, wk = ker.rates, ker.weights
+                    dec.append(np.exp(-lam))
+                    c0.append(np.ones_like(lam))
+                    om.append(wk * np.exp(-lam * (Kw + 1)))
+                else:  # q = 1: GL weights vanish beyond lag 1
+                    dec.append(lam)
+                    c0.append(lam)
+                    om.append(lam)
+                if lam.size:
+                    self.soe_error = max(self.soe_error, ker.max_rel_error)
+            nm.append(lam.size)
+            rates.append(lam)
+        P = max(nm) if nm else 0
+        self.n_modes = np.asarray(nm, dtype=np.int64)
+        self.Lr = _pad(rows_L, Kw)
+        self.dec = _pad(dec, P) if lay.uses_modes else np.zeros((groups.n_groups, 1))
+        self.c0 = _pad(c0, P) if lay.uses_modes else np.zeros((groups.n_groups, 1))
+        self.om = _pad(om, P) if lay.uses_modes else np.zeros((groups.n_groups, 1))
+        self.reset()
+
+    def reset(self) -> None:
+        lay = self.layout
+        self.ring = lay.ring()
+        self.modes = np.zeros((lay.d, max(int(self.n_modes.max(initial=0)), 1)))
+        self.count = 0
+
+    def _arrays(self):
+        return [self.ring, self.modes]
+
+    def push(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        lay = self.layout
+        if out is None:
+            out = np.empty(lay.d)
+        K_.push_single(x, self.count, self.ring, lay.R, lay.wrap, lay.window, self.Lr,
+                       self.groups.group, self.modes, self.dec, self.c0, self.om,
+                       self.n_modes, out)
+        self.count += 1
+        return out
+
+    def kernel_args(self):
+        lay = self.layout
+        return (self.ring, lay.R, lay.wrap, lay.window, self.Lr, self.groups.group,
+                self.modes, self.dec, self.c0, self.om, self.n_modes)
+
+
+class PeceHistory(_Base):
+    """Shared history of the rectangle predictor and the trapezoid corrector.
+
+    ``push(f)`` returns ``(rect, trap)``: the predictor sum
+    ``h^q/Γ(q+1) Σ_{j<=n} b_{n-j} f_j`` and the corrector sum of
+    ``h^q/Γ(q+2) Σ_{j<=n} a_{j,n+1} f_j`` without the newest node; the caller adds
+    :attr:`newest` times ``f(t_{n+1}, ·)``.
+    """
+
+    def __init__(self, groups: Groups, h: float, n_steps: int, *, strategy: str = "soe",
+                 window: int = 32, tol: float = 1e-12):
+        self.groups = groups
+        d = groups.group.size
+        self.layout = lay = _Layout(d, int(n_steps), strategy, int(window))
+        Kw = lay.window
+        Lr, Cr, A0, dec, rc0, rom, tc0, tc1, tom, nm = ([] for _ in range(10))
+        newest = []
+        self.soe_error = 0.0
+        for q in groups.q:
+            q = float(q)
+            sr = h**q / math.gamma(q + 1.0)
+            st = h**q / math.gamma(q + 2.0)
+            Lr.append((rect_weights(q, Kw) * sr)[::-1].copy())
+            c = trap_weights(q, Kw + 1) * st  # c[m], m = 1..K
+            row = np.zeros(Kw)
+            row[1:] = c[Kw - np.arange(1, Kw)]  # Cr[idx] = c_{K - idx}
+            Cr.append(row)
+            A0.append(trap_first_weights(q, Kw) * st)
+            newest.append(st)
+            if lay.uses_modes:
+                ker = power_law_soe(q, Kw * h, n_steps * h, tol)
+                self.soe_error = max(self.soe_error, ker.max_rel_error)
+                lam, wk = ker.rates, ker.weights
+                z = lam * h
+                p0, p1 = phi01(z)
+                dec.append(np.exp(-z))
+                rc0.append(h * p0)
+                tc0.append(h * p1)
+                tc1.append(h * (p0 - p1))
+                w_out = wk * np.exp(-lam * Kw * h)
+                rom.append(w_out)
+                tom.append(w_out)
+                nm.append(lam.size)
+            else:
+                nm.append(0)
+        P = max(nm)
+        G = groups.n_groups
+        z1 = np.zeros((G, 1))
+        self.n_modes = np.asarray(nm, dtype=np.int64)
+        self.Lr, self.Cr, self.A0 = _pad(Lr, Kw), _pad(Cr, Kw), _pad(A0, Kw)
+        self.dec = _pad(dec, P) if P else z1
+        self.rc0, self.rom = (_pad(rc0, P), _pad(rom, P)) if P else (z1, z1)
+        self.tc0, self.tc1, self.tom = (
+            (_pad(tc0, P), _pad(tc1, P), _pad(tom, P)) if P else (z1, z1, z1)
+        )
+        self.newest = np.asarray(newest)[groups.group]
+        self.reset()
+
+    def reset(self) -> None:
+        lay = self.layout
+        P = max(int(self.n_modes.max(initial=0)), 1)
+        self.ring = lay.ring()
+        self.modes_r = np.zeros((lay.d, P))
+        self.modes_t = np.zeros((lay.d, P))
+        self.count = 0
+
+    def _arrays(self):
+        return [self.ring, self.modes_r, self.modes_t]
+
+    def push(self, f: np.ndarray, out_r: np.ndarray | None = None,
+             out_t: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        lay = self.layout
+        if out_r is None:
+            out_r = np.empty(lay.d)
+        if out_t is None:
+            out_t = np.empty(lay.d)
+        K_.push_pece(f, self.count, *self.kernel_args(), out_r, out_t)
+        self.count += 1
+        return out_r, out_t
+
+    def kernel_args(self):
+        lay = self.layout
+        return (self.ring, lay.R, lay.wrap, lay.window, self.Lr, self.Cr, self.A0,
+                self.groups.group, self.modes_r, self.dec, self.rc0, self.rom,
+                self.modes_t, self.tc0, self.tc1, self.tom, self.n_modes)

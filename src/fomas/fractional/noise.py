@@ -1,0 +1,105 @@
+"""Brownian increments for additive noise, reproducible however runs are batched.
+
+The increments of a run are drawn from a :class:`numpy.random.Generator` in blocks of
+steps. A numpy ``Generator`` fills an array in C order from one stream, so drawing a
+block of ``m`` steps at once gives the same bits as ``m`` draws of one step: results
+never depend on the block size. With one generator per realization (a leading batch
+axis), realization ``r`` of a batch gets the same path as a single run of realization
+``r`` alone with the same generator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from fomas.errors import InputError
+
+__all__ = ["BrownianIncrements", "spawn_generators"]
+
+
+def spawn_generators(seed: int | np.random.SeedSequence, n: int) -> list[np.random.Generator]:
+    """``n`` independent generators from ``SeedSequence(seed).spawn(n)``.
+
+    Realization ``r`` always gets child ``r``, so a result never depends on how the
+    realizations were split across batches or processes.
+
+    Examples
+    --------
+    >>> a = spawn_generators(7, 3)[2].standard_normal()
+    >>> b = spawn_generators(7, 5)[2].standard_normal()
+    >>> a == b
+    True
+    """
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    return [np.random.default_rng(child) for child in ss.spawn(n)]
+
+
+class BrownianIncrements:
+    """Standard normal draws ``ξ`` of shape ``shape`` per step, served block by block.
+
+    Parameters
+    ----------
+    rng
+        One ``Generator`` for the whole state, or a sequence of generators, one per
+        index of the leading axis of ``shape`` (one per realization).
+    shape
+        Shape of the state.
+    block
+        Steps drawn at once (memory ``block * prod(shape) * 8`` bytes).
+    """
+
+    def __init__(self, rng: np.random.Generator | Sequence[np.random.Generator],
+                 shape: tuple[int, ...], block: int = 1024):
+        self.shape = tuple(shape)
+        if isinstance(rng, np.random.Generator):
+            self.rngs = None
+            self.rng = rng
+        else:
+            rngs = list(rng)
+            if not rngs or not all(isinstance(r, np.random.Generator) for r in rngs):
+                raise InputError(
+                    "`rng` must be a numpy.random.Generator or a sequence of them, "
+                    f"got {type(rng).__name__}"
+                )
+            if len(self.shape) == 0 or len(rngs) != self.shape[0]:
+                raise InputError(
+                    f"`rng` holds {len(rngs)} generators but the state's leading axis has "
+                    f"{self.shape[0] if self.shape else 0} entries: give one per realization"
+                )
+            self.rngs = rngs
+        size = int(np.prod(self.shape, dtype=np.int64))
+        self.block = max(1, min(int(block), max(1, (1 << 21) // max(size, 1))))
+        self._buf = np.empty((0, size))
+        self._pos = 0
+
+    def _refill(self) -> None:
+        m = self.block
+        if self.rngs is None:
+            buf = self.rng.standard_normal((m, *self.shape))
+        else:
+            sub = self.shape[1:]
+            buf = np.stack([r.standard_normal((m, *sub)) for r in self.rngs], axis=1)
+        self._buf = buf.reshape(m, -1)
+        self._pos = 0
+
+    def next(self) -> np.ndarray:
+        """The draws of the next step, flattened (a view valid until the next call)."""
+        if self._pos >= self._buf.shape[0]:
+            self._refill()
+        out = self._buf[self._pos]
+        self._pos += 1
+        return out
+
+    def take(self, m: int) -> np.ndarray:
+        """The draws of the next ``m`` steps, shape ``(m, size)``."""
+        parts = []
+        while m > 0:
+            if self._pos >= self._buf.shape[0]:
+                self._refill()
+            k = min(m, self._buf.shape[0] - self._pos)
+            parts.append(self._buf[self._pos : self._pos + k])
+            self._pos += k
+            m -= k
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)

@@ -1,0 +1,505 @@
+r"""Steppers for Caputo systems ``D^q y = F(t, y)`` and the :func:`solve` driver.
+
+The system is solved in its Volterra form
+
+.. math:: y(t) = y_0 + \frac{1}{\Gamma(q)} \int_0^t (t-s)^{q-1} F(s, y(s))\, ds
+
+on the uniform grid ``t_n = t_0 + n h``.
+
+Stepper contract
+----------------
+``Stepper(method, q=..., h=..., n_steps=...)`` fixes the scheme; ``init(y0)`` sets the
+initial state (any shape; leading axes are batches: realizations, agents);
+``step(rhs)`` advances one step, from ``t_n`` to ``t_{n+1}``, and returns
+``y_{n+1}``. ``rhs(t, y)`` must return an array shaped like ``y``; it is the
+right-hand side *for this step*, so a closed loop computes its input from
+:attr:`Stepper.y` between steps and hands in a right-hand side that holds it.
+The optional ``fn`` argument of :meth:`Stepper.step` passes ``rhs(t_n, y_n)`` when the
+caller already has it. Each method declares its ``order`` (on smooth problems) and
+how many right-hand-side evaluations a step takes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+
+from fomas._checks import broadcast, finite_array, fractional_order, one_of, positive_float
+from fomas.errors import DivergenceError, InputError, SolverError
+from fomas.fractional.history import Groups, PeceHistory, SingleHistory
+from fomas.fractional.noise import BrownianIncrements
+from fomas.fractional.reference import NumpyPeceHistory, NumpySingleHistory
+
+__all__ = ["METHODS", "GL", "PECE", "Rect", "Solution", "Stepper", "solve"]
+
+HistoryName = Literal["auto", "direct", "soe"]
+BackendName = Literal["auto", "numba", "numpy"]
+RHS = Callable[[float, np.ndarray], Any]
+
+AUTO_DIRECT_MAX_STEPS = 512  # "auto" history: the direct sum up to this many steps
+
+
+class _Method:
+    """A time-stepping scheme. Concrete methods are final; wrap instead of subclassing."""
+
+    name: ClassVar[str]
+    order: ClassVar[str]  # description; see declared_order(q)
+    rhs_per_step: ClassVar[int]
+    strong_order: ClassVar[str] = "q - 1/2 (additive noise)"
+
+    @staticmethod
+    def declared_order(q: float) -> float:
+        raise NotImplementedError
+
+    def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
+        raise NotImplementedError
+
+
+class Rect(_Method):
+    """Product-integration explicit rectangle rule (fractional forward Euler), order 1."""
+
+    name = "rect"
+    order = "1"
+    rhs_per_step = 1
+
+    @staticmethod
+    def declared_order(q: float) -> float:
+        return 1.0
+
+    def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
+        cls = NumpySingleHistory if backend == "numpy" else SingleHistory
+        return cls("rect", groups, h, n_steps, strategy=strategy, window=window, tol=tol)
+
+
+class PECE(_Method):
+    """Adams–Bashforth–Moulton predictor–corrector of Diethelm, Ford and Freed.
+
+    Rectangle predictor, product-trapezoid corrector, one correction (PECE); order
+    ``min(2, 1 + q)`` when ``D^q y`` is smooth.
+    """
+
+    name = "pece"
+    order = "min(2, 1 + q)"
+    rhs_per_step = 2
+
+    @staticmethod
+    def declared_order(q: float) -> float:
+        return min(2.0, 1.0 + q)
+
+    def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
+        cls = NumpyPeceHistory if backend == "numpy" else PeceHistory
+        return cls(groups, h, n_steps, strategy=strategy, window=window, tol=tol)
+
+
+class GL(_Method):
+    """Explicit Grünwald–Letnikov scheme for ``D^q (y - y_0) = F(t, y)``, order 1.
+
+    ``y_{n+1} = y_0 + h^q F(t_n, y_n) - Σ_{j=1}^{n+1} w_j (y_{n+1-j} - y_0)``, with
+    ``w_j = (-1)^j binom(q, j)``. At ``q = 1`` it is the forward Euler method. Additive
+    noise enters as ``σ ΔW_n / h`` beside ``F(t_n, y_n)`` (Euler–Maruyama at ``q = 1``).
+    """
+
+    name = "gl"
+    order = "1"
+    rhs_per_step = 1
+
+    @staticmethod
+    def declared_order(q: float) -> float:
+        return 1.0
+
+    def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
+        cls = NumpySingleHistory if backend == "numpy" else SingleHistory
+        return cls("gl", groups, h, n_steps, strategy=strategy, window=window, tol=tol)
+
+
+METHODS: dict[str, type[_Method]] = {"pece": PECE, "rect": Rect, "gl": GL}
+
+
+@dataclass
+class Solution:
+    """Result of :func:`solve`: ``t`` (shape ``(M,)``) and ``y`` (shape ``(M, *y0.shape)``).
+
+    ``stats`` holds the method, its declared order, the history strategy, the number of
+    steps and right-hand-side evaluations, the history's modes and memory.
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+def _resolve_method(method: str | type[_Method] | _Method) -> _Method:
+    if isinstance(method, _Method):
+        return method
+    if isinstance(method, type) and issubclass(method, _Method):
+        return method()
+    one_of("method", method, METHODS)
+    return METHODS[method]()
+
+
+class Stepper:
+    """Advance a Caputo system one step at a time (see the module docstring).
+
+    Parameters
+    ----------
+    method
+        ``"pece"``, ``"rect"`` or ``"gl"`` (or a method class from :data:`METHODS`).
+    q
+        Order(s) in (0, 1]; a scalar or an array broadcastable to the state's shape
+        (physical states of order ``q``, controller states of order 1).
+    h
+        Step size > 0.
+    n_steps
+        Number of steps the stepper will be asked for (sizes the history).
+    history
+        ``"direct"`` (exact sum, the reference), ``"soe"`` (sum-of-exponentials
+        compression, O(1) memory per state) or ``"auto"`` (direct up to
+        ``AUTO_DIRECT_MAX_STEPS`` steps, then soe).
+    window
+        Number of most recent steps kept exactly by the ``"soe"`` history.
+    tol
+        Relative accuracy of the ``"soe"`` kernel approximation.
+    sigma
+        Additive noise intensity ``σ`` (scalar or broadcastable to the state); the
+        term ``σ dW`` is discretized with ``dW/ds ≈ ΔW_n / h`` on each step and
+        product-rectangle weights (Euler–Maruyama at ``q = 1``). Needs ``q > 1/2``
+        wherever ``σ > 0``.
+    backend
+        ``"numba"`` (compiled histories; ``"auto"``) or ``"numpy"`` (the readable
+        O(N^2) reference; only ``history="direct"``).
+    check
+        Check every right-hand side for shape and finiteness.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> st = Stepper("pece", q=0.8, h=0.01, n_steps=100).init(np.ones(2))
+    >>> for _ in range(100):
+    ...     y = st.step(lambda t, y: -y)
+    >>> round(st.t, 12), y.shape
+    (1.0, (2,))
+    """
+
+    def __init__(self, method: str | type[_Method] | _Method = "pece", *, q: Any, h: float,
+                 n_steps: int, history: HistoryName = "auto", window: int = 32,
+                 tol: float = 1e-12, sigma: Any = 0.0, backend: BackendName = "auto",
+                 check: bool = True):
+        self.method = _resolve_method(method)
+        self._q_in = fractional_order("q", q)
+        self.h = positive_float("h", h)
+        if isinstance(n_steps, bool) or not isinstance(n_steps, int | np.integer) or n_steps < 1:
+            raise InputError(f"`n_steps` must be an integer >= 1, got {n_steps!r}")
+        self.n_steps = int(n_steps)
+        one_of("history", history, ("auto", "direct", "soe"))
+        one_of("backend", backend, ("auto", "numba", "numpy"))
+        if isinstance(window, bool) or not isinstance(window, int | np.integer) or window < 2:
+            raise InputError(f"`window` must be an integer >= 2, got {window!r}")
+        tol = positive_float("tol", tol)
+        if not 1e-15 <= tol < 1e-2:
+            raise InputError(f"`tol` must be in [1e-15, 1e-2), got {tol!r}")
+        self.backend = "numba" if backend == "auto" else backend
+        if history == "auto":
+            history = "direct" if self.n_steps <= AUTO_DIRECT_MAX_STEPS else "soe"
+        if self.backend == "numpy" and history == "soe":
+            raise InputError(
+                "`history` = 'soe' needs the compiled backend; the numpy backend is the "
+                "direct reference: use history='direct' or backend='numba'"
+            )
+        self.history_name = history
+        self.window = int(window)
+        self.tol = tol
+        self._sigma_in = finite_array("sigma", sigma)
+        if np.any(self._sigma_in < 0):
+            raise InputError(f"`sigma` must be >= 0, got {self._sigma_in}")
+        self.check = bool(check)
+        self.hist = None
+
+    # -- set-up -----------------------------------------------------------------
+    def init(self, y0: Any, t0: float = 0.0,
+             rng: np.random.Generator | Sequence[np.random.Generator] | None = None) -> Stepper:
+        """Set the initial state ``y0`` at time ``t0`` and reset the history.
+
+        ``rng`` draws the Brownian increments (needed when ``sigma > 0``): one
+        ``Generator``, or one per index of the leading (realization) axis.
+        """
+        y0 = finite_array("y0", y0)
+        if y0.ndim == 0:
+            y0 = y0.reshape(1)
+        self.shape = y0.shape
+        self.t0 = float(finite_array("t0", t0))
+        q = np.ascontiguousarray(
+            fractional_order("q", self._q_in, self.shape), dtype=float
+        ).reshape(-1)
+        sigma = np.ascontiguousarray(
+            broadcast("sigma", self._sigma_in, self.shape), dtype=float
+        ).reshape(-1)
+        noisy = sigma > 0
+        if np.any(noisy & (q <= 0.5)):
+            i = int(np.flatnonzero(noisy & (q <= 0.5))[0])
+            raise InputError(
+                f"`sigma` > 0 needs q > 1/2 (the stochastic convolution has infinite "
+                f"variance for q <= 1/2), got q = {q[i]:g} with sigma = {sigma[i]:g} at "
+                f"state index {np.unravel_index(i, self.shape)}"
+            )
+        self.q = q
+        self.groups = Groups.from_orders(q)
+        self.y0 = y0.reshape(-1).copy()
+        self.yflat = self.y0.copy()
+        self.n = 0
+        self.n_rhs = 0
+        m = self.method
+        self.hist = m.make_history(self.groups, self.h, self.n_steps, self.history_name,
+                                   self.window, self.tol, self.backend)
+        self.has_noise = bool(np.any(noisy))
+        self.noise = None
+        self.noise_hist = None
+        if self.has_noise:
+            if rng is None:
+                raise InputError("`rng` is required when `sigma` > 0: pass a numpy Generator")
+            self.noise = BrownianIncrements(rng, self.shape)
+            self.g_scale = sigma / math.sqrt(self.h)  # σ ΔW/h = σ ξ / sqrt(h)
+            if isinstance(m, PECE):
+                cls = NumpySingleHistory if self.backend == "numpy" else SingleHistory
+                self.noise_hist = cls("rect", self.groups, self.h, self.n_steps,
+                                      strategy=self.history_name, window=self.window,
+                                      tol=self.tol)
+        self.hq = self.h**q
+        self._fn_cache = None
+        return self
+
+    # -- state --------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Current time ``t_n``."""
+        return self.t0 + self.n * self.h
+
+    @property
+    def y(self) -> np.ndarray:
+        """Current state ``y_n`` (a view; copy it to keep it)."""
+        return self.yflat.reshape(self.shape)
+
+    @property
+    def history_nbytes(self) -> int:
+        """Memory held by the history (nodes and modes), in bytes."""
+        total = self.hist.nbytes
+        if self.noise_hist is not None:
+            total += self.noise_hist.nbytes
+        return int(total)
+
+    def _eval(self, rhs: RHS, t: float, yflat: np.ndarray, n: int) -> np.ndarray:
+        self.n_rhs += 1
+        out = rhs(t, yflat.reshape(self.shape))
+        if not self.check:
+            return np.asarray(out, dtype=float).reshape(-1)
+        out = np.asarray(out, dtype=float)
+        if out.shape != self.shape:
+            raise SolverError(
+                f"`f` returned an array of shape {out.shape} at step {n} (t = {t:.6g}); "
+                f"it must return the state's shape {self.shape}"
+            )
+        out = out.reshape(-1)
+        if not np.isfinite(out).all():
+            i = int(np.flatnonzero(~np.isfinite(out))[0])
+            raise DivergenceError(
+                f"`f` returned a non-finite value ({out[i]}) at step {n} (t = {t:.6g}), "
+                f"state index {np.unravel_index(i, self.shape)}"
+            )
+        return out
+
+    def _draw(self) -> np.ndarray:
+        return self.g_scale * self.noise.next()
+
+    # -- stepping -----------------------------------------------------------------
+    def step(self, rhs: RHS, fn: np.ndarray | None = None) -> np.ndarray:
+        """Advance from ``t_n`` to ``t_{n+1}``; return ``y_{n+1}`` (state shape).
+
+        ``fn`` may pass ``rhs(t_n, y_n)`` when the caller has already evaluated it.
+        """
+        if self.hist is None:
+            raise SolverError("call `init(y0)` before `step`")
+        n = self.n
+        if n >= self.n_steps:
+            raise SolverError(f"the stepper was sized for `n_steps` = {self.n_steps} steps")
+        t = self.t
+        if fn is None:
+            f = self._eval(rhs, t, self.yflat, n)
+        else:
+            f = np.asarray(fn, dtype=float).reshape(-1)
+            if f.size != self.yflat.size:
+                raise SolverError(f"`fn` has {f.size} entries, the state has {self.yflat.size}")
+        m = self.method
+        if isinstance(m, PECE):
+            R, T = self.hist.push(f)
+            yp = self.y0 + R
+            if self.has_noise:
+                Nz = self.noise_hist.push(self._draw())
+                yp += Nz
+            fp = self._eval(rhs, t + self.h, yp, n + 1)
+            y = self.y0 + T + self.hist.newest * fp
+            if self.has_noise:
+                y += Nz
+        elif isinstance(m, GL):
+            S = self.hist.push(self.yflat - self.y0)
+            drive = f + self._draw() if self.has_noise else f
+            y = self.y0 + self.hq * drive - S
+        else:
+            x = f + self._draw() if self.has_noise else f
+            y = self.y0 + self.hist.push(x)
+        self.yflat = y
+        self.n = n + 1
+        return y.reshape(self.shape)
+
+    # -- whole runs in compiled code ---------------------------------------------
+    def _run_compiled(self, f, n_total: int, save_every: int, out: np.ndarray,
+                      k_out: int) -> int:
+        """Advance ``n_total`` steps with a numba ``f`` entirely in compiled code."""
+        from fomas.fractional import _drivers
+
+        shape = self.shape
+        fn = np.empty(self.yflat.size)
+        status = _drivers._eval(f, self.t, self.yflat.copy(), shape, fn)
+        self.n_rhs += 1
+        if status >= 0:
+            self._raise_nonfinite(self.n)
+        y = self.yflat.copy()
+        block = self.noise.block if self.has_noise else n_total
+        empty_g = np.zeros((1, y.size))
+        m = self.method
+        n_final = self.n + n_total
+        while self.n < n_final:
+            n0 = self.n
+            n1 = min(n_final, n0 + block)
+            g = self.g_scale * self.noise.take(n1 - n0) if self.has_noise else empty_g
+            if isinstance(m, PECE):
+                zh = self.noise_hist if self.has_noise else self.hist  # unused when no noise
+                zargs = (zh.ring, zh.layout.R, zh.layout.wrap, zh.layout.window, zh.Lr,
+                         zh.modes, zh.dec, zh.c0, zh.om, zh.n_modes) if self.has_noise else (
+                    np.zeros((1, 1)), 1, False, 1, np.zeros((1, 1)), np.zeros((1, 1)),
+                    np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)),
+                    np.zeros(1, dtype=np.int64))
+                st, n_at, k_out = _drivers.drive_pece(
+                    f, shape, self.t0, self.h, n0, n1, self.y0, y, fn,
+                    *self.hist.kernel_args(), self.hist.newest, self.has_noise, g, *zargs,
+                    save_every, n_final, out, k_out)
+                self.n_rhs += 2 * (n_at - n0)
+            else:
+                h = self.hist
+                st, n_at, k_out = _drivers.drive_single(
+                    f, shape, self.t0, self.h, n0, n1, self.y0, y, fn, isinstance(m, GL),
+                    self.hq, h.ring, h.layout.R, h.layout.wrap, h.layout.window, h.Lr,
+                    h.groups.group, h.modes, h.dec, h.c0, h.om, h.n_modes, self.has_noise,
+                    g, save_every, n_final, out, k_out)
+                self.n_rhs += n_at - n0
+            if st != 0:
+                self.yflat = y
+                self.n = n_at
+                self._raise_nonfinite(n_at)
+            self.n = n1
+            self.hist.count = n1
+            if self.noise_hist is not None:
+                self.noise_hist.count = n1
+        self.yflat = y
+        return k_out
+
+    def _raise_nonfinite(self, n: int):
+        t = self.t0 + n * self.h
+        raise DivergenceError(f"`f` returned a non-finite value at step {n} (t = {t:.6g})")
+
+
+def _is_numba_function(f: Any) -> bool:
+    try:
+        from numba.extending import is_jitted
+    except ImportError:  # pragma: no cover
+        return False
+    return bool(is_jitted(f))
+
+
+def solve(f: RHS, y0: Any, t_end: float, h: float, q: Any, *, method: str = "pece",
+          history: HistoryName = "auto", window: int = 32, tol: float = 1e-12,
+          sigma: Any = 0.0, rng: np.random.Generator | Sequence[np.random.Generator] | None = None,
+          t0: float = 0.0, save_every: int = 1, backend: BackendName = "auto",
+          check: bool = True) -> Solution:
+    """Solve ``D^q y = f(t, y)``, ``y(t0) = y0``, on ``[t0, t0 + t_end]``.
+
+    Parameters
+    ----------
+    f
+        ``f(t, y)`` returns an array shaped like ``y``. If ``f`` is a numba-compiled
+        function (``@numba.njit``), the whole run is done in compiled code.
+    y0
+        Initial state, any shape; leading axes are batches (realizations, agents) and
+        are advanced together, without a Python loop over them.
+    t_end, h
+        Length of the interval and the largest step: the run takes
+        ``N = ceil(t_end / h)`` steps of ``t_end / N``.
+    q
+        Order(s) in (0, 1], a scalar or an array broadcastable to ``y0``'s shape.
+    method, history, window, tol, sigma, backend, check
+        See :class:`Stepper`.
+    rng
+        ``numpy.random.Generator`` (or one per realization along the leading axis) for
+        the Brownian increments; required when ``sigma > 0``.
+    save_every
+        Keep every ``save_every``-th step (and the last one).
+
+    Returns
+    -------
+    Solution
+        ``t`` of shape ``(M,)`` and ``y`` of shape ``(M, *y0.shape)``; ``M = N + 1``
+        with ``save_every = 1``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fomas.fractional import solve
+    >>> from fomas.testing import mittag_leffler
+    >>> sol = solve(lambda t, y: -y, np.array([1.0]), 1.0, 1e-3, 0.5)
+    >>> bool(abs(sol.y[-1, 0] - mittag_leffler(-1.0, 0.5)) < 1e-4)
+    True
+    """
+    t_end = positive_float("t_end", t_end)
+    h = positive_float("h", h)
+    if not callable(f):
+        raise InputError(f"`f` must be callable as f(t, y), got {type(f).__name__}")
+    if isinstance(save_every, bool) or not isinstance(save_every, int) or save_every < 1:
+        raise InputError(f"`save_every` must be an integer >= 1, got {save_every!r}")
+    n_steps = max(1, math.ceil(t_end / h - 1e-9))
+    h_used = t_end / n_steps
+    st = Stepper(method, q=q, h=h_used, n_steps=n_steps, history=history, window=window,
+                 tol=tol, sigma=sigma, backend=backend, check=check)
+    st.init(y0, t0=t0, rng=rng)
+    idx = np.arange(0, n_steps + 1, save_every)
+    if idx[-1] != n_steps:
+        idx = np.append(idx, n_steps)
+    out = np.empty((idx.size, st.yflat.size))
+    out[0] = st.y0
+    compiled = _is_numba_function(f) and st.backend == "numba"
+    if compiled:
+        k = st._run_compiled(f, n_steps, save_every, out, 1)
+        assert k == idx.size
+    else:
+        k = 1
+        for n in range(n_steps):
+            st.step(f)
+            if (n + 1) % save_every == 0 or n + 1 == n_steps:
+                out[k] = st.yflat
+                k += 1
+    stats = {
+        "method": st.method.name,
+        "order": st.method.order,
+        "history": st.hist.strategy,
+        "window": st.hist.window,
+        "n_modes": int(st.hist.n_modes.max(initial=0)),
+        "soe_max_rel_error": float(st.hist.soe_error),
+        "history_nbytes": st.history_nbytes,
+        "n_steps": n_steps,
+        "h": h_used,
+        "n_rhs": st.n_rhs,
+        "compiled_loop": compiled,
+        "backend": st.backend,
+    }
+    return Solution(t=st.t0 + idx * h_used, y=out.reshape((idx.size, *st.shape)), stats=stats)
