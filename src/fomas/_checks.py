@@ -69,7 +69,9 @@ def one_of(name: str, value: Any, allowed: Iterable[str]) -> str:
     return value
 
 
-def broadcast(name: str, value: Any, shape: tuple[int, ...], target: str = "the state") -> np.ndarray:
+def broadcast(
+    name: str, value: Any, shape: tuple[int, ...], target: str = "the state"
+) -> np.ndarray:
     """Broadcast a finite array to ``shape`` or raise naming ``name``."""
     arr = finite_array(name, value)
     try:

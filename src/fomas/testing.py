@@ -46,8 +46,9 @@ class ManufacturedSolution:
     y: Callable[[np.ndarray], np.ndarray]
 
 
-def power_solution(q: float, p: float = 2.0, lam: float = 1.0,
-                   nonlinear: bool = False) -> ManufacturedSolution:
+def power_solution(
+    q: float, p: float = 2.0, lam: float = 1.0, nonlinear: bool = False
+) -> ManufacturedSolution:
     r"""``y(t) = t^p`` (one state) for ``D^q y = f(t, y)``.
 
     ``f(t, y) = Γ(p+1)/Γ(p+1-q) t^{p-q} - lam (y - t^p)`` (or ``- lam (y^3 - t^{3p})``
@@ -66,9 +67,11 @@ def power_solution(q: float, p: float = 2.0, lam: float = 1.0,
         return np.asarray(t, dtype=float) ** p
 
     if nonlinear:
+
         def f(t, y):
             return c * t ** (p - q) - lam * (y**3 - t ** (3 * p))
     else:
+
         def f(t, y):
             return c * t ** (p - q) - lam * (y - t**p)
 

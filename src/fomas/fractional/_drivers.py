@@ -25,11 +25,51 @@ def _eval(f, t, y, shape, out):
 
 
 @nb.njit(**_JIT)
-def drive_pece(f, shape, t0, h, n0, n1, y0, y, fn,
-               ring, R, wrap, K, Lr, Cr, A0, group, modes_r, dec, rc0, rom, modes_t,
-               tc0, tc1, tom, nmodes, newest,
-               has_noise, g, z_ring, z_R, z_wrap, z_K, z_Lr, z_modes, z_dec, z_c0, z_om,
-               z_nmodes, save_every, n_final, out, k_out):
+def drive_pece(
+    f,
+    shape,
+    t0,
+    h,
+    n0,
+    n1,
+    y0,
+    y,
+    fn,
+    ring,
+    R,
+    wrap,
+    K,
+    Lr,
+    Cr,
+    A0,
+    group,
+    modes_r,
+    dec,
+    rc0,
+    rom,
+    modes_t,
+    tc0,
+    tc1,
+    tom,
+    nmodes,
+    newest,
+    has_noise,
+    g,
+    z_ring,
+    z_R,
+    z_wrap,
+    z_K,
+    z_Lr,
+    z_modes,
+    z_dec,
+    z_c0,
+    z_om,
+    z_nmodes,
+    save_every,
+    n_final,
+    out,
+    k_out,
+):
     d = y.size
     Rs = np.empty(d)
     Ts = np.empty(d)
@@ -37,12 +77,47 @@ def drive_pece(f, shape, t0, h, n0, n1, y0, y, fn,
     yp = np.empty(d)
     fp = np.empty(d)
     for n in range(n0, n1):
-        t = t0 + n * h
-        push_pece(fn, n, ring, R, wrap, K, Lr, Cr, A0, group, modes_r, dec, rc0, rom,
-                  modes_t, tc0, tc1, tom, nmodes, Rs, Ts)
+        t0 + n * h
+        push_pece(
+            fn,
+            n,
+            ring,
+            R,
+            wrap,
+            K,
+            Lr,
+            Cr,
+            A0,
+            group,
+            modes_r,
+            dec,
+            rc0,
+            rom,
+            modes_t,
+            tc0,
+            tc1,
+            tom,
+            nmodes,
+            Rs,
+            Ts,
+        )
         if has_noise:
-            push_single(g[n - n0], n, z_ring, z_R, z_wrap, z_K, z_Lr, group, z_modes, z_dec,
-                        z_c0, z_om, z_nmodes, Nz)
+            push_single(
+                g[n - n0],
+                n,
+                z_ring,
+                z_R,
+                z_wrap,
+                z_K,
+                z_Lr,
+                group,
+                z_modes,
+                z_dec,
+                z_c0,
+                z_om,
+                z_nmodes,
+                Nz,
+            )
         for i in range(d):
             yp[i] = y0[i] + Rs[i] + Nz[i]
         t1 = t0 + (n + 1) * h
@@ -59,9 +134,36 @@ def drive_pece(f, shape, t0, h, n0, n1, y0, y, fn,
 
 
 @nb.njit(**_JIT)
-def drive_single(f, shape, t0, h, n0, n1, y0, y, fn, is_gl, hq,
-                 ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmodes,
-                 has_noise, g, save_every, n_final, out, k_out):
+def drive_single(
+    f,
+    shape,
+    t0,
+    h,
+    n0,
+    n1,
+    y0,
+    y,
+    fn,
+    is_gl,
+    hq,
+    ring,
+    R,
+    wrap,
+    K,
+    Lr,
+    group,
+    modes,
+    dec,
+    c0,
+    om,
+    nmodes,
+    has_noise,
+    g,
+    save_every,
+    n_final,
+    out,
+    k_out,
+):
     d = y.size
     S = np.empty(d)
     x = np.empty(d)

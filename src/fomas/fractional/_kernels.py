@@ -54,8 +54,29 @@ def push_single(x, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmode
 
 
 @nb.njit(**_JIT)
-def push_pece(x, count, ring, R, wrap, K, Lr, Cr, A0, group,
-              modes_r, dec, rc0, rom, modes_t, tc0, tc1, tom, nmodes, out_r, out_t):
+def push_pece(
+    x,
+    count,
+    ring,
+    R,
+    wrap,
+    K,
+    Lr,
+    Cr,
+    A0,
+    group,
+    modes_r,
+    dec,
+    rc0,
+    rom,
+    modes_t,
+    tc0,
+    tc1,
+    tom,
+    nmodes,
+    out_r,
+    out_t,
+):
     """Push node ``count`` into a shared ring for the rectangle and trapezoid sums.
 
     ``out_r`` is the rectangle (predictor) sum for ``y_{n+1}``; ``out_t`` the trapezoid

@@ -115,7 +115,9 @@ class VaryingDelay:
             raise InputError("the delay `tau(t)` returned a non-finite value")
         if np.any(vals < 0):
             i = int(np.argwhere(vals < 0)[0][0])
-            raise InputError(f"the delay `tau(t)` must be >= 0, got {vals.min():g} at t = {ts[i]:g}")
+            raise InputError(
+                f"the delay `tau(t)` must be >= 0, got {vals.min():g} at t = {ts[i]:g}"
+            )
         if np.any(vals > self.tau_max * (1 + 1e-12) + 1e-15):
             raise InputError(
                 f"the delay `tau(t)` reaches {vals.max():g} > `tau_max` = {self.tau_max:g}"
@@ -156,8 +158,9 @@ class DelayBuffer:
     array([1., 1.])
     """
 
-    def __init__(self, shape: tuple[int, ...], capacity: int, initial: Any = 0.0,
-                 time_tol: float = 1e-9):
+    def __init__(
+        self, shape: tuple[int, ...], capacity: int, initial: Any = 0.0, time_tol: float = 1e-9
+    ):
         self.shape = tuple(int(s) for s in shape)
         if isinstance(capacity, bool) or not isinstance(capacity, int | np.integer) or capacity < 1:
             raise InputError(f"`capacity` must be an integer >= 1, got {capacity!r}")

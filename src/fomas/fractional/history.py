@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fomas.fractional import _kernels as K_
+from fomas.fractional import _kernels as kernels
 from fomas.fractional.soe import gl_soe, power_law_soe
 from fomas.fractional.weights import (
     gl_weights,
@@ -135,8 +135,17 @@ class SingleHistory(_Base):
     * ``"gl"``: ``Σ_{j=1}^{n+1} w_j x_{n+1-j}``.
     """
 
-    def __init__(self, kind: str, groups: Groups, h: float, n_steps: int, *,
-                 strategy: str = "soe", window: int = 32, tol: float = 1e-12):
+    def __init__(
+        self,
+        kind: str,
+        groups: Groups,
+        h: float,
+        n_steps: int,
+        *,
+        strategy: str = "soe",
+        window: int = 32,
+        tol: float = 1e-12,
+    ):
         self.kind = kind
         self.groups = groups
         d = groups.group.size
@@ -200,16 +209,40 @@ class SingleHistory(_Base):
         lay = self.layout
         if out is None:
             out = np.empty(lay.d)
-        K_.push_single(x, self.count, self.ring, lay.R, lay.wrap, lay.window, self.Lr,
-                       self.groups.group, self.modes, self.dec, self.c0, self.om,
-                       self.n_modes, out)
+        kernels.push_single(
+            x,
+            self.count,
+            self.ring,
+            lay.R,
+            lay.wrap,
+            lay.window,
+            self.Lr,
+            self.groups.group,
+            self.modes,
+            self.dec,
+            self.c0,
+            self.om,
+            self.n_modes,
+            out,
+        )
         self.count += 1
         return out
 
     def kernel_args(self):
         lay = self.layout
-        return (self.ring, lay.R, lay.wrap, lay.window, self.Lr, self.groups.group,
-                self.modes, self.dec, self.c0, self.om, self.n_modes)
+        return (
+            self.ring,
+            lay.R,
+            lay.wrap,
+            lay.window,
+            self.Lr,
+            self.groups.group,
+            self.modes,
+            self.dec,
+            self.c0,
+            self.om,
+            self.n_modes,
+        )
 
 
 class PeceHistory(_Base):
@@ -221,8 +254,16 @@ class PeceHistory(_Base):
     :attr:`newest` times ``f(t_{n+1}, ·)``.
     """
 
-    def __init__(self, groups: Groups, h: float, n_steps: int, *, strategy: str = "soe",
-                 window: int = 32, tol: float = 1e-12):
+    def __init__(
+        self,
+        groups: Groups,
+        h: float,
+        n_steps: int,
+        *,
+        strategy: str = "soe",
+        window: int = 32,
+        tol: float = 1e-12,
+    ):
         self.groups = groups
         d = groups.group.size
         self.layout = lay = _Layout(d, int(n_steps), strategy, int(window))
@@ -281,19 +322,36 @@ class PeceHistory(_Base):
     def _arrays(self):
         return [self.ring, self.modes_r, self.modes_t]
 
-    def push(self, f: np.ndarray, out_r: np.ndarray | None = None,
-             out_t: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def push(
+        self, f: np.ndarray, out_r: np.ndarray | None = None, out_t: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         lay = self.layout
         if out_r is None:
             out_r = np.empty(lay.d)
         if out_t is None:
             out_t = np.empty(lay.d)
-        K_.push_pece(f, self.count, *self.kernel_args(), out_r, out_t)
+        kernels.push_pece(f, self.count, *self.kernel_args(), out_r, out_t)
         self.count += 1
         return out_r, out_t
 
     def kernel_args(self):
         lay = self.layout
-        return (self.ring, lay.R, lay.wrap, lay.window, self.Lr, self.Cr, self.A0,
-                self.groups.group, self.modes_r, self.dec, self.rc0, self.rom,
-                self.modes_t, self.tc0, self.tc1, self.tom, self.n_modes)
+        return (
+            self.ring,
+            lay.R,
+            lay.wrap,
+            lay.window,
+            self.Lr,
+            self.Cr,
+            self.A0,
+            self.groups.group,
+            self.modes_r,
+            self.dec,
+            self.rc0,
+            self.rom,
+            self.modes_t,
+            self.tc0,
+            self.tc1,
+            self.tom,
+            self.n_modes,
+        )

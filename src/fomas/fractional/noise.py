@@ -50,8 +50,12 @@ class BrownianIncrements:
         Steps drawn at once (memory ``block * prod(shape) * 8`` bytes).
     """
 
-    def __init__(self, rng: np.random.Generator | Sequence[np.random.Generator],
-                 shape: tuple[int, ...], block: int = 1024):
+    def __init__(
+        self,
+        rng: np.random.Generator | Sequence[np.random.Generator],
+        shape: tuple[int, ...],
+        block: int = 1024,
+    ):
         self.shape = tuple(shape)
         if isinstance(rng, np.random.Generator):
             self.rngs = None

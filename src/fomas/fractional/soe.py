@@ -136,8 +136,17 @@ def power_law_soe(q: float, tau_min: float, tau_max: float, tol: float = 1e-12) 
         return SOEKernel(np.zeros(1), np.ones(1), tau_min, tau_max, tol, 0.0)
     scale = math.sin(math.pi * q) / math.pi
     exact = lambda t: t ** (q - 1.0) / math.gamma(q)  # noqa: E731
-    return _fit(-q, np.ones_like, scale, exact, _log_grid(tau_min, tau_max), tau_min, tau_max,
-                tol, discrete=False)
+    return _fit(
+        -q,
+        np.ones_like,
+        scale,
+        exact,
+        _log_grid(tau_min, tau_max),
+        tau_min,
+        tau_max,
+        tol,
+        discrete=False,
+    )
 
 
 def _gl_smooth(q: float):
@@ -176,5 +185,6 @@ def gl_soe(q: float, j_min: int, j_max: int, tol: float = 1e-12) -> SOEKernel:
         return out
 
     scale = -math.sin(math.pi * q) / math.pi
-    return _fit(q, _gl_smooth(q), scale, exact, grid, float(j_min), float(j_max), tol,
-                discrete=True)
+    return _fit(
+        q, _gl_smooth(q), scale, exact, grid, float(j_min), float(j_max), tol, discrete=True
+    )

@@ -34,7 +34,7 @@ from fomas.fractional.history import Groups, PeceHistory, SingleHistory
 from fomas.fractional.noise import BrownianIncrements
 from fomas.fractional.reference import NumpyPeceHistory, NumpySingleHistory
 
-__all__ = ["METHODS", "GL", "PECE", "Rect", "Solution", "Stepper", "solve"]
+__all__ = ["GL", "METHODS", "PECE", "Rect", "Solution", "Stepper", "solve"]
 
 HistoryName = Literal["auto", "direct", "soe"]
 BackendName = Literal["auto", "numba", "numpy"]
@@ -184,10 +184,20 @@ class Stepper:
     (1.0, (2,))
     """
 
-    def __init__(self, method: str | type[_Method] | _Method = "pece", *, q: Any, h: float,
-                 n_steps: int, history: HistoryName = "auto", window: int = 32,
-                 tol: float = 1e-12, sigma: Any = 0.0, backend: BackendName = "auto",
-                 check: bool = True):
+    def __init__(
+        self,
+        method: str | type[_Method] | _Method = "pece",
+        *,
+        q: Any,
+        h: float,
+        n_steps: int,
+        history: HistoryName = "auto",
+        window: int = 32,
+        tol: float = 1e-12,
+        sigma: Any = 0.0,
+        backend: BackendName = "auto",
+        check: bool = True,
+    ):
         self.method = _resolve_method(method)
         self._q_in = fractional_order("q", q)
         self.h = positive_float("h", h)
@@ -219,8 +229,12 @@ class Stepper:
         self.hist = None
 
     # -- set-up -----------------------------------------------------------------
-    def init(self, y0: Any, t0: float = 0.0,
-             rng: np.random.Generator | Sequence[np.random.Generator] | None = None) -> Stepper:
+    def init(
+        self,
+        y0: Any,
+        t0: float = 0.0,
+        rng: np.random.Generator | Sequence[np.random.Generator] | None = None,
+    ) -> Stepper:
         """Set the initial state ``y0`` at time ``t0`` and reset the history.
 
         ``rng`` draws the Brownian increments (needed when ``sigma > 0``): one
@@ -252,8 +266,15 @@ class Stepper:
         self.n = 0
         self.n_rhs = 0
         m = self.method
-        self.hist = m.make_history(self.groups, self.h, self.n_steps, self.history_name,
-                                   self.window, self.tol, self.backend)
+        self.hist = m.make_history(
+            self.groups,
+            self.h,
+            self.n_steps,
+            self.history_name,
+            self.window,
+            self.tol,
+            self.backend,
+        )
         self.has_noise = bool(np.any(noisy))
         self.noise = None
         self.noise_hist = None
@@ -264,9 +285,15 @@ class Stepper:
             self.g_scale = sigma / math.sqrt(self.h)  # σ ΔW/h = σ ξ / sqrt(h)
             if isinstance(m, PECE):
                 cls = NumpySingleHistory if self.backend == "numpy" else SingleHistory
-                self.noise_hist = cls("rect", self.groups, self.h, self.n_steps,
-                                      strategy=self.history_name, window=self.window,
-                                      tol=self.tol)
+                self.noise_hist = cls(
+                    "rect",
+                    self.groups,
+                    self.h,
+                    self.n_steps,
+                    strategy=self.history_name,
+                    window=self.window,
+                    tol=self.tol,
+                )
         self.hq = self.h**q
         self._fn_cache = None
         return self
@@ -338,7 +365,7 @@ class Stepper:
             if self.has_noise:
                 Nz = self.noise_hist.push(self._draw())
                 yp += Nz
-            fp = self._eval(rhs, t + self.h, yp, n + 1)
+            fp = self._eval(rhs, self.t0 + (n + 1) * self.h, yp, n + 1)
             y = self.y0 + T + self.hist.newest * fp
             if self.has_noise:
                 y += Nz
@@ -354,8 +381,7 @@ class Stepper:
         return y.reshape(self.shape)
 
     # -- whole runs in compiled code ---------------------------------------------
-    def _run_compiled(self, f, n_total: int, save_every: int, out: np.ndarray,
-                      k_out: int) -> int:
+    def _run_compiled(self, f, n_total: int, save_every: int, out: np.ndarray, k_out: int) -> int:
         """Advance ``n_total`` steps with a numba ``f`` entirely in compiled code."""
         from fomas.fractional import _drivers
 
@@ -376,23 +402,86 @@ class Stepper:
             g = self.g_scale * self.noise.take(n1 - n0) if self.has_noise else empty_g
             if isinstance(m, PECE):
                 zh = self.noise_hist if self.has_noise else self.hist  # unused when no noise
-                zargs = (zh.ring, zh.layout.R, zh.layout.wrap, zh.layout.window, zh.Lr,
-                         zh.modes, zh.dec, zh.c0, zh.om, zh.n_modes) if self.has_noise else (
-                    np.zeros((1, 1)), 1, False, 1, np.zeros((1, 1)), np.zeros((1, 1)),
-                    np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)),
-                    np.zeros(1, dtype=np.int64))
+                zargs = (
+                    (
+                        zh.ring,
+                        zh.layout.R,
+                        zh.layout.wrap,
+                        zh.layout.window,
+                        zh.Lr,
+                        zh.modes,
+                        zh.dec,
+                        zh.c0,
+                        zh.om,
+                        zh.n_modes,
+                    )
+                    if self.has_noise
+                    else (
+                        np.zeros((1, 1)),
+                        1,
+                        False,
+                        1,
+                        np.zeros((1, 1)),
+                        np.zeros((1, 1)),
+                        np.zeros((1, 1)),
+                        np.zeros((1, 1)),
+                        np.zeros((1, 1)),
+                        np.zeros(1, dtype=np.int64),
+                    )
+                )
                 st, n_at, k_out = _drivers.drive_pece(
-                    f, shape, self.t0, self.h, n0, n1, self.y0, y, fn,
-                    *self.hist.kernel_args(), self.hist.newest, self.has_noise, g, *zargs,
-                    save_every, n_final, out, k_out)
+                    f,
+                    shape,
+                    self.t0,
+                    self.h,
+                    n0,
+                    n1,
+                    self.y0,
+                    y,
+                    fn,
+                    *self.hist.kernel_args(),
+                    self.hist.newest,
+                    self.has_noise,
+                    g,
+                    *zargs,
+                    save_every,
+                    n_final,
+                    out,
+                    k_out,
+                )
                 self.n_rhs += 2 * (n_at - n0)
             else:
                 h = self.hist
                 st, n_at, k_out = _drivers.drive_single(
-                    f, shape, self.t0, self.h, n0, n1, self.y0, y, fn, isinstance(m, GL),
-                    self.hq, h.ring, h.layout.R, h.layout.wrap, h.layout.window, h.Lr,
-                    h.groups.group, h.modes, h.dec, h.c0, h.om, h.n_modes, self.has_noise,
-                    g, save_every, n_final, out, k_out)
+                    f,
+                    shape,
+                    self.t0,
+                    self.h,
+                    n0,
+                    n1,
+                    self.y0,
+                    y,
+                    fn,
+                    isinstance(m, GL),
+                    self.hq,
+                    h.ring,
+                    h.layout.R,
+                    h.layout.wrap,
+                    h.layout.window,
+                    h.Lr,
+                    h.groups.group,
+                    h.modes,
+                    h.dec,
+                    h.c0,
+                    h.om,
+                    h.n_modes,
+                    self.has_noise,
+                    g,
+                    save_every,
+                    n_final,
+                    out,
+                    k_out,
+                )
                 self.n_rhs += n_at - n0
             if st != 0:
                 self.yflat = y
@@ -418,11 +507,24 @@ def _is_numba_function(f: Any) -> bool:
     return bool(is_jitted(f))
 
 
-def solve(f: RHS, y0: Any, t_end: float, h: float, q: Any, *, method: str = "pece",
-          history: HistoryName = "auto", window: int = 32, tol: float = 1e-12,
-          sigma: Any = 0.0, rng: np.random.Generator | Sequence[np.random.Generator] | None = None,
-          t0: float = 0.0, save_every: int = 1, backend: BackendName = "auto",
-          check: bool = True) -> Solution:
+def solve(
+    f: RHS,
+    y0: Any,
+    t_end: float,
+    h: float,
+    q: Any,
+    *,
+    method: str = "pece",
+    history: HistoryName = "auto",
+    window: int = 32,
+    tol: float = 1e-12,
+    sigma: Any = 0.0,
+    rng: np.random.Generator | Sequence[np.random.Generator] | None = None,
+    t0: float = 0.0,
+    save_every: int = 1,
+    backend: BackendName = "auto",
+    check: bool = True,
+) -> Solution:
     """Solve ``D^q y = f(t, y)``, ``y(t0) = y0``, on ``[t0, t0 + t_end]``.
 
     Parameters
@@ -469,8 +571,18 @@ def solve(f: RHS, y0: Any, t_end: float, h: float, q: Any, *, method: str = "pec
         raise InputError(f"`save_every` must be an integer >= 1, got {save_every!r}")
     n_steps = max(1, math.ceil(t_end / h - 1e-9))
     h_used = t_end / n_steps
-    st = Stepper(method, q=q, h=h_used, n_steps=n_steps, history=history, window=window,
-                 tol=tol, sigma=sigma, backend=backend, check=check)
+    st = Stepper(
+        method,
+        q=q,
+        h=h_used,
+        n_steps=n_steps,
+        history=history,
+        window=window,
+        tol=tol,
+        sigma=sigma,
+        backend=backend,
+        check=check,
+    )
     st.init(y0, t0=t0, rng=rng)
     idx = np.arange(0, n_steps + 1, save_every)
     if idx[-1] != n_steps:

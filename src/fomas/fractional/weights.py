@@ -34,7 +34,16 @@ _SERIES_FROM = 2  # use the binomial series for k >= this (x = 1/k <= 1/2)
 _SERIES_TERMS = 64  # x^64 <= 2^-64 ~ 5e-20: converged below double precision
 _GL_STIRLING_FROM = 32  # Grünwald–Letnikov weights from a Stirling-series ratio beyond this
 # Bernoulli numbers B_2k / (2k (2k-1)), k = 1..8, for the Stirling series of log Γ
-_STIRLING = (1 / 12, -1 / 360, 1 / 1260, -1 / 1680, 1 / 1188, -691 / 360360, 1 / 156, -3617 / 122400)
+_STIRLING = (
+    1 / 12,
+    -1 / 360,
+    1 / 1260,
+    -1 / 1680,
+    1 / 1188,
+    -691 / 360360,
+    1 / 156,
+    -3617 / 122400,
+)
 
 
 def _binom_coeffs(p: float, m: int) -> np.ndarray:
@@ -162,7 +171,9 @@ def gl_weights_at(q: float, j: np.ndarray) -> np.ndarray:
         return np.zeros_like(z)
     a, b = -q, 1.0
     log_ratio = (
-        (a - b) * np.log(z) + (z + a - 0.5) * np.log1p(a / z) - (z + b - 0.5) * np.log1p(b / z)
+        (a - b) * np.log(z)
+        + (z + a - 0.5) * np.log1p(a / z)
+        - (z + b - 0.5) * np.log1p(b / z)
         - (a - b)
     )
     for k, c in enumerate(_STIRLING, start=1):
