@@ -7,8 +7,13 @@ history older than the window, ``P`` exponential modes per state. A *push* appen
 node ``n`` and returns the sum of the history terms that the next value ``y_{n+1}``
 needs; with ``K >= N`` there are no modes and the push is the exact direct sum.
 
-Layout: ``ring[i, :]`` and ``modes[i, :]`` hold state ``i`` contiguously. The tables
-are per *group* of states that share an order ``q``: ``group[i]`` is the row.
+Layout: ``ring[slot, i]`` and ``modes[m, i]``, the state index ``i`` fastest.
+Every state's sum is accumulated in a fixed sequential order (window nodes oldest
+first, then the modes in order, into the same accumulator), so the inner loops over
+states vectorize without any reassociation and the result has the same bits on every
+CPU, whatever its vector width. Tables are per *group* of states sharing an order
+``q``: ``group[i]`` is the row; with a single group the weights are hoisted out of
+the state loop.
 """
 
 from __future__ import annotations
@@ -16,7 +21,36 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
+
+
+@nb.njit(**_JIT)
+def _write(x, ring, slot, R, wrap):
+    d = x.size
+    for i in range(d):
+        ring[slot, i] = x[i]
+    if wrap:
+        for i in range(d):
+            ring[slot + R, i] = x[i]
+        return slot + R
+    return slot
+
+
+@nb.njit(**_JIT)
+def _window(ring, base, k, off, L, group, single, out):
+    """out[i] = Σ_{j<k} L[g_i, off + j] * ring[base + j, i] (sequential in j)."""
+    d = out.size
+    for i in range(d):
+        out[i] = 0.0
+    for j in range(k):
+        row = base + j
+        if single:
+            w = L[0, off + j]
+            for i in range(d):
+                out[i] += w * ring[row, i]
+        else:
+            for i in range(d):
+                out[i] += L[group[i], off + j] * ring[row, i]
 
 
 @nb.njit(**_JIT)
@@ -27,30 +61,29 @@ def push_single(x, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmode
     Modes advance by ``M <- dec M + c0 x_{n-K}`` once node ``n - K`` leaves the window.
     """
     n = count
-    slot = n % R
+    e = _write(x, ring, n % R, R, wrap)
     k = min(n + 1, K)
-    off = K - k
-    for i in range(x.size):
-        xi = x[i]
-        ring[i, slot] = xi
-        e = slot
-        if wrap:
-            ring[i, slot + R] = xi
-            e = slot + R
-        g = group[i]
-        acc = 0.0
-        base = e - k + 1
-        for j in range(k):
-            acc += Lr[g, off + j] * ring[i, base + j]
-        if n >= K:
-            xo = ring[i, e - K]
-            hist = 0.0
-            for m in range(nmodes[g]):
-                v = dec[g, m] * modes[i, m] + c0[g, m] * xo
-                modes[i, m] = v
-                hist += om[g, m] * v
-            acc += hist
-        out[i] = acc
+    single = Lr.shape[0] == 1
+    _window(ring, e - k + 1, k, K - k, Lr, group, single, out)
+    if n >= K:
+        d = x.size
+        P = modes.shape[0]
+        xo = e - K
+        for m in range(P):
+            if single:
+                if m >= nmodes[0]:
+                    break
+                a, b, w = dec[0, m], c0[0, m], om[0, m]
+                for i in range(d):
+                    v = a * modes[m, i] + b * ring[xo, i]
+                    modes[m, i] = v
+                    out[i] += w * v
+            else:
+                for i in range(d):
+                    g = group[i]
+                    v = dec[g, m] * modes[m, i] + c0[g, m] * ring[xo, i]
+                    modes[m, i] = v
+                    out[i] += om[g, m] * v
 
 
 @nb.njit(**_JIT)
@@ -85,41 +118,59 @@ def push_pece(
     ``A0[g, k-1]`` the first-node weight of a window of ``k`` intervals.
     """
     n = count
-    slot = n % R
+    d = x.size
+    e = _write(x, ring, n % R, R, wrap)
     k = min(n + 1, K)
     off = K - k
-    for i in range(x.size):
-        xi = x[i]
-        ring[i, slot] = xi
-        e = slot
-        if wrap:
-            ring[i, slot + R] = xi
-            e = slot + R
-        g = group[i]
-        base = e - k + 1
-        acc_r = 0.0
-        for j in range(k):
-            acc_r += Lr[g, off + j] * ring[i, base + j]
-        acc_t = A0[g, k - 1] * ring[i, base]
-        for j in range(1, k):
-            acc_t += Cr[g, off + j] * ring[i, base + j]
-        if n >= K:
-            xa = ring[i, e - K]
-            xb = ring[i, e - K + 1]
-            hr = 0.0
-            ht = 0.0
-            for m in range(nmodes[g]):
-                d = dec[g, m]
-                vr = d * modes_r[i, m] + rc0[g, m] * xa
-                vt = d * modes_t[i, m] + tc0[g, m] * xa + tc1[g, m] * xb
-                modes_r[i, m] = vr
-                modes_t[i, m] = vt
-                hr += rom[g, m] * vr
-                ht += tom[g, m] * vt
-            acc_r += hr
-            acc_t += ht
-        out_r[i] = acc_r
-        out_t[i] = acc_t
+    base = e - k + 1
+    single = Lr.shape[0] == 1
+    _window(ring, base, k, off, Lr, group, single, out_r)
+    # trapezoid: first node A0(k-1), then c_{k-1} .. c_1
+    if single:
+        w0 = A0[0, k - 1]
+        for i in range(d):
+            out_t[i] = w0 * ring[base, i]
+    else:
+        for i in range(d):
+            out_t[i] = A0[group[i], k - 1] * ring[base, i]
+    for j in range(1, k):
+        row = base + j
+        if single:
+            w = Cr[0, off + j]
+            for i in range(d):
+                out_t[i] += w * ring[row, i]
+        else:
+            for i in range(d):
+                out_t[i] += Cr[group[i], off + j] * ring[row, i]
+    if n >= K:
+        P = modes_r.shape[0]
+        xa = e - K
+        xb = e - K + 1
+        for m in range(P):
+            if single:
+                if m >= nmodes[0]:
+                    break
+                a, b0, t0, t1 = dec[0, m], rc0[0, m], tc0[0, m], tc1[0, m]
+                wr, wt = rom[0, m], tom[0, m]
+                for i in range(d):
+                    fa = ring[xa, i]
+                    vr = a * modes_r[m, i] + b0 * fa
+                    vt = a * modes_t[m, i] + t0 * fa + t1 * ring[xb, i]
+                    modes_r[m, i] = vr
+                    modes_t[m, i] = vt
+                    out_r[i] += wr * vr
+                    out_t[i] += wt * vt
+            else:
+                for i in range(d):
+                    g = group[i]
+                    fa = ring[xa, i]
+                    a = dec[g, m]
+                    vr = a * modes_r[m, i] + rc0[g, m] * fa
+                    vt = a * modes_t[m, i] + tc0[g, m] * fa + tc1[g, m] * ring[xb, i]
+                    modes_r[m, i] = vr
+                    modes_t[m, i] = vt
+                    out_r[i] += rom[g, m] * vr
+                    out_t[i] += tom[g, m] * vt
 
 
 @nb.njit(**_JIT)

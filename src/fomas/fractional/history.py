@@ -91,7 +91,7 @@ class _Layout:
         self.wrap = self.n_steps + 1 > self.R
 
     def ring(self) -> np.ndarray:
-        return np.zeros((self.d, 2 * self.R if self.wrap else self.R))
+        return np.zeros((2 * self.R if self.wrap else self.R, self.d))
 
     @property
     def uses_modes(self) -> bool:
@@ -199,7 +199,7 @@ class SingleHistory(_Base):
     def reset(self) -> None:
         lay = self.layout
         self.ring = lay.ring()
-        self.modes = np.zeros((lay.d, max(int(self.n_modes.max(initial=0)), 1)))
+        self.modes = np.zeros((max(int(self.n_modes.max(initial=0)), 1), lay.d))
         self.count = 0
 
     def _arrays(self):
@@ -315,8 +315,8 @@ class PeceHistory(_Base):
         lay = self.layout
         P = max(int(self.n_modes.max(initial=0)), 1)
         self.ring = lay.ring()
-        self.modes_r = np.zeros((lay.d, P))
-        self.modes_t = np.zeros((lay.d, P))
+        self.modes_r = np.zeros((P, lay.d))
+        self.modes_t = np.zeros((P, lay.d))
         self.count = 0
 
     def _arrays(self):

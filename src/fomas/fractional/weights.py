@@ -143,7 +143,7 @@ def gl_weights(q: float, n: int) -> np.ndarray:
 
     Examples
     --------
-    >>> gl_weights(1.0, 4)
+    >>> gl_weights(1.0, 4) + 0.0  # q = 1: the backward difference
     array([ 1., -1.,  0.,  0.])
     """
     out = np.empty(n)
