@@ -1,0 +1,233 @@
+"""fomas's Caputo solver against pycaputo, side by side, on D^q y = A y.
+
+Problem: A = [[0, 1], [-2, -0.5]], y0 = [1, 0], t in [0, 10], q = 0.9 (``--q``); the
+exact solution is E_q(A t^q) y0. Prints, for each solver and number of steps N: the
+median wall time over ``--repeats`` runs, the max error over the grid, the time per
+step, the history's own memory, the speed-up over pycaputo's method of the same family
+at the same N, and (for a few rows) the peak resident memory of a fresh process
+running only that configuration (``/usr/bin/time -v``; the first line gives a
+baseline process that only imports and runs 10 steps, so the difference is the run's). Then a batch of 1000 noisy realizations for 1e4 steps,
+with its multiply-add rate next to the machine's single-core dgemm rate.
+
+Run:  python benchmarks/bench_solver.py            (needs: pip install -e ".[bench]")
+      python benchmarks/bench_solver.py --quick     (one repeat, pycaputo at N = 1e3 only)
+      python benchmarks/bench_solver.py --no-rss    (skip the fresh-process memory rows)
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # single-core reference rate
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+
+from fomas.fractional import linear_solution, solve, spawn_generators  # noqa: E402
+
+A = np.array([[0.0, 1.0], [-2.0, -0.5]])
+Y0 = np.array([1.0, 0.0])
+T = 10.0
+
+
+@numba.njit
+def f_numba(t, y):
+    out = np.empty_like(y)
+    out[0] = y[1]
+    out[1] = -2.0 * y[0] - 0.5 * y[1]
+    return out
+
+
+@numba.njit
+def f_batch(t, y):
+    out = np.empty_like(y)
+    for r in range(y.shape[0]):
+        out[r, 0] = y[r, 1]
+        out[r, 1] = -2.0 * y[r, 0] - 0.5 * y[r, 1]
+    return out
+
+
+def f_python(t, y):
+    return A @ y
+
+
+# -- runners: each returns (t, y) --------------------------------------------------
+def run_fomas(n, q, method, history, compiled):
+    f = f_numba if compiled else f_python
+    sol = solve(f, Y0, T, T / n, q, method=method, history=history)
+    return sol.t, sol.y, sol.stats["history_nbytes"]
+
+
+def run_pycaputo(n, q, method):
+    from pycaputo.controller import make_fixed_controller
+    from pycaputo.derivatives import CaputoDerivative
+    from pycaputo.events import StepCompleted
+    from pycaputo.fode import caputo
+    from pycaputo.stepping import evolve
+
+    ds = (CaputoDerivative(q),) * 2
+    ctrl = make_fixed_controller(T / n, tstart=0.0, tfinal=T)
+    src = lambda t, y: A @ y  # noqa: E731
+    if method == "PECE":
+        m = caputo.PECE(ds=ds, control=ctrl, source=src, y0=(Y0,), corrector_iterations=1)
+    elif method == "Trapezoidal":
+        m = caputo.Trapezoidal(ds=ds, control=ctrl, source=src, y0=(Y0,))
+    else:
+        m = caputo.ForwardEuler(ds=ds, control=ctrl, source=src, y0=(Y0,))
+    ts, ys = [], []
+    for ev in evolve(m):
+        if isinstance(ev, StepCompleted):
+            ts.append(ev.t)
+            ys.append(ev.y)
+    return np.array(ts), np.array(ys), None
+
+
+def measure(fn, repeats, q):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        t, y, hist = fn()
+        times.append(time.perf_counter() - t0)
+    err = float(np.abs(y - linear_solution(A, Y0, t, q)).max())
+    return statistics.median(times), err, hist
+
+
+def rss_of(spec: dict) -> float | None:
+    """Peak resident set (MiB) of a fresh process running one configuration."""
+    if not os.path.exists("/usr/bin/time"):
+        return None
+    cmd = ["/usr/bin/time", "-v", sys.executable, __file__, "--single", json.dumps(spec)]
+    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    for line in res.stderr.splitlines():
+        if "Maximum resident set size" in line:
+            return int(line.split(":")[1]) / 1024
+    return None
+
+
+def single(spec: dict) -> None:
+    if spec["solver"] == "pycaputo":
+        run_pycaputo(spec["n"], spec["q"], spec["method"])
+    else:
+        run_fomas(spec["n"], spec["q"], spec["method"], spec["history"], spec["compiled"])
+
+
+def machine_ma_rate() -> float:
+    """Single-core dgemm multiply-adds per second (the machine's practical peak)."""
+    n = 1500
+    a = np.random.default_rng(0).random((n, n))
+    a @ a
+    best = min(_timed(lambda: a @ a) for _ in range(3))
+    return n**3 / best
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def batch_benchmark(q, repeats):
+    R, n = 1000, 10_000
+    y0 = np.tile(Y0, (R, 1))
+
+    def run():
+        return solve(f_batch, y0, T, T / n, q, sigma=0.05, rng=spawn_generators(1, R),
+                     save_every=100)
+
+    run()  # compile
+    times = [_timed(run) for _ in range(repeats)]
+    sol = run()
+    P, K = sol.stats["n_modes"], sol.stats["window"]
+    # multiply-adds per state per step: rect + trapezoid windows (2K), 7 per mode for the
+    # two mode sets, and the noise convolution (K + 3 per mode)
+    ma = (2 * K + 7 * P + K + 3 * P) * R * 2 * n
+    return statistics.median(times), ma, P, K
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--q", type=float, default=0.9)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--no-rss", action="store_true", help="skip peak RSS of fresh processes")
+    ap.add_argument("--no-pycaputo", action="store_true")
+    ap.add_argument("--single", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.single:
+        single(json.loads(args.single))
+        return
+    q = args.q
+    reps = 1 if args.quick else args.repeats
+    # warm the JIT (compile time is reported, not counted in the rows)
+    t0 = time.perf_counter()
+    for m in ("pece", "rect"):
+        run_fomas(100, q, m, "soe", True)
+        run_fomas(1000, q, m, "soe", True)
+        run_fomas(1000, q, m, "soe", False)
+    print(f"numba compile / cache load: {time.perf_counter() - t0:.2f} s")
+    print(f"problem: D^q y = A y, A = {A.tolist()}, y0 = {Y0.tolist()}, T = {T}, q = {q}; "
+          f"median of {reps} runs\n")
+
+    rows = []
+    py_ns = [] if args.no_pycaputo else ([1000] if args.quick else [1000, 10_000])
+    ref_time = {}
+    for n in py_ns:
+        for m in ("PECE", "ForwardEuler"):
+            tm, err, _ = measure(lambda n=n, m=m: run_pycaputo(n, q, m), reps, q)
+            ref_time[(m, n)] = tm
+            rows.append(("pycaputo " + m, n, tm, err, None, None,
+                         {"solver": "pycaputo", "n": n, "q": q, "method": m}))
+    configs = [
+        ("fomas pece soe (numba f)", "pece", "soe", True, [10**3, 10**4, 10**5, 10**6], "PECE"),
+        ("fomas rect soe (numba f)", "rect", "soe", True, [10**3, 10**4, 10**5, 10**6],
+         "ForwardEuler"),
+        ("fomas pece soe (python f)", "pece", "soe", False, [10**3, 10**4, 10**5], "PECE"),
+        ("fomas pece direct (python f)", "pece", "direct", False, [10**3, 10**4], "PECE"),
+    ]
+    for label, m, hist, compiled, ns, family in configs:
+        for n in ns:
+            r = 1 if n >= 10**5 and not compiled else reps
+            tm, err, hb = measure(
+                lambda n=n, m=m, hist=hist, compiled=compiled: run_fomas(n, q, m, hist, compiled),
+                r, q)
+            ratio = ref_time[(family, n)] / tm if (family, n) in ref_time else None
+            rows.append((label, n, tm, err, hb, ratio,
+                         {"solver": "fomas", "n": n, "q": q, "method": m, "history": hist,
+                          "compiled": compiled}))
+
+    hdr = (f"{'solver':30} {'N':>8} {'time [s]':>10} {'max error':>10} {'us/step':>8} "
+           f"{'history':>9} {'speed-up':>9} {'peak RSS':>9}")
+    print(hdr)
+    print("-" * len(hdr))
+    if not args.no_rss:
+        base = rss_of({"solver": "fomas", "n": 10, "q": q, "method": "pece", "history": "soe",
+                       "compiled": True})
+        print(f"{'(baseline process, N = 10)':30} {'':>8} {'':>10} {'':>10} {'':>8} {'':>9} "
+              f"{'':>9} {'' if base is None else f'{base:.0f}Mi':>9}")
+    for label, n, tm, err, hb, ratio, spec in rows:
+        line = (f"{label:30} {n:>8} {tm:>10.4f} {err:>10.2e} {1e6 * tm / n:>8.2f} "
+                f"{'' if hb is None else f'{hb / 1024:.1f}Ki':>9} "
+                f"{'' if ratio is None else f'{ratio:.0f}x':>9}")
+        if not args.no_rss and (n in (10**4, 10**6) or spec["solver"] == "pycaputo"):
+            rss = rss_of(spec)
+            line += f" {'' if rss is None else f'{rss:.0f}Mi':>9}"
+        print(line, flush=True)
+
+    t_b, ma, P, K = batch_benchmark(q, reps)
+    rate = machine_ma_rate()
+    print(f"\nbatch: 1000 noisy realizations x 2 states x 1e4 steps (pece, soe, P = {P} modes, "
+          f"window {K}): {t_b:.2f} s")
+    print(f"  history multiply-adds: {ma:.3g} -> {ma / t_b / 1e9:.2f} G/s; single-core dgemm: "
+          f"{rate / 1e9:.2f} G/s ({100 * ma / t_b / rate:.0f} % of it)")
+
+
+if __name__ == "__main__":
+    main()
