@@ -83,7 +83,7 @@ def run_pycaputo(n, q, method):
     else:
         m = caputo.ForwardEuler(ds=ds, control=ctrl, source=src, y0=(Y0,))
     ts, ys = [], []
-    for ev in evolve(m):
+    for ev in evolve(m, dtinit=T / n):
         if isinstance(ev, StepCompleted):
             ts.append(ev.t)
             ys.append(ev.y)
