@@ -6,7 +6,8 @@ median wall time over ``--repeats`` runs, the max error over the grid, the time 
 step, the history's own memory, the speed-up over pycaputo's method of the same family
 at the same N, and (for a few rows) the peak resident memory of a fresh process
 running only that configuration (``/usr/bin/time -v``; the first line gives a
-baseline process that only imports and runs 10 steps, so the difference is the run's). Then a batch of 1000 noisy realizations for 1e4 steps,
+baseline process that only imports and runs 10 steps, so the difference is the run's).
+Then a batch of 1000 noisy realizations for 1e4 steps,
 with its multiply-add rate next to the machine's single-core dgemm rate.
 
 Run:  python benchmarks/bench_solver.py            (needs: pip install -e ".[bench]")
@@ -21,17 +22,17 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # single-core reference rate
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import statistics  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
 
-import numba  # noqa: E402
-import numpy as np  # noqa: E402
+import numba
+import numpy as np
 
-from fomas.fractional import linear_solution, solve, spawn_generators  # noqa: E402
+from fomas.fractional import linear_solution, solve, spawn_generators
 
 A = np.array([[0.0, 1.0], [-2.0, -0.5]])
 Y0 = np.array([1.0, 0.0])
@@ -139,8 +140,9 @@ def batch_benchmark(q, repeats):
     y0 = np.tile(Y0, (R, 1))
 
     def run():
-        return solve(f_batch, y0, T, T / n, q, sigma=0.05, rng=spawn_generators(1, R),
-                     save_every=100)
+        return solve(
+            f_batch, y0, T, T / n, q, sigma=0.05, rng=spawn_generators(1, R), save_every=100
+        )
 
     run()  # compile
     times = [_timed(run) for _ in range(repeats)]
@@ -173,8 +175,10 @@ def main():
         run_fomas(1000, q, m, "soe", True)
         run_fomas(1000, q, m, "soe", False)
     print(f"numba compile / cache load: {time.perf_counter() - t0:.2f} s")
-    print(f"problem: D^q y = A y, A = {A.tolist()}, y0 = {Y0.tolist()}, T = {T}, q = {q}; "
-          f"median of {reps} runs\n")
+    print(
+        f"problem: D^q y = A y, A = {A.tolist()}, y0 = {Y0.tolist()}, T = {T}, q = {q}; "
+        f"median of {reps} runs\n"
+    )
 
     rows = []
     py_ns = [] if args.no_pycaputo else ([1000] if args.quick else [1000, 10_000])
@@ -183,12 +187,27 @@ def main():
         for m in ("PECE", "ForwardEuler"):
             tm, err, _ = measure(lambda n=n, m=m: run_pycaputo(n, q, m), reps, q)
             ref_time[(m, n)] = tm
-            rows.append(("pycaputo " + m, n, tm, err, None, None,
-                         {"solver": "pycaputo", "n": n, "q": q, "method": m}))
+            rows.append(
+                (
+                    "pycaputo " + m,
+                    n,
+                    tm,
+                    err,
+                    None,
+                    None,
+                    {"solver": "pycaputo", "n": n, "q": q, "method": m},
+                )
+            )
     configs = [
         ("fomas pece soe (numba f)", "pece", "soe", True, [10**3, 10**4, 10**5, 10**6], "PECE"),
-        ("fomas rect soe (numba f)", "rect", "soe", True, [10**3, 10**4, 10**5, 10**6],
-         "ForwardEuler"),
+        (
+            "fomas rect soe (numba f)",
+            "rect",
+            "soe",
+            True,
+            [10**3, 10**4, 10**5, 10**6],
+            "ForwardEuler",
+        ),
         ("fomas pece soe (python f)", "pece", "soe", False, [10**3, 10**4, 10**5], "PECE"),
         ("fomas pece direct (python f)", "pece", "direct", False, [10**3, 10**4], "PECE"),
     ]
@@ -197,25 +216,56 @@ def main():
             r = 1 if n >= 10**5 and not compiled else reps
             tm, err, hb = measure(
                 lambda n=n, m=m, hist=hist, compiled=compiled: run_fomas(n, q, m, hist, compiled),
-                r, q)
+                r,
+                q,
+            )
             ratio = ref_time[(family, n)] / tm if (family, n) in ref_time else None
-            rows.append((label, n, tm, err, hb, ratio,
-                         {"solver": "fomas", "n": n, "q": q, "method": m, "history": hist,
-                          "compiled": compiled}))
+            rows.append(
+                (
+                    label,
+                    n,
+                    tm,
+                    err,
+                    hb,
+                    ratio,
+                    {
+                        "solver": "fomas",
+                        "n": n,
+                        "q": q,
+                        "method": m,
+                        "history": hist,
+                        "compiled": compiled,
+                    },
+                )
+            )
 
-    hdr = (f"{'solver':30} {'N':>8} {'time [s]':>10} {'max error':>10} {'us/step':>8} "
-           f"{'history':>9} {'speed-up':>9} {'peak RSS':>9}")
+    hdr = (
+        f"{'solver':30} {'N':>8} {'time [s]':>10} {'max error':>10} {'us/step':>8} "
+        f"{'history':>9} {'speed-up':>9} {'peak RSS':>9}"
+    )
     print(hdr)
     print("-" * len(hdr))
     if not args.no_rss:
-        base = rss_of({"solver": "fomas", "n": 10, "q": q, "method": "pece", "history": "soe",
-                       "compiled": True})
-        print(f"{'(baseline process, N = 10)':30} {'':>8} {'':>10} {'':>10} {'':>8} {'':>9} "
-              f"{'':>9} {'' if base is None else f'{base:.0f}Mi':>9}")
+        base = rss_of(
+            {
+                "solver": "fomas",
+                "n": 10,
+                "q": q,
+                "method": "pece",
+                "history": "soe",
+                "compiled": True,
+            }
+        )
+        print(
+            f"{'(baseline process, N = 10)':30} {'':>8} {'':>10} {'':>10} {'':>8} {'':>9} "
+            f"{'':>9} {'' if base is None else f'{base:.0f}Mi':>9}"
+        )
     for label, n, tm, err, hb, ratio, spec in rows:
-        line = (f"{label:30} {n:>8} {tm:>10.4f} {err:>10.2e} {1e6 * tm / n:>8.2f} "
-                f"{'' if hb is None else f'{hb / 1024:.1f}Ki':>9} "
-                f"{'' if ratio is None else f'{ratio:.0f}x':>9}")
+        line = (
+            f"{label:30} {n:>8} {tm:>10.4f} {err:>10.2e} {1e6 * tm / n:>8.2f} "
+            f"{'' if hb is None else f'{hb / 1024:.1f}Ki':>9} "
+            f"{'' if ratio is None else f'{ratio:.0f}x':>9}"
+        )
         if not args.no_rss and (n in (10**4, 10**6) or spec["solver"] == "pycaputo"):
             rss = rss_of(spec)
             line += f" {'' if rss is None else f'{rss:.0f}Mi':>9}"
@@ -223,10 +273,14 @@ def main():
 
     t_b, ma, P, K = batch_benchmark(q, reps)
     rate = machine_ma_rate()
-    print(f"\nbatch: 1000 noisy realizations x 2 states x 1e4 steps (pece, soe, P = {P} modes, "
-          f"window {K}): {t_b:.2f} s")
-    print(f"  history multiply-adds: {ma:.3g} -> {ma / t_b / 1e9:.2f} G/s; single-core dgemm: "
-          f"{rate / 1e9:.2f} G/s ({100 * ma / t_b / rate:.0f} % of it)")
+    print(
+        f"\nbatch: 1000 noisy realizations x 2 states x 1e4 steps (pece, soe, P = {P} modes, "
+        f"window {K}): {t_b:.2f} s"
+    )
+    print(
+        f"  history multiply-adds: {ma:.3g} -> {ma / t_b / 1e9:.2f} G/s; single-core dgemm: "
+        f"{rate / 1e9:.2f} G/s ({100 * ma / t_b / rate:.0f} % of it)"
+    )
 
 
 if __name__ == "__main__":

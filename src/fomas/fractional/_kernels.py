@@ -21,6 +21,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+_SMALL = 8  # up to this many states, the mode loop runs innermost
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
 
 
@@ -69,6 +70,18 @@ def push_single(x, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmode
         d = x.size
         P = modes.shape[0]
         xo = e - K
+        if single and d <= _SMALL:
+            # few states: loop over modes innermost (same per-state arithmetic order)
+            nm = nmodes[0]
+            for i in range(d):
+                acc = out[i]
+                xi = ring[xo, i]
+                for m in range(nm):
+                    v = dec[0, m] * modes[m, i] + c0[0, m] * xi
+                    modes[m, i] = v
+                    acc += om[0, m] * v
+                out[i] = acc
+            return
         for m in range(P):
             if single:
                 if m >= nmodes[0]:
@@ -146,6 +159,24 @@ def push_pece(
         P = modes_r.shape[0]
         xa = e - K
         xb = e - K + 1
+        if single and d <= _SMALL:
+            nm = nmodes[0]
+            for i in range(d):
+                acc_r = out_r[i]
+                acc_t = out_t[i]
+                fa = ring[xa, i]
+                fb = ring[xb, i]
+                for m in range(nm):
+                    a = dec[0, m]
+                    vr = a * modes_r[m, i] + rc0[0, m] * fa
+                    vt = a * modes_t[m, i] + tc0[0, m] * fa + tc1[0, m] * fb
+                    modes_r[m, i] = vr
+                    modes_t[m, i] = vt
+                    acc_r += rom[0, m] * vr
+                    acc_t += tom[0, m] * vt
+                out_r[i] = acc_r
+                out_t[i] = acc_t
+            return
         for m in range(P):
             if single:
                 if m >= nmodes[0]:

@@ -16,14 +16,17 @@ tolerance (the construction of Jiang, Zhang, Zhang and Zhang, 2017, and of
 Baffet–Hesthaven). The rule is refined until the relative error, measured on a dense
 logarithmic grid of ``τ`` (every integer lag up to 2000 for the discrete kernel), is
 below the requested tolerance; the measured error is kept in
-:attr:`SOEKernel.max_rel_error`. Each mode is then advanced exactly over a step, so a
-history of any length costs ``O(P)`` work and memory per state.
+:attr:`SOEKernel.max_rel_error`. Kernels are cached by their arguments (Monte Carlo
+runs build each one once); their arrays are read-only. Each mode is then advanced
+exactly over a step, so a history of any length costs ``O(P)`` work and memory per
+state.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy import special
@@ -112,6 +115,8 @@ def _fit(a, smooth, scale, exact, grid, tau_min, tau_max, tol, *, discrete):
             f"[{tau_min:g}, {tau_max:g}] (best {err:.2g}); use `tol` >= 1e-14"
             + (" or history='direct'" if not discrete else "")
         )
+    s.setflags(write=False)
+    w.setflags(write=False)
     return SOEKernel(s, w, float(tau_min), float(tau_max), float(tol), err)
 
 
@@ -119,6 +124,7 @@ def _log_grid(lo: float, hi: float, n: int = 2000) -> np.ndarray:
     return np.unique(np.concatenate([np.geomspace(lo, hi, n), [lo, hi]]))
 
 
+@lru_cache(maxsize=256)
 def power_law_soe(q: float, tau_min: float, tau_max: float, tol: float = 1e-12) -> SOEKernel:
     """SOE approximation of ``τ^{q-1}/Γ(q)`` on ``[tau_min, tau_max]``.
 
@@ -157,6 +163,7 @@ def _gl_smooth(q: float):
     return smooth
 
 
+@lru_cache(maxsize=256)
 def gl_soe(q: float, j_min: int, j_max: int, tol: float = 1e-12) -> SOEKernel:
     """SOE approximation of the Grünwald–Letnikov weights ``w_j``, ``j_min <= j <= j_max``.
 
