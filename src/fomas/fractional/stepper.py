@@ -33,10 +33,12 @@ from fomas.errors import DivergenceError, InputError, SolverError
 from fomas.fractional.history import Groups, PeceHistory, SingleHistory
 from fomas.fractional.noise import BrownianIncrements
 from fomas.fractional.reference import NumpyPeceHistory, NumpySingleHistory
+from fomas.fractional.start import START_ITERATIONS, StartCorrection, corr_add
 
 __all__ = ["GL", "METHODS", "PECE", "Rect", "Solution", "Stepper", "solve"]
 
 HistoryName = Literal["auto", "direct", "soe"]
+StartName = Literal["auto", "lubich", "none"]
 BackendName = Literal["auto", "numba", "numpy"]
 RHS = Callable[[float, np.ndarray], Any]
 
@@ -171,6 +173,11 @@ class Stepper:
     backend
         ``"numba"`` (compiled histories; ``"auto"``) or ``"numpy"`` (the readable
         O(N^2) reference; only ``history="direct"``).
+    start
+        ``"lubich"``: starting weights that make ``pece`` and ``rect`` exact for the
+        ``t^{kq}`` terms of the solution at ``t = 0`` (see :mod:`fomas.fractional.start`);
+        ``"none"`` or ``"auto"`` (for now the same as ``"none"``): the plain schemes.
+        With ``"lubich"`` a numba ``f`` runs through the per-step loop.
     check
         Check every right-hand side for shape and finiteness.
 
@@ -196,6 +203,7 @@ class Stepper:
         tol: float = 1e-12,
         sigma: Any = 0.0,
         backend: BackendName = "auto",
+        start: StartName = "auto",
         check: bool = True,
     ):
         self.method = _resolve_method(method)
@@ -206,6 +214,13 @@ class Stepper:
         self.n_steps = int(n_steps)
         one_of("history", history, ("auto", "direct", "soe"))
         one_of("backend", backend, ("auto", "numba", "numpy"))
+        one_of("start", start, ("auto", "lubich", "none"))
+        if start == "lubich" and self.method.name not in ("pece", "rect"):
+            raise InputError(
+                f"`start` = 'lubich' is available for methods 'pece' and 'rect', "
+                f"not {self.method.name!r}"
+            )
+        self.start_name = start
         if isinstance(window, bool) or not isinstance(window, int | np.integer) or window < 2:
             raise InputError(f"`window` must be an integer >= 2, got {window!r}")
         tol = positive_float("tol", tol)
@@ -295,7 +310,15 @@ class Stepper:
                     tol=self.tol,
                 )
         self.hq = self.h**q
-        self._fn_cache = None
+        self.corr = None
+        use = self.start_name == "lubich"
+        if use:
+            corr = StartCorrection(
+                m.name, self.groups, self.h, self.n_steps, self.hist.strategy, self.window, self.tol
+            )
+            if corr.active:
+                corr.fstore = np.zeros((corr.S, self.yflat.size))
+                self.corr = corr
         return self
 
     # -- state --------------------------------------------------------------------
@@ -359,23 +382,43 @@ class Stepper:
             if f.size != self.yflat.size:
                 raise SolverError(f"`fn` has {f.size} entries, the state has {self.yflat.size}")
         m = self.method
+        corr = self.corr
+        if corr is not None:
+            if n < corr.S:
+                corr.fstore[n] = f
+            corr.weights(n)
         if isinstance(m, PECE):
             R, T = self.hist.push(f)
+            if corr is not None:
+                corr_add(n, corr.WR, corr.s, self.groups.group, corr.fstore, f, R)
             yp = self.y0 + R
             if self.has_noise:
                 Nz = self.noise_hist.push(self._draw())
                 yp += Nz
-            fp = self._eval(rhs, self.t0 + (n + 1) * self.h, yp, n + 1)
-            y = self.y0 + T + self.hist.newest * fp
-            if self.has_noise:
-                y += Nz
+            t1 = self.t0 + (n + 1) * self.h
+            fp = self._eval(rhs, t1, yp, n + 1)
+            iters = 1 + (START_ITERATIONS if corr is not None and n + 1 <= corr.S else 0)
+            y = yp
+            for it in range(iters):
+                if it:  # start: iterate the corrector (the first s steps are implicit)
+                    fp = self._eval(rhs, t1, y, n + 1)
+                Tc = T
+                if corr is not None:
+                    Tc = T.copy()
+                    corr_add(n, corr.WT, corr.s, self.groups.group, corr.fstore, fp, Tc)
+                y = self.y0 + Tc + self.hist.newest * fp
+                if self.has_noise:
+                    y += Nz
         elif isinstance(m, GL):
             S = self.hist.push(self.yflat - self.y0)
             drive = f + self._draw() if self.has_noise else f
             y = self.y0 + self.hq * drive - S
         else:
             x = f + self._draw() if self.has_noise else f
-            y = self.y0 + self.hist.push(x)
+            R = self.hist.push(x)
+            if corr is not None:
+                corr_add(n, corr.WR, corr.s, self.groups.group, corr.fstore, f, R)
+            y = self.y0 + R
         self.yflat = y
         self.n = n + 1
         return y.reshape(self.shape)
@@ -523,6 +566,7 @@ def solve(
     t0: float = 0.0,
     save_every: int = 1,
     backend: BackendName = "auto",
+    start: StartName = "auto",
     check: bool = True,
 ) -> Solution:
     """Solve ``D^q y = f(t, y)``, ``y(t0) = y0``, on ``[t0, t0 + t_end]``.
@@ -540,7 +584,7 @@ def solve(
         ``N = ceil(t_end / h)`` steps of ``t_end / N``.
     q
         Order(s) in (0, 1], a scalar or an array broadcastable to ``y0``'s shape.
-    method, history, window, tol, sigma, backend, check
+    method, history, window, tol, sigma, backend, start, check
         See :class:`Stepper`.
     rng
         ``numpy.random.Generator`` (or one per realization along the leading axis) for
@@ -581,6 +625,7 @@ def solve(
         tol=tol,
         sigma=sigma,
         backend=backend,
+        start=start,
         check=check,
     )
     st.init(y0, t0=t0, rng=rng)
@@ -589,7 +634,8 @@ def solve(
         idx = np.append(idx, n_steps)
     out = np.empty((idx.size, st.yflat.size))
     out[0] = st.y0
-    compiled = _is_numba_function(f) and st.backend == "numba"
+    # the whole-run compiled loops do not carry the start correction yet
+    compiled = _is_numba_function(f) and st.backend == "numba" and st.corr is None
     if compiled:
         k = st._run_compiled(f, n_steps, save_every, out, 1)
         assert k == idx.size
@@ -613,5 +659,6 @@ def solve(
         "n_rhs": st.n_rhs,
         "compiled_loop": compiled,
         "backend": st.backend,
+        "start": "lubich" if st.corr is not None else "none",
     }
     return Solution(t=st.t0 + idx * h_used, y=out.reshape((idx.size, *st.shape)), stats=stats)

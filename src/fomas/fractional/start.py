@@ -1,0 +1,202 @@
+r"""Starting (correction) weights for solutions that behave like ``t^q`` at ``t = 0``.
+
+Near ``t = 0`` the solution of a Caputo system is ``y(t) = y_0 + Σ c_{jk} t^{j + kq}``,
+so ``F(t, y(t))`` carries the non-smooth powers ``t^q, t^{2q}, ...``. The rectangle and
+trapezoid product rules are exact only for constants (and linear functions), so these
+powers cost them their order at the start: the error at ``t = h`` is ``O(h^{2q})``,
+which caps the max-norm order near ``2q`` (1 at ``q = 1/2``).
+
+Lubich's remedy, on the uniform grid: add ``Σ_{j=1}^{s} W_{n+1,j} F_j`` to step
+``n + 1``, with the weights chosen so that the corrected rule is exact for
+``F(t) = t^{γ_k}``, ``γ_k = k q < 1`` (at most :data:`MAX_EXPONENTS` of them):
+``Σ_j W_{n+1,j} t_j^{γ_k} = I^q[t^{γ_k}](t_{n+1}) - Q_{n+1}[t^{γ_k}]``. The quadrature
+error on the right is computed on the fly by pushing the monomials through the very
+same history (direct or sum-of-exponentials) as extra "probe" states, so it costs
+``s`` states per order and no memory that grows with the run. During the first ``s``
+steps the newest node enters the corrector's correction and the corrector is
+iterated (the start is then implicit).
+
+What it assumes: ``F(t, y(t))`` has the expansion above near ``t = 0`` (true for
+smooth ``F`` and a smooth forcing). Right-hand sides that are not smooth there (an
+input that jumps in the first steps) gain nothing from it; it uses only the first
+``s`` nodes, so it cannot affect what happens later than their influence.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from fomas.fractional.history import Groups, PeceHistory, SingleHistory
+
+__all__ = ["MAX_EXPONENTS", "StartCorrection", "start_exponents"]
+
+MAX_EXPONENTS = 4
+START_ITERATIONS = 2  # extra corrector iterations during the first s steps
+
+_JIT = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
+
+
+def start_exponents(q: float) -> np.ndarray:
+    """The corrected powers ``γ = k q < 1`` (non-integer), at most ``MAX_EXPONENTS``."""
+    if q >= 1.0:
+        return np.zeros(0)
+    k = np.arange(1, MAX_EXPONENTS + 1)
+    g = k * q
+    g = g[(g < 1.0 - 1e-12) & (np.abs(g - np.round(g)) > 1e-12)]
+    return g
+
+
+class StartCorrection:
+    """Probe histories and Vandermonde inverses for one stepper (``kind`` pece or rect).
+
+    Per order ``q`` the exactness conditions are, in this order: ``t^0`` (the rule must
+    stay exact for constants), the powers ``γ_k = k q < 1``, and for the trapezoid
+    ``t^1``. With ``m`` nodes available (nodes ``0 .. m-1``) the first ``m`` conditions
+    are imposed, so the fractional powers are corrected from the first step on.
+    """
+
+    def __init__(
+        self,
+        kind: str,
+        groups: Groups,
+        h: float,
+        n_steps: int,
+        strategy: str,
+        window: int,
+        tol: float,
+    ):
+        self.kind = kind
+        G = groups.n_groups
+        conds = []
+        for q in groups.q:
+            frac = start_exponents(float(q))
+            if frac.size == 0:
+                conds.append(np.zeros(0))
+                continue
+            c = [0.0, *frac.tolist()] + ([1.0] if kind == "pece" else [])
+            conds.append(np.asarray(c))
+        self.s = np.array([c.size for c in conds], dtype=np.int64)
+        S = int(self.s.max(initial=0))
+        self.S = S
+        self.active = S > 0
+        if not self.active:
+            return
+        self.expo = np.zeros((G, S))
+        self.probe = np.full((G, S), -1, dtype=np.int64)  # probe index, -1: r = 0 exactly
+        pq, pgam = [], []
+        for g, c in enumerate(conds):
+            self.expo[g, : c.size] = c
+            for k, gam in enumerate(c):
+                if 0.0 < gam < 1.0:
+                    self.probe[g, k] = len(pq)
+                    pq.append(groups.q[g])
+                    pgam.append(gam)
+        self.probe_gamma = np.asarray(pgam)
+        self.probe_q = np.asarray(pq)
+        # I^q[t^γ](t) = Γ(γ+1)/Γ(γ+q+1) t^{γ+q}
+        self.cI = np.array(
+            [math.gamma(g + 1) / math.gamma(g + q + 1) for g, q in zip(pgam, pq, strict=True)]
+        )
+        self.probe_exp = self.probe_gamma + self.probe_q
+        pgroups = Groups.from_orders(self.probe_q)
+        if kind == "pece":
+            self.hist = PeceHistory(pgroups, h, n_steps, strategy=strategy, window=window, tol=tol)
+            self.newest = self.hist.newest
+        else:
+            self.hist = SingleHistory(
+                "rect", pgroups, h, n_steps, strategy=strategy, window=window, tol=tol
+            )
+            self.newest = np.zeros(len(pq))
+        # Minv[g, m-1, :m, :m] inverts M[k, j] = t_j^{γ_k} (nodes j = 0..m-1, 0^0 = 1)
+        self.Minv = np.zeros((G, S, S, S))
+        for g, c in enumerate(conds):
+            for m in range(1, c.size + 1):
+                tj = h * np.arange(m)
+                with np.errstate(divide="ignore"):
+                    M = np.where(c[:m, None] == 0.0, 1.0, tj[None, :] ** c[:m, None])
+                self.Minv[g, m - 1, :m, :m] = np.linalg.inv(M)
+        self.h = h
+        self.fstore = None  # set by the stepper: (S, d), row j = node j
+        self.WR = np.zeros((G, S))
+        self.WT = np.zeros((G, S))
+        self.pR = np.zeros(len(pq))
+        self.pT = np.zeros(len(pq))
+        self.x = np.zeros(len(pq))
+
+    def weights(self, n: int) -> None:
+        """Push the probes' node ``n`` and set the weights ``WR``, ``WT`` of step ``n+1``."""
+        np.power(n * self.h, self.probe_gamma, out=self.x)
+        if self.kind == "pece":
+            self.hist.push(self.x, self.pR, self.pT)
+        else:
+            self.hist.push(self.x, self.pR)
+        corr_weights(
+            n,
+            self.h,
+            self.s,
+            self.probe,
+            self.probe_gamma,
+            self.probe_exp,
+            self.cI,
+            self.newest,
+            self.Minv,
+            self.pR,
+            self.pT,
+            self.WR,
+            self.WT,
+        )
+
+
+@nb.njit(**_JIT)
+def corr_weights(n, h, s, probe, pgam, pexp, cI, newest, Minv, pR, pT, WR, WT):
+    """Weights of step n+1 from the probes' rectangle sums ``pR`` and trapezoid ``pT``."""
+    t1 = (n + 1) * h
+    G = s.size
+    S = Minv.shape[1]
+    rR = np.zeros(S)
+    rT = np.zeros(S)
+    for g in range(G):
+        sg = s[g]
+        if sg == 0:
+            continue
+        for k in range(sg):
+            p = probe[g, k]
+            if p < 0:
+                rR[k] = 0.0
+                rT[k] = 0.0
+            else:
+                ex = cI[p] * t1 ** pexp[p]
+                rR[k] = ex - pR[p]
+                rT[k] = ex - (pT[p] + newest[p] * t1 ** pgam[p])
+        mR = min(n + 1, sg)  # nodes 0..n are known to the predictor
+        mT = min(n + 2, sg)  # the corrector also has the newest node n + 1
+        for j in range(sg):
+            WR[g, j] = 0.0
+            WT[g, j] = 0.0
+        for j in range(mR):
+            acc = 0.0
+            for k in range(mR):
+                acc += Minv[g, mR - 1, j, k] * rR[k]
+            WR[g, j] = acc
+        for j in range(mT):
+            acc = 0.0
+            for k in range(mT):
+                acc += Minv[g, mT - 1, j, k] * rT[k]
+            WT[g, j] = acc
+
+
+@nb.njit(**_JIT)
+def corr_add(n, W, s, group, fstore, fnew, out):
+    """``out[i] += Σ_j W[g_i, j] F_j[i]`` over nodes ``j``; node ``n + 1`` is ``fnew``."""
+    d = out.size
+    for i in range(d):
+        g = group[i]
+        acc = 0.0
+        for j in range(s[g]):
+            w = W[g, j]
+            if w != 0.0:
+                acc += w * (fnew[i] if j == n + 1 else fstore[j, i])
+        out[i] += acc
