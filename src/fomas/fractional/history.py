@@ -209,22 +209,7 @@ class SingleHistory(_Base):
         lay = self.layout
         if out is None:
             out = np.empty(lay.d)
-        kernels.push_single(
-            x,
-            self.count,
-            self.ring,
-            lay.R,
-            lay.wrap,
-            lay.window,
-            self.Lr,
-            self.groups.group,
-            self.modes,
-            self.dec,
-            self.c0,
-            self.om,
-            self.n_modes,
-            out,
-        )
+        kernels.push_single(x, self.count, *self.kernel_args(), out)
         self.count += 1
         return out
 

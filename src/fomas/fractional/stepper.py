@@ -444,34 +444,11 @@ class Stepper:
             n1 = min(n_final, n0 + block)
             g = self.g_scale * self.noise.take(n1 - n0) if self.has_noise else empty_g
             if isinstance(m, PECE):
-                zh = self.noise_hist if self.has_noise else self.hist  # unused when no noise
-                zargs = (
-                    (
-                        zh.ring,
-                        zh.layout.R,
-                        zh.layout.wrap,
-                        zh.layout.window,
-                        zh.Lr,
-                        zh.modes,
-                        zh.dec,
-                        zh.c0,
-                        zh.om,
-                        zh.n_modes,
-                    )
-                    if self.has_noise
-                    else (
-                        np.zeros((1, 1)),
-                        1,
-                        False,
-                        1,
-                        np.zeros((1, 1)),
-                        np.zeros((1, 1)),
-                        np.zeros((1, 1)),
-                        np.zeros((1, 1)),
-                        np.zeros((1, 1)),
-                        np.zeros(1, dtype=np.int64),
-                    )
-                )
+                if self.has_noise:
+                    zargs = self.noise_hist.kernel_args()
+                else:  # typed placeholders, never read
+                    z2, z1 = np.zeros((1, 1)), np.zeros(1, dtype=np.int64)
+                    zargs = (z2, 1, False, 1, z2, z1, z2, z2, z2, z2, z1)
                 st, n_at, k_out = _drivers.drive_pece(
                     f,
                     shape,
@@ -494,7 +471,6 @@ class Stepper:
                 )
                 self.n_rhs += 2 * (n_at - n0)
             else:
-                h = self.hist
                 st, n_at, k_out = _drivers.drive_single(
                     f,
                     shape,
@@ -507,17 +483,7 @@ class Stepper:
                     fn,
                     isinstance(m, GL),
                     self.hq,
-                    h.ring,
-                    h.layout.R,
-                    h.layout.wrap,
-                    h.layout.window,
-                    h.Lr,
-                    h.groups.group,
-                    h.modes,
-                    h.dec,
-                    h.c0,
-                    h.om,
-                    h.n_modes,
+                    *self.hist.kernel_args(),
                     self.has_noise,
                     g,
                     save_every,
