@@ -151,7 +151,7 @@ class SingleHistory(_Base):
         d = groups.group.size
         self.layout = lay = _Layout(d, int(n_steps), strategy, int(window))
         Kw = lay.window
-        rows_L, rates, dec, c0, om, nm = [], [], [], [], [], []
+        rows_L, dec, c0, om, nm = [], [], [], [], []
         self.soe_error = 0.0
         for q in groups.q:
             q = float(q)
@@ -187,7 +187,6 @@ class SingleHistory(_Base):
                 if lam.size:
                     self.soe_error = max(self.soe_error, ker.max_rel_error)
             nm.append(lam.size)
-            rates.append(lam)
         P = max(nm) if nm else 0
         self.n_modes = np.asarray(nm, dtype=np.int64)
         self.Lr = _pad(rows_L, Kw)
