@@ -24,6 +24,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
 import json
+import math
 import statistics
 import subprocess
 import sys
@@ -60,10 +61,20 @@ def f_python(t, y):
     return A @ y
 
 
+@numba.njit
+def jac_numba(t, y):
+    return A.copy()
+
+
+def jac_python(t, y):
+    return A
+
+
 # -- runners: each returns (t, y) --------------------------------------------------
 def run_fomas(n, q, method, history, compiled):
     f = f_numba if compiled else f_python
-    sol = solve(f, Y0, T, T / n, q, method=method, history=history)
+    jac = (jac_numba if compiled else jac_python) if method == "trap" else None
+    sol = solve(f, Y0, T, T / n, q, method=method, history=history, jac=jac)
     return sol.t, sol.y, sol.stats["history_nbytes"]
 
 
@@ -154,6 +165,30 @@ def batch_benchmark(q, repeats):
     return statistics.median(times), ma, P, K
 
 
+def start_section(args, reps, q=0.5):
+    """Small q: the error at the start (t = h) decides the max norm."""
+    print(f"\nstart accuracy, q = {q} (same problem; max error over the whole grid):")
+    ns = [1000] if args.quick else [1000, 10_000]
+    rows = []
+    if not args.no_pycaputo:
+        for n in ns:
+            for m in ("PECE", "Trapezoidal"):
+                tm, err, _ = measure(lambda n=n, m=m: run_pycaputo(n, q, m), reps, q)
+                rows.append((f"pycaputo {m}", n, tm, err))
+    for n in [*ns, 100_000]:
+        for m in ("pece", "trap"):
+            tm, err, _ = measure(lambda n=n, m=m: run_fomas(n, q, m, "soe", True), reps, q)
+            label = "fomas trap (auto start: lubich)" if m == "trap" else "fomas pece (no start)"
+            rows.append((label, n, tm, err))
+    for label, n, tm, err in rows:
+        print(f"  {label:32} {n:>8} {tm:>10.4f} s {err:>10.2e}")
+    pairs = {(lbl, n): e for lbl, n, _, e in rows}
+    for lbl in ("fomas pece (no start)", "fomas trap (auto start: lubich)"):
+        e1, e2 = pairs[(lbl, ns[0])], pairs[(lbl, 100_000)]
+        order = math.log10(e1 / e2) / math.log10(100_000 / ns[0])
+        print(f"  max-norm order {lbl}, N = {ns[0]} -> 1e5: {order:.2f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--q", type=float, default=0.9)
@@ -170,7 +205,7 @@ def main():
     reps = 1 if args.quick else args.repeats
     # warm the JIT (compile time is reported, not counted in the rows)
     t0 = time.perf_counter()
-    for m in ("pece", "rect"):
+    for m in ("pece", "rect", "trap"):
         run_fomas(100, q, m, "soe", True)
         run_fomas(1000, q, m, "soe", True)
         run_fomas(1000, q, m, "soe", False)
@@ -184,7 +219,7 @@ def main():
     py_ns = [] if args.no_pycaputo else ([1000] if args.quick else [1000, 10_000])
     ref_time = {}
     for n in py_ns:
-        for m in ("PECE", "ForwardEuler"):
+        for m in ("PECE", "Trapezoidal", "ForwardEuler"):
             tm, err, _ = measure(lambda n=n, m=m: run_pycaputo(n, q, m), reps, q)
             ref_time[(m, n)] = tm
             rows.append(
@@ -208,6 +243,15 @@ def main():
             [10**3, 10**4, 10**5, 10**6],
             "ForwardEuler",
         ),
+        (
+            "fomas trap soe (numba f, jac)",
+            "trap",
+            "soe",
+            True,
+            [10**3, 10**4, 10**5],
+            "Trapezoidal",
+        ),
+        ("fomas trap soe (python f, jac)", "trap", "soe", False, [10**3, 10**4], "Trapezoidal"),
         ("fomas pece soe (python f)", "pece", "soe", False, [10**3, 10**4, 10**5], "PECE"),
         ("fomas pece direct (python f)", "pece", "direct", False, [10**3, 10**4], "PECE"),
     ]
@@ -270,6 +314,8 @@ def main():
             rss = rss_of(spec)
             line += f" {'' if rss is None else f'{rss:.0f}Mi':>9}"
         print(line, flush=True)
+
+    start_section(args, reps)
 
     t_b, ma, P, K = batch_benchmark(q, reps)
     rate = machine_ma_rate()

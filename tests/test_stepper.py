@@ -165,7 +165,7 @@ def test_f_nonfinite_compiled():
 @pytest.mark.parametrize(
     ("kw", "match"),
     [
-        ({"method": "rk4"}, r"`method` must be one of 'pece', 'rect', 'gl', got 'rk4'"),
+        ({"method": "rk4"}, r"`method` must be one of 'pece', 'rect', 'gl', 'trap', got 'rk4'"),
         ({"history": "fft"}, r"`history` must be one of"),
         ({"backend": "numpy", "history": "soe"}, r"numpy backend is the direct reference"),
         ({"sigma": -1.0}, r"`sigma` must be >= 0"),

@@ -9,7 +9,7 @@ from fomas.fractional.delay import ConstantDelay, DelayBuffer, VaryingDelay
 from fomas.fractional.mittag_leffler import linear_solution, mittag_leffler
 from fomas.fractional.noise import BrownianIncrements, spawn_generators
 from fomas.fractional.soe import SOEKernel, gl_soe, power_law_soe
-from fomas.fractional.stepper import GL, METHODS, PECE, Rect, Solution, Stepper, solve
+from fomas.fractional.stepper import GL, METHODS, PECE, Rect, Solution, Stepper, Trap, solve
 
 __all__ = [
     "GL",
@@ -22,6 +22,7 @@ __all__ = [
     "SOEKernel",
     "Solution",
     "Stepper",
+    "Trap",
     "VaryingDelay",
     "gl_soe",
     "linear_solution",

@@ -50,7 +50,7 @@ def start_exponents(q: float) -> np.ndarray:
 
 
 class StartCorrection:
-    """Probe histories and Vandermonde inverses for one stepper (``kind`` pece or rect).
+    """Probe histories and Vandermonde inverses for one stepper (``kind``: its method).
 
     Per order ``q`` the exactness conditions are, in this order: ``t^0`` (the rule must
     stay exact for constants), the powers ``γ_k = k q < 1``, and for the trapezoid
@@ -76,7 +76,7 @@ class StartCorrection:
             if frac.size == 0:
                 conds.append(np.zeros(0))
                 continue
-            c = [0.0, *frac.tolist()] + ([1.0] if kind == "pece" else [])
+            c = [0.0, *frac.tolist()] + ([1.0] if kind in ("pece", "trap") else [])
             conds.append(np.asarray(c))
         self.s = np.array([c.size for c in conds], dtype=np.int64)
         S = int(self.s.max(initial=0))
@@ -102,7 +102,7 @@ class StartCorrection:
         )
         self.probe_exp = self.probe_gamma + self.probe_q
         pgroups = Groups.from_orders(self.probe_q)
-        if kind == "pece":
+        if kind in ("pece", "trap"):
             self.hist = PeceHistory(pgroups, h, n_steps, strategy=strategy, window=window, tol=tol)
             self.newest = self.hist.newest
         else:
@@ -128,8 +128,8 @@ class StartCorrection:
 
     def weights(self, n: int) -> None:
         """Push the probes' node ``n`` and set the weights ``WR``, ``WT`` of step ``n+1``."""
-        np.power(n * self.h, self.probe_gamma, out=self.x)
-        if self.kind == "pece":
+        probe_nodes(n, self.h, self.probe_gamma, self.x)
+        if self.kind in ("pece", "trap"):
             self.hist.push(self.x, self.pR, self.pT)
         else:
             self.hist.push(self.x, self.pR)
@@ -148,6 +148,13 @@ class StartCorrection:
             self.WR,
             self.WT,
         )
+
+
+@nb.njit(**_JIT)
+def probe_nodes(n, h, gamma, x):
+    """The probes' node ``n``: ``x_k = (n h)^{γ_k}`` (one implementation for every path)."""
+    for k in range(x.size):
+        x[k] = (n * h) ** gamma[k]
 
 
 @nb.njit(**_JIT)

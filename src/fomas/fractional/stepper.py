@@ -35,12 +35,13 @@ from fomas.fractional.noise import BrownianIncrements
 from fomas.fractional.reference import NumpyPeceHistory, NumpySingleHistory
 from fomas.fractional.start import START_ITERATIONS, StartCorrection, corr_add
 
-__all__ = ["GL", "METHODS", "PECE", "Rect", "Solution", "Stepper", "solve"]
+__all__ = ["GL", "METHODS", "PECE", "Rect", "Solution", "Stepper", "Trap", "solve"]
 
 HistoryName = Literal["auto", "direct", "soe"]
 StartName = Literal["auto", "lubich", "none"]
 BackendName = Literal["auto", "numba", "numpy"]
 RHS = Callable[[float, np.ndarray], Any]
+JAC = Callable[[float, np.ndarray], Any]
 
 AUTO_DIRECT_MAX_STEPS = 512  # "auto" history: the direct sum up to this many steps
 
@@ -118,7 +119,49 @@ class GL(_Method):
         return cls("gl", groups, h, n_steps, strategy=strategy, window=window, tol=tol)
 
 
-METHODS: dict[str, type[_Method]] = {"pece": PECE, "rect": Rect, "gl": GL}
+class Trap(_Method):
+    r"""Implicit product-trapezoid rule (fractional Adams–Moulton), order 2 on smooth ``F``.
+
+    Step ``n + 1`` solves ``y = y_0 + T_n + c\,F(t_{n+1}, y)`` (``T_n``: the trapezoid
+    sum over the known nodes, ``c = h^q / Γ(q + 2)``) by Newton's method with the
+    Jacobian ``jac(t, y) = ∂F/∂y`` when the caller gives one, by fixed-point iteration
+    otherwise, starting from the rectangle predictor. Use it for stiff closed loops
+    (large gains), where the explicit methods need tiny steps to stay stable.
+
+    Parameters
+    ----------
+    tol
+        Stop when ``max |Δy| <= tol · (1 + max |y|)``.
+    max_iter
+        Iterations allowed per step before a :class:`~fomas.errors.SolverError`.
+    start_substeps
+        With the start correction on (and no noise), the first step is taken on this
+        many substeps of the same corrected rule, so that its error does not dominate
+        the run (see :meth:`Stepper._first_step_substeps`); 1 turns this off.
+    """
+
+    name = "trap"
+    order = "2"
+    rhs_per_step = 3  # about: the step's own F, the iterate and the converged check
+
+    def __init__(self, tol: float = 1e-12, max_iter: int = 50, start_substeps: int = 16):
+        self.tol = positive_float("tol", tol)
+        for name, v in (("max_iter", max_iter), ("start_substeps", start_substeps)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise InputError(f"`{name}` must be an integer >= 1, got {v!r}")
+        self.max_iter = int(max_iter)
+        self.start_substeps = int(start_substeps)
+
+    @staticmethod
+    def declared_order(q: float) -> float:
+        return 2.0
+
+    def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
+        cls = NumpyPeceHistory if backend == "numpy" else PeceHistory
+        return cls(groups, h, n_steps, strategy=strategy, window=window, tol=tol)
+
+
+METHODS: dict[str, type[_Method]] = {"pece": PECE, "rect": Rect, "gl": GL, "trap": Trap}
 
 
 @dataclass
@@ -149,7 +192,8 @@ class Stepper:
     Parameters
     ----------
     method
-        ``"pece"``, ``"rect"`` or ``"gl"`` (or a method class from :data:`METHODS`).
+        ``"pece"``, ``"rect"``, ``"gl"`` or the implicit ``"trap"`` (or a method class
+        from :data:`METHODS`, or an instance such as ``Trap(tol=1e-10)``).
     q
         Order(s) in (0, 1]; a scalar or an array broadcastable to the state's shape
         (physical states of order ``q``, controller states of order 1).
@@ -174,10 +218,13 @@ class Stepper:
         ``"numba"`` (compiled histories; ``"auto"``) or ``"numpy"`` (the readable
         O(N^2) reference; only ``history="direct"``).
     start
-        ``"lubich"``: starting weights that make ``pece`` and ``rect`` exact for the
-        ``t^{kq}`` terms of the solution at ``t = 0`` (see :mod:`fomas.fractional.start`);
-        ``"none"`` or ``"auto"`` (for now the same as ``"none"``): the plain schemes.
-        With ``"lubich"`` a numba ``f`` runs through the per-step loop.
+        ``"lubich"``: starting weights that make ``pece``, ``rect`` and ``trap`` exact
+        for the ``t^{kq}`` terms of the solution at ``t = 0`` (see
+        :mod:`fomas.fractional.start`); ``"none"``: the plain schemes; ``"auto"``:
+        ``"lubich"`` for ``trap``, where it pays at every order tried, ``"none"`` for the
+        explicit methods (their predictor keeps the start error near ``h^{2q}`` anyway).
+        With ``"lubich"`` a numba ``f`` runs ``pece`` and ``rect`` through the per-step
+        loop.
     check
         Check every right-hand side for shape and finiteness.
 
@@ -215,11 +262,13 @@ class Stepper:
         one_of("history", history, ("auto", "direct", "soe"))
         one_of("backend", backend, ("auto", "numba", "numpy"))
         one_of("start", start, ("auto", "lubich", "none"))
-        if start == "lubich" and self.method.name not in ("pece", "rect"):
+        if start == "lubich" and self.method.name not in ("pece", "rect", "trap"):
             raise InputError(
-                f"`start` = 'lubich' is available for methods 'pece' and 'rect', "
+                f"`start` = 'lubich' is available for methods 'pece', 'rect' and 'trap', "
                 f"not {self.method.name!r}"
             )
+        if start == "auto":  # the implicit trapezoid gains at every q < 1 (measured)
+            start = "lubich" if self.method.name == "trap" else "none"
         self.start_name = start
         if isinstance(window, bool) or not isinstance(window, int | np.integer) or window < 2:
             raise InputError(f"`window` must be an integer >= 2, got {window!r}")
@@ -298,7 +347,7 @@ class Stepper:
                 raise InputError("`rng` is required when `sigma` > 0: pass a numpy Generator")
             self.noise = BrownianIncrements(rng, self.shape)
             self.g_scale = sigma / math.sqrt(self.h)  # σ ΔW/h = σ ξ / sqrt(h)
-            if isinstance(m, PECE):
+            if isinstance(m, PECE | Trap):
                 cls = NumpySingleHistory if self.backend == "numpy" else SingleHistory
                 self.noise_hist = cls(
                     "rect",
@@ -364,10 +413,15 @@ class Stepper:
         return self.g_scale * self.noise.next()
 
     # -- stepping -----------------------------------------------------------------
-    def step(self, rhs: RHS, fn: np.ndarray | None = None) -> np.ndarray:
+    def step(self, rhs: RHS, fn: np.ndarray | None = None, jac: JAC | None = None) -> np.ndarray:
         """Advance from ``t_n`` to ``t_{n+1}``; return ``y_{n+1}`` (state shape).
 
         ``fn`` may pass ``rhs(t_n, y_n)`` when the caller has already evaluated it.
+        ``jac(t, y)``, used by the implicit method ``"trap"`` only, returns
+        ``∂rhs/∂y``: a ``(D, D)`` array over the flattened state (``D = y.size``),
+        blocks of shape ``(*y.shape, y.shape[-1])`` when only the entries along the last
+        axis are coupled (agents or realizations along the leading axes), or an array
+        shaped like ``y`` when every entry is uncoupled (a diagonal Jacobian).
         """
         if self.hist is None:
             raise SolverError("call `init(y0)` before `step`")
@@ -409,6 +463,27 @@ class Stepper:
                 y = self.y0 + Tc + self.hist.newest * fp
                 if self.has_noise:
                     y += Nz
+        elif isinstance(m, Trap):
+            R, T = self.hist.push(f)
+            c = self.hist.newest
+            base = self.y0 + T
+            if corr is not None:
+                g = self.groups.group
+                corr_add(n, corr.WR, corr.s, g, corr.fstore, f, R)
+                # the newest node's correction weight joins the implicit coefficient
+                corr_add(n, corr.WT, corr.s, g, corr.fstore, np.zeros_like(f), base)
+                if n + 1 < corr.S:
+                    w_new = np.where(n + 1 < corr.s, corr.WT[:, n + 1], 0.0)
+                    c = c + w_new[g]
+            y = self.y0 + R
+            if self.has_noise:
+                Nz = self.noise_hist.push(self._draw())
+                base += Nz
+                y += Nz
+            if n == 0 and corr is not None and not self.has_noise and m.start_substeps > 1:
+                y = self._first_step_substeps(rhs, jac)
+            else:
+                y = self._implicit(rhs, jac, self.t0 + (n + 1) * self.h, y, base, c, n + 1)
         elif isinstance(m, GL):
             S = self.hist.push(self.yflat - self.y0)
             drive = f + self._draw() if self.has_noise else f
@@ -423,8 +498,145 @@ class Stepper:
         self.n = n + 1
         return y.reshape(self.shape)
 
+    def _implicit(self, rhs, jac, t1, y, base, c, n1):
+        """Solve ``y = base + c F(t1, y)`` by Newton (with ``jac``) or fixed-point steps."""
+        m = self.method
+        for _ in range(m.max_iter):
+            F = self._eval(rhs, t1, y, n1)
+            r = y - base - c * F
+            dy = r if jac is None else self._newton(jac, t1, y, c, r)
+            y = y - dy
+            if np.max(np.abs(dy)) <= m.tol * (1.0 + np.max(np.abs(y))):
+                return y
+        how = "Newton" if jac is not None else "fixed-point (pass `jac` for Newton's method)"
+        raise SolverError(
+            f"the implicit step to t = {t1:.6g} (step {n1}) did not converge in "
+            f"{m.max_iter} {how} iterations; last correction {np.max(np.abs(dy)):.3g}"
+        )
+
+    def _first_step_substeps(self, rhs, jac):
+        """``y_1`` from ``start_substeps`` corrected substeps of the same implicit rule.
+
+        With two nodes the first corrected step can be exact for ``1`` and ``t^q`` only,
+        and its ``O(h^{1+q})`` error would dominate the whole run; on substeps it shrinks
+        by ``start_substeps^{1+q}``. ``rhs`` (this step's right-hand side) drives them all.
+        """
+        m = self.method
+        M = m.start_substeps
+        sub = Stepper(
+            Trap(tol=m.tol, max_iter=m.max_iter, start_substeps=1),
+            q=self.q.reshape(self.shape),
+            h=self.h / M,
+            n_steps=M,
+            history="direct",
+            start="lubich",
+            check=self.check,
+        ).init(self.y.copy(), t0=self.t0)
+        for _ in range(M):
+            sub.step(rhs, jac=jac)
+        self.n_rhs += sub.n_rhs
+        return sub.yflat.copy()
+
+    def _newton(self, jac, t1, y, c, r):
+        from fomas.fractional._drivers import newton_blocks
+
+        D = y.size
+        J = np.asarray(jac(t1, y.reshape(self.shape)), dtype=float)
+        b = self.shape[-1]
+        if J.shape == (D, D):
+            b = D
+        elif J.shape == self.shape:
+            b = 1
+        elif J.shape != (*self.shape, b):
+            raise SolverError(
+                f"`jac` returned shape {J.shape}; expected {(D, D)} (flattened state), "
+                f"{(*self.shape, b)} (blocks over the last axis) or {self.shape} (diagonal)"
+            )
+        dy = np.empty(D)
+        if newton_blocks(np.ascontiguousarray(J).reshape(-1), c, r, b, dy):
+            raise SolverError(f"singular Newton matrix I - c ∂f/∂y at t = {t1:.6g}")
+        return dy
+
     # -- whole runs in compiled code ---------------------------------------------
-    def _run_compiled(self, f, n_total: int, save_every: int, out: np.ndarray, k_out: int) -> int:
+    def _drive_trap(self, f, jac, fn, y, n0, n1, g, save_every, n_final, out, k_out):
+        from fomas.fractional import _drivers
+
+        z2, z1 = np.zeros((1, 1)), np.zeros(1, dtype=np.int64)
+        if self.has_noise:
+            zargs = self.noise_hist.kernel_args()
+        else:  # typed placeholders, never read
+            zargs = (z2, 1, False, 1, z2, z1, z2, z2, z2, z2, z1)
+        corr = self.corr
+        if corr is not None:
+            pargs = corr.hist.kernel_args()
+            cargs = (
+                corr.s,
+                corr.probe,
+                corr.probe_gamma,
+                corr.probe_exp,
+                corr.cI,
+                corr.newest,
+                corr.Minv,
+                corr.pR,
+                corr.pT,
+                corr.WR,
+                corr.WT,
+                corr.x,
+                self.groups.group,
+            )
+            fstore = corr.fstore
+        else:
+            z0 = np.zeros(1)
+            pargs = (z2, 1, False, 1, z2, z2, z2, z1, z2, z2, z2, z2, z2, z2, z2, z2, z1)
+            z4 = np.zeros((1, 1, 1, 1))
+            cargs = (z1, z2.astype(np.int64), z0, z0, z0, z0, z4, z0, z0, z2, z2, z0, z1)
+            fstore = z2
+        m = self.method
+        st, n_at, k_out = _drivers.drive_trap(
+            f,
+            f if jac is None else jac,
+            jac is not None,
+            self.shape,
+            self.t0,
+            self.h,
+            n0,
+            n1,
+            self.y0,
+            y,
+            fn,
+            self.hist.kernel_args(),
+            self.hist.newest,
+            self.has_noise,
+            g,
+            zargs,
+            corr is not None,
+            pargs,
+            cargs,
+            fstore,
+            m.tol,
+            m.max_iter,
+            save_every,
+            n_final,
+            out,
+            k_out,
+        )
+        if corr is not None:
+            corr.hist.count = n_at
+        if st > 1:
+            self.yflat = y
+            self.n = n_at
+            what = {
+                2: f"did not converge in {m.max_iter} iterations (pass `jac`, or reduce `h`)",
+                3: "met a singular Newton matrix",
+                4: "got a `jac` of the wrong size",
+            }[st]
+            raise SolverError(f"the implicit step to t = {self.t:.6g} (step {n_at}) {what}")
+        self.n_rhs += n_at - n0  # at least; the iterations are not counted here
+        return st, n_at, k_out
+
+    def _run_compiled(
+        self, f, n_total: int, save_every: int, out: np.ndarray, k_out: int, jac=None
+    ) -> int:
         """Advance ``n_total`` steps with a numba ``f`` entirely in compiled code."""
         from fomas.fractional import _drivers
 
@@ -443,7 +655,11 @@ class Stepper:
             n0 = self.n
             n1 = min(n_final, n0 + block)
             g = self.g_scale * self.noise.take(n1 - n0) if self.has_noise else empty_g
-            if isinstance(m, PECE):
+            if isinstance(m, Trap):
+                st, n_at, k_out = self._drive_trap(
+                    f, jac, fn, y, n0, n1, g, save_every, n_final, out, k_out
+                )
+            elif isinstance(m, PECE):
                 if self.has_noise:
                     zargs = self.noise_hist.kernel_args()
                 else:  # typed placeholders, never read
@@ -534,6 +750,7 @@ def solve(
     backend: BackendName = "auto",
     start: StartName = "auto",
     check: bool = True,
+    jac: JAC | None = None,
 ) -> Solution:
     """Solve ``D^q y = f(t, y)``, ``y(t0) = y0``, on ``[t0, t0 + t_end]``.
 
@@ -552,6 +769,10 @@ def solve(
         Order(s) in (0, 1], a scalar or an array broadcastable to ``y0``'s shape.
     method, history, window, tol, sigma, backend, start, check
         See :class:`Stepper`.
+    jac
+        ``jac(t, y) = ∂f/∂y`` for the implicit method ``"trap"`` (Newton's method);
+        see :meth:`Stepper.step` for its shapes. Without it ``"trap"`` iterates to a
+        fixed point, which fails on stiff problems.
     rng
         ``numpy.random.Generator`` (or one per realization along the leading axis) for
         the Brownian increments; required when ``sigma > 0``.
@@ -600,15 +821,27 @@ def solve(
         idx = np.append(idx, n_steps)
     out = np.empty((idx.size, st.yflat.size))
     out[0] = st.y0
-    # the whole-run compiled loops do not carry the start correction yet
-    compiled = _is_numba_function(f) and st.backend == "numba" and st.corr is None
+    compiled = _is_numba_function(f) and st.backend == "numba"
+    if isinstance(st.method, Trap):
+        compiled = compiled and (jac is None or _is_numba_function(jac))
+    else:  # the explicit whole-run loops do not carry the start correction yet
+        compiled = compiled and st.corr is None
     if compiled:
-        k = st._run_compiled(f, n_steps, save_every, out, 1)
+        k = 1
+        m = st.method
+        substeps = isinstance(m, Trap) and m.start_substeps > 1
+        if substeps and st.corr is not None and not st.has_noise:
+            st.step(f, jac=jac)  # the substepped first step runs in Python
+            if save_every == 1 or n_steps == 1:
+                out[k] = st.yflat
+                k += 1
+        if st.n < n_steps:
+            k = st._run_compiled(f, n_steps - st.n, save_every, out, k, jac=jac)
         assert k == idx.size
     else:
         k = 1
         for n in range(n_steps):
-            st.step(f)
+            st.step(f, jac=jac)
             if (n + 1) % save_every == 0 or n + 1 == n_steps:
                 out[k] = st.yflat
                 k += 1
