@@ -11,6 +11,7 @@ __all__ = [
     "ConfigError",
     "DivergenceError",
     "FomasError",
+    "FomasWarning",
     "InputError",
     "SolverError",
 ]
@@ -37,3 +38,7 @@ class SolverError(FomasError, RuntimeError):
 
 class DivergenceError(SolverError):
     """The solution left the finite numbers; the message says where and when."""
+
+
+class FomasWarning(UserWarning):
+    """A warning from fomas (an assumption of the paper's theory does not hold, ...)."""

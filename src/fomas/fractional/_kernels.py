@@ -38,20 +38,53 @@ def _write(x, ring, slot, R, wrap):
 
 
 @nb.njit(**_JIT)
+def _runs(group):
+    """Maximal runs of equal group ids: ``(start, end, group)`` arrays (states in order)."""
+    d = group.size
+    nr = 1
+    for i in range(1, d):
+        if group[i] != group[i - 1]:
+            nr += 1
+    st = np.empty(nr, dtype=np.int64)
+    en = np.empty(nr, dtype=np.int64)
+    gr = np.empty(nr, dtype=np.int64)
+    r = 0
+    st[0] = 0
+    gr[0] = group[0] if d else 0
+    for i in range(1, d):
+        if group[i] != group[i - 1]:
+            en[r] = i
+            r += 1
+            st[r] = i
+            gr[r] = group[i]
+    en[r] = d
+    return st, en, gr
+
+
+@nb.njit(**_JIT)
 def _window(ring, base, k, off, L, group, single, out):
-    """out[i] = Σ_{j<k} L[g_i, off + j] * ring[base + j, i] (sequential in j)."""
+    """out[i] = Σ_{j<k} L[g_i, off + j] * ring[base + j, i] (sequential in j).
+
+    States of one order come in runs; within a run the weight is hoisted, so the
+    state loop vectorizes (the per-state arithmetic is the same either way).
+    """
     d = out.size
     for i in range(d):
         out[i] = 0.0
-    for j in range(k):
-        row = base + j
-        if single:
+    if single:
+        for j in range(k):
+            row = base + j
             w = L[0, off + j]
             for i in range(d):
                 out[i] += w * ring[row, i]
-        else:
-            for i in range(d):
-                out[i] += L[group[i], off + j] * ring[row, i]
+        return
+    st, en, gr = _runs(group)
+    for j in range(k):
+        row = base + j
+        for r in range(st.size):
+            w = L[gr[r], off + j]
+            for i in range(st[r], en[r]):
+                out[i] += w * ring[row, i]
 
 
 @nb.njit(**_JIT)
@@ -65,6 +98,7 @@ def push_single(x, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmode
     e = _write(x, ring, n % R, R, wrap)
     k = min(n + 1, K)
     single = Lr.shape[0] == 1
+    st, en, gr = _runs(group)
     _window(ring, e - k + 1, k, K - k, Lr, group, single, out)
     if n >= K:
         d = x.size
@@ -92,11 +126,15 @@ def push_single(x, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmode
                     modes[m, i] = v
                     out[i] += w * v
             else:
-                for i in range(d):
-                    g = group[i]
-                    v = dec[g, m] * modes[m, i] + c0[g, m] * ring[xo, i]
-                    modes[m, i] = v
-                    out[i] += om[g, m] * v
+                for r in range(st.size):
+                    g = gr[r]
+                    if m >= nmodes[g]:
+                        continue
+                    a, b, w = dec[g, m], c0[g, m], om[g, m]
+                    for i in range(st[r], en[r]):
+                        v = a * modes[m, i] + b * ring[xo, i]
+                        modes[m, i] = v
+                        out[i] += w * v
 
 
 @nb.njit(**_JIT)
@@ -137,6 +175,7 @@ def push_pece(
     off = K - k
     base = e - k + 1
     single = Lr.shape[0] == 1
+    st, en, gr = _runs(group)
     _window(ring, base, k, off, Lr, group, single, out_r)
     # trapezoid: first node A0(k-1), then c_{k-1} .. c_1
     if single:
@@ -144,8 +183,10 @@ def push_pece(
         for i in range(d):
             out_t[i] = w0 * ring[base, i]
     else:
-        for i in range(d):
-            out_t[i] = A0[group[i], k - 1] * ring[base, i]
+        for r in range(st.size):
+            w0 = A0[gr[r], k - 1]
+            for i in range(st[r], en[r]):
+                out_t[i] = w0 * ring[base, i]
     for j in range(1, k):
         row = base + j
         if single:
@@ -153,8 +194,10 @@ def push_pece(
             for i in range(d):
                 out_t[i] += w * ring[row, i]
         else:
-            for i in range(d):
-                out_t[i] += Cr[group[i], off + j] * ring[row, i]
+            for r in range(st.size):
+                w = Cr[gr[r], off + j]
+                for i in range(st[r], en[r]):
+                    out_t[i] += w * ring[row, i]
     if n >= K:
         P = modes_r.shape[0]
         xa = e - K
@@ -192,16 +235,20 @@ def push_pece(
                     out_r[i] += wr * vr
                     out_t[i] += wt * vt
             else:
-                for i in range(d):
-                    g = group[i]
-                    fa = ring[xa, i]
-                    a = dec[g, m]
-                    vr = a * modes_r[m, i] + rc0[g, m] * fa
-                    vt = a * modes_t[m, i] + tc0[g, m] * fa + tc1[g, m] * ring[xb, i]
-                    modes_r[m, i] = vr
-                    modes_t[m, i] = vt
-                    out_r[i] += rom[g, m] * vr
-                    out_t[i] += tom[g, m] * vt
+                for r in range(st.size):
+                    g = gr[r]
+                    if m >= nmodes[g]:
+                        continue
+                    a, b0, t0, t1 = dec[g, m], rc0[g, m], tc0[g, m], tc1[g, m]
+                    wr, wt = rom[g, m], tom[g, m]
+                    for i in range(st[r], en[r]):
+                        fa = ring[xa, i]
+                        vr = a * modes_r[m, i] + b0 * fa
+                        vt = a * modes_t[m, i] + t0 * fa + t1 * ring[xb, i]
+                        modes_r[m, i] = vr
+                        modes_t[m, i] = vt
+                        out_r[i] += wr * vr
+                        out_t[i] += wt * vt
 
 
 @nb.njit(**_JIT)

@@ -8,11 +8,14 @@ hull (SPEC §3).
 """
 
 from fomas.network.hull import HullMethod, hull_distance, in_hull
+from fomas.network.links import FalseData, LinkModel
 from fomas.network.topology import WEIGHT_TOL, Topology, check_weights
 
 __all__ = [
     "WEIGHT_TOL",
+    "FalseData",
     "HullMethod",
+    "LinkModel",
     "Topology",
     "check_weights",
     "hull_distance",

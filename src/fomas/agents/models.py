@@ -1,0 +1,170 @@
+"""Agent dynamics: linear fractional followers and leaders (paper eqs. 1-2).
+
+Follower ``i``: ``D^q v_i = A_i v_i + B_i w_i + ...`` with ``w_i`` the input that
+reaches the plant (after delay, saturation and faults, see :mod:`fomas.sim`). Leader
+``j``: ``D^q v_Lj = A_L v_Lj (+ B_L r(t))``, with an optional known reference input
+``r`` so that leaders can fly a mission. Matrices may be shared or given per agent
+(a leading axis of length N, or M for leaders).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fomas._checks import finite_array
+from fomas.agents.signals import Signal
+from fomas.errors import InputError
+
+__all__ = ["Leaders", "LinearAgents", "double_integrator", "longitudinal_vehicle"]
+
+
+def _matrix(name: str, value: Any, rows: int | None = None, cols: int | None = None):
+    arr = finite_array(name, value)
+    if arr.ndim == 1 and cols == 1:
+        arr = arr[:, None]
+    if arr.ndim not in (2, 3):
+        raise InputError(f"`{name}` must be a matrix (or one per agent), got shape {arr.shape}")
+    r, c = arr.shape[-2:]
+    if (rows is not None and r != rows) or (cols is not None and c != cols):
+        want = f"({rows if rows is not None else '.'}, {cols if cols is not None else '.'})"
+        raise InputError(f"`{name}` must have shape {want} (or one per agent), got {arr.shape}")
+    return arr
+
+
+@dataclass(frozen=True)
+class LinearAgents:
+    """Linear followers ``D^q v = A v + B w``; ``position_index`` lists the position states.
+
+    Parameters
+    ----------
+    A
+        ``(n, n)`` or ``(N, n, n)`` per follower.
+    B
+        ``(n, m)`` or ``(N, n, m)``; a 1-d array is one input column.
+    position_index
+        Which states are positions (measured by GPS, used for the convex hull).
+    name
+        A label for reports.
+
+    Examples
+    --------
+    >>> ag = LinearAgents([[0, 1], [-2, -0.5]], [0, 1])
+    >>> ag.n, ag.m, ag.position_index
+    (2, 1, (0,))
+    """
+
+    A: Any
+    B: Any
+    position_index: tuple[int, ...] = (0,)
+    name: str = "linear"
+
+    def __post_init__(self):
+        A = _matrix("A", self.A)
+        n = A.shape[-1]
+        if A.shape[-2] != n:
+            raise InputError(f"`A` must be square, got shape {A.shape}")
+        B = finite_array("B", self.B)
+        if B.ndim == 1:
+            B = B[:, None]
+        B = _matrix("B", B, rows=n)
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "B", B)
+        pos = tuple(int(i) for i in np.atleast_1d(self.position_index))
+        if not pos or any(not 0 <= i < n for i in pos) or len(set(pos)) != len(pos):
+            raise InputError(
+                f"`position_index` must list distinct state indices in [0, {n}), got "
+                f"{self.position_index!r}"
+            )
+        object.__setattr__(self, "position_index", pos)
+
+    @property
+    def n(self) -> int:
+        return int(self.A.shape[-1])
+
+    @property
+    def m(self) -> int:
+        return int(self.B.shape[-1])
+
+    def check_count(self, N: int, what: str = "followers") -> None:
+        for name, M in (("A", self.A), ("B", self.B)):
+            if M.ndim == 3 and M.shape[0] != N:
+                raise InputError(
+                    f"`{name}` holds {M.shape[0]} per-agent matrices but there are {N} {what}"
+                )
+
+
+@dataclass(frozen=True)
+class Leaders:
+    """Leaders ``D^q v_L = A_L v_L + B_L r(t)`` (``r`` an optional known reference input).
+
+    Examples
+    --------
+    >>> Leaders([[0, 1], [-1, -0.2]]).n
+    2
+    """
+
+    A: Any
+    B: Any = None
+    reference: Signal | None = None
+
+    def __post_init__(self):
+        A = _matrix("A_L", self.A)
+        n = A.shape[-1]
+        if A.shape[-2] != n:
+            raise InputError(f"`A_L` must be square, got shape {A.shape}")
+        object.__setattr__(self, "A", A)
+        if self.reference is not None:
+            if not isinstance(self.reference, Signal):
+                raise InputError(
+                    f"`reference` must be a Signal, got {type(self.reference).__name__}"
+                )
+            B = np.eye(n) if self.B is None else finite_array("B_L", self.B)
+            if B.ndim == 1:
+                B = B[:, None]
+            object.__setattr__(self, "B", _matrix("B_L", B, rows=n))
+        elif self.B is not None:
+            B = finite_array("B_L", self.B)
+            object.__setattr__(self, "B", _matrix("B_L", B[:, None] if B.ndim == 1 else B, n))
+
+    @property
+    def n(self) -> int:
+        return int(self.A.shape[-1])
+
+
+def double_integrator(dim: int = 3, damping: float = 0.0) -> LinearAgents:
+    """Per-axis fractional double integrator: states ``(p_1..p_d, v_1..v_d)``, inputs ``a``.
+
+    ``D^q p = v``, ``D^q v = -damping v + u``.
+
+    Examples
+    --------
+    >>> ag = double_integrator(3)
+    >>> ag.n, ag.m, ag.position_index
+    (6, 3, (0, 1, 2))
+    """
+    if dim not in (1, 2, 3):
+        raise InputError(f"`dim` must be 1, 2 or 3, got {dim!r}")
+    A = np.zeros((2 * dim, 2 * dim))
+    A[:dim, dim:] = np.eye(dim)
+    A[dim:, dim:] = -float(damping) * np.eye(dim)
+    B = np.zeros((2 * dim, dim))
+    B[dim:] = np.eye(dim)
+    return LinearAgents(A, B, position_index=tuple(range(dim)), name=f"double-integrator-{dim}d")
+
+
+def longitudinal_vehicle(tau_engine: float = 0.5) -> LinearAgents:
+    """Platoon vehicle: position, speed, acceleration; ``tau_a' = -a + u`` (engine lag).
+
+    Examples
+    --------
+    >>> longitudinal_vehicle().A.shape
+    (3, 3)
+    """
+    if not tau_engine > 0:
+        raise InputError(f"`tau_engine` must be > 0, got {tau_engine!r}")
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0 / tau_engine]])
+    B = np.array([[0.0], [0.0], [1.0 / tau_engine]])
+    return LinearAgents(A, B, position_index=(0,), name="longitudinal-vehicle")

@@ -1,0 +1,728 @@
+r"""The closed loop: one engine for every scenario (SPEC §2-§5).
+
+Each step ``t_n`` the engine, for all realizations and followers at once,
+
+1. measures the followers (GPS spoofing on positions, Gaussian sensor noise),
+2. forms each follower's reference (the distributed estimator's state, or ``alpha v_L``),
+   its error ``e = v_meas - y_hat`` and surface ``s = C e``,
+3. asks the trigger who fires: those followers resample their control and broadcast,
+4. passes the broadcasts over the links (loss keeps the last value, false data, delay),
+   which drive the estimator ``-kappa sign(...)`` (or the classical protocol),
+5. delays the held control (input delay), saturates it, applies the faults:
+   ``w = rho(t) sat(u(t - tau)) + f(t)``,
+6. advances the plant ``D^q v = A v + B w + zeta(t) + sigma dW`` (order q), the leaders
+   (order q), the estimator and the adaptive estimates (order 1) in one stepper, with
+   everything sampled at ``t_n`` held over the step.
+
+State of the stepper, per realization: follower states, leader states, estimator
+states (if distributed), adaptive estimates (rho_hat, f_hat, d_hat, if adaptive).
+Every random draw comes from the realization's own :class:`numpy.random.SeedSequence`
+(parameters, Brownian increments, sensor noise, packet loss: four spawned streams),
+so a realization's result does not depend on which batch it ran in.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from fomas._checks import finite_array, fractional_order, positive_float
+from fomas.agents import ActuatorFault, Dist, Leaders, LinearAgents, Saturation, Signal
+from fomas.agents.sensors import GPSSpoofing, SensorNoise
+from fomas.agents.signals import draw
+from fomas.control.estimator import IdealReference, ReferenceEstimator
+from fomas.control.laws import (
+    LinearProtocol,
+    PlainLaw,
+    SaturatedLinearLaw,
+    SlidingModeLaw,
+    gain_matrix,
+    surface_matrix,
+)
+from fomas.control.triggers import Periodic, Trigger, check_lemma5
+from fomas.errors import DivergenceError, InputError
+from fomas.fractional import ConstantDelay, DelayBuffer, Stepper, VaryingDelay
+from fomas.fractional.noise import BrownianIncrements
+from fomas.network import LinkModel, Topology, check_weights
+
+__all__ = ["Disturbance", "SimResult", "Swarm", "realization_seeds", "simulate"]
+
+Controller = PlainLaw | SlidingModeLaw | SaturatedLinearLaw | LinearProtocol
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """A deterministic disturbance ``zeta(t)``: on the whole state or on the input channel."""
+
+    signal: Signal
+    channel: str = "state"  # "state": zeta enters D^q v; "input": B zeta (matched)
+
+    def __post_init__(self):
+        if not isinstance(self.signal, Signal):
+            raise InputError(f"`disturbance.signal` must be a Signal, got {self.signal!r}")
+        if self.channel not in ("state", "input"):
+            raise InputError(
+                f"`disturbance.channel` must be 'state' or 'input', got {self.channel!r}"
+            )
+
+
+@dataclass(frozen=True)
+class Swarm:
+    """Everything that defines a closed loop (the assembly point; see the module docstring).
+
+    ``x0`` and ``x0_leaders`` are ``(N, n)`` / ``(M, n)`` arrays or :class:`~fomas.agents.Dist`
+    drawn per realization; ``sigma`` the Brownian intensity on the follower states.
+    """
+
+    agents: LinearAgents
+    leaders: Leaders
+    topology: Topology
+    controller: Controller
+    q: float = 0.9
+    reference: ReferenceEstimator | IdealReference = field(default_factory=IdealReference)
+    trigger: Trigger = field(default_factory=Periodic)
+    fault: ActuatorFault = field(default_factory=ActuatorFault)
+    saturation: Saturation = field(default_factory=Saturation)
+    delay: ConstantDelay | VaryingDelay | None = None
+    disturbance: Disturbance | None = None
+    sigma: Any = 0.0
+    sensor_noise: SensorNoise | None = None
+    gps_spoofing: tuple[GPSSpoofing, ...] = ()
+    links: LinkModel | None = None
+    x0: Any = 0.0
+    x0_leaders: Any = 0.0
+    alpha: Any = None  # explicit containment weights (else from the topology)
+    divergence_limit: float = 1e6
+
+    @property
+    def N(self) -> int:
+        return self.topology.n_followers
+
+    @property
+    def M(self) -> int:
+        return self.topology.n_leaders
+
+    def validate(self) -> None:
+        """Check every part and their fit, before any stepping."""
+        ag, N, M = self.agents, self.N, self.M
+        if not isinstance(ag, LinearAgents):
+            raise InputError(f"`agents` must be LinearAgents, got {type(ag).__name__}")
+        ag.check_count(N)
+        if self.leaders.n != ag.n:
+            raise InputError(
+                f"leaders have {self.leaders.n} states but followers have {ag.n}: "
+                "the convex hull needs the same state space"
+            )
+        if self.leaders.A.ndim == 3 and self.leaders.A.shape[0] != M:
+            raise InputError(f"`A_L` holds {self.leaders.A.shape[0]} matrices for {M} leaders")
+        fractional_order("q", self.q)
+        self.topology.check()
+        if self.alpha is not None:
+            check_weights(self.alpha, n_followers=N, n_leaders=M)
+        c = self.controller
+        if isinstance(c, PlainLaw | SlidingModeLaw):
+            C = surface_matrix(c.C, ag.n, ag.m)
+            gain_matrix("K", c.K, ag.m)
+            if isinstance(c, SlidingModeLaw):
+                if ag.B.ndim == 3:
+                    raise InputError("the sliding-mode law needs one shared `B`")
+                CB = C @ ag.B
+                if abs(np.linalg.det(CB)) < 1e-12:
+                    raise InputError(
+                        f"the sliding-mode law needs C B invertible, got C B = {CB.tolist()} "
+                        f"(C = {C.tolist()}); use the plain law u = -K s for such a surface "
+                        "or a surface like C = [lambda, 1]"
+                    )
+            check_lemma5(self.trigger, C)
+        elif isinstance(c, SaturatedLinearLaw | LinearProtocol):
+            K = finite_array("K", c.K)
+            if K.shape != (ag.m, ag.n):
+                raise InputError(f"`K` must have shape (m, n) = ({ag.m}, {ag.n}), got {K.shape}")
+        else:
+            raise InputError(f"`controller` must be one of the laws, got {type(c).__name__}")
+        if not isinstance(self.trigger, Trigger):
+            raise InputError(f"`trigger` must be a Trigger, got {type(self.trigger).__name__}")
+        sig = finite_array("sigma", self.sigma)
+        if np.any(sig < 0):
+            raise InputError(f"`sigma` must be >= 0, got {self.sigma!r}")
+        if np.any(sig > 0) and float(self.q) <= 0.5:
+            raise InputError(
+                f"`sigma` > 0 needs q > 1/2 (the stochastic convolution has infinite variance "
+                f"for q <= 1/2), got q = {float(self.q):g}"
+            )
+        for g in self.gps_spoofing:
+            g.check(N)
+        if self.links is not None:
+            edges = {(s, d) for s, d, _ in self.topology.edges}
+            for fd in self.links.false_data:
+                bad = [lk for lk in fd.links if lk not in edges]
+                if bad:
+                    raise InputError(f"`false_data.links` {bad} are not edges of the topology")
+        for name, v, rows in (("x0", self.x0, N), ("x0_leaders", self.x0_leaders, M)):
+            if not isinstance(v, Dist):
+                draw(name, v, np.random.default_rng(0), (rows, ag.n))
+
+
+def realization_seeds(seed: int, n: int, start: int = 0, key: tuple[int, ...] = ()):
+    """``SeedSequence(seed, spawn_key=(*key, r))`` for realizations ``r = start .. start+n-1``."""
+    return [np.random.SeedSequence(int(seed), spawn_key=(*key, r)) for r in range(start, start + n)]
+
+
+def _streams(ss: np.random.SeedSequence, k: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, k)))
+
+
+def _lin(M: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``M x`` over the last axis with a fixed summation order (same bits in any batch).
+
+    ``M`` is ``(r, c)`` shared or ``(N, r, c)`` per agent; ``x`` is ``(R, N, c)``.
+    """
+    c = M.shape[-1]
+    if M.ndim == 2:
+        out = x[..., 0:1] * M[:, 0]
+        for j in range(1, c):
+            out = out + x[..., j : j + 1] * M[:, j]
+        return out
+    out = x[..., 0:1] * M[:, :, 0]
+    for j in range(1, c):
+        out = out + x[..., j : j + 1] * M[:, :, j]
+    return out
+
+
+@dataclass
+class SimResult:
+    """What a run records (every ``save_every`` steps, and the last one), realization first.
+
+    Arrays: ``t`` (T,), ``x`` (T, R, N, n), ``x_leaders`` (T, R, M, n), ``ref`` (T, R, N, n) the
+    true target ``alpha v_L``, ``yhat`` (T, R, N, n) the reference each follower used,
+    ``s`` (T, R, N, m), ``u_raw`` (T, R, N, m) the control sample in force, ``u_sat``
+    (T, R, N, m) the saturated delayed input, ``est`` (T, R, N, 3, m) rho_hat, f_hat,
+    d_hat (adaptive laws only). Events: ``event_step``, ``event_realization``,
+    ``event_follower`` (exact, not subsampled). ``rho``, ``bias`` (R, N, m) drawn faults.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    x_leaders: np.ndarray
+    ref: np.ndarray
+    yhat: np.ndarray
+    s: np.ndarray
+    u_raw: np.ndarray
+    u_sat: np.ndarray
+    est: np.ndarray | None
+    event_step: np.ndarray
+    event_realization: np.ndarray
+    event_follower: np.ndarray
+    alpha: np.ndarray
+    rho: np.ndarray
+    bias: np.ndarray
+    h: float
+    n_steps: int
+    status: str = "ok"
+    message: str = ""
+    wall_time: float = 0.0
+    info: dict = field(default_factory=dict)
+
+    @property
+    def e(self) -> np.ndarray:
+        """Containment error ``v - alpha v_L`` (true states)."""
+        return self.x - self.ref
+
+    @property
+    def event_time(self) -> np.ndarray:
+        return self.event_step * self.h
+
+    def events_per_follower(self) -> np.ndarray:
+        """``(R, N)`` event counts."""
+        R, N = self.x.shape[1], self.x.shape[2]
+        out = np.zeros((R, N), dtype=np.int64)
+        np.add.at(out, (self.event_realization, self.event_follower), 1)
+        return out
+
+
+class _Loop:
+    """Per-run arrays and the step function (internal)."""
+
+    def __init__(self, sw: Swarm, h: float, n_steps: int, seeds, method, history):
+        sw.validate()
+        self.sw, self.h, self.n_steps = sw, h, n_steps
+        ag, N, M = sw.agents, sw.N, sw.M
+        n, m = ag.n, ag.m
+        R = len(seeds)
+        self.R, self.N, self.M, self.n, self.m = R, N, M, n, m
+        top = sw.topology
+        self.alpha = (
+            check_weights(sw.alpha, n_followers=N, n_leaders=M)
+            if sw.alpha is not None
+            else top.containment_weights()
+        )
+        # -- per-realization draws (stream 0) -----------------------------------------
+        rngs = [_streams(ss, 0) for ss in seeds]
+        x0 = np.stack([draw("x0", sw.x0, g, (N, n)) for g in rngs])
+        x0_leaders = np.stack([draw("x0_leaders", sw.x0_leaders, g, (M, n)) for g in rngs])
+        faults = [sw.fault.draw(g, N, m) for g in rngs]
+        self.rho = np.stack([f[0] for f in faults])
+        self.bias = np.stack([f[1] for f in faults])
+        # -- controller ---------------------------------------------------------------
+        c = sw.controller
+        self.ctrl = c
+        self.A, self.B = ag.A, ag.B
+        self.AL = sw.leaders.A
+        self.C = surface_matrix(c.C, n, m) if isinstance(c, PlainLaw | SlidingModeLaw) else None
+        if self.C is None:
+            self.C = np.zeros((m, n))
+            self.C[:, list(ag.position_index)[:m]] = np.eye(m)[:, : min(m, len(ag.position_index))]
+        self.K = gain_matrix("K", c.K, m) if isinstance(c, PlainLaw | SlidingModeLaw) else None
+        if isinstance(c, SaturatedLinearLaw | LinearProtocol):
+            self.Kx = finite_array("K", c.K)
+        self.smc = isinstance(c, SlidingModeLaw)
+        self.adaptive = self.smc and c.adaptive
+        if self.smc:
+            self.CB = self.C @ self.B
+            self.CBinv = np.linalg.inv(self.CB)
+            self.CA = self.C @ self.A
+            self.CAL = self.C @ self.AL if self.AL.ndim == 2 else None
+        # -- reference -------------------------------------------------------------------
+        self.distributed = isinstance(sw.reference, ReferenceEstimator)
+        self.protocol = isinstance(c, LinearProtocol)
+        self.use_links = self.distributed or self.protocol
+        # -- layout of the stepper's state ---------------------------------------------
+        q = float(sw.q)
+        parts = [("v", N * n, q), ("vL", M * n, q)]
+        if self.distributed:
+            parts.append(("yhat", N * n, q if sw.reference.drift else 1.0))
+        if self.adaptive:
+            parts.append(("est", N * 3 * m, 1.0))
+        self.sl, off, qs = {}, 0, []
+        for name, size, qq in parts:
+            self.sl[name] = slice(off, off + size)
+            qs.append(np.full(size, qq))
+            off += size
+        self.D = off
+        y0 = np.zeros((R, self.D))
+        y0[:, self.sl["v"]] = x0.reshape(R, -1)
+        y0[:, self.sl["vL"]] = x0_leaders.reshape(R, -1)
+        if self.distributed:
+            y0[:, self.sl["yhat"]] = x0.reshape(R, -1)  # start from the own state
+        if self.adaptive:
+            est0 = np.zeros((R, N, 3, m))
+            est0[:, :, 0] = 1.0
+            y0[:, self.sl["est"]] = est0.reshape(R, -1)
+        sigma = np.zeros(self.D)
+        sig = np.broadcast_to(finite_array("sigma", sw.sigma), (N, n))
+        sigma[self.sl["v"]] = sig.reshape(-1)
+        self.noisy = bool(np.any(sigma > 0))
+        self.stepper = Stepper(
+            method,
+            q=np.concatenate(qs),
+            h=h,
+            n_steps=n_steps,
+            history=history,
+            sigma=sigma,
+            check=False,
+        )
+        self.stepper.init(y0, rng=[_streams(ss, 1) for ss in seeds] if self.noisy else None)
+        # -- sensors (stream 2), links (stream 3) ---------------------------------------
+        self.sensor_std = None
+        if sw.sensor_noise is not None and np.any(sw.sensor_noise.std > 0):
+            self.sensor_std = np.broadcast_to(sw.sensor_noise.std, (N, n))
+            self.sensor_draw = BrownianIncrements([_streams(ss, 2) for ss in seeds], (R, N, n))
+        self.pos = np.asarray(ag.position_index)
+        self._setup_links(seeds)
+        # -- delay, saturation, trigger ---------------------------------------------------
+        self.delay = sw.delay
+        self.lag = None
+        if isinstance(self.delay, ConstantDelay):
+            tau = np.asarray(self.delay.tau, dtype=float).reshape(-1)
+            if tau.size not in (1, N):
+                raise InputError(
+                    f"`delay` must be one value or one per follower ({N}), got {tau.size}"
+                )
+            # the newest sample with stamp <= t - tau is lag steps old
+            self.lag = np.ceil(np.broadcast_to(tau, (N,)) / h - 1e-9).astype(np.int64)
+            self.lag_ring = np.zeros((int(self.lag.max()) + 1, R, N, m))
+            self.lag_uniform = bool((self.lag == self.lag[0]).all())
+        if self.delay is not None:
+            self.delay.check(n_steps * h, h)
+            self.ubuf = DelayBuffer.for_delay((R, N, m), self.delay.tau_max, h)
+            tau = np.asarray(self.delay(0.0), dtype=float)
+            self.tau_shape_ok = tau.ndim == 0 or tau.size in (1, N)
+            if not self.tau_shape_ok:
+                raise InputError(
+                    f"`delay` must be one value or one per follower ({N}), got {tau.shape}"
+                )
+            if self.smc and c.H > 0:
+                self.sbuf = DelayBuffer.for_delay((R, N, m), self.delay.tau_max, h)
+        self.sat = sw.saturation
+        if isinstance(c, SaturatedLinearLaw):
+            self.law_sat = Saturation(np.asarray(c.u_min, float), np.asarray(c.u_max, float))
+        self.trigger = sw.trigger
+        self.dwell = float(getattr(self.trigger, "dwell", 0.0))
+        self.period_steps = (
+            max(1, round(self.trigger.period / h))
+            if isinstance(self.trigger, Periodic) and self.trigger.period > 0
+            else 1
+        )
+        self.every_step = isinstance(self.trigger, Periodic) and self.period_steps == 1
+        self.last_event = np.full((R, N), -np.inf)
+        self.v_last = np.zeros((R, N, n))
+        self.u_held = np.zeros((R, N, m))
+        self.broadcast = np.zeros((R, N, n))
+        # fault state-dependent term
+        self.Delta = None
+        if sw.fault.Delta is not None:
+            D = np.asarray(sw.fault.Delta, dtype=float)
+            if D.shape[-2:] != (m, n):
+                raise InputError(f"`Delta` must have shape (m, n) = ({m}, {n}), got {D.shape}")
+            self.Delta = D
+        self.dist = sw.disturbance
+        self.lref = sw.leaders.reference
+        self.BL = sw.leaders.B
+
+    # -- links -----------------------------------------------------------------------
+    def _setup_links(self, seeds):
+        sw, N, M, R = self.sw, self.N, self.M, self.R
+        top = sw.topology
+        edges = top.edges
+        self.E = len(edges)
+        self.src = np.array([e[0] for e in edges], dtype=np.int64)
+        self.dst = np.array([e[1] for e in edges], dtype=np.int64)
+        w = np.array([e[2] for e in edges], dtype=float)
+        self.S = sp.csr_matrix((w, (self.dst, np.arange(self.E))), shape=(N, self.E))
+        self.deg = np.asarray(self.S.sum(axis=1)).reshape(N, 1)
+        lk = sw.links
+        self.link_active = lk is not None and lk.active
+        if not self.link_active:
+            return
+        p = np.broadcast_to(lk.packet_loss, (self.E,))
+        self.loss_thr = None
+        if np.any(p > 0):
+            from scipy.special import ndtri
+
+            with np.errstate(divide="ignore"):
+                self.loss_thr = ndtri(p)  # P(xi < thr) = p
+            self.loss_draw = BrownianIncrements([_streams(ss, 3) for ss in seeds], (R, self.E))
+        d = np.broadcast_to(lk.delay, (self.E,))
+        self.link_lag = np.round(d / self.h).astype(np.int64)
+        self.H_ring = int(self.link_lag.max()) + 1
+        self.ring = np.zeros((self.H_ring, R, N + M, self.n))
+        self.recv = None
+        self.fdi = []
+        index = {(s, dd): k for k, (s, dd) in enumerate(zip(self.src, self.dst, strict=True))}
+        for fd in lk.false_data:
+            mask = np.zeros((self.E, 1))
+            for a, b in fd.links:
+                mask[index[(a, b)]] = 1.0
+            self.fdi.append((fd.onset, mask * np.broadcast_to(fd.value, (self.n,))))
+
+    def _received(self, nstep: int, t: float, node_vals: np.ndarray) -> np.ndarray:
+        """(R, E, n): what every link delivers this step."""
+        if not self.link_active:
+            return node_vals[:, self.src]
+        k = nstep % self.H_ring
+        self.ring[k] = node_vals
+        rows = (nstep - self.link_lag) % self.H_ring
+        sent = self.ring[rows, :, self.src]  # (E, R, n)
+        sent = np.where((nstep - self.link_lag >= 0)[:, None, None], sent, 0.0)
+        recv = np.swapaxes(sent, 0, 1).copy()
+        for onset, val in self.fdi:
+            if t >= onset:
+                recv = recv + val
+        if self.loss_thr is not None and self.recv is not None:
+            lost = self.loss_draw.next().reshape(self.R, self.E) < self.loss_thr
+            recv = np.where(lost[..., None], self.recv, recv)
+        self.recv = recv
+        return recv
+
+    def _aggregate(self, own: np.ndarray, recv: np.ndarray) -> np.ndarray:
+        """``sum_e w_e (own_dst - recv_e)`` per follower: (R, N, n)."""
+        R, n = self.R, self.n
+        X = recv.reshape(self.E, n) if R == 1 else recv.swapaxes(0, 1).reshape(self.E, R * n)
+        Sx = (self.S @ X).reshape(self.N, R, n)
+        return self.deg * own - Sx.swapaxes(0, 1)
+
+
+def simulate(
+    swarm: Swarm,
+    t_end: float,
+    h: float,
+    *,
+    seed: int = 0,
+    n_realizations: int = 1,
+    seeds: list | None = None,
+    method: str = "pece",
+    history: str = "auto",
+    save_every: int = 1,
+    progress: Any = None,
+) -> SimResult:
+    """Run the closed loop on ``[0, t_end]`` with step ``h``.
+
+    Parameters
+    ----------
+    seed, n_realizations
+        Realization ``r`` draws from ``SeedSequence(seed, spawn_key=(r,))``; or pass
+        ``seeds`` (one :class:`numpy.random.SeedSequence` per realization).
+    method, history
+        Of the fractional stepper (:class:`fomas.fractional.Stepper`).
+    save_every
+        Record every ``save_every``-th step (and the last); events are always exact.
+    progress
+        Called as ``progress(done_steps, n_steps)`` now and then.
+
+    Returns
+    -------
+    SimResult
+        With ``status = "diverged"`` (and the data up to then) when a state left
+        ``divergence_limit`` or the finite numbers.
+    """
+    t_end = positive_float("t_end", t_end)
+    h = positive_float("h", h)
+    if isinstance(save_every, bool) or not isinstance(save_every, int) or save_every < 1:
+        raise InputError(f"`save_every` must be an integer >= 1, got {save_every!r}")
+    n_steps = max(1, math.ceil(t_end / h - 1e-9))
+    h = t_end / n_steps
+    if seeds is None:
+        if (
+            isinstance(n_realizations, bool)
+            or not isinstance(n_realizations, int)
+            or n_realizations < 1
+        ):
+            raise InputError(f"`n_realizations` must be an integer >= 1, got {n_realizations!r}")
+        seeds = realization_seeds(seed, n_realizations)
+    t_wall = _time.perf_counter()
+    L = _Loop(swarm, h, n_steps, list(seeds), method, history)
+    return _run(L, save_every, progress, t_wall)
+
+
+def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
+    sw, R, N, M, n, m, h = L.sw, L.R, L.N, L.M, L.n, L.m, L.h
+    n_steps = L.n_steps
+    idx = np.arange(0, n_steps + 1, save_every)
+    if idx[-1] != n_steps:
+        idx = np.append(idx, n_steps)
+    T = idx.size
+    rec = {
+        "x": np.empty((T, R, N, n)),
+        "x_leaders": np.empty((T, R, M, n)),
+        "yhat": np.empty((T, R, N, n)),
+        "s": np.empty((T, R, N, m)),
+        "u_raw": np.empty((T, R, N, m)),
+        "u_sat": np.empty((T, R, N, m)),
+    }
+    rec_est = np.empty((T, R, N, 3, m)) if L.adaptive else None
+    ev_steps, ev_r, ev_f = [], [], []
+    st = L.stepper
+    sl = L.sl
+    alpha = L.alpha
+    A, B, AL = L.A, L.B, L.AL
+    C = L.C
+    ctrl = L.ctrl
+    sat = L.sat
+    status, message = "ok", ""
+    k_rec = 0
+    dist = L.dist
+    dist_in = dist is not None and dist.channel == "input"
+    dist_state = dist is not None and dist.channel == "state"
+    ests = sw.reference if L.distributed else None
+    fault = sw.fault
+    held = {}
+
+    def rhs(t, y):
+        out = np.empty_like(y)
+        v = y[:, sl["v"]].reshape(R, N, n)
+        dv = _lin(A, v) + held["Bw"]
+        if dist_state:
+            dv = dv + dist.signal(t)
+        elif dist_in:
+            dv = dv + _lin(B, np.broadcast_to(dist.signal(t), (R, N, m)))
+        if L.Delta is not None and t >= fault.Delta_onset:
+            dv = dv + _lin(B, _lin(L.Delta, v))
+        out[:, sl["v"]] = dv.reshape(R, -1)
+        vL = y[:, sl["vL"]].reshape(R, M, n)
+        dvL = _lin(AL, vL)
+        if L.lref is not None:
+            dvL = dvL + _lin(L.BL, np.broadcast_to(L.lref(t), (R, M, L.BL.shape[-1])))
+        out[:, sl["vL"]] = dvL.reshape(R, -1)
+        if L.distributed:
+            r = held["est_rate"]
+            if ests.drift:
+                r = r + _lin(AL, y[:, sl["yhat"]].reshape(R, N, n))
+            out[:, sl["yhat"]] = r.reshape(R, -1)
+        if L.adaptive:
+            out[:, sl["est"]] = held["adapt"]
+        return out
+
+    next_progress = _time.perf_counter() + 0.5
+    for nstep in range(n_steps + 1):
+        t = nstep * h
+        y = st.y
+        v = y[:, sl["v"]].reshape(R, N, n)
+        vL = y[:, sl["vL"]].reshape(R, M, n)
+        if not np.abs(y).max() <= sw.divergence_limit:  # also catches NaN
+            bad = np.argwhere(~np.isfinite(v) | (np.abs(v) > sw.divergence_limit))
+            r_, i_, j_ = (int(b) for b in bad[0]) if bad.size else (0, 0, 0)
+            status = "diverged"
+            message = (
+                f"follower {i_} (realization {r_}) diverged at t = {t:.4g} s: state {j_} = "
+                f"{v[r_, i_, j_]:.3g} (limit {sw.divergence_limit:g})"
+            )
+            break
+        # 1. measurement
+        vm = v
+        if sw.gps_spoofing:
+            vm = vm.copy()
+            for g in sw.gps_spoofing:
+                off = g.offset(t)
+                for a in g.agents:
+                    vm[:, a, L.pos] += off
+        if L.sensor_std is not None:
+            vm = vm + L.sensor_std * L.sensor_draw.next().reshape(R, N, n)
+        # 2. reference, error, surface
+        ref_true = np.einsum("ij,rjk->rik", alpha, vL)
+        yh = y[:, sl["yhat"]].reshape(R, N, n) if L.distributed else ref_true
+        e_hat = vm - yh
+        s = _lin(C, e_hat)
+        # 3. trigger
+        if nstep == 0 or L.every_step:
+            fire = np.ones((R, N), dtype=bool)
+        elif isinstance(L.trigger, Periodic):
+            fire = np.full((R, N), nstep % L.period_steps == 0)
+        else:
+            fire = L.trigger.condition(s, vm, L.v_last)
+            if L.dwell > 0:
+                fire &= (t - L.last_event) >= L.dwell - 1e-12
+        if fire.any():
+            rr, ff = np.nonzero(fire)
+            ev_steps.append(np.full(rr.size, nstep, dtype=np.int64))
+            ev_r.append(rr)
+            ev_f.append(ff)
+            L.last_event[fire] = t
+            L.v_last[fire] = vm[fire]
+        # 4. communication and the estimator
+        if L.use_links:
+            L.broadcast[fire] = (yh if L.distributed else vm)[fire]
+            node_vals = np.concatenate([L.broadcast, vL], axis=1)
+            recv = L._received(nstep, t, node_vals)
+            own = yh if L.distributed else vm
+            z = L._aggregate(own, recv)
+            if L.distributed:
+                held["est_rate"] = ests.rate(z)
+        # 5. control (sampled at events, held otherwise)
+        if isinstance(ctrl, PlainLaw):
+            u_new = -_lin(L.K, s)
+        elif isinstance(ctrl, SaturatedLinearLaw):
+            u_new = L.law_sat(-_lin(L.Kx, e_hat))
+        elif isinstance(ctrl, LinearProtocol):
+            u_new = -_lin(L.Kx, z)
+        else:
+            est = y[:, sl["est"]].reshape(R, N, 3, m) if L.adaptive else None
+            nu = -_lin(L.K, s) - ctrl.eta * ctrl.sgn(s) - _lin(L.CA, vm)
+            nu = nu + (_lin(L.CAL, yh) if L.CAL is not None else 0.0)
+            if ctrl.H > 0 and L.delay is not None:
+                L.sbuf.push(t, s)
+                nu = nu - ctrl.H * L.sbuf.get(t, _tau(L, t))
+            if est is not None:
+                nu = nu - _lin(L.CB, est[:, :, 1]) - est[:, :, 2]
+            u_new = _lin(L.CBinv, nu)
+            if est is not None:
+                u_new = u_new / np.maximum(est[:, :, 0], ctrl.rho_min)
+        L.u_held = np.where(fire[..., None], u_new, L.u_held)
+        # 6. delay, saturation, faults
+        if L.lag is not None:
+            H = L.lag_ring.shape[0]
+            L.lag_ring[nstep % H] = L.u_held
+            if L.lag_uniform:
+                k = nstep - int(L.lag[0])
+                u_del = L.lag_ring[k % H] if k >= 0 else L.lag_ring[0] * 0.0
+            else:
+                k = nstep - L.lag
+                u_del = L.lag_ring[k % H, :, np.arange(N)].swapaxes(0, 1)
+                u_del = np.where((k >= 0)[None, :, None], u_del, 0.0)
+        elif L.delay is not None:
+            L.ubuf.push(t, L.u_held)
+            u_del = L.ubuf.get(t, _tau(L, t))
+        else:
+            u_del = L.u_held
+        u_sat = sat(u_del) if sat.active else u_del
+        rho = np.where(t >= fault.rho_onset, L.rho, 1.0)
+        bias = L.bias if t >= fault.bias_onset else 0.0
+        if fault.bias_signal is not None and t >= fault.bias_onset:
+            bias = bias * fault.bias_signal(t)
+        w = rho * u_sat + bias
+        held["Bw"] = _lin(B, w)
+        if L.adaptive:
+            CBs = _lin(L.CB.T, s)
+            rates = np.empty((R, N, 3, m))
+            est = y[:, sl["est"]].reshape(R, N, 3, m)
+            rr_ = ctrl.gamma_rho * u_sat * CBs
+            rh = est[:, :, 0]
+            rr_ = np.where(((rh <= ctrl.rho_min) & (rr_ < 0)) | ((rh >= 1.0) & (rr_ > 0)), 0.0, rr_)
+            rates[:, :, 0] = rr_
+            rates[:, :, 1] = ctrl.gamma_f * CBs
+            rates[:, :, 2] = ctrl.gamma_d * s
+            if ctrl.anti_windup and sat.active:
+                frozen = (u_del > sat.u_max) | (u_del < sat.u_min)
+                rates = np.where(frozen[:, :, None, :], 0.0, rates)
+            held["adapt"] = rates.reshape(R, -1)
+        # record
+        if k_rec < T and idx[k_rec] == nstep:
+            rec["x"][k_rec] = v
+            rec["x_leaders"][k_rec] = vL
+            rec["yhat"][k_rec] = yh
+            rec["s"][k_rec] = s
+            rec["u_raw"][k_rec] = L.u_held
+            rec["u_sat"][k_rec] = u_sat
+            if rec_est is not None:
+                rec_est[k_rec] = y[:, sl["est"]].reshape(R, N, 3, m)
+            k_rec += 1
+        if nstep == n_steps:
+            break
+        try:
+            st.step(rhs)
+        except DivergenceError as exc:  # pragma: no cover - check=False upstream
+            status, message = "diverged", str(exc)
+            break
+        if progress is not None and _time.perf_counter() >= next_progress:
+            progress(nstep + 1, n_steps)
+            next_progress = _time.perf_counter() + 0.5
+    if progress is not None:
+        progress(n_steps if status == "ok" else nstep, n_steps)
+    T_done = k_rec
+    cat = (lambda a: np.concatenate(a)) if ev_steps else (lambda a: np.zeros(0, dtype=np.int64))
+    x = rec["x"][:T_done]
+    xL = rec["x_leaders"][:T_done]
+    return SimResult(
+        t=idx[:T_done] * h,
+        x=x,
+        x_leaders=xL,
+        ref=np.einsum("ij,trjk->trik", alpha, xL),
+        yhat=rec["yhat"][:T_done],
+        s=rec["s"][:T_done],
+        u_raw=rec["u_raw"][:T_done],
+        u_sat=rec["u_sat"][:T_done],
+        est=None if rec_est is None else rec_est[:T_done],
+        event_step=cat(ev_steps),
+        event_realization=cat(ev_r),
+        event_follower=cat(ev_f),
+        alpha=alpha,
+        rho=L.rho,
+        bias=L.bias,
+        h=h,
+        n_steps=n_steps,
+        status=status,
+        message=message,
+        wall_time=_time.perf_counter() - t_wall,
+        info={"state_size": L.D, "n_realizations": R},
+    )
+
+
+def _tau(L: _Loop, t: float) -> np.ndarray:
+    tau = np.asarray(L.delay(t), dtype=float)
+    if tau.ndim == 0 or tau.size == 1:
+        return tau.reshape(())
+    return np.broadcast_to(tau.reshape(1, L.N, 1), (L.R, L.N, L.m))
