@@ -85,8 +85,14 @@ class SlidingModeLaw:
     """Fault-tolerant sliding-mode law with adaptive estimates (module docstring).
 
     ``adaptive``: estimate rho, the bias and the matched disturbance (off: rho_hat = 1,
-    f_hat = d_hat = 0, "no fault tolerance"). ``H``: Theorem 1's delay term
-    ``-H s(t - tau)``. ``boundary_layer``: width replacing ``sgn`` against chattering.
+    f_hat = d_hat = 0, "no fault tolerance"). ``rho_hat0``: the initial effectiveness
+    estimate (1: no fault assumed). ``H``: Theorem 1's delay term ``-H s(t - tau)``.
+    ``boundary_layer``: width replacing ``sgn`` against chattering.
+
+    At a constant equilibrium only the combination ``rho_hat u + f_hat (+ d_hat)`` is
+    determined by ``s = 0``: rho, the bias and the disturbance are learned separately
+    only under persistent excitation (or when rho is known: ``gamma_rho = 0`` with
+    ``rho_hat0 = rho``, then a constant bias is learned exactly).
     """
 
     K: Any = 2.0
@@ -97,6 +103,7 @@ class SlidingModeLaw:
     gamma_f: float = 2.0
     gamma_d: float = 2.0
     rho_min: float = 0.1
+    rho_hat0: float = 1.0
     anti_windup: bool = True
     H: float = 0.0
     boundary_layer: float = 0.05
@@ -109,6 +116,10 @@ class SlidingModeLaw:
         if not 0 < r <= 1:
             raise InputError(f"`rho_min` must be in (0, 1], got {self.rho_min!r}")
         object.__setattr__(self, "rho_min", r)
+        r0 = float(finite_array("rho_hat0", self.rho_hat0))
+        if not r <= r0 <= 1:
+            raise InputError(f"`rho_hat0` must be in [rho_min, 1] = [{r:g}, 1], got {self.rho_hat0!r}")
+        object.__setattr__(self, "rho_hat0", r0)
 
     def sgn(self, s: np.ndarray) -> np.ndarray:
         return smooth_sign(s, self.boundary_layer)

@@ -311,7 +311,7 @@ class _Loop:
             y0[:, self.sl["yhat"]] = x0.reshape(R, -1)  # start from the own state
         if self.adaptive:
             est0 = np.zeros((R, N, 3, m))
-            est0[:, :, 0] = 1.0
+            est0[:, :, 0] = c.rho_hat0
             y0[:, self.sl["est"]] = est0.reshape(R, -1)
         sigma = np.zeros(self.D)
         sig = np.broadcast_to(finite_array("sigma", sw.sigma), (N, n))

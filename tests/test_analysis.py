@@ -1,0 +1,605 @@
+"""fomas.analysis: metrics with known answers, claims, tables and figures on synthetic runs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from fomas.analysis import (
+    FIGURES,
+    claims,
+    compare_table,
+    follower_metrics,
+    format_table,
+    make_figures,
+    per_realization_metrics,
+    summary,
+    swarm_metrics,
+    to_csv,
+    to_latex,
+    to_markdown,
+)
+from fomas.errors import InputError
+from fomas.network import hull_distance
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+TIME_SERIES = ("x", "xL", "ref", "e", "yhat", "s", "u_raw", "u_sat", "hull_distance")
+
+
+def make_dataset(
+    *,
+    n_followers: int = 4,
+    n_leaders: int = 4,
+    pos_dims: int = 2,
+    t_end: float = 10.0,
+    h: float = 0.01,
+    rates: float | list[float] = 1.0,
+    e0: float | list[float] = 1.0,
+    seed: int = 0,
+    kind: str | None = None,
+    event_periods: list[float] | None = None,
+    u_limit: float = 1.0,
+    realizations: int | None = None,
+) -> xr.Dataset:
+    """A run as the engine gives it back: followers converging exponentially to targets.
+
+    Leaders (``pos_dims``-D fractional double integrators: states ``[positions,
+    velocities]``) oscillate around fixed centres while drifting; each follower's
+    containment error is ``e0_i exp(-rate_i t)`` along a random unit direction, so
+    ``|e_i(t)| = e0_i exp(-rate_i t)`` exactly. Follower ``i`` fires events every
+    ``event_periods[i]`` seconds from t = 0 (default ``0.5 (i + 1)``). With
+    ``kind="platoon"`` two leaders (lead and tail) cruise at 1 m/s, 20 m apart.
+    ``realizations=R`` stacks R runs with seeds ``seed, seed + 1, ...``.
+    """
+    if realizations is not None:
+        runs = [
+            make_dataset(
+                n_followers=n_followers,
+                n_leaders=n_leaders,
+                pos_dims=pos_dims,
+                t_end=t_end,
+                h=h,
+                rates=rates,
+                e0=e0,
+                seed=seed + r,
+                kind=kind,
+                event_periods=event_periods,
+                u_limit=u_limit,
+            )
+            for r in range(realizations)
+        ]
+        return stack_realizations(runs)
+    rng = np.random.default_rng(seed)
+    topo = np.random.default_rng(1234)  # the same graph and weights for every seed
+    n_steps = round(t_end / h)
+    t = np.arange(n_steps + 1) * h
+    N, d = n_followers, pos_dims
+    n = 2 * d
+    if kind == "platoon":
+        n_leaders = 2
+        centres = np.array([[20.0], [0.0]])
+        p = centres[None] + 1.0 * t[:, None, None]
+        v = np.ones_like(p)
+    else:
+        if d == 1:
+            centres = np.linspace(-2.0, 2.0, n_leaders)[:, None]
+        elif d == 2:
+            a = 2 * np.pi * np.arange(n_leaders) / n_leaders
+            centres = 2.0 * np.stack([np.cos(a), np.sin(a)], axis=1)
+        else:
+            c = topo.normal(size=(n_leaders, d))
+            centres = 2.0 * c / np.linalg.norm(c, axis=1, keepdims=True)
+        phase = topo.uniform(0, 2 * np.pi, size=(n_leaders, d))
+        w, amp, drift = 0.5, 0.6, 0.1
+        arg = w * t[:, None, None] + phase[None]
+        p = centres[None] + amp * np.sin(arg) + drift * t[:, None, None]
+        v = amp * w * np.cos(arg) + drift
+    xL = np.concatenate([p, v], axis=-1)  # (T, M, n)
+    alpha = topo.dirichlet(np.ones(n_leaders), size=N)
+    ref = np.einsum("ij,tjs->tis", alpha, xL)
+    dirs = rng.normal(size=(N, n))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    rates_ = np.broadcast_to(np.asarray(rates, dtype=float), (N,))
+    e0_ = np.broadcast_to(np.asarray(e0, dtype=float), (N,))
+    e = (e0_ * np.exp(-np.outer(t, rates_)))[:, :, None] * dirs[None]
+    x = ref + e
+    s = e[..., d:] + 2.0 * e[..., :d]  # (T, N, m = d)
+    u_raw = -3.0 * s
+    delay = 20
+    u_del = np.concatenate([np.repeat(u_raw[:1], delay, axis=0), u_raw[:-delay]], axis=0)
+    u_sat = np.clip(u_del, -u_limit, u_limit)
+    pos = list(range(d))
+    dist = hull_distance(x[..., pos], xL[..., pos])
+    periods = event_periods or [0.5 * (i + 1) for i in range(N)]
+    ev = [np.arange(0.0, t_end, periods[i]) for i in range(N)]
+    A = np.zeros((N, N))
+    for i in range(N):
+        A[i, (i - 1) % N] = 1.0
+        if N > 3:
+            A[i, (i + 2) % N] = 0.5
+    pin = np.zeros((N, n_leaders))
+    for i in range(N):
+        if i % 2 == 0:
+            pin[i, (i // 2) % n_leaders] = 1.0
+    ts3 = ("time", "follower", "state")
+    tsu = ("time", "follower", "input")
+    ds = xr.Dataset(
+        {
+            "x": (ts3, x),
+            "xL": (("time", "leader", "state"), xL),
+            "ref": (ts3, ref),
+            "e": (ts3, e),
+            "yhat": (ts3, ref + 0.5 * e),
+            "s": (tsu, s),
+            "u_raw": (tsu, u_raw),
+            "u_sat": (tsu, u_sat),
+            "hull_distance": (("time", "follower"), dist),
+            "event_time": ("event", np.concatenate(ev)),
+            "event_follower": (
+                "event",
+                np.concatenate([np.full(len(v), i) for i, v in enumerate(ev)]),
+            ),
+            "alpha": (("follower", "leader"), alpha),
+            "adjacency": (("follower", "follower_src"), A),
+            "pinning": (("follower", "leader"), pin),
+        },
+        coords={
+            "time": t,
+            "follower": np.arange(N),
+            "leader": np.arange(n_leaders),
+            "state": np.arange(n),
+            "input": np.arange(d),
+        },
+        attrs={
+            "scenario": f'name = "synthetic"\nseed = {seed}\n',
+            "scenario_name": "synthetic",
+            "q": 0.9,
+            "h": h,
+            "t_end": t_end,
+            "seed": seed,
+            "position_index": pos,
+            "u_min": -u_limit,
+            "u_max": u_limit,
+            "status": "ok",
+            "save_every": 1,
+            "n_steps_periodic": n_steps,
+            "controller": "et-smc",
+        },
+    )
+    if kind is not None:
+        ds.attrs["kind"] = kind
+    return ds
+
+
+def stack_realizations(runs: list[xr.Dataset]) -> xr.Dataset:
+    """Stack runs along a leading `realization` dim, events flattened with their index."""
+    first = runs[0]
+    data = {}
+    for name in TIME_SERIES:
+        da = first[name]
+        data[name] = (("realization", *da.dims), np.stack([r[name].values for r in runs]))
+    for name in ("alpha", "adjacency", "pinning"):
+        data[name] = first[name]
+    data["event_time"] = ("event", np.concatenate([r["event_time"].values for r in runs]))
+    data["event_follower"] = (
+        "event",
+        np.concatenate([r["event_follower"].values for r in runs]),
+    )
+    data["event_realization"] = (
+        "event",
+        np.concatenate([np.full(r.sizes["event"], k) for k, r in enumerate(runs)]),
+    )
+    coords = dict(first.coords.items())
+    coords["realization"] = np.arange(len(runs))
+    return xr.Dataset(data, coords=coords, attrs=dict(first.attrs))
+
+
+# ---------------------------------------------------------------------- metrics
+
+
+def test_known_answers_for_exponential_errors():
+    ds = make_dataset(rates=1.0, e0=1.0)
+    h, T = ds.attrs["h"], ds.attrs["t_end"]
+    fm = follower_metrics(ds)
+    assert [f["id"] for f in fm] == [0, 1, 2, 3]
+    for f in fm:
+        assert f["settling_time"] == pytest.approx(math.log(50.0), abs=h)
+        assert f["settling_time_2pct"] == pytest.approx(math.log(50.0), abs=h)
+        assert f["settling_time_5pct"] == pytest.approx(math.log(20.0), abs=h)
+        assert f["max_error"] == pytest.approx(1.0)
+        assert f["final_error"] == pytest.approx(math.exp(-T))
+        assert f["iae"] == pytest.approx(1.0 - math.exp(-T), rel=1e-4)
+        assert f["final_hull_distance"] <= 1e-9
+    # linear interpolation of the crossing is far better than the grid resolution
+    assert fm[0]["settling_time"] == pytest.approx(math.log(50.0), abs=1e-4)
+    # a band of 0.1 is reached at ln 10, a relative 5 % band of e0 = 2 at ln 20 too
+    fm2 = follower_metrics(make_dataset(e0=2.0), band=0.1)
+    assert fm2[0]["settling_time"] == pytest.approx(math.log(20.0), abs=1e-4)
+    assert fm2[0]["settling_time_5pct"] == pytest.approx(math.log(20.0), abs=1e-4)
+    sw = swarm_metrics(ds)
+    assert sw["mean_settling_time"] == pytest.approx(math.log(50.0), abs=1e-4)
+    assert sw["mean_error_curve_below_band_at"] == pytest.approx(math.log(50.0), abs=1e-4)
+    assert sw["mean_final_error"] == pytest.approx(math.exp(-T))
+    assert sw["all_contained_final"] is True
+
+
+def test_settling_with_different_rates_and_band_units():
+    ds = make_dataset(rates=[1.0, 2.0, 0.5, 4.0])
+    st = [f["settling_time"] for f in follower_metrics(ds)]
+    assert st == pytest.approx(np.log(50.0) / np.array([1.0, 2.0, 0.5, 4.0]), abs=1e-3)
+    sw = swarm_metrics(ds)
+    assert sw["mean_settling_time"] == pytest.approx(np.mean(st))
+    # the mean curve: first time (1/4) sum exp(-r t) stays at or below the band
+    t = ds["time"].values
+    curve = np.mean(np.exp(-np.outer(t, [1.0, 2.0, 0.5, 4.0])), axis=1)
+    k = np.flatnonzero(curve > 0.02)[-1]
+    assert t[k] <= sw["mean_error_curve_below_band_at"] <= t[k + 1]
+
+
+def test_never_settled_gives_null():
+    ds = make_dataset(rates=[1.0, 0.0, 1.0, 1.0], e0=[1.0, 0.5, 1.0, 1.0])
+    fm = follower_metrics(ds)
+    assert fm[1]["settling_time"] is None
+    assert fm[1]["settling_time_2pct"] is None
+    assert fm[1]["settling_time_5pct"] is None
+    assert fm[1]["final_error"] == pytest.approx(0.5)
+    assert fm[1]["iae"] == pytest.approx(0.5 * ds.attrs["t_end"])
+    assert fm[0]["settling_time"] is not None
+    sw = swarm_metrics(ds)
+    assert sw["mean_settling_time"] is None
+    assert sw["mean_error_curve_below_band_at"] is None  # mean >= 0.5 / 4
+    assert sw["max_final_error"] == pytest.approx(0.5)
+
+
+def test_events_and_communication_saving():
+    ds = make_dataset(event_periods=[0.5, 1.0, 2.0, 2.5])
+    fm = follower_metrics(ds)
+    assert [f["events"] for f in fm] == [20, 10, 5, 4]
+    assert [f["min_inter_event_time"] for f in fm] == pytest.approx([0.5, 1.0, 2.0, 2.5])
+    sw = swarm_metrics(ds)
+    assert sw["events_total"] == 39
+    assert sw["events_periodic"] == 1000 * 4
+    assert sw["communication_saving"] == pytest.approx(1.0 - 39 / 4000)
+    assert sw["min_inter_event_time"] == pytest.approx(0.5)
+    # one event only: no inter-event time; none anywhere: swarm null
+    one = ds.isel(event=[0, 20, 30, 35])
+    assert [f["events"] for f in follower_metrics(one)] == [1, 1, 1, 1]
+    assert all(f["min_inter_event_time"] is None for f in follower_metrics(one))
+    assert swarm_metrics(one)["min_inter_event_time"] is None
+    none = ds.isel(event=slice(0, 0))
+    assert swarm_metrics(none)["events_total"] == 0
+    assert swarm_metrics(none)["communication_saving"] == 1.0
+
+
+def test_saturated_fraction_and_control_effort():
+    ds = make_dataset(pos_dims=2)  # two input channels
+    T = ds.sizes["time"]
+    u = np.zeros((T, 4, 2))
+    u[:250, 0, 0] = 2.0  # beyond u_max = 1 on 250 samples
+    u[:, 1, 0] = 1.0  # exactly at the limit: not saturated
+    u[:, 1, 1] = -1.0 - 1e-13  # within the 1e-12 slack
+    u[100:200, 2, 1] = -1.5  # the second channel counts too
+    u[100:150, 2, 0] = 3.0  # overlapping samples count once
+    ds["u_raw"] = (("time", "follower", "input"), u)
+    ds["u_sat"] = (("time", "follower", "input"), np.full((T, 4, 2), 0.5))
+    fm = follower_metrics(ds)
+    assert [f["saturated_fraction"] for f in fm] == pytest.approx([250 / T, 0.0, 100 / T, 0.0])
+    # |u_sat|^2 summed over two channels = 0.5, over 10 s
+    assert [f["control_effort"] for f in fm] == pytest.approx([5.0] * 4)
+    # limits per input channel
+    ds.attrs["u_min"], ds.attrs["u_max"] = [-1.0, -2.0], [1.0, 2.0]
+    assert follower_metrics(ds)[2]["saturated_fraction"] == pytest.approx(50 / T)
+
+
+def test_containment_and_hull_tolerance():
+    ds = make_dataset(rates=[1.0, 0.0, 1.0, 1.0], e0=[1.0, 30.0, 1.0, 1.0])
+    fm = follower_metrics(ds)
+    assert fm[1]["final_hull_distance"] > 1.0
+    assert all(fm[i]["final_hull_distance"] == pytest.approx(0.0, abs=1e-9) for i in (0, 2, 3))
+    assert swarm_metrics(ds)["all_contained_final"] is False
+    assert swarm_metrics(ds, hull_tol=100.0)["all_contained_final"] is True
+    # without `hull_distance`, it is computed from x, xL and the position index
+    ds2 = ds.drop_vars("hull_distance")
+    assert [f["final_hull_distance"] for f in follower_metrics(ds2)] == pytest.approx(
+        [f["final_hull_distance"] for f in fm], abs=1e-12
+    )
+    # e from x - ref when `e` is absent
+    ds3 = ds.drop_vars("e")
+    assert follower_metrics(ds3)[0]["iae"] == pytest.approx(fm[0]["iae"])
+
+
+def test_summary_structure_and_json():
+    ds = make_dataset()
+    s = summary(ds)
+    json.dumps(s, allow_nan=False)  # strictly JSON-able
+    for key, typ in [
+        ("scenario", str),
+        ("seed", int),
+        ("q", float),
+        ("t_end", float),
+        ("h", float),
+        ("status", str),
+    ]:
+        assert isinstance(s[key], typ), key
+    assert s["scenario"] == "synthetic"
+    assert s["status"] == "ok"
+    assert s["controller"] == "et-smc"
+    keys = {
+        "id",
+        "settling_time",
+        "settling_time_2pct",
+        "settling_time_5pct",
+        "max_error",
+        "final_error",
+        "iae",
+        "events",
+        "saturated_fraction",
+        "final_hull_distance",
+        "control_effort",
+        "min_inter_event_time",
+    }
+    assert all(keys <= set(f) for f in s["followers"])
+    assert {
+        "mean_final_error",
+        "max_final_error",
+        "mean_settling_time",
+        "events_total",
+        "events_periodic",
+        "communication_saving",
+        "min_inter_event_time",
+        "all_contained_final",
+        "mean_error_curve_below_band_at",
+    } <= set(s["swarm"])
+    assert [c["source"] for c in s["claims"]] == ["abstract", "section 5", "table 1"]
+    assert all(set(c) == {"claim", "source", "holds", "measured"} for c in s["claims"])
+    text = format_table(s)
+    assert "synthetic" in text
+    assert len(text.splitlines()) >= 2 + 4 + 2 + 3
+    assert "[holds]" in text
+
+
+def test_summary_survives_a_netcdf_round_trip(tmp_path):
+    ds = make_dataset()
+    path = tmp_path / "run.nc"
+    ds.to_netcdf(path, engine="scipy")  # netCDF3 through scipy: no extra dependency
+    with xr.open_dataset(path, engine="scipy") as back:
+        s_back = summary(back.load())
+    assert s_back == summary(ds)
+
+
+def test_diverged_run_measured_before_the_blow_up():
+    ds = make_dataset()
+    e = ds["e"].values.copy()
+    k = 600  # t = 6 s
+    e[k:] = np.nan
+    ds["e"] = (("time", "follower", "state"), e)
+    ds.attrs["status"] = "diverged"
+    s = summary(ds)
+    assert s["status"] == "diverged"
+    assert s["t_final"] == pytest.approx(ds["time"].values[k - 1])
+    assert s["followers"][0]["final_error"] == pytest.approx(math.exp(-s["t_final"]))
+    abstract = s["claims"][0]
+    assert abstract["holds"] is False
+    assert "diverged" in abstract["measured"]
+    json.dumps(s, allow_nan=False)
+
+
+# ---------------------------------------------------------------------- claims
+
+
+def test_claims_true_and_false():
+    good = claims(make_dataset(rates=2.0))
+    assert [c["holds"] for c in good] == [True, True, True]
+    assert good[0]["claim"] == "average follower tracking error below 0.02 within 5 s"
+    assert good[0]["source"] == "abstract"
+    assert "below 0.02 from t = 1.96 s" in good[0]["measured"]
+    assert good[1]["claim"] == "every follower ends inside the leaders' convex hull"
+    assert good[2]["source"] == "table 1"
+    assert "saving" in good[2]["measured"]
+
+    # slow convergence: mean error exp(-0.3 * 5) = 0.22 at t = 5 s
+    slow = make_dataset(rates=0.3)
+    verdict = claims(slow)
+    assert verdict[0]["holds"] is False
+    assert "at most 0.223 for t >= 5 s" in verdict[0]["measured"]
+    # a follower left outside the hull
+    out = make_dataset(rates=[1.0, 0.0, 1.0, 1.0], e0=[1.0, 30.0, 1.0, 1.0])
+    assert claims(out)[1]["holds"] is False
+    assert "3 of 4 followers" in claims(out)[1]["measured"]
+    # events at every step: no saving against periodic
+    ds = make_dataset()
+    t = ds["time"].values[:-1]
+    every = ds.drop_dims("event").assign(
+        event_time=("event", np.tile(t, 4)),
+        event_follower=("event", np.repeat(np.arange(4), t.size)),
+    )
+    table1 = claims(every)[2]
+    assert table1["holds"] is False
+    assert "saving 0.0 %" in table1["measured"]
+    # a run shorter than the claim's 5 s cannot support it
+    short = make_dataset(t_end=4.0, rates=5.0)
+    assert claims(short)[0]["holds"] is False
+    # metrics may be passed in; the summary's own claims agree
+    s = summary(slow)
+    assert claims(slow, s) == s["claims"]
+
+
+# ---------------------------------------------------------------------- realizations
+
+
+def test_per_realization_metrics_match_each_realization():
+    runs = [make_dataset(seed=s, rates=[1.0 + 0.5 * s, 1.0, 2.0, 0.5]) for s in range(3)]
+    ds = stack_realizations(runs)
+    with pytest.raises(InputError, match="realization"):
+        summary(ds)
+    with pytest.raises(InputError, match=r"\[0, 2\]"):
+        summary(ds, realization=3)
+    pr = per_realization_metrics(ds)
+    assert pr["settling_time"].dims == ("realization", "follower")
+    assert pr["swarm_mean_final_error"].dims == ("realization",)
+    assert pr.sizes == {"realization": 3, "follower": 4}
+    for r, run in enumerate(runs):
+        expect = summary(run)
+        got = summary(ds, realization=r)
+        assert got["followers"] == expect["followers"]
+        assert got["swarm"] == expect["swarm"]
+        for i, f in enumerate(expect["followers"]):
+            for key in (
+                "settling_time",
+                "iae",
+                "events",
+                "saturated_fraction",
+                "min_inter_event_time",
+            ):
+                assert float(pr[key][r, i]) == pytest.approx(f[key])
+        for key in (
+            "mean_final_error",
+            "events_total",
+            "communication_saving",
+            "mean_settling_time",
+        ):
+            assert float(pr[f"swarm_{key}"][r]) == pytest.approx(expect["swarm"][key])
+        assert bool(pr["claim_abstract"][r]) == expect["claims"][0]["holds"]
+    # null -> NaN
+    never = make_dataset(rates=[1.0, 0.0, 1.0, 1.0], realizations=2)
+    pr2 = per_realization_metrics(never)
+    assert np.isnan(pr2["settling_time"][:, 1]).all()
+    assert np.isnan(pr2["swarm_mean_settling_time"]).all()
+    # without a realization dim: one realization
+    assert per_realization_metrics(runs[0]).sizes["realization"] == 1
+
+
+# ---------------------------------------------------------------------- tables
+
+
+def _three_controllers() -> dict[str, dict]:
+    return {
+        "ET-SMC (ours)": summary(make_dataset(rates=2.0)),
+        "periodic_SMC": summary(make_dataset(rates=1.0, event_periods=[0.01] * 4)),
+        "PID": summary(make_dataset(rates=[1.0, 0.0, 1.0, 1.0])),
+    }
+
+
+def test_compare_table_outputs(tmp_path):
+    rows = _three_controllers()
+    table = compare_table(rows)
+    assert [r["controller"] for r in table] == list(rows)
+    assert table[0]["max_error_norm"] == pytest.approx(1.0)
+    assert table[2]["settling_time"] is None
+    assert table[0]["communication_saving_pct"] == pytest.approx(
+        100 * rows["ET-SMC (ours)"]["swarm"]["communication_saving"]
+    )
+
+    md = to_markdown(rows).splitlines()
+    assert md[0].startswith("| Controller | Max error norm | Settling time [s]")
+    assert set(md[1]) <= set("|:- ")
+    assert len(md) == 2 + 3
+    assert "—" in md[4]  # PID never settles
+    assert to_markdown(table) == to_markdown(rows)
+
+    tex = to_latex(rows)
+    assert tex.startswith(r"\begin{tabular}{lrrrrr}")
+    assert tex.rstrip().endswith(r"\end{tabular}")
+    assert r"periodic\_SMC" in tex
+    assert r"[\%]" in tex
+    assert "—" in tex
+    assert r"\hline" in to_latex(rows, booktabs=False)
+
+    path = to_csv(rows, tmp_path / "sub" / "table.csv")
+    with path.open(newline="", encoding="utf-8") as fh:
+        back = list(csv.DictReader(fh))
+    assert [r["controller"] for r in back] == list(rows)
+    for row, orig in zip(back, table, strict=True):
+        for key, value in orig.items():
+            if value is None:
+                assert row[key] == ""
+            elif isinstance(value, str):
+                assert row[key] == value
+            else:
+                assert float(row[key]) == value  # full precision
+
+
+# ---------------------------------------------------------------------- figures
+
+
+def _check_pngs(paths, out_dir, expected):
+    assert [p.name for p in paths] == [f"{n}.png" for n in expected]
+    for p in paths:
+        assert p.parent == out_dir
+        data = p.read_bytes()
+        assert data[:8] == PNG_MAGIC
+        assert len(data) > 2000
+    assert not list(out_dir.glob(".*"))  # no temporary files left behind
+
+
+def test_figures_two_state_agents(tmp_path):
+    ds = make_dataset(pos_dims=1, n_followers=6, n_leaders=4)
+    assert ds.sizes["state"] == 2
+    paths = make_figures(ds, tmp_path)
+    expected = [n for n in FIGURES if n not in ("trajectories_3d", "spacing")]
+    _check_pngs(paths, tmp_path, expected)
+
+
+def test_figures_3d_and_realizations(tmp_path):
+    ds = make_dataset(pos_dims=3, n_followers=5, n_leaders=5, t_end=8.0, h=0.02, realizations=2)
+    paths = make_figures(ds, tmp_path, realization=1)
+    expected = [n for n in FIGURES if n != "spacing"]
+    _check_pngs(paths, tmp_path, expected)
+    with pytest.raises(InputError, match="realization"):
+        make_figures(ds, tmp_path, realization=2)
+
+
+def test_figures_platoon(tmp_path):
+    ds = make_dataset(pos_dims=1, n_followers=4, kind="platoon", t_end=8.0, h=0.02, e0=0.8)
+    paths = make_figures(ds, tmp_path, figures=["trajectories_2d", "spacing", "graph"])
+    _check_pngs(paths, tmp_path, ["trajectories_2d", "graph", "spacing"])
+
+
+def test_figures_skip_what_is_absent(tmp_path):
+    ds = make_dataset(t_end=4.0, rates=[1.0, 0.0, 1.0, 1.0], e0=[1.0, 30.0, 1.0, 1.0])
+    ds = ds.drop_vars(["s", "adjacency", "pinning", "hull_distance"]).drop_dims("event")
+    paths = make_figures(ds, tmp_path)
+    names = [p.stem for p in paths]
+    assert names == ["trajectories_2d", "containment_error", "control", "hull_distance"]
+    # the hull distance is computed from x, xL and position_index
+    assert paths[-1].stat().st_size > 2000
+    only = make_figures(ds.drop_vars(["x", "xL"]), tmp_path / "only")
+    assert [p.stem for p in only] == ["containment_error", "control"]
+
+
+# ---------------------------------------------------------------------- bad input
+
+
+def test_bad_input_is_named():
+    ds = make_dataset()
+    with pytest.raises(InputError, match="`u_raw`"):
+        summary(ds.drop_vars("u_raw"))
+    with pytest.raises(InputError, match="`e`"):
+        summary(ds.drop_vars(["e", "ref"]))
+    with pytest.raises(InputError, match="`event_time`"):
+        follower_metrics(ds.drop_vars("event_time"))
+    no_attr = ds.copy()
+    del no_attr.attrs["n_steps_periodic"]
+    with pytest.raises(InputError, match="`n_steps_periodic`"):
+        swarm_metrics(no_attr)
+    with pytest.raises(InputError, match="`hull_distance`"):
+        summary(ds.drop_vars(["hull_distance", "xL"]))
+    with pytest.raises(InputError, match=r"xarray\.Dataset"):
+        summary({"e": [1.0]})
+    with pytest.raises(InputError, match="`band`"):
+        summary(ds, band=-0.1)
+    with pytest.raises(InputError, match="`hull_tol`"):
+        summary(ds, hull_tol=float("nan"))
+    with pytest.raises(InputError, match="`e` must have dims"):
+        summary(ds.assign(e=ds["e"].isel(state=0)))
+    with pytest.raises(InputError, match="not followers"):
+        summary(ds.assign(event_follower=ds["event_follower"] + 10))
+    with pytest.raises(InputError, match=r"`figures`.*trajectories_2d"):
+        make_figures(ds, ".", figures=["trajectory"])
+    with pytest.raises(InputError, match="`rows`"):
+        to_markdown("ET-SMC")

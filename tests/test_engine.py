@@ -1,0 +1,298 @@
+"""The closed-loop engine: containment, fault tolerance, reaching law, delay, triggers."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from fomas.agents import (
+    ActuatorFault,
+    Leaders,
+    LinearAgents,
+    Normal,
+    Saturation,
+    SensorNoise,
+    Sinusoid,
+    Uniform,
+)
+from fomas.control import (
+    Eq4Trigger,
+    LinearProtocol,
+    Periodic,
+    PlainLaw,
+    ReferenceEstimator,
+    SlidingModeLaw,
+    Theorem3Trigger,
+)
+from fomas.errors import FomasWarning, InputError
+from fomas.fractional import ConstantDelay, Stepper, VaryingDelay
+from fomas.network import LinkModel, Topology, in_hull
+from fomas.sim import Disturbance, Swarm, simulate
+
+A2 = [[0.0, 1.0], [-2.0, -0.5]]
+EDGES = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 0), (5, 2), (6, 1)]  # 4 followers, 3 leaders
+
+
+def _weights_numpy(N, M, edges):
+    """Containment weights computed independently: W = -L1^{-1} L2."""
+    Adj = np.zeros((N + M, N + M))
+    for s, d in edges:
+        Adj[d, s] = 1.0
+    L = np.diag(Adj.sum(axis=1)) - Adj
+    return -np.linalg.solve(L[:N, :N], L[:N, N:])
+
+
+@pytest.mark.parametrize("q", [0.8, 1.0])
+def test_linear_protocol_converges_to_containment_weights(q):
+    """Static leaders, classical protocol: followers converge to W x_L within 1e-3."""
+    N, M = 4, 3
+    top = Topology.from_edges(N, M, EDGES)
+    xl = np.array([[1.0], [3.0], [2.0]])
+    sw = Swarm(
+        agents=LinearAgents([[0.0]], [1.0]),
+        leaders=Leaders([[0.0]]),
+        topology=top,
+        controller=LinearProtocol(K=[[40.0]]),
+        q=q,
+        x0=np.array([[-1.0], [0.5], [0.0], [2.0]]),
+        x0_leaders=xl,
+    )
+    r = simulate(sw, 30.0, 2e-3, save_every=100)  # the Mittag-Leffler tail is ~ t^-q
+    W = _weights_numpy(N, M, EDGES)
+    assert np.abs(r.x[-1, 0] - W @ xl).max() <= 1e-3
+    assert np.allclose(r.alpha, W)
+
+
+def _smc_swarm(**kw):
+    top = Topology.ring(4, 3)
+    base = {
+        "agents": LinearAgents(A2, [0.0, 1.0]),
+        "leaders": Leaders([[0.0, 0.0], [0.0, 0.0]]),
+        "topology": top,
+        "controller": SlidingModeLaw(
+            K=3.0, eta=0.2, C=[1.0, 1.0], gamma_rho=0.0, rho_hat0=0.7, gamma_f=8.0, gamma_d=0.0
+        ),
+        "q": 0.9,
+        "fault": ActuatorFault(rho=0.7, bias=0.3),
+        "saturation": Saturation.symmetric(5.0),
+        "x0": np.random.default_rng(0).uniform(-1, 1, (4, 2)),
+        "x0_leaders": [[1.0, 0.0], [2.0, 0.0], [1.5, 0.0]],
+    }
+    base.update(kw)
+    return Swarm(**base)
+
+
+def test_fault_tolerant_smc_contains_and_learns_the_bias():
+    """rho = 0.7 (known to the law), unknown constant bias 0.3, no noise.
+
+    (q = 0.9: the estimate's tail decays like a Mittag-Leffler function, ~ t^-q.)
+    """
+    r = simulate(_smc_swarm(), 80.0, 5e-3, save_every=10)
+    pos = r.x[-1, 0][:, [0]]
+    hull = r.x_leaders[-1, 0][:, [0]]
+    assert in_hull(pos, hull, tol=1e-3).all()
+    f_hat = r.est[-1, 0, :, 1, 0]
+    assert np.abs(f_hat - 0.3).max() <= 0.05 * 0.3
+
+
+def test_smc_with_unknown_rho_learns_the_effective_input():
+    """Both unknown: s = 0 fixes only rho_hat u + f_hat = rho u + f (within 5 %)."""
+    law = SlidingModeLaw(K=3.0, eta=0.2, C=[1.0, 1.0], gamma_rho=2.0, gamma_d=0.0)
+    r = simulate(_smc_swarm(controller=law), 30.0, 2e-3)
+    u = r.u_sat[-1, 0, :, 0]
+    eff_true = 0.7 * u + 0.3
+    eff_hat = r.est[-1, 0, :, 0, 0] * u + r.est[-1, 0, :, 1, 0]
+    assert np.abs(eff_hat - eff_true).max() <= 0.05 * np.abs(eff_true).max()
+    assert np.linalg.norm(r.e[-1, 0], axis=-1).max() <= 0.05
+
+
+def test_fractional_reaching_law_time():
+    """D^q s = -eta sign(s) reaches 0 at t_r = (Gamma(1+q) |s0| / eta)^(1/q) (= pi here)."""
+    q, s0, eta, h = 0.5, 2.0, 1.0, 1e-4
+    n = 40_000
+    st = Stepper("pece", q=q, h=h, n_steps=n).init(np.array([s0]))
+    t_hit = None
+    for k in range(n):
+        sg = np.sign(st.y[0])
+        st.step(lambda t, y, sg=sg: np.array([-eta * sg]))
+        if st.y[0] <= 0.0:
+            t_hit = (k + 1) * h
+            break
+    t_r = (math.gamma(1 + q) * s0 / eta) ** (1 / q)
+    assert t_r == pytest.approx(math.pi)
+    assert abs(t_hit - t_r) <= 5 * h
+
+
+def _delay_swarm(tau):
+    """Single integrators, undirected follower path pinned by one leader; u = -(L1 e)."""
+    N = 3
+    edges = [(0, 1), (1, 0), (1, 2), (2, 1), (3, 0)]
+    top = Topology.from_edges(N, 1, edges)
+    sw = Swarm(
+        agents=LinearAgents([[0.0]], [1.0]),
+        leaders=Leaders([[0.0]]),
+        topology=top,
+        controller=LinearProtocol(K=[[1.0]]),
+        q=1.0,
+        delay=ConstantDelay(tau),
+        x0=np.array([[1.0], [-1.0], [0.5]]),
+        x0_leaders=[[0.0]],
+    )
+    return sw, np.linalg.eigvalsh(top.L1).max()
+
+
+def test_uniform_input_delay_stability_threshold_at_q1():
+    """x' = -L1 x(t - tau): stable below tau* = pi / (2 lambda_max), unstable above."""
+    _, lam = _delay_swarm(0.1)
+    tau_star = math.pi / (2 * lam)
+    out = {}
+    for f in (0.9, 1.1):
+        sw, _ = _delay_swarm(f * tau_star)
+        r = simulate(sw, 60.0, 1e-3, method="rect")
+        e = np.abs(r.x[:, 0, :, 0]).max(axis=1)
+        out[f] = (e[-1], e[len(e) // 2])
+    assert out[0.9][0] < 0.05 * out[0.9][1] + 1e-3  # decays
+    assert out[1.1][0] > 2 * out[1.1][1]  # grows
+
+
+def test_applied_input_is_the_control_delayed_by_tau():
+    """Through the engine: u_sat(t) equals the control sample at t - tau."""
+    tau, h = 0.05, 1e-3
+    sw = _smc_swarm(delay=ConstantDelay(tau), saturation=Saturation())
+    r = simulate(sw, 1.0, h)
+    lag = round(tau / h)
+    assert np.array_equal(r.u_sat[lag:, 0], r.u_raw[:-lag, 0])
+    assert (r.u_sat[:lag] == 0).all()
+    sw = _smc_swarm(delay=VaryingDelay.sinusoid(tau, 0.0, 1.0), saturation=Saturation())
+    r2 = simulate(sw, 1.0, h)
+    assert np.array_equal(r2.u_sat, r.u_sat)  # the general buffer agrees
+
+
+def _trigger_swarm(trigger):
+    top = Topology.ring(6, 3)
+    return Swarm(
+        agents=LinearAgents(A2, [0.0, 1.0]),
+        leaders=Leaders([[0.0, 1.0], [-1.0, -0.2]]),
+        topology=top,
+        controller=PlainLaw(K=2.5, C=[1.0, 0.0]),
+        q=0.9,
+        trigger=trigger,
+        saturation=Saturation.symmetric(1.0),
+        x0=Uniform(-1.0, 1.0),
+        x0_leaders=Uniform(1.0, 2.0),
+    )
+
+
+def test_event_triggers_fewer_events_and_dwell():
+    h = 1e-3
+    per = simulate(_trigger_swarm(Periodic()), 10.0, h, seed=3)
+    sw = _trigger_swarm(Eq4Trigger(delta=0.02, dwell=0.01))
+    with pytest.warns(FomasWarning, match="Lemma 5"):  # C = [1 0]: C^T C is singular
+        ev = simulate(sw, 10.0, h, seed=3)
+    th3 = simulate(_trigger_swarm(Theorem3Trigger(mu=0.01, delta=1e-4)), 10.0, h, seed=3)
+    n_per = per.events_per_follower().sum()
+    assert n_per == 6 * (per.n_steps + 1)
+    assert ev.events_per_follower().sum() < n_per
+    assert th3.events_per_follower().sum() < n_per
+    for i in range(6):
+        ti = ev.event_time[ev.event_follower == i]
+        assert ti[0] == 0.0
+        assert np.diff(ti).min() >= 0.01 - 1e-9
+    # the control is held between events
+    i = 0
+    steps = set(ev.event_step[ev.event_follower == i].tolist())
+    u = ev.u_raw[:, 0, i, 0]
+    changes = np.flatnonzero(np.diff(u) != 0) + 1
+    assert set(changes.tolist()) <= steps
+
+
+def test_distributed_estimator_converges_to_alpha_vL():
+    top = Topology.random(8, 3, 0.3, np.random.default_rng(5))
+    sw = Swarm(
+        agents=LinearAgents(A2, [0.0, 1.0]),
+        leaders=Leaders([[0.0, 0.0], [0.0, 0.0]]),
+        topology=top,
+        controller=PlainLaw(K=2.0, C=[1.0, 0.0]),
+        reference=ReferenceEstimator(kappa=0.5, boundary_layer=1e-3),
+        q=0.9,
+        x0=Uniform(-1.0, 1.0),
+        x0_leaders=[[1.0, 0.0], [2.0, 0.0], [1.5, 0.0]],
+    )
+    r = simulate(sw, 10.0, 1e-3, seed=1)
+    err0 = np.abs(r.yhat[0] - r.ref[0]).max()
+    err = np.abs(r.yhat[-1] - r.ref[-1]).max()
+    assert err <= 5e-3
+    assert err <= err0 / 100
+
+
+def test_same_seed_same_bits_and_batches_split():
+    """Realization r is the same whatever batch it runs in (noise, sensors, packet loss)."""
+    sw = _trigger_swarm(Periodic())
+    sw = Swarm(
+        **{**sw.__dict__},
+    )
+    kw = {
+        "sigma": 0.05,
+        "sensor_noise": SensorNoise(0.01),
+        "links": LinkModel(packet_loss=0.2),
+        "reference": ReferenceEstimator(kappa=2.0),
+        "fault": ActuatorFault(rho=Uniform(0.8, 1.0), bias=Normal(0.0, 0.1)),
+        "disturbance": Disturbance(Sinusoid(0.1, 0.5)),
+        "delay": ConstantDelay(0.02),
+    }
+    sw = Swarm(**{**sw.__dict__, **kw})
+    a = simulate(sw, 1.0, 1e-3, seed=9, n_realizations=3)
+    b = simulate(sw, 1.0, 1e-3, seed=9, n_realizations=3)
+    from fomas.sim import realization_seeds
+
+    c = simulate(sw, 1.0, 1e-3, seeds=realization_seeds(9, 1, start=2))
+    assert np.array_equal(a.x, b.x)
+    assert np.array_equal(a.x[:, 2], c.x[:, 0])
+    assert not np.array_equal(a.x[:, 0], a.x[:, 1])
+
+
+def test_bad_input_named_before_stepping():
+    top = Topology.ring(4, 3)
+    good = {
+        "agents": LinearAgents(A2, [0.0, 1.0]),
+        "leaders": Leaders([[0.0, 1.0], [-1.0, -0.2]]),
+        "topology": top,
+        "controller": PlainLaw(K=2.5, C=[1.0, 0.0]),
+    }
+    with pytest.raises(InputError, match=r"C B invertible"):
+        simulate(Swarm(**{**good, "controller": SlidingModeLaw(C=[1.0, 0.0])}), 1.0, 1e-2)
+    with pytest.raises(InputError, match=r"`q` must be in \(0, 1\]"):
+        simulate(Swarm(**{**good, "q": 1.5}), 1.0, 1e-2)
+    with pytest.raises(InputError, match=r"`C` must have shape"):
+        simulate(Swarm(**{**good, "controller": PlainLaw(C=[1.0, 0.0, 0.0])}), 1.0, 1e-2)
+    with pytest.raises(InputError, match=r"`sigma` > 0 needs q > 1/2"):
+        simulate(Swarm(**{**good, "q": 0.4, "sigma": 0.1}), 1.0, 1e-2)
+    with pytest.raises(InputError, match=r"leaders have 3 states"):
+        simulate(Swarm(**{**good, "leaders": Leaders(np.eye(3))}), 1.0, 1e-2)
+    with pytest.raises(InputError, match=r"`rho` \(actuator effectiveness\) must be in \[0, 1\]"):
+        ActuatorFault(rho=1.2)
+    with pytest.raises(InputError, match=r"`u_min` must be <= `u_max`"):
+        Saturation(1.0, -1.0)
+    with pytest.raises(InputError, match=r"Assumption 3|theta"):
+        simulate(
+            Swarm(**{**good, "delay": VaryingDelay.sinusoid(0.2, 0.1, 20.0)}), 1.0, 1e-2
+        )
+    with pytest.raises(InputError, match=r"reached by no leader"):
+        Topology.from_edges(3, 1, [(3, 0), (0, 1)])
+    with pytest.raises(InputError, match=r"x0"):
+        simulate(Swarm(**{**good, "x0": np.zeros((5, 2))}), 1.0, 1e-2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        simulate(Swarm(**good), 0.1, 1e-2)  # periodic trigger: no Lemma 5 warning
+
+
+def test_divergence_stops_with_a_diagnostic():
+    sw = _trigger_swarm(Periodic())
+    sw = Swarm(**{**sw.__dict__, "controller": PlainLaw(K=-50.0, C=[1.0, 0.0])})
+    sw = Swarm(**{**sw.__dict__, "saturation": Saturation(), "divergence_limit": 1e3})
+    r = simulate(sw, 20.0, 1e-3)
+    assert r.status == "diverged"
+    assert "diverged at t =" in r.message
+    assert r.t.size < 20_001
+    assert r.x.shape[0] == r.t.size
