@@ -39,11 +39,7 @@ from fomas.sim import Disturbance, Swarm, simulate
 
 def example2_like(N=18, M=6, smc=False, seed=1):
     top = Topology.random(N, M, min(0.15, 3.0 / N), np.random.default_rng(seed))
-    law = (
-        SlidingModeLaw(K=2.5, eta=0.1, C=[1.0, 1.0])
-        if smc
-        else PlainLaw(K=2.5, C=[1.0, 0.0])
-    )
+    law = SlidingModeLaw(K=2.5, eta=0.1, C=[1.0, 1.0]) if smc else PlainLaw(K=2.5, C=[1.0, 0.0])
     return Swarm(
         agents=LinearAgents([[0, 1], [-2.5, -0.6]], [0, 1]),
         leaders=Leaders([[0, 1], [-1.2, -0.25]]),
@@ -94,12 +90,21 @@ def main():
     run({"N": 18, "M": 6, "t_end": 0.1, "h": 1e-3})  # JIT warm-up
     rows = [
         ("(a) example 2 size, plain law", {"N": 18, "M": 6, "t_end": 20.0, "h": 1e-3}),
-        ("(a) example 2 size, adaptive SMC", {"N": 18, "M": 6, "t_end": 20.0, "h": 1e-3, "smc": True}),
-        ("(b) 1000 followers, 10 leaders", {"N": 1000, "M": 10, "t_end": 10.0, "h": 1e-3, "save_every": 10}),
+        (
+            "(a) example 2 size, adaptive SMC",
+            {"N": 18, "M": 6, "t_end": 20.0, "h": 1e-3, "smc": True},
+        ),
+        (
+            "(b) 1000 followers, 10 leaders",
+            {"N": 1000, "M": 10, "t_end": 10.0, "h": 1e-3, "save_every": 10},
+        ),
         ("    100 followers", {"N": 100, "M": 10, "t_end": 2.0, "h": 1e-3}),
         ("    300 followers", {"N": 300, "M": 10, "t_end": 2.0, "h": 1e-3}),
     ]
-    print(f"{'case':36} {'steps':>7} {'wall [s]':>9} {'us/step':>9} {'us/step/agent':>14} {'peak RSS':>9}")
+    print(
+        f"{'case':36} {'steps':>7} {'wall [s]':>9} {'us/step':>9} "
+        f"{'us/step/agent':>14} {'peak RSS':>9}"
+    )
     for label, spec in rows:
         times = []
         for _ in range(reps if spec["N"] < 1000 else 1):

@@ -91,7 +91,7 @@ def run_pycaputo(n, q, method):
     if method == "PECE":
         m = caputo.PECE(ds=ds, control=ctrl, source=src, y0=(Y0,), corrector_iterations=1)
     elif method == "Trapezoidal":
-        m = caputo.Trapezoidal(ds=ds, control=ctrl, source=src, y0=(Y0,))
+        m = caputo.Trapezoidal(ds=ds, control=ctrl, source=src, y0=(Y0,), source_jac=lambda t, y: A)
     else:
         m = caputo.ForwardEuler(ds=ds, control=ctrl, source=src, y0=(Y0,))
     ts, ys = [], []

@@ -7,11 +7,28 @@ import pytest
 from fomas.cli import main
 from fomas.scenario import shipped
 
-KEYS_F = {"id", "settling_time", "settling_time_2pct", "settling_time_5pct", "max_error",
-          "final_error", "iae", "events", "saturated_fraction", "final_hull_distance"}
-KEYS_S = {"mean_final_error", "max_final_error", "mean_settling_time", "events_total",
-          "events_periodic", "communication_saving", "min_inter_event_time",
-          "all_contained_final"}
+KEYS_F = {
+    "id",
+    "settling_time",
+    "settling_time_2pct",
+    "settling_time_5pct",
+    "max_error",
+    "final_error",
+    "iae",
+    "events",
+    "saturated_fraction",
+    "final_hull_distance",
+}
+KEYS_S = {
+    "mean_final_error",
+    "max_final_error",
+    "mean_settling_time",
+    "events_total",
+    "events_periodic",
+    "communication_saving",
+    "min_inter_event_time",
+    "all_contained_final",
+}
 
 
 @pytest.mark.parametrize("name", shipped())
@@ -23,8 +40,8 @@ def test_run_and_plot_every_shipped_scenario(name, tmp_path):
     assert s["scenario"] == name
     assert s["t_end"] == pytest.approx(0.5)
     assert s["status"] == "ok"
-    assert KEYS_F <= set(s["followers"][0])
-    assert KEYS_S <= set(s["swarm"])
+    assert set(s["followers"][0]) >= KEYS_F
+    assert set(s["swarm"]) >= KEYS_S
     assert {c["source"] for c in s["claims"]} >= {"abstract"}
     figs = sorted(p.name for p in (out / "figures").iterdir())
     assert "trajectories_2d.png" in figs
@@ -36,8 +53,19 @@ def test_run_and_plot_every_shipped_scenario(name, tmp_path):
 
 def test_set_q1_integer_twin_and_seed(tmp_path):
     out = tmp_path / "o"
-    args = ["run", "example2", "--out", str(out), "--quiet", "--seed", "5",
-            "--set", "simulation.q=1", "--set", "simulation.t_end=0.2"]
+    args = [
+        "run",
+        "example2",
+        "--out",
+        str(out),
+        "--quiet",
+        "--seed",
+        "5",
+        "--set",
+        "simulation.q=1",
+        "--set",
+        "simulation.t_end=0.2",
+    ]
     assert main(args) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["q"] == 1.0

@@ -230,7 +230,7 @@ def test_same_seed_same_bits_and_batches_split():
     """Realization r is the same whatever batch it runs in (noise, sensors, packet loss)."""
     sw = _trigger_swarm(Periodic())
     sw = Swarm(
-        **{**sw.__dict__},
+        **sw.__dict__,
     )
     kw = {
         "sigma": 0.05,
@@ -275,9 +275,7 @@ def test_bad_input_named_before_stepping():
     with pytest.raises(InputError, match=r"`u_min` must be <= `u_max`"):
         Saturation(1.0, -1.0)
     with pytest.raises(InputError, match=r"Assumption 3|theta"):
-        simulate(
-            Swarm(**{**good, "delay": VaryingDelay.sinusoid(0.2, 0.1, 20.0)}), 1.0, 1e-2
-        )
+        simulate(Swarm(**{**good, "delay": VaryingDelay.sinusoid(0.2, 0.1, 20.0)}), 1.0, 1e-2)
     with pytest.raises(InputError, match=r"reached by no leader"):
         Topology.from_edges(3, 1, [(3, 0), (0, 1)])
     with pytest.raises(InputError, match=r"x0"):

@@ -58,14 +58,24 @@ def cmd_run(args) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = simulate(
-            sw, float(sim["t_end"]), float(sim["h"]), seed=int(sim["seed"]),
-            method=sim["method"], history=sim["history"], save_every=int(sim["save_every"]),
+            sw,
+            float(sim["t_end"]),
+            float(sim["h"]),
+            seed=int(sim["seed"]),
+            method=sim["method"],
+            history=sim["history"],
+            save_every=int(sim["save_every"]),
             progress=_progress(args.quiet),
         )
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
-    attrs = {"scenario": sc.text, "scenario_name": sc.name, "seed": int(sim["seed"]),
-             "save_every": int(sim["save_every"]), "overrides": json.dumps(sets)}
+    attrs = {
+        "scenario": sc.text,
+        "scenario_name": sc.name,
+        "seed": int(sim["seed"]),
+        "save_every": int(sim["save_every"]),
+        "overrides": json.dumps(sets),
+    }
     ds = to_dataset(res, sw, attrs)
     summ = summary(ds)
     if not args.quiet:
@@ -134,7 +144,9 @@ def cmd_validate(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fomas", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="run a scenario: metrics table, results.nc, summary.json, figures")
+    r = sub.add_parser(
+        "run", help="run a scenario: metrics table, results.nc, summary.json, figures"
+    )
     r.add_argument("scenario", help="a shipped scenario name (fomas list) or a .toml file")
     r.add_argument("--out", help="output directory (default results/NAME)")
     r.add_argument("--set", action="append", metavar="KEY.PATH=VALUE", help="override a key")

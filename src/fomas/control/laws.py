@@ -118,7 +118,9 @@ class SlidingModeLaw:
         object.__setattr__(self, "rho_min", r)
         r0 = float(finite_array("rho_hat0", self.rho_hat0))
         if not r <= r0 <= 1:
-            raise InputError(f"`rho_hat0` must be in [rho_min, 1] = [{r:g}, 1], got {self.rho_hat0!r}")
+            raise InputError(
+                f"`rho_hat0` must be in [rho_min, 1] = [{r:g}, 1], got {self.rho_hat0!r}"
+            )
         object.__setattr__(self, "rho_hat0", r0)
 
     def sgn(self, s: np.ndarray) -> np.ndarray:

@@ -19,8 +19,17 @@ from typing import Any
 
 import numpy as np
 
-from fomas.agents import ActuatorFault, Leaders, LinearAgents, Normal, Saturation, Uniform
-from fomas.agents import Constant, Sinusoid, Step
+from fomas.agents import (
+    ActuatorFault,
+    Constant,
+    Leaders,
+    LinearAgents,
+    Normal,
+    Saturation,
+    Sinusoid,
+    Step,
+    Uniform,
+)
 from fomas.control import (
     Eq4Trigger,
     IdealReference,
@@ -39,33 +48,75 @@ from fomas.sim import Disturbance, Swarm
 
 __all__ = ["Scenario", "load", "shipped", "shipped_path"]
 
-NUM, INT, STR, BOOL, MAT, DIST, LIST = "number", "integer", "string", "boolean", "matrix", "dist", "list"
+NUM, INT, STR, BOOL, MAT, DIST, LIST = (
+    "number",
+    "integer",
+    "string",
+    "boolean",
+    "matrix",
+    "dist",
+    "list",
+)
 
 SCHEMA: dict[str, dict[str, Any]] = {
     "scenario": {"name": STR, "description": STR},
     "simulation": {
-        "q": NUM, "t_end": NUM, "h": NUM, "seed": INT, "method": ("pece", "rect", "gl", "trap"),
-        "save_every": INT, "realizations": INT, "history": ("auto", "direct", "soe"),
+        "q": NUM,
+        "t_end": NUM,
+        "h": NUM,
+        "seed": INT,
+        "method": ("pece", "rect", "gl", "trap"),
+        "save_every": INT,
+        "realizations": INT,
+        "history": ("auto", "direct", "soe"),
     },
     "network": {
-        "followers": INT, "leaders": INT, "kind": ("random", "ring", "chain", "edges"),
-        "p": NUM, "edges": LIST,
+        "followers": INT,
+        "leaders": INT,
+        "kind": ("random", "ring", "chain", "edges"),
+        "p": NUM,
+        "edges": LIST,
     },
     "agents": {"A": MAT, "B": MAT, "position_index": LIST, "x0": DIST},
     "leaders": {"A": MAT, "x0": DIST},
     "controller": {
-        "law": ("plain", "smc", "saturated-linear", "protocol"), "K": MAT, "C": MAT, "eta": NUM,
-        "adaptive": BOOL, "gamma_rho": NUM, "gamma_f": NUM, "gamma_d": NUM, "rho_min": NUM,
-        "rho_hat0": NUM, "anti_windup": BOOL, "H": NUM, "boundary_layer": NUM,
+        "law": ("plain", "smc", "saturated-linear", "protocol"),
+        "K": MAT,
+        "C": MAT,
+        "eta": NUM,
+        "adaptive": BOOL,
+        "gamma_rho": NUM,
+        "gamma_f": NUM,
+        "gamma_d": NUM,
+        "rho_min": NUM,
+        "rho_hat0": NUM,
+        "anti_windup": BOOL,
+        "H": NUM,
+        "boundary_layer": NUM,
     },
-    "reference": {"kind": ("estimator", "ideal"), "kappa": NUM, "boundary_layer": NUM, "drift": BOOL},
-    "trigger": {"kind": ("eq4", "theorem3", "periodic"), "delta": NUM, "mu": NUM, "period": NUM, "dwell": NUM},
+    "reference": {
+        "kind": ("estimator", "ideal"),
+        "kappa": NUM,
+        "boundary_layer": NUM,
+        "drift": BOOL,
+    },
+    "trigger": {
+        "kind": ("eq4", "theorem3", "periodic"),
+        "delta": NUM,
+        "mu": NUM,
+        "period": NUM,
+        "dwell": NUM,
+    },
     "fault": {"rho": DIST, "bias": DIST, "rho_onset": NUM, "bias_onset": NUM},
     "saturation": {"limit": NUM, "u_min": NUM, "u_max": NUM},
     "delay": {"tau": NUM},
     "disturbance": {
-        "kind": ("none", "constant", "sinusoid", "step"), "amplitude": NUM, "omega": NUM,
-        "value": NUM, "t0": NUM, "channel": ("state", "input"),
+        "kind": ("none", "constant", "sinusoid", "step"),
+        "amplitude": NUM,
+        "omega": NUM,
+        "value": NUM,
+        "t0": NUM,
+        "channel": ("state", "input"),
     },
     "noise": {"sigma": NUM},
 }
@@ -84,8 +135,12 @@ DEFAULTS = {
     "disturbance": {"kind": "none", "channel": "state"},
     "noise": {"sigma": 0.0},
 }
-REQUIRED = {"simulation": ("q", "t_end", "h", "seed"), "network": ("followers", "leaders"),
-            "agents": ("A", "B"), "leaders": ("A",)}
+REQUIRED = {
+    "simulation": ("q", "t_end", "h", "seed"),
+    "network": ("followers", "leaders"),
+    "agents": ("A", "B"),
+    "leaders": ("A",),
+}
 
 
 def shipped() -> list[str]:
@@ -120,8 +175,10 @@ class Scenario:
     def _validate(self, data: dict) -> dict:
         for table, body in data.items():
             if table not in SCHEMA:
-                raise ConfigError(f"{self.source}: unknown table `[{table}]`{_suggest(table, SCHEMA)}"
-                                  f" (tables: {', '.join(SCHEMA)})")
+                raise ConfigError(
+                    f"{self.source}: unknown table `[{table}]`{_suggest(table, SCHEMA)}"
+                    f" (tables: {', '.join(SCHEMA)})"
+                )
             if not isinstance(body, dict):
                 raise self.err(table, body, "must be a table")
             for key, value in body.items():
@@ -143,7 +200,11 @@ class Scenario:
             if value not in kind:
                 raise self.err(path, value, f"must be one of {', '.join(map(repr, kind))}")
         elif kind == NUM:
-            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not math.isfinite(value)
+            ):
                 raise self.err(path, value, "must be a finite number")
         elif kind == INT:
             if isinstance(value, bool) or not isinstance(value, int):
@@ -158,15 +219,20 @@ class Scenario:
             try:
                 arr = np.asarray(value, dtype=float)
             except (TypeError, ValueError):
-                raise self.err(path, value, "must be a number or a (nested) list of numbers") from None
+                raise self.err(
+                    path, value, "must be a number or a (nested) list of numbers"
+                ) from None
             if not np.isfinite(arr).all():
                 raise self.err(path, value, "must be finite")
         elif kind == DIST:
             if isinstance(value, dict):
                 if len(value) != 1 or next(iter(value)) not in ("uniform", "normal"):
-                    raise self.err(path, value, "a distribution is { uniform = [low, high] } or "
-                                                "{ normal = [mean, std] }")
-                (k, v), = value.items()
+                    raise self.err(
+                        path,
+                        value,
+                        "a distribution is { uniform = [low, high] } or { normal = [mean, std] }",
+                    )
+                ((k, v),) = value.items()
                 if not (isinstance(v, list) and len(v) == 2):
                     raise self.err(path, value, f"`{k}` takes two numbers")
                 self._check(path, LIST, v)
@@ -198,7 +264,7 @@ class Scenario:
     # -- building -------------------------------------------------------------------
     def _dist(self, path, v):
         if isinstance(v, dict):
-            (k, (a, b)), = v.items()
+            ((k, (a, b)),) = v.items()
             return Uniform(a, b) if k == "uniform" else Normal(a, b)
         return np.asarray(v, dtype=float)
 
@@ -225,7 +291,9 @@ class Scenario:
             top = Topology.chain(N, M)
         else:
             top = Topology.from_edges(N, M, [tuple(e) for e in net.get("edges", [])])
-        ag = LinearAgents(d["agents"]["A"], d["agents"]["B"], tuple(int(i) for i in d["agents"]["position_index"]))
+        ag = LinearAgents(
+            d["agents"]["A"], d["agents"]["B"], tuple(int(i) for i in d["agents"]["position_index"])
+        )
         ld = Leaders(d["leaders"]["A"])
         c = d["controller"]
         law = c["law"]
@@ -237,24 +305,35 @@ class Scenario:
         elif law == "saturated-linear":
             sat = d["saturation"]
             lim = sat.get("limit")
-            ctrl = SaturatedLinearLaw(K=kw.get("K", [[1.0] * ag.n]),
-                                      u_min=sat.get("u_min", -lim if lim is not None else -1.0),
-                                      u_max=sat.get("u_max", lim if lim is not None else 1.0))
+            ctrl = SaturatedLinearLaw(
+                K=kw.get("K", [[1.0] * ag.n]),
+                u_min=sat.get("u_min", -lim if lim is not None else -1.0),
+                u_max=sat.get("u_max", lim if lim is not None else 1.0),
+            )
         else:
             ctrl = LinearProtocol(K=kw.get("K", [[1.0] * ag.n]))
         r = d["reference"]
-        ref = (ReferenceEstimator(r.get("kappa", 1.0), r.get("boundary_layer", 0.0), r.get("drift", False))
-               if r["kind"] == "estimator" else IdealReference())
+        ref = (
+            ReferenceEstimator(
+                r.get("kappa", 1.0), r.get("boundary_layer", 0.0), r.get("drift", False)
+            )
+            if r["kind"] == "estimator"
+            else IdealReference()
+        )
         t = d["trigger"]
         dw = t.get("dwell", 0.0)
-        trig = {"eq4": lambda: Eq4Trigger(t.get("delta", 0.02), dw),
-                "theorem3": lambda: Theorem3Trigger(t.get("mu", 0.05), t.get("delta", 1e-4), dw),
-                "periodic": lambda: Periodic(t.get("period", 0.0), dw)}[t["kind"]]()
+        trig = {
+            "eq4": lambda: Eq4Trigger(t.get("delta", 0.02), dw),
+            "theorem3": lambda: Theorem3Trigger(t.get("mu", 0.05), t.get("delta", 1e-4), dw),
+            "periodic": lambda: Periodic(t.get("period", 0.0), dw),
+        }[t["kind"]]()
         f = d["fault"]
-        fault = ActuatorFault(rho=self._dist("fault.rho", f.get("rho", 1.0)),
-                              rho_onset=f.get("rho_onset", 0.0),
-                              bias=self._dist("fault.bias", f.get("bias", 0.0)),
-                              bias_onset=f.get("bias_onset", 0.0))
+        fault = ActuatorFault(
+            rho=self._dist("fault.rho", f.get("rho", 1.0)),
+            rho_onset=f.get("rho_onset", 0.0),
+            bias=self._dist("fault.bias", f.get("bias", 0.0)),
+            bias_onset=f.get("bias_onset", 0.0),
+        )
         s = d["saturation"]
         if "limit" in s:
             satur = Saturation.symmetric(s["limit"])
@@ -264,14 +343,25 @@ class Scenario:
         ds = d["disturbance"]
         dist = None
         if ds["kind"] == "sinusoid":
-            dist = Disturbance(Sinusoid(ds.get("amplitude", 0.0), ds.get("omega", 1.0)), ds["channel"])
+            dist = Disturbance(
+                Sinusoid(ds.get("amplitude", 0.0), ds.get("omega", 1.0)), ds["channel"]
+            )
         elif ds["kind"] == "constant":
             dist = Disturbance(Constant(ds.get("value", 0.0)), ds["channel"])
         elif ds["kind"] == "step":
             dist = Disturbance(Step(ds.get("value", 0.0), ds.get("t0", 0.0)), ds["channel"])
         sw = Swarm(
-            agents=ag, leaders=ld, topology=top, controller=ctrl, q=sim["q"], reference=ref,
-            trigger=trig, fault=fault, saturation=satur, delay=delay, disturbance=dist,
+            agents=ag,
+            leaders=ld,
+            topology=top,
+            controller=ctrl,
+            q=sim["q"],
+            reference=ref,
+            trigger=trig,
+            fault=fault,
+            saturation=satur,
+            delay=delay,
+            disturbance=dist,
             sigma=d["noise"]["sigma"],
             x0=self._dist("agents.x0", d["agents"]["x0"]),
             x0_leaders=self._dist("leaders.x0", d["leaders"]["x0"]),

@@ -26,21 +26,21 @@ def to_dataset(result: SimResult, swarm: Swarm, attrs: dict[str, Any] | None = N
     hd = hull_distance(result.x[..., pos], result.x_leaders[..., pos])
     dims_f = ("time", "realization", "follower")
     data = {
-        "x": (dims_f + ("state",), result.x),
+        "x": ((*dims_f, "state"), result.x),
         "xL": (("time", "realization", "leader", "state"), result.x_leaders),
-        "ref": (dims_f + ("state",), result.ref),
-        "e": (dims_f + ("state",), result.e),
-        "yhat": (dims_f + ("state",), result.yhat),
-        "s": (dims_f + ("input",), result.s),
-        "u_raw": (dims_f + ("input",), result.u_raw),
-        "u_sat": (dims_f + ("input",), result.u_sat),
+        "ref": ((*dims_f, "state"), result.ref),
+        "e": ((*dims_f, "state"), result.e),
+        "yhat": ((*dims_f, "state"), result.yhat),
+        "s": ((*dims_f, "input"), result.s),
+        "u_raw": ((*dims_f, "input"), result.u_raw),
+        "u_sat": ((*dims_f, "input"), result.u_sat),
         "hull_distance": (dims_f, hd),
         "rho": (("realization", "follower", "input"), result.rho),
         "bias": (("realization", "follower", "input"), result.bias),
     }
     if result.est is not None:
         for k, name in enumerate(("rho_hat", "f_hat", "d_hat")):
-            data[name] = (dims_f + ("input",), result.est[:, :, :, k])
+            data[name] = ((*dims_f, "input"), result.est[:, :, :, k])
     ds = xr.Dataset(
         data,
         coords={
