@@ -13,15 +13,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
-import sys
 import time
 import warnings
 
 import numpy as np
 
+from _rss import peak_rss_mib
 from fomas.agents import (
     ActuatorFault,
     Leaders,
@@ -67,15 +65,9 @@ def run(spec):
         return time.perf_counter() - t0, r
 
 
-def rss(spec):
-    if not os.path.exists("/usr/bin/time"):
-        return None
-    cmd = ["/usr/bin/time", "-v", sys.executable, __file__, "--single", json.dumps(spec)]
-    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    for line in res.stderr.splitlines():
-        if "Maximum resident set size" in line:
-            return int(line.split(":")[1]) / 1024
-    return None
+def rss(spec: dict) -> float | None:
+    """Peak resident set (MiB) of a fresh process running one configuration."""
+    return peak_rss_mib(__file__, spec)
 
 
 def main():

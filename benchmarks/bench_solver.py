@@ -26,13 +26,12 @@ import argparse
 import json
 import math
 import statistics
-import subprocess
-import sys
 import time
 
 import numba
 import numpy as np
 
+from _rss import peak_rss_mib
 from fomas.fractional import linear_solution, solve, spawn_generators
 
 A = np.array([[0.0, 1.0], [-2.0, -0.5]])
@@ -114,14 +113,7 @@ def measure(fn, repeats, q):
 
 def rss_of(spec: dict) -> float | None:
     """Peak resident set (MiB) of a fresh process running one configuration."""
-    if not os.path.exists("/usr/bin/time"):
-        return None
-    cmd = ["/usr/bin/time", "-v", sys.executable, __file__, "--single", json.dumps(spec)]
-    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    for line in res.stderr.splitlines():
-        if "Maximum resident set size" in line:
-            return int(line.split(":")[1]) / 1024
-    return None
+    return peak_rss_mib(__file__, spec)
 
 
 def single(spec: dict) -> None:

@@ -229,9 +229,6 @@ def test_distributed_estimator_converges_to_alpha_vL():
 def test_same_seed_same_bits_and_batches_split():
     """Realization r is the same whatever batch it runs in (noise, sensors, packet loss)."""
     sw = _trigger_swarm(Periodic())
-    sw = Swarm(
-        **sw.__dict__,
-    )
     kw = {
         "sigma": 0.05,
         "sensor_noise": SensorNoise(0.01),

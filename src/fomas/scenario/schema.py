@@ -161,8 +161,10 @@ def _suggest(key: str, valid) -> str:
 class Scenario:
     """A validated scenario: its source text, its settings (``data``) and :meth:`swarm`."""
 
-    def __init__(self, data: dict, source: str, text: str):
+    def __init__(self, data: dict, source: str, text: str, overrides: tuple[str, ...] = ()):
         self.source, self.text = source, text
+        self.overrides = list(overrides)
+        self._raw = data
         self.data = self._validate(data)
 
     @property
@@ -241,7 +243,7 @@ class Scenario:
 
     def with_overrides(self, sets: list[str]) -> Scenario:
         """A copy with ``key.path=value`` overrides (values in TOML syntax)."""
-        data = copy.deepcopy({t: dict(b) for t, b in self._raw.items()})
+        data = copy.deepcopy(self._raw)
         for item in sets:
             if "=" not in item:
                 raise ConfigError(f"--set {item!r}: expected key.path=value")
@@ -254,12 +256,7 @@ class Scenario:
             except tomllib.TOMLDecodeError:
                 v = val.strip()
             data.setdefault(parts[0], {})[parts[1]] = v
-        sc = Scenario.__new__(Scenario)
-        sc.source, sc.text = self.source + " (with --set)", self.text
-        sc._raw = data
-        sc.data = sc._validate(data)
-        sc.overrides = list(getattr(self, "overrides", [])) + list(sets)
-        return sc
+        return Scenario(data, self.source + " (with --set)", self.text, (*self.overrides, *sets))
 
     # -- building -------------------------------------------------------------------
     def _dist(self, path, v):
@@ -386,7 +383,4 @@ def load(name_or_path: str) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from None
-    sc = Scenario(data, str(p) if p.parent != shipped_path("x").parent else p.name, text)
-    sc._raw = data
-    sc.overrides = []
-    return sc
+    return Scenario(data, str(p) if p.parent != shipped_path("x").parent else p.name, text)

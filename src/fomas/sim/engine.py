@@ -337,25 +337,21 @@ class _Loop:
         # -- delay, saturation, trigger ---------------------------------------------------
         self.delay = sw.delay
         self.lag = None
-        if isinstance(self.delay, ConstantDelay):
-            tau = np.asarray(self.delay.tau, dtype=float).reshape(-1)
-            if tau.size not in (1, N):
-                raise InputError(
-                    f"`delay` must be one value or one per follower ({N}), got {tau.size}"
-                )
-            # the newest sample with stamp <= t - tau is lag steps old
-            self.lag = np.ceil(np.broadcast_to(tau, (N,)) / h - 1e-9).astype(np.int64)
-            self.lag_ring = np.zeros((int(self.lag.max()) + 1, R, N, m))
-            self.lag_uniform = bool((self.lag == self.lag[0]).all())
         if self.delay is not None:
             self.delay.check(n_steps * h, h)
-            self.ubuf = DelayBuffer.for_delay((R, N, m), self.delay.tau_max, h)
             tau = np.asarray(self.delay(0.0), dtype=float)
-            self.tau_shape_ok = tau.ndim == 0 or tau.size in (1, N)
-            if not self.tau_shape_ok:
+            if tau.size not in (1, N):
                 raise InputError(
                     f"`delay` must be one value or one per follower ({N}), got {tau.shape}"
                 )
+            if isinstance(self.delay, ConstantDelay):
+                # the newest sample with stamp <= t - tau is lag steps old: a fixed-lag ring
+                tau = np.broadcast_to(tau.reshape(-1), (N,))
+                self.lag = np.ceil(tau / h - 1e-9).astype(np.int64)
+                self.lag_ring = np.zeros((int(self.lag.max()) + 1, R, N, m))
+                self.lag_uniform = bool((self.lag == self.lag[0]).all())
+            else:
+                self.ubuf = DelayBuffer.for_delay((R, N, m), self.delay.tau_max, h)
             if self.smc and c.H > 0:
                 self.sbuf = DelayBuffer.for_delay((R, N, m), self.delay.tau_max, h)
         self.sat = sw.saturation
@@ -649,7 +645,7 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
         else:
             u_del = L.u_held
         u_sat = sat(u_del) if sat.active else u_del
-        rho = np.where(t >= fault.rho_onset, L.rho, 1.0)
+        rho = L.rho if t >= fault.rho_onset else 1.0
         bias = L.bias if t >= fault.bias_onset else 0.0
         if fault.bias_signal is not None and t >= fault.bias_onset:
             bias = bias * fault.bias_signal(t)
