@@ -34,9 +34,28 @@ def _progress(quiet: bool):
     return show
 
 
+def _print_warnings(caught) -> None:
+    for msg in dict.fromkeys(str(w.message) for w in caught):
+        print(f"warning: {msg}", file=sys.stderr)
+
+
 def _prepare_out(out: Path, force: bool) -> None:
     if out.exists() and any(out.iterdir()) and not force:
         raise SystemExit(f"fomas: --out {out} exists and is not empty (use --force to replace it)")
+
+
+def _run_seeds(seed: int, realization: int, grid_point: int | None):
+    """The seed of one realization: ``SeedSequence(seed, spawn_key=(g, r))`` in a sweep's
+    grid point ``g`` (``--grid-point``), ``spawn_key=(r,)`` otherwise (as ``simulate``)."""
+    from fomas.errors import ConfigError
+    from fomas.sim import realization_seeds
+
+    if realization < 0:
+        raise ConfigError(f"--realization must be >= 0, got {realization}")
+    if grid_point is not None and grid_point < 0:
+        raise ConfigError(f"--grid-point must be >= 0, got {grid_point}")
+    key = () if grid_point is None else (grid_point,)
+    return realization_seeds(seed, 1, start=realization, key=key)
 
 
 def cmd_run(args) -> int:
@@ -51,24 +70,24 @@ def cmd_run(args) -> int:
         sets.append(f"simulation.seed={args.seed}")
     if sets:
         sc = sc.with_overrides(sets)
-    sw = sc.swarm()
     sim = sc.data["simulation"]
     out = Path(args.out or f"results/{sc.name}")
     _prepare_out(out, args.force)
+    seeds = _run_seeds(int(sim["seed"]), args.realization, args.grid_point)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        sw = sc.swarm()
         res = simulate(
             sw,
             float(sim["t_end"]),
             float(sim["h"]),
-            seed=int(sim["seed"]),
+            seeds=seeds,
             method=sim["method"],
             history=sim["history"],
             save_every=int(sim["save_every"]),
             progress=_progress(args.quiet),
         )
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
+    _print_warnings(caught)
     attrs = {
         "scenario": sc.text,
         "scenario_name": sc.name,
@@ -136,7 +155,10 @@ def cmd_validate(args) -> int:
     from fomas.scenario import load
 
     sc = load(args.file)
-    sc.swarm().validate()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sc.swarm()
+    _print_warnings(caught)
     print(f"{args.file}: ok ({sc.name})")
     return 0
 
@@ -151,6 +173,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="output directory (default results/NAME)")
     r.add_argument("--set", action="append", metavar="KEY.PATH=VALUE", help="override a key")
     r.add_argument("--seed", type=int, help="override simulation.seed")
+    r.add_argument(
+        "--realization", type=int, default=0, help="which seeded realization to run (default 0)"
+    )
+    r.add_argument(
+        "--grid-point",
+        type=int,
+        help="draw realization R as grid point G of a sweep does (seed keyed by (G, R))",
+    )
     r.add_argument("--force", action="store_true", help="replace a non-empty --out")
     r.add_argument("--quiet", action="store_true", help="no progress bar or table")
     r.set_defaults(func=cmd_run)

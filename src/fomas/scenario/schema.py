@@ -22,14 +22,21 @@ import numpy as np
 from fomas.agents import (
     ActuatorFault,
     Constant,
+    GPSSpoofing,
     Leaders,
     LinearAgents,
     Normal,
     Saturation,
+    SensorNoise,
+    Signal,
     Sinusoid,
     Step,
+    Sum,
     Uniform,
+    double_integrator,
+    longitudinal_vehicle,
 )
+from fomas.agents.signals import draw
 from fomas.control import (
     Eq4Trigger,
     IdealReference,
@@ -42,13 +49,13 @@ from fomas.control import (
     Theorem3Trigger,
 )
 from fomas.errors import ConfigError, InputError
-from fomas.fractional import ConstantDelay
-from fomas.network import Topology
+from fomas.fractional import ConstantDelay, VaryingDelay
+from fomas.network import FalseData, LinkModel, Topology
 from fomas.sim import Disturbance, Swarm
 
 __all__ = ["Scenario", "load", "shipped", "shipped_path"]
 
-NUM, INT, STR, BOOL, MAT, DIST, LIST = (
+NUM, INT, STR, BOOL, MAT, DIST, LIST, SIGNAL = (
     "number",
     "integer",
     "string",
@@ -56,10 +63,23 @@ NUM, INT, STR, BOOL, MAT, DIST, LIST = (
     "matrix",
     "dist",
     "list",
+    "signal",
 )
 
+# A signal is an inline table { kind = "...", ... }; the keys each kind takes:
+SIGNAL_KEYS: dict[str, dict[str, Any]] = {
+    "constant": {"value": MAT},
+    "sinusoid": {"amplitude": MAT, "omega": NUM, "phase": MAT, "offset": MAT},
+    "step": {"value": MAT, "t0": NUM},
+    "sum": {"terms": LIST},
+}
+
 SCHEMA: dict[str, dict[str, Any]] = {
-    "scenario": {"name": STR, "description": STR},
+    "scenario": {
+        "name": STR,
+        "description": STR,
+        "kind": ("generic", "uav", "surveillance", "platoon"),
+    },
     "simulation": {
         "q": NUM,
         "t_end": NUM,
@@ -69,16 +89,30 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "save_every": INT,
         "realizations": INT,
         "history": ("auto", "direct", "soe"),
+        "divergence_limit": NUM,
     },
     "network": {
         "followers": INT,
         "leaders": INT,
-        "kind": ("random", "ring", "chain", "edges"),
+        "kind": ("random", "ring", "chain", "k-nearest", "edges"),
         "p": NUM,
+        "p_leader": NUM,
+        "k": INT,
+        "weight": NUM,
         "edges": LIST,
+        "alpha": MAT,
     },
-    "agents": {"A": MAT, "B": MAT, "position_index": LIST, "x0": DIST},
-    "leaders": {"A": MAT, "x0": DIST},
+    "agents": {
+        "model": ("linear", "double-integrator", "vehicle"),
+        "A": MAT,
+        "B": MAT,
+        "position_index": LIST,
+        "dim": INT,
+        "damping": NUM,
+        "tau_engine": NUM,
+        "x0": DIST,
+    },
+    "leaders": {"A": MAT, "B": MAT, "reference": SIGNAL, "x0": DIST},
     "controller": {
         "law": ("plain", "smc", "saturated-linear", "protocol"),
         "K": MAT,
@@ -107,39 +141,75 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "period": NUM,
         "dwell": NUM,
     },
-    "fault": {"rho": DIST, "bias": DIST, "rho_onset": NUM, "bias_onset": NUM},
-    "saturation": {"limit": NUM, "u_min": NUM, "u_max": NUM},
-    "delay": {"tau": NUM},
-    "disturbance": {
-        "kind": ("none", "constant", "sinusoid", "step"),
-        "amplitude": NUM,
+    "fault": {
+        "rho": DIST,
+        "bias": DIST,
+        "rho_onset": NUM,
+        "bias_onset": NUM,
+        "bias_signal": SIGNAL,
+        "Delta": MAT,
+        "Delta_onset": NUM,
+    },
+    "saturation": {"limit": MAT, "u_min": MAT, "u_max": MAT},
+    "delay": {
+        "kind": ("constant", "sinusoid"),
+        "tau": MAT,
+        "mean": MAT,
+        "amplitude": MAT,
         "omega": NUM,
-        "value": NUM,
-        "t0": NUM,
+    },
+    "disturbance": {
+        "kind": ("none", *SIGNAL_KEYS),
+        **{k: v for keys in SIGNAL_KEYS.values() for k, v in keys.items()},
         "channel": ("state", "input"),
     },
-    "noise": {"sigma": NUM},
+    "noise": {"sigma": MAT, "sensor_std": MAT},
+    "gps_spoofing": [{"agents": LIST, "bias": MAT, "drift": MAT, "onset": NUM}],
+    "links": {
+        "packet_loss": MAT,
+        "delay": MAT,
+        "false_data": [{"links": LIST, "value": MAT, "onset": NUM}],
+    },
+    "compare": {
+        "C": MAT,
+        "K": MAT,
+        "eta": NUM,
+        "gamma_rho": NUM,
+        "gamma_f": NUM,
+        "gamma_d": NUM,
+        "rho_min": NUM,
+        "H": NUM,
+        "boundary_layer": NUM,
+    },
 }
 
-DEFAULTS = {
-    "simulation": {"method": "pece", "save_every": 1, "realizations": 1, "history": "auto"},
-    "network": {"kind": "random", "p": 0.2},
-    "agents": {"position_index": [0], "x0": 0.0},
+DEFAULTS: dict[str, Any] = {
+    "scenario": {"kind": "generic"},
+    "simulation": {
+        "method": "pece",
+        "save_every": 1,
+        "realizations": 1,
+        "history": "auto",
+        "divergence_limit": 1e6,
+    },
+    "network": {"kind": "random", "p": 0.2, "weight": 1.0},
+    "agents": {"model": "linear", "position_index": [0], "x0": 0.0},
     "leaders": {"x0": 0.0},
     "controller": {"law": "plain"},
     "reference": {"kind": "ideal"},
     "trigger": {"kind": "periodic"},
     "fault": {},
     "saturation": {},
-    "delay": {},
+    "delay": {"kind": "constant"},
     "disturbance": {"kind": "none", "channel": "state"},
     "noise": {"sigma": 0.0},
+    "gps_spoofing": [],
+    "links": {},
+    "compare": {},
 }
 REQUIRED = {
     "simulation": ("q", "t_end", "h", "seed"),
     "network": ("followers", "leaders"),
-    "agents": ("A", "B"),
-    "leaders": ("A",),
 }
 
 
@@ -158,8 +228,23 @@ def _suggest(key: str, valid) -> str:
     return f"; did you mean `{close[0]}`?" if close else ""
 
 
+def _signal(spec: dict) -> Signal:
+    kind = spec["kind"]
+    kw = {k: v for k, v in spec.items() if k != "kind"}
+    if kind == "constant":
+        return Constant(**kw)
+    if kind == "sinusoid":
+        return Sinusoid(**kw)
+    if kind == "step":
+        return Step(**kw)
+    return Sum(tuple(_signal(t) for t in kw.get("terms", [])))
+
+
 class Scenario:
-    """A validated scenario: its source text, its settings (``data``) and :meth:`swarm`."""
+    """A validated scenario: its source text, its settings (``data``) and :meth:`swarm`.
+
+    ``data`` holds every table of :data:`SCHEMA` with the defaults filled in.
+    """
 
     def __init__(self, data: dict, source: str, text: str, overrides: tuple[str, ...] = ()):
         self.source, self.text = source, text
@@ -171,31 +256,74 @@ class Scenario:
     def name(self) -> str:
         return self.data["scenario"].get("name", Path(self.source).stem)
 
+    @property
+    def kind(self) -> str:
+        return self.data["scenario"]["kind"]
+
     def err(self, path: str, value: Any, why: str) -> ConfigError:
         return ConfigError(f"{self.source}: `{path}` = {value!r}: {why}")
 
+    # -- validation -----------------------------------------------------------------
     def _validate(self, data: dict) -> dict:
-        for table, body in data.items():
+        for table in data:
             if table not in SCHEMA:
                 raise ConfigError(
                     f"{self.source}: unknown table `[{table}]`{_suggest(table, SCHEMA)}"
                     f" (tables: {', '.join(SCHEMA)})"
                 )
-            if not isinstance(body, dict):
-                raise self.err(table, body, "must be a table")
-            for key, value in body.items():
-                if key not in SCHEMA[table]:
-                    raise ConfigError(
-                        f"{self.source}: unknown key `{table}.{key}`{_suggest(key, SCHEMA[table])}"
-                        f" (keys of [{table}]: {', '.join(SCHEMA[table])})"
-                    )
-                self._check(f"{table}.{key}", SCHEMA[table][key], value)
-        out = {t: {**DEFAULTS.get(t, {}), **data.get(t, {})} for t in SCHEMA}
+        self._check_body("", SCHEMA, data)
+        out = {
+            t: copy.deepcopy(data.get(t, []))
+            if isinstance(SCHEMA[t], list)
+            else {**DEFAULTS.get(t, {}), **copy.deepcopy(data.get(t, {}))}
+            for t in SCHEMA
+        }
         for table, keys in REQUIRED.items():
             for k in keys:
                 if k not in out[table]:
                     raise ConfigError(f"{self.source}: missing key `{table}.{k}`")
+        ag = out["agents"]
+        if ag["model"] == "linear":
+            for k in ("A", "B"):
+                if k not in ag:
+                    raise ConfigError(
+                        f"{self.source}: missing key `agents.{k}` (needed by model = 'linear')"
+                    )
+        else:
+            for k in ("A", "B", "position_index"):
+                if k in data.get("agents", {}):
+                    raise self.err(
+                        f"agents.{k}",
+                        data["agents"][k],
+                        f"model = {ag['model']!r} defines its own A, B and positions; "
+                        "use model = 'linear' to give them",
+                    )
+        if ag["model"] == "linear" and "A" not in out["leaders"]:
+            raise ConfigError(f"{self.source}: missing key `leaders.A`")
         return out
+
+    def _check_body(self, prefix: str, schema: dict, body: Any) -> None:
+        where = prefix.rstrip(".")
+        if not isinstance(body, dict):
+            raise self.err(where, body, "must be a table")
+        for key, value in body.items():
+            path = f"{prefix}{key}"
+            if key not in schema:
+                table = f"[{where}]" if where else "the file"
+                raise ConfigError(
+                    f"{self.source}: unknown key `{path}`{_suggest(key, schema)}"
+                    f" (keys of {table}: {', '.join(schema)})"
+                )
+            kind = schema[key]
+            if isinstance(kind, dict):
+                self._check_body(f"{path}.", kind, value)
+            elif isinstance(kind, list):
+                if not isinstance(value, list):
+                    raise self.err(path, value, f"must be an array of tables ([[{path}]])")
+                for i, item in enumerate(value):
+                    self._check_body(f"{path}.{i}.", kind[0], item)
+            else:
+                self._check(path, kind, value)
 
     def _check(self, path: str, kind: Any, value: Any) -> None:
         if isinstance(kind, tuple):
@@ -226,6 +354,8 @@ class Scenario:
                 ) from None
             if not np.isfinite(arr).all():
                 raise self.err(path, value, "must be finite")
+        elif kind == SIGNAL:
+            self._check_signal(path, value)
         elif kind == DIST:
             if isinstance(value, dict):
                 if len(value) != 1 or next(iter(value)) not in ("uniform", "normal"):
@@ -241,129 +371,287 @@ class Scenario:
             else:
                 self._check(path, MAT, value)
 
+    def _check_signal(self, path: str, value: Any) -> None:
+        kinds = ", ".join(map(repr, SIGNAL_KEYS))
+        if not isinstance(value, dict) or value.get("kind") not in SIGNAL_KEYS:
+            raise self.err(
+                path,
+                value,
+                f"a signal is an inline table {{ kind = ... }} with kind one of {kinds}",
+            )
+        keys = SIGNAL_KEYS[value["kind"]]
+        for k, v in value.items():
+            if k == "kind":
+                continue
+            if k not in keys:
+                raise ConfigError(
+                    f"{self.source}: unknown key `{path}.{k}` for a {value['kind']!r} signal"
+                    f"{_suggest(k, keys)} (its keys: kind, {', '.join(keys)})"
+                )
+            if k == "terms":
+                if not isinstance(v, list):
+                    raise self.err(f"{path}.terms", v, "must be a list of signals")
+                for i, term in enumerate(v):
+                    self._check_signal(f"{path}.terms.{i}", term)
+            else:
+                self._check(f"{path}.{k}", keys[k], v)
+
     def with_overrides(self, sets: list[str]) -> Scenario:
-        """A copy with ``key.path=value`` overrides (values in TOML syntax)."""
+        """A copy with ``key.path=value`` overrides (values in TOML syntax).
+
+        Key paths are dotted as in the file: ``simulation.q``, ``links.packet_loss``,
+        ``gps_spoofing.0.onset`` (an index into an array of tables),
+        ``disturbance.terms.1.omega``.
+        """
         data = copy.deepcopy(self._raw)
         for item in sets:
             if "=" not in item:
                 raise ConfigError(f"--set {item!r}: expected key.path=value")
             key, val = item.split("=", 1)
             parts = key.strip().split(".")
-            if len(parts) != 2:
+            if len(parts) < 2 or not all(parts):
                 raise ConfigError(f"--set {item!r}: keys are table.key, e.g. simulation.q")
             try:
                 v = tomllib.loads(f"v = {val.strip()}")["v"]
             except tomllib.TOMLDecodeError:
                 v = val.strip()
-            data.setdefault(parts[0], {})[parts[1]] = v
+            if parts[0] not in SCHEMA:
+                raise ConfigError(
+                    f"--set {item!r}: unknown table `[{parts[0]}]`{_suggest(parts[0], SCHEMA)}"
+                    f" (tables: {', '.join(SCHEMA)})"
+                )
+            cur: Any = data
+            for i, part in enumerate(parts[:-1]):
+                cur = self._descend(cur, part, parts[: i + 1], item, parts[i + 1])
+            last = parts[-1]
+            if isinstance(cur, list):
+                idx = self._index(cur, last, parts, item)
+                cur[idx] = v
+            else:
+                cur[last] = v
         return Scenario(data, self.source + " (with --set)", self.text, (*self.overrides, *sets))
 
+    def _index(self, seq: list, part: str, parts, item) -> int:
+        if not part.isdigit() or int(part) >= len(seq):
+            raise ConfigError(
+                f"--set {item!r}: `{'.'.join(parts)}` needs an index 0..{len(seq) - 1} "
+                f"into the {len(seq)} entries there, got {part!r}"
+            )
+        return int(part)
+
+    def _descend(self, cur: Any, part: str, parts, item, nxt: str) -> Any:
+        if isinstance(cur, list):
+            return cur[self._index(cur, part, parts, item)]
+        if not isinstance(cur, dict):
+            raise ConfigError(f"--set {item!r}: `{'.'.join(parts[:-1])}` is not a table")
+        if part not in cur:
+            cur[part] = [] if nxt.isdigit() else {}
+        return cur[part]
+
     # -- building -------------------------------------------------------------------
-    def _dist(self, path, v):
+    def _dist(self, v):
         if isinstance(v, dict):
             ((k, (a, b)),) = v.items()
             return Uniform(a, b) if k == "uniform" else Normal(a, b)
         return np.asarray(v, dtype=float)
 
     def swarm(self) -> Swarm:
-        """Build the :class:`~fomas.sim.Swarm` (all parts validated)."""
-        d = self.data
+        """Build the :class:`~fomas.sim.Swarm` (all parts validated, before any stepping)."""
+        sw = self._swarm(self.data)
+        self._part("swarm", sw.validate)
+        return sw
+
+    def _part(self, name: str, build):
         try:
-            return self._swarm(d)
+            return build()
         except ConfigError:
             raise
         except InputError as exc:
-            raise ConfigError(f"{self.source}: {exc}") from None
+            where = f"[{name}]" if name in SCHEMA else "the assembled swarm"
+            raise ConfigError(f"{self.source}: {where}: {exc}") from None
 
-    def _swarm(self, d) -> Swarm:
+    def _topology(self, d: dict, ag: LinearAgents) -> Topology:
         sim, net = d["simulation"], d["network"]
         N, M = net["followers"], net["leaders"]
         rng = np.random.default_rng(np.random.SeedSequence(sim["seed"], spawn_key=(2**31,)))
-        kind = net["kind"]
+        kind, w = net["kind"], net["weight"]
         if kind == "random":
-            top = Topology.random(N, M, net["p"], rng)
-        elif kind == "ring":
-            top = Topology.ring(N, M)
-        elif kind == "chain":
-            top = Topology.chain(N, M)
-        else:
-            top = Topology.from_edges(N, M, [tuple(e) for e in net.get("edges", [])])
-        ag = LinearAgents(
-            d["agents"]["A"], d["agents"]["B"], tuple(int(i) for i in d["agents"]["position_index"])
-        )
-        ld = Leaders(d["leaders"]["A"])
-        c = d["controller"]
+            return Topology.random(N, M, net["p"], rng, p_leader=net.get("p_leader"), weight=w)
+        if kind == "ring":
+            return Topology.ring(N, M, weight=w)
+        if kind == "chain":
+            return Topology.chain(N, M, weight=w)
+        if kind == "k-nearest":
+            if "k" not in net:
+                raise ConfigError(f"{self.source}: missing key `network.k` (kind = 'k-nearest')")
+            pos = list(ag.position_index)
+            xf = draw("agents.x0", self._dist(d["agents"]["x0"]), rng, (N, ag.n))[:, pos]
+            xl = draw("leaders.x0", self._dist(d["leaders"]["x0"]), rng, (M, ag.n))[:, pos]
+            return Topology.k_nearest(xf, xl, net["k"], weight=w)
+        if "edges" not in net:
+            raise ConfigError(f"{self.source}: missing key `network.edges` (kind = 'edges')")
+        edges = []
+        for i, e in enumerate(net["edges"]):
+            if not isinstance(e, list) or len(e) not in (2, 3):
+                raise self.err(f"network.edges.{i}", e, "an edge is [src, dst] or [src, dst, w]")
+            edges.append((int(e[0]), int(e[1]), *e[2:]))
+        return Topology.from_edges(N, M, edges)
+
+    def _agents(self, a: dict) -> LinearAgents:
+        if a["model"] == "double-integrator":
+            return double_integrator(a.get("dim", 3), a.get("damping", 0.0))
+        if a["model"] == "vehicle":
+            return longitudinal_vehicle(a.get("tau_engine", 0.5))
+        return LinearAgents(a["A"], a["B"], tuple(int(i) for i in a["position_index"]))
+
+    def _controller(self, c: dict, sat: dict, n: int):
         law = c["law"]
         kw = {k: v for k, v in c.items() if k != "law"}
         if law == "plain":
-            ctrl = PlainLaw(**{k: kw[k] for k in ("K", "C") if k in kw})
-        elif law == "smc":
-            ctrl = SlidingModeLaw(**kw)
-        elif law == "saturated-linear":
-            sat = d["saturation"]
+            return PlainLaw(**{k: kw[k] for k in ("K", "C") if k in kw})
+        if law == "smc":
+            return SlidingModeLaw(**kw)
+        if law == "saturated-linear":
             lim = sat.get("limit")
-            ctrl = SaturatedLinearLaw(
-                K=kw.get("K", [[1.0] * ag.n]),
-                u_min=sat.get("u_min", -lim if lim is not None else -1.0),
-                u_max=sat.get("u_max", lim if lim is not None else 1.0),
+            return SaturatedLinearLaw(
+                K=kw.get("K", [[1.0] * n]),
+                u_min=sat.get("u_min", -np.asarray(lim) if lim is not None else -1.0),
+                u_max=sat.get("u_max", np.asarray(lim) if lim is not None else 1.0),
             )
-        else:
-            ctrl = LinearProtocol(K=kw.get("K", [[1.0] * ag.n]))
+        return LinearProtocol(K=kw.get("K", [[1.0] * n]))
+
+    def _delay(self, dl: dict):
+        if dl["kind"] == "sinusoid":
+            return VaryingDelay.sinusoid(
+                dl.get("mean", 0.0), dl.get("amplitude", 0.0), dl.get("omega", 1.0)
+            )
+        return ConstantDelay(dl["tau"]) if "tau" in dl else None
+
+    def _swarm(self, d: dict) -> Swarm:
+        ag = self._part("agents", lambda: self._agents(d["agents"]))
+        top = self._part("network", lambda: self._topology(d, ag))
+        ld = d["leaders"]
+        leaders = self._part(
+            "leaders",
+            lambda: Leaders(
+                ld.get("A", ag.A),
+                ld.get("B"),
+                _signal(ld["reference"]) if "reference" in ld else None,
+            ),
+        )
+        ctrl = self._part(
+            "controller", lambda: self._controller(d["controller"], d["saturation"], ag.n)
+        )
         r = d["reference"]
-        ref = (
-            ReferenceEstimator(
-                r.get("kappa", 1.0), r.get("boundary_layer", 0.0), r.get("drift", False)
-            )
-            if r["kind"] == "estimator"
-            else IdealReference()
+        ref = self._part(
+            "reference",
+            lambda: (
+                ReferenceEstimator(
+                    r.get("kappa", 1.0), r.get("boundary_layer", 0.0), r.get("drift", False)
+                )
+                if r["kind"] == "estimator"
+                else IdealReference()
+            ),
         )
         t = d["trigger"]
         dw = t.get("dwell", 0.0)
-        trig = {
-            "eq4": lambda: Eq4Trigger(t.get("delta", 0.02), dw),
-            "theorem3": lambda: Theorem3Trigger(t.get("mu", 0.05), t.get("delta", 1e-4), dw),
-            "periodic": lambda: Periodic(t.get("period", 0.0), dw),
-        }[t["kind"]]()
+        trig = self._part(
+            "trigger",
+            {
+                "eq4": lambda: Eq4Trigger(t.get("delta", 0.02), dw),
+                "theorem3": lambda: Theorem3Trigger(t.get("mu", 0.05), t.get("delta", 1e-4), dw),
+                "periodic": lambda: Periodic(t.get("period", 0.0), dw),
+            }[t["kind"]],
+        )
         f = d["fault"]
-        fault = ActuatorFault(
-            rho=self._dist("fault.rho", f.get("rho", 1.0)),
-            rho_onset=f.get("rho_onset", 0.0),
-            bias=self._dist("fault.bias", f.get("bias", 0.0)),
-            bias_onset=f.get("bias_onset", 0.0),
+        fault = self._part(
+            "fault",
+            lambda: ActuatorFault(
+                rho=self._dist(f.get("rho", 1.0)),
+                rho_onset=f.get("rho_onset", 0.0),
+                bias=self._dist(f.get("bias", 0.0)),
+                bias_onset=f.get("bias_onset", 0.0),
+                bias_signal=_signal(f["bias_signal"]) if "bias_signal" in f else None,
+                Delta=f.get("Delta"),
+                Delta_onset=f.get("Delta_onset", 0.0),
+            ),
         )
         s = d["saturation"]
-        if "limit" in s:
-            satur = Saturation.symmetric(s["limit"])
-        else:
-            satur = Saturation(s.get("u_min", -np.inf), s.get("u_max", np.inf))
-        delay = ConstantDelay(d["delay"]["tau"]) if "tau" in d["delay"] else None
-        ds = d["disturbance"]
-        dist = None
-        if ds["kind"] == "sinusoid":
-            dist = Disturbance(
-                Sinusoid(ds.get("amplitude", 0.0), ds.get("omega", 1.0)), ds["channel"]
-            )
-        elif ds["kind"] == "constant":
-            dist = Disturbance(Constant(ds.get("value", 0.0)), ds["channel"])
-        elif ds["kind"] == "step":
-            dist = Disturbance(Step(ds.get("value", 0.0), ds.get("t0", 0.0)), ds["channel"])
-        sw = Swarm(
-            agents=ag,
-            leaders=ld,
-            topology=top,
-            controller=ctrl,
-            q=sim["q"],
-            reference=ref,
-            trigger=trig,
-            fault=fault,
-            saturation=satur,
-            delay=delay,
-            disturbance=dist,
-            sigma=d["noise"]["sigma"],
-            x0=self._dist("agents.x0", d["agents"]["x0"]),
-            x0_leaders=self._dist("leaders.x0", d["leaders"]["x0"]),
+        satur = self._part(
+            "saturation",
+            lambda: (
+                Saturation.symmetric(s["limit"])
+                if "limit" in s
+                else Saturation(s.get("u_min", -np.inf), s.get("u_max", np.inf))
+            ),
         )
-        return sw
+        delay = self._part("delay", lambda: self._delay(d["delay"]))
+        ds = dict(d["disturbance"])
+        channel = ds.pop("channel")
+        dist = None
+        if ds["kind"] != "none":
+            dist = self._part("disturbance", lambda: Disturbance(_signal(ds), channel))
+        nz = d["noise"]
+        sensor = self._part(
+            "noise", lambda: SensorNoise(nz["sensor_std"]) if "sensor_std" in nz else None
+        )
+        gps = self._part(
+            "gps_spoofing",
+            lambda: tuple(
+                GPSSpoofing(
+                    agents=tuple(int(a) for a in g.get("agents", [])),
+                    bias=g.get("bias", 0.0),
+                    drift=g.get("drift", 0.0),
+                    onset=g.get("onset", 0.0),
+                )
+                for g in d["gps_spoofing"]
+            ),
+        )
+        lk = d["links"]
+        links = self._part(
+            "links",
+            lambda: (
+                LinkModel(
+                    packet_loss=lk.get("packet_loss", 0.0),
+                    delay=lk.get("delay", 0.0),
+                    false_data=tuple(
+                        FalseData(
+                            links=tuple((int(a), int(b)) for a, b in fd.get("links", [])),
+                            value=fd.get("value", 0.0),
+                            onset=fd.get("onset", 0.0),
+                        )
+                        for fd in lk.get("false_data", [])
+                    ),
+                )
+                if lk
+                else None
+            ),
+        )
+        net = d["network"]
+        return self._part(
+            "swarm",
+            lambda: Swarm(
+                agents=ag,
+                leaders=leaders,
+                topology=top,
+                controller=ctrl,
+                q=d["simulation"]["q"],
+                reference=ref,
+                trigger=trig,
+                fault=fault,
+                saturation=satur,
+                delay=delay,
+                disturbance=dist,
+                sigma=np.asarray(nz["sigma"], dtype=float),
+                sensor_noise=sensor,
+                gps_spoofing=gps,
+                links=links,
+                x0=self._dist(d["agents"]["x0"]),
+                x0_leaders=self._dist(d["leaders"]["x0"]),
+                alpha=net.get("alpha"),
+                divergence_limit=float(d["simulation"]["divergence_limit"]),
+            ),
+        )
 
 
 def load(name_or_path: str) -> Scenario:
