@@ -65,26 +65,23 @@ def _runs(group):
 def _window(ring, base, k, off, L, group, single, out):
     """out[i] = Σ_{j<k} L[g_i, off + j] * ring[base + j, i] (sequential in j).
 
-    States of one order come in runs; within a run the weight is hoisted, so the
-    state loop vectorizes (the per-state arithmetic is the same either way).
+    States of one order come in runs; within a run the weight is hoisted and the state
+    loop runs over contiguous views, so it vectorizes (the per-state arithmetic is the
+    same either way).
     """
-    d = out.size
-    for i in range(d):
-        out[i] = 0.0
-    if single:
-        for j in range(k):
-            row = base + j
-            w = L[0, off + j]
-            for i in range(d):
-                out[i] += w * ring[row, i]
-        return
     st, en, gr = _runs(group)
-    for j in range(k):
-        row = base + j
-        for r in range(st.size):
-            w = L[gr[r], off + j]
-            for i in range(st[r], en[r]):
-                out[i] += w * ring[row, i]
+    for r in range(st.size):
+        s, e = st[r], en[r]
+        g = 0 if single else gr[r]
+        o = out[s:e]
+        n = e - s
+        for i in range(n):
+            o[i] = 0.0
+        for j in range(k):
+            w = L[g, off + j]
+            row = ring[base + j, s:e]
+            for i in range(n):
+                o[i] += w * row[i]
 
 
 @nb.njit(**_JIT)
@@ -98,11 +95,9 @@ def push_single(x, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmode
     e = _write(x, ring, n % R, R, wrap)
     k = min(n + 1, K)
     single = Lr.shape[0] == 1
-    st, en, gr = _runs(group)
     _window(ring, e - k + 1, k, K - k, Lr, group, single, out)
     if n >= K:
         d = x.size
-        P = modes.shape[0]
         xo = e - K
         if single and d <= _SMALL:
             # few states: loop over modes innermost (same per-state arithmetic order)
@@ -116,25 +111,21 @@ def push_single(x, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmode
                     acc += om[0, m] * v
                 out[i] = acc
             return
-        for m in range(P):
-            if single:
-                if m >= nmodes[0]:
-                    break
-                a, b, w = dec[0, m], c0[0, m], om[0, m]
-                for i in range(d):
-                    v = a * modes[m, i] + b * ring[xo, i]
-                    modes[m, i] = v
-                    out[i] += w * v
-            else:
-                for r in range(st.size):
-                    g = gr[r]
-                    if m >= nmodes[g]:
-                        continue
-                    a, b, w = dec[g, m], c0[g, m], om[g, m]
-                    for i in range(st[r], en[r]):
-                        v = a * modes[m, i] + b * ring[xo, i]
-                        modes[m, i] = v
-                        out[i] += w * v
+        # per run of equal order, the modes in order into each state's accumulator
+        st, en, gr = _runs(group)
+        for r in range(st.size):
+            s, e2 = st[r], en[r]
+            g = 0 if single else gr[r]
+            ln = e2 - s
+            o = out[s:e2]
+            xr = ring[xo, s:e2]
+            for m in range(nmodes[g]):
+                a, b, w = dec[g, m], c0[g, m], om[g, m]
+                mm = modes[m, s:e2]
+                for i in range(ln):
+                    v = a * mm[i] + b * xr[i]
+                    mm[i] = v
+                    o[i] += w * v
 
 
 @nb.njit(**_JIT)
@@ -167,6 +158,7 @@ def push_pece(
     (corrector) sum without the newest node, whose weight the caller adds.
     ``Cr[g, K-m]`` is ``c_m`` (interior weight ``m`` nodes behind ``n+1``),
     ``A0[g, k-1]`` the first-node weight of a window of ``k`` intervals.
+    One pass over the window rows feeds both sums; each state's sums keep their order.
     """
     n = count
     d = x.size
@@ -176,30 +168,29 @@ def push_pece(
     base = e - k + 1
     single = Lr.shape[0] == 1
     st, en, gr = _runs(group)
-    _window(ring, base, k, off, Lr, group, single, out_r)
-    # trapezoid: first node A0(k-1), then c_{k-1} .. c_1
-    if single:
-        w0 = A0[0, k - 1]
-        for i in range(d):
-            out_t[i] = w0 * ring[base, i]
-    else:
-        for r in range(st.size):
-            w0 = A0[gr[r], k - 1]
-            for i in range(st[r], en[r]):
-                out_t[i] = w0 * ring[base, i]
-    for j in range(1, k):
-        row = base + j
-        if single:
-            w = Cr[0, off + j]
-            for i in range(d):
-                out_t[i] += w * ring[row, i]
-        else:
-            for r in range(st.size):
-                w = Cr[gr[r], off + j]
-                for i in range(st[r], en[r]):
-                    out_t[i] += w * ring[row, i]
+    for r in range(st.size):
+        s, e2 = st[r], en[r]
+        g = 0 if single else gr[r]
+        ln = e2 - s
+        o_r = out_r[s:e2]
+        o_t = out_t[s:e2]
+        # rectangle: Σ_j Lr[off + j] x_{base + j}; trapezoid: A0(k-1) first, then c_{k-1}..c_1
+        w0 = Lr[g, off]
+        w1 = A0[g, k - 1]
+        row = ring[base, s:e2]
+        for i in range(ln):
+            xi = row[i]
+            o_r[i] = 0.0 + w0 * xi
+            o_t[i] = w1 * xi
+        for j in range(1, k):
+            wr = Lr[g, off + j]
+            wt = Cr[g, off + j]
+            row = ring[base + j, s:e2]
+            for i in range(ln):
+                xi = row[i]
+                o_r[i] += wr * xi
+                o_t[i] += wt * xi
     if n >= K:
-        P = modes_r.shape[0]
         xa = e - K
         xb = e - K + 1
         if single and d <= _SMALL:
@@ -220,35 +211,27 @@ def push_pece(
                 out_r[i] = acc_r
                 out_t[i] = acc_t
             return
-        for m in range(P):
-            if single:
-                if m >= nmodes[0]:
-                    break
-                a, b0, t0, t1 = dec[0, m], rc0[0, m], tc0[0, m], tc1[0, m]
-                wr, wt = rom[0, m], tom[0, m]
-                for i in range(d):
-                    fa = ring[xa, i]
-                    vr = a * modes_r[m, i] + b0 * fa
-                    vt = a * modes_t[m, i] + t0 * fa + t1 * ring[xb, i]
-                    modes_r[m, i] = vr
-                    modes_t[m, i] = vt
-                    out_r[i] += wr * vr
-                    out_t[i] += wt * vt
-            else:
-                for r in range(st.size):
-                    g = gr[r]
-                    if m >= nmodes[g]:
-                        continue
-                    a, b0, t0, t1 = dec[g, m], rc0[g, m], tc0[g, m], tc1[g, m]
-                    wr, wt = rom[g, m], tom[g, m]
-                    for i in range(st[r], en[r]):
-                        fa = ring[xa, i]
-                        vr = a * modes_r[m, i] + b0 * fa
-                        vt = a * modes_t[m, i] + t0 * fa + t1 * ring[xb, i]
-                        modes_r[m, i] = vr
-                        modes_t[m, i] = vt
-                        out_r[i] += wr * vr
-                        out_t[i] += wt * vt
+        for r in range(st.size):
+            s, e2 = st[r], en[r]
+            g = 0 if single else gr[r]
+            ln = e2 - s
+            o_r = out_r[s:e2]
+            o_t = out_t[s:e2]
+            fa_ = ring[xa, s:e2]
+            fb_ = ring[xb, s:e2]
+            for m in range(nmodes[g]):
+                a, b0, t0, t1 = dec[g, m], rc0[g, m], tc0[g, m], tc1[g, m]
+                wr, wt = rom[g, m], tom[g, m]
+                mr = modes_r[m, s:e2]
+                mt = modes_t[m, s:e2]
+                for i in range(ln):
+                    fa = fa_[i]
+                    vr = a * mr[i] + b0 * fa
+                    vt = a * mt[i] + t0 * fa + t1 * fb_[i]
+                    mr[i] = vr
+                    mt[i] = vt
+                    o_r[i] += wr * vr
+                    o_t[i] += wt * vt
 
 
 @nb.njit(**_JIT)
