@@ -1,0 +1,135 @@
+"""One batch of a sweep: realizations ``r0 .. r1-1`` of one grid point, run in one process.
+
+This is what a Dask worker (or the calling process, with ``workers=0``) runs. The
+batch is one call of :func:`fomas.sim.simulate` with the realizations on the engine's
+leading axis, seeded ``SeedSequence(seed, spawn_key=(g, r))``, then measured with
+:func:`fomas.analysis.per_realization_metrics` on the same dataset ``fomas run`` builds,
+so every realization's metrics are bit-identical to
+``fomas run NAME --grid-point g --realization r``.
+
+The engine stops a whole batch when one of its realizations diverges; such a batch is
+split in halves and rerun until each diverging realization runs alone, so the others
+are measured on their full horizon, as they would be alone.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+__all__ = ["Batch", "BatchResult", "run_batch"]
+
+
+@dataclass(frozen=True)
+class Batch:
+    """What to run: grid point ``g``'s scenario and the realizations ``[r0, r1)``."""
+
+    g: int
+    r0: int
+    r1: int
+    scenario: Any  # fomas.scenario.Scenario of the grid point (overrides applied)
+    save_series: bool = False
+    band: float = 0.02
+    hull_tol: float = 1e-6
+
+    @property
+    def n(self) -> int:
+        return self.r1 - self.r0
+
+    @property
+    def name(self) -> str:
+        """The batch's file stem in the store: ``g{g}-r{r0}-{r1}`` (``r1`` exclusive)."""
+        return f"g{self.g:06d}-r{self.r0:08d}-{self.r1:08d}"
+
+
+@dataclass
+class BatchResult:
+    """The batch's per-realization metrics (and time series if asked), as datasets."""
+
+    batch: Batch
+    metrics: xr.Dataset
+    series: list[xr.Dataset] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    wall_time: float = 0.0
+    splits: int = 0  # reruns caused by a diverging realization
+
+
+def _simulate(sc: Any, g: int, r0: int, n: int, caught: list[str]):
+    from fomas.sim import realization_seeds, simulate
+    from fomas.sim.dataset import to_dataset
+
+    sim = sc.data["simulation"]
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        sw = sc.swarm()
+        res = simulate(
+            sw,
+            float(sim["t_end"]),
+            float(sim["h"]),
+            seeds=realization_seeds(int(sim["seed"]), n, start=r0, key=(g,)),
+            method=sim["method"],
+            history=sim["history"],
+            save_every=int(sim["save_every"]),
+        )
+    caught.extend(str(w.message) for w in rec)
+    attrs = {
+        "scenario": sc.text,
+        "scenario_name": sc.name,
+        "seed": int(sim["seed"]),
+        "save_every": int(sim["save_every"]),
+        "overrides": json.dumps(list(sc.overrides)),
+    }
+    return res.status, to_dataset(res, sw, attrs)
+
+
+def _pieces(b: Batch, r0: int, n: int, caught: list[str], splits: list[int]):
+    """(r0, n, dataset) pieces covering ``[r0, r0 + n)``, each free of another's divergence."""
+    status, ds = _simulate(b.scenario, b.g, r0, n, caught)
+    if status == "ok" or n == 1:
+        return [(r0, n, ds)]
+    splits[0] += 1
+    half = n // 2
+    return [*_pieces(b, r0, half, caught, splits), *_pieces(b, r0 + half, n - half, caught, splits)]
+
+
+def _relabel(ds: xr.Dataset, r0: int, n: int, g: int) -> xr.Dataset:
+    """The series of realizations ``r0 ..`` with their sweep labels and the grid point."""
+    if "realization" not in ds.dims:
+        ds = ds.expand_dims("realization")
+        ds["event_realization"] = ("event", np.zeros(ds.sizes.get("event", 0), dtype=np.int64))
+    ds = ds.assign_coords(realization=np.arange(r0, r0 + n))
+    ds["event_realization"] = ds["event_realization"] + r0
+    ds.attrs["grid_point"] = int(g)
+    return ds
+
+
+def run_batch(b: Batch) -> BatchResult:
+    """Run and measure one batch (see the module docstring)."""
+    from fomas.analysis import per_realization_metrics
+
+    t0 = time.perf_counter()
+    caught: list[str] = []
+    splits = [0]
+    parts = []
+    series = []
+    for r0, n, ds in _pieces(b, b.r0, b.n, caught, splits):
+        m = per_realization_metrics(ds, b.band, hull_tol=b.hull_tol)
+        parts.append(m.assign_coords(realization=np.arange(r0, r0 + n)))
+        if b.save_series:
+            series.append(_relabel(ds, r0, n, b.g))
+    metrics = parts[0] if len(parts) == 1 else xr.concat(parts, "realization")
+    metrics.attrs.update({"grid_point": int(b.g), "r0": int(b.r0), "r1": int(b.r1)})
+    return BatchResult(
+        batch=b,
+        metrics=metrics,
+        series=series,
+        warnings=sorted(set(caught)),
+        wall_time=time.perf_counter() - t0,
+        splits=splits[0],
+    )

@@ -1,0 +1,122 @@
+"""``fomas sweep``: the command over :func:`fomas.sweep.sweep`.
+
+``fomas sweep NAME|FILE --runs R [--grid table.key=v1,v2,... ...] [--set table.key=value ...]
+[--workers N | --scheduler ADDRESS] [--batch B] --out DIR [--save-series] [--force]
+[--no-figures] [--quiet]``
+
+Re-running the same command after an interrupt resumes it: only the realizations that
+no committed batch holds are computed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+__all__ = ["add_parser", "cmd_sweep"]
+
+EPILOG = """\
+grid points: g indexes the product of the --grid values in the order given, the last
+key varying fastest; realization r of grid point g draws from
+SeedSequence(simulation.seed, spawn_key=(g, r)), so it is the same as
+`fomas run NAME --set ... --set KEY=VALUE ... --grid-point g --realization r`.
+The store DIR holds sweep.json, batches/ (one file per committed batch), metrics.nc
+(dims: grid keys, realization[, follower]), stats.nc, summary.csv, summary.md, figures/.
+"""
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from fomas.sweep import sweep
+    from fomas.sweep.stats import format_summary
+
+    quiet = args.quiet
+    try:
+        res = sweep(
+            args.scenario,
+            args.runs,
+            args.out,
+            grid=args.grid or [],
+            sets=args.set or [],
+            workers=args.workers,
+            scheduler=args.scheduler,
+            batch=args.batch,
+            save_series=args.save_series,
+            force=args.force,
+            figures=not args.no_figures,
+            progress=not quiet,
+        )
+    except KeyboardInterrupt:
+        print(
+            f"fomas: sweep interrupted; committed batches are kept in {args.out}: "
+            "run the same command again to compute only what is missing",
+            file=sys.stderr,
+        )
+        return 130
+    for w in res.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    if not quiet:
+        print(format_summary(res.stats, res.metrics.sizes["realization"]))
+        how = "in this process" if res.workers == 0 else f"on {res.workers} workers"
+        if res.computed:
+            print(
+                f"computed {res.computed} of {res.total} realizations in {res.batches} batches "
+                f"of <= {res.batch_size} {how} ({res.wall_time:.1f} s)"
+            )
+        else:
+            print(f"all {res.total} realizations were already in the store")
+        n_div = int(res.metrics["diverged"].sum()) if "diverged" in res.metrics else 0
+        if n_div:
+            print(f"note: {n_div} realizations diverged (see `diverged` in metrics.nc)")
+        print(
+            f"wrote {args.out}/metrics.nc, stats.nc, summary.csv, summary.md"
+            + ("" if args.no_figures else ", figures/")
+        )
+    return 0
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``fomas sweep`` on the ``fomas`` command's subparsers."""
+    p = subparsers.add_parser(
+        "sweep",
+        help="seeded realizations over a parameter grid, on Dask; resumable store",
+        description=(
+            "Run R seeded realizations at every grid point, in batches on Dask distributed "
+            "(an embedded local cluster by default); every metric of summary.json per "
+            "realization, statistics table and figures. Re-run the same command to resume."
+        ),
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("scenario", help="a shipped scenario name (fomas list) or a .toml file")
+    p.add_argument("--runs", type=int, required=True, help="realizations per grid point")
+    p.add_argument(
+        "--grid",
+        action="append",
+        metavar="KEY.PATH=V1,V2,...",
+        help="sweep a key over values (TOML syntax, as --set); repeat for a product grid",
+    )
+    p.add_argument(
+        "--set", action="append", metavar="KEY.PATH=VALUE", help="override a key everywhere"
+    )
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers",
+        type=int,
+        help="worker processes of the embedded local cluster (default: the number of cores; "
+        "0: run in this process without Dask)",
+    )
+    where.add_argument(
+        "--scheduler", metavar="ADDRESS", help="use the Dask scheduler at ADDRESS instead"
+    )
+    p.add_argument(
+        "--batch",
+        type=int,
+        help="realizations per batch (default: at most 100, and two batches per worker at least)",
+    )
+    p.add_argument("--out", required=True, help="the store's directory (resumed if it exists)")
+    p.add_argument("--save-series", action="store_true", help="also store every full time series")
+    p.add_argument("--force", action="store_true", help="replace whatever is at --out")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or table")
+    p.set_defaults(func=cmd_sweep)
+    return p

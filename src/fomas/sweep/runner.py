@@ -1,0 +1,378 @@
+"""The sweep driver: cut the missing realizations into batches, run them, commit them.
+
+Batches run on Dask distributed: an embedded :class:`distributed.LocalCluster` on
+loopback by default (127.0.0.1, one single-threaded worker process per core, the
+scheduler's status page on a free loopback port, Dask's logs at ERROR), or an existing
+cluster at ``scheduler`` (its workers must import the same fomas); ``workers=0`` runs
+them one after another in the calling process, without Dask.
+Each finished batch is committed to the store as it lands (see
+:mod:`fomas.sweep.store`). A worker process that dies mid-batch loses its task, and the
+scheduler reruns it on another worker (up to ``distributed.scheduler.allowed-failures``
+times, 3 by default); since a batch's result depends only on its seeds, the rerun gives
+the same bits.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import logging
+import math
+import os
+import sys
+import time
+import uuid
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from fomas.errors import FomasError, InputError
+from fomas.sweep.batch import Batch, BatchResult, run_batch
+from fomas.sweep.grid import Grid
+from fomas.sweep.store import FORMAT, Store, write_netcdf, write_text
+
+__all__ = ["DEFAULT_MAX_BATCH", "SweepResult", "default_workers", "sweep"]
+
+#: Largest batch the automatic batch size picks (realizations per task).
+DEFAULT_MAX_BATCH = 100
+
+
+def default_workers() -> int:
+    """The number of cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+@dataclass
+class SweepResult:
+    """What :func:`sweep` did and gave.
+
+    ``metrics``: every realization's metrics, dims (grid keys..., realization[,
+    follower]); ``stats``: :func:`fomas.sweep.stats.stats` of it; ``computed``: the
+    realizations computed by this call (0 when the store was complete); ``batches``:
+    the batches committed by this call; ``files``: what was written besides the store.
+    """
+
+    store: Path
+    metrics: xr.Dataset
+    stats: xr.Dataset
+    computed: int
+    batches: int
+    total: int
+    wall_time: float
+    warnings: list[str] = field(default_factory=list)
+    files: list[Path] = field(default_factory=list)
+    batch_size: int | None = None
+    workers: int = 0
+
+
+class _Progress:
+    """``[####    ]  done/total realizations  rate/s  ETA`` on stderr."""
+
+    def __init__(self, done: int, total: int, stream: Any = None) -> None:
+        self.start_done, self.done, self.total = done, done, total
+        self.t0 = time.perf_counter()
+        self.stream = stream or sys.stderr
+        self.show()
+
+    def show(self) -> None:
+        frac = self.done / max(self.total, 1)
+        new = self.done - self.start_done
+        dt = time.perf_counter() - self.t0
+        rate = new / dt if dt > 0 and new else 0.0
+        if rate > 0:
+            eta_s = round((self.total - self.done) / rate)
+            eta = f"ETA {eta_s // 3600:d}:{eta_s // 60 % 60:02d}:{eta_s % 60:02d}"
+        else:
+            eta = "ETA --:--:--"
+        bar = "#" * int(30 * frac)
+        self.stream.write(
+            f"\r  [{bar:<30}] {self.done}/{self.total} realizations  {rate:7.2f}/s  {eta}"
+        )
+        self.stream.flush()
+
+    def update(self, n: int) -> None:
+        self.done += n
+        self.show()
+
+    def close(self) -> None:
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def _check_int(name: str, value: Any, low: int, allow_none: bool = False) -> int | None:
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        raise InputError(f"`{name}` must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _manifest(sc: Any, sets: list[str], grid: Grid, runs: int, save_series: bool, band, tol):
+    from fomas import __version__
+
+    return {
+        "format": FORMAT,
+        "scenario_name": sc.name,
+        "scenario_sha256": hashlib.sha256(sc.text.encode()).hexdigest(),
+        "sets": list(sets),
+        "grid_keys": list(grid.keys),
+        "grid_values": [list(v) for v in grid.values],
+        "grid_size": grid.size,
+        "runs": runs,
+        "save_series": bool(save_series),
+        "band": float(band),
+        "hull_tol": float(tol),
+        "seeds": "realization r of grid point g: SeedSequence(simulation.seed, spawn_key=(g, r))",
+        "grid_order": "grid point g indexes the product of grid_values, the last key fastest",
+        "fomas_version": __version__,
+        "scenario_text": sc.text,
+    }
+
+
+@contextlib.contextmanager
+def _quiet_dask(level: int = logging.ERROR) -> Iterator[None]:
+    """Dask's loggers at ``level`` for the duration (restored after)."""
+    names = ("distributed", "dask", "tornado")
+    old = {n: logging.getLogger(n).level for n in names}
+    try:
+        for n in names:
+            logging.getLogger(n).setLevel(level)
+        yield
+    finally:
+        for n, lv in old.items():
+            logging.getLogger(n).setLevel(lv)
+
+
+@contextlib.contextmanager
+def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
+    from distributed import Client, LocalCluster
+
+    with _quiet_dask():
+        if scheduler is not None:
+            try:
+                client = Client(scheduler, timeout="20s")
+            except (OSError, TimeoutError) as exc:
+                raise InputError(f"--scheduler {scheduler!r}: cannot connect: {exc}") from None
+            try:
+                yield client
+            finally:
+                client.close()
+            return
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",  # loopback, any free port
+            silence_logs=logging.ERROR,
+        )
+        try:
+            with Client(cluster) as client:
+                yield client
+        finally:
+            cluster.close()
+
+
+def _n_workers(client: Any) -> int:
+    return max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
+
+
+def _auto_batch(n_missing: int, runs: int, workers: int) -> int:
+    """At most :data:`DEFAULT_MAX_BATCH` realizations; two tasks per worker at least on a
+    cluster (``workers > 0``), the largest batches in this process (``workers == 0``)."""
+    if workers == 0:
+        return max(1, min(DEFAULT_MAX_BATCH, runs))
+    return max(1, min(DEFAULT_MAX_BATCH, runs, math.ceil(n_missing / (2 * workers))))
+
+
+def _dask_results(client: Any, tasks: list[Batch]) -> Iterator[BatchResult]:
+    from distributed import as_completed
+
+    token = uuid.uuid4().hex[:12]
+    futs = [client.submit(run_batch, b, key=f"fomas-sweep-{token}-{b.name}") for b in tasks]
+    errors: list[BaseException] = []
+    try:
+        for fut in as_completed(futs):
+            try:
+                res = fut.result()
+            except Exception as exc:  # a failed task: commit the others, raise at the end
+                errors.append(exc)
+                continue
+            finally:
+                fut.release()
+            yield res
+    finally:
+        client.cancel([f for f in futs if not f.done()])
+    if errors:
+        raise errors[0]
+
+
+def _serial_results(tasks: list[Batch]) -> Iterator[BatchResult]:
+    for b in tasks:
+        yield run_batch(b)
+
+
+def sweep(
+    scenario: Any,
+    runs: int,
+    out: str | os.PathLike[str],
+    *,
+    grid: Sequence[str] = (),
+    sets: Sequence[str] = (),
+    workers: int | None = None,
+    scheduler: str | None = None,
+    batch: int | None = None,
+    save_series: bool = False,
+    force: bool = False,
+    figures: bool = True,
+    progress: bool = False,
+    band: float = 0.02,
+    hull_tol: float = 1e-6,
+    on_commit: Callable[[Batch, int, int], None] | None = None,
+) -> SweepResult:
+    """Run ``runs`` realizations at every grid point into the store ``out``; resume it.
+
+    Parameters
+    ----------
+    scenario
+        A shipped scenario's name, a TOML file, or a :class:`~fomas.scenario.Scenario`.
+    runs
+        Realizations per grid point: ``r = 0 .. runs-1``.
+    out
+        The store's directory (created; resumed when it holds this sweep).
+    grid
+        ``table.key=v1,v2,...`` items; grid point ``g`` indexes their product in the
+        order given, the last key fastest (see :mod:`fomas.sweep.grid`).
+    sets
+        ``table.key=value`` overrides applied to every grid point (before the grid's).
+    workers
+        Worker processes of the embedded local cluster (default: the number of cores);
+        0 runs the batches in this process, without Dask.
+    scheduler
+        Address of an existing Dask scheduler to use instead (``tcp://host:port``).
+    batch
+        Realizations per batch (one engine call); default: enough batches for two per
+        worker, at most :data:`DEFAULT_MAX_BATCH`. Results do not depend on it.
+    save_series
+        Also store every realization's full time series (``series/`` in the store).
+    force
+        Replace whatever is at ``out``.
+    figures
+        Write the figures (``out/figures``).
+    progress
+        Show a progress bar on stderr.
+    band, hull_tol
+        As in :func:`fomas.analysis.summary`.
+    on_commit
+        Called as ``on_commit(batch, done, total)`` after each batch is committed.
+
+    Returns
+    -------
+    SweepResult
+    """
+    from fomas.scenario import Scenario, load
+    from fomas.sweep.stats import figures as _figures
+    from fomas.sweep.stats import stats as _stats
+    from fomas.sweep.stats import to_csv, to_markdown
+
+    t0 = time.perf_counter()
+    runs = _check_int("runs", runs, 1)
+    batch = _check_int("batch", batch, 1, allow_none=True)
+    workers = _check_int("workers", workers, 0, allow_none=True)
+    if scheduler is not None and workers is not None:
+        raise InputError("give `workers` (a local cluster) or `scheduler`, not both")
+    sets = list(sets)
+    sc = scenario if isinstance(scenario, Scenario) else load(str(scenario))
+    g_spec = Grid.parse(list(grid))
+    caught: set[str] = set()
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        points = g_spec.check(sc, sets)
+    caught.update(str(w.message) for w in rec)
+    manifest = _manifest(sc, sets, g_spec, runs, save_series, band, hull_tol)
+    store = Store.open_or_create(out, manifest, force=force)
+    computed = n_batches = 0
+    used_batch: int | None = None
+    n_work = 0
+    try:
+        total = g_spec.size * runs
+        ranges = store.missing()
+        n_missing = sum(r1 - r0 for _, r0, r1 in ranges)
+        if n_missing:
+            local = scheduler is None and workers == 0
+            ctx = (
+                contextlib.nullcontext(None)
+                if local
+                else _client(workers or default_workers(), scheduler)
+            )
+            with ctx as client:
+                n_work = 0 if client is None else _n_workers(client)
+                used_batch = batch or _auto_batch(n_missing, runs, n_work)
+                tasks = [
+                    Batch(g, r0, r1, points[g], save_series, band, hull_tol)
+                    for g, r0, r1 in store.missing(used_batch)
+                ]
+                done = total - n_missing
+                bar = _Progress(done, total) if progress else None
+                results = _serial_results(tasks) if client is None else _dask_results(client, tasks)
+                try:
+                    for res in results:
+                        store.commit(res)
+                        caught.update(res.warnings)
+                        computed += res.batch.n
+                        n_batches += 1
+                        done += res.batch.n
+                        if bar is not None:
+                            bar.update(res.batch.n)
+                        if on_commit is not None:
+                            on_commit(res.batch, done, total)
+                finally:
+                    if bar is not None:
+                        bar.close()
+        metrics = store.consolidate(g_spec.coords())
+        metrics.attrs.update(
+            {
+                "scenario_name": sc.name,
+                "scenario": sc.text,
+                "sets": " ".join(sets),
+                "grid": " ".join(
+                    f"{k}={','.join(v)}" for k, v in zip(g_spec.keys, g_spec.values, strict=True)
+                ),
+                "runs": runs,
+                "seeds": manifest["seeds"],
+            }
+        )
+        if not bool(metrics["done"].all()):  # pragma: no cover - every batch was committed
+            raise FomasError(f"{store.root}: some realizations are missing after the sweep")
+        st = _stats(metrics)
+        root = store.root
+        files = [root / "metrics.nc", root / "stats.nc", root / "summary.csv", root / "summary.md"]
+        write_netcdf(metrics, files[0])
+        write_netcdf(st, files[1])
+        write_text(files[2], to_csv(st))
+        write_text(files[3], to_markdown(st))
+        if figures:
+            files += _figures(metrics, st, root / "figures")
+    finally:
+        store.close()
+    return SweepResult(
+        store=Path(out),
+        metrics=metrics,
+        stats=st,
+        computed=computed,
+        batches=n_batches,
+        total=total,
+        wall_time=time.perf_counter() - t0,
+        warnings=sorted(caught),
+        files=files,
+        batch_size=used_batch,
+        workers=n_work,
+    )

@@ -1,0 +1,324 @@
+"""The sweep store: a directory of committed batches, consolidated on read.
+
+Layout of ``DIR`` (``fomas sweep ... --out DIR``)::
+
+    sweep.json          the manifest: format, scenario (name, text hash), --set, grid, runs
+    batches/            one NetCDF file per committed batch: g{g}-r{r0}-{r1}.nc (r1 exclusive),
+                        the per-realization metrics of realizations r0..r1-1 of grid point g
+    series/             with --save-series: the full time series of each batch
+    metrics.nc          all batches consolidated: dims (grid keys..., realization[, follower])
+    stats.nc, summary.csv, summary.md, figures/    written at the end (fomas.sweep.stats)
+
+A batch is committed by writing it to a temporary file in ``batches/``, flushing it to
+disk and renaming it into place (atomic on POSIX), so a batch file is either complete
+or absent; temporary files left by an interrupted process are removed on the next
+open. What is done is read from the batch files alone, so re-running the same sweep
+computes exactly the realizations no batch file holds: nothing is computed twice and
+nothing is dropped. A store whose manifest differs from the sweep asked for (another
+scenario text, ``--set``, grid, number of runs or ``--save-series``) is refused. One
+process at a time holds the store (an advisory lock on ``DIR/.lock``).
+
+Examples
+--------
+>>> import tempfile
+>>> from fomas.sweep.store import Store
+>>> with tempfile.TemporaryDirectory() as d:
+...     st = Store.create(d, {"format": "fomas-sweep/1", "runs": 3, "grid_size": 2})
+...     st.missing()
+[(0, 0, 3), (1, 0, 3)]
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from fomas.errors import ConfigError, InputError
+
+__all__ = ["FORMAT", "IDENTITY", "Store", "consolidate"]
+
+FORMAT = "fomas-sweep/1"
+#: Manifest fields that must match for a store to be resumed.
+IDENTITY = (
+    "format",
+    "scenario_name",
+    "scenario_sha256",
+    "sets",
+    "grid_keys",
+    "grid_values",
+    "runs",
+    "save_series",
+    "band",
+    "hull_tol",
+)
+_BATCH = re.compile(r"^g(\d+)-r(\d+)-(\d+)\.nc$")
+
+
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Write through ``write(tmp_path)``, flush to disk, rename into place."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+
+
+def write_netcdf(ds: xr.Dataset, path: Path) -> None:
+    """``ds`` as NetCDF (scipy engine), written atomically."""
+    _atomic_write(path, lambda p: ds.to_netcdf(p, engine="scipy"))
+
+
+def write_text(path: Path, text: str) -> None:
+    """``text`` written atomically."""
+    _atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+
+
+class Store:
+    """A sweep's store at ``root`` (see the module docstring); holds the lock while open."""
+
+    def __init__(self, root: Path, manifest: dict[str, Any], lock: Any) -> None:
+        self.root, self.manifest, self._lock = root, manifest, lock
+
+    # -- opening ---------------------------------------------------------------------
+    @staticmethod
+    def _acquire(root: Path) -> Any:
+        import fcntl
+
+        fh = open(root / ".lock", "a+")  # noqa: SIM115 - held while the store is open
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            raise InputError(
+                f"--out {root}: the store is in use by another sweep (lock on {root / '.lock'})"
+            ) from None
+        return fh
+
+    @classmethod
+    def create(cls, root: str | os.PathLike[str], manifest: dict[str, Any]) -> Store:
+        """A new store at ``root`` (which must be absent or empty)."""
+        root = Path(root)
+        if root.exists() and any(p.name != ".lock" for p in root.iterdir()):
+            raise InputError(f"--out {root}: exists and is not empty")
+        root.mkdir(parents=True, exist_ok=True)
+        lock = cls._acquire(root)
+        (root / "batches").mkdir(exist_ok=True)
+        if manifest.get("save_series"):
+            (root / "series").mkdir(exist_ok=True)
+        write_text(root / "sweep.json", json.dumps(manifest, indent=2) + "\n")
+        return cls(root, manifest, lock)
+
+    @classmethod
+    def open(cls, root: str | os.PathLike[str], manifest: dict[str, Any] | None = None) -> Store:
+        """The store at ``root``; refused when its manifest differs from ``manifest``."""
+        root = Path(root)
+        path = root / "sweep.json"
+        if not path.exists():
+            raise InputError(f"--out {root}: not a sweep store (no sweep.json)")
+        try:
+            have = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise InputError(f"{path}: unreadable manifest: {exc}") from None
+        if manifest is not None:
+            diff = [k for k in IDENTITY if have.get(k) != manifest.get(k)]
+            if diff:
+                lines = "; ".join(
+                    f"`{k}`: store has {have.get(k)!r}, this sweep {manifest.get(k)!r}"
+                    for k in diff
+                )
+                raise ConfigError(
+                    f"--out {root}: the store was made by a different sweep ({lines}); "
+                    f"use another --out, or --force to replace it"
+                )
+        lock = cls._acquire(root)
+        st = cls(root, have, lock)
+        for d in ("batches", "series"):
+            for tmp in (root / d).glob(".*.tmp") if (root / d).exists() else ():
+                tmp.unlink(missing_ok=True)  # left by an interrupted commit
+        return st
+
+    @classmethod
+    def open_or_create(
+        cls, root: str | os.PathLike[str], manifest: dict[str, Any], force: bool = False
+    ) -> Store:
+        root = Path(root)
+        if force and root.exists():
+            if (root / "sweep.json").exists():
+                cls.open(root).close()  # refuse to wipe a store in use
+            shutil.rmtree(root)
+        if (root / "sweep.json").exists():
+            return cls.open(root, manifest)
+        return cls.create(root, manifest)
+
+    def close(self) -> None:
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- batches -----------------------------------------------------------------------
+    @property
+    def runs(self) -> int:
+        return int(self.manifest["runs"])
+
+    @property
+    def grid_size(self) -> int:
+        return int(self.manifest.get("grid_size", 1))
+
+    def batches(self) -> list[tuple[int, int, int, Path]]:
+        """Committed batches ``(g, r0, r1, path)``, sorted."""
+        out = []
+        d = self.root / "batches"
+        for p in d.iterdir() if d.exists() else ():
+            m = _BATCH.match(p.name)
+            if m:
+                out.append((int(m[1]), int(m[2]), int(m[3]), p))
+        return sorted(out)
+
+    def done(self) -> np.ndarray:
+        """``(grid points, runs)`` bool: which realizations a committed batch holds.
+
+        A realization held by two batch files is an error (it never happens through
+        :meth:`commit`).
+        """
+        count = np.zeros((self.grid_size, self.runs), dtype=np.int64)
+        for g, r0, r1, p in self.batches():
+            if not (0 <= g < self.grid_size and 0 <= r0 < r1 <= self.runs):
+                raise InputError(f"{p}: outside the sweep's grid points or runs")
+            count[g, r0:r1] += 1
+        if (count > 1).any():
+            g, r = np.argwhere(count > 1)[0]
+            raise InputError(f"{self.root}: realization {r} of grid point {g} is in two batches")
+        return count == 1
+
+    def missing(self, batch: int | None = None) -> list[tuple[int, int, int]]:
+        """``(g, r0, r1)`` ranges not yet committed, cut into pieces of at most ``batch``."""
+        done = self.done()
+        out = []
+        for g in range(self.grid_size):
+            todo = np.flatnonzero(~done[g])
+            if todo.size == 0:
+                continue
+            cuts = np.flatnonzero(np.diff(todo) != 1) + 1
+            for run in np.split(todo, cuts):
+                lo, hi = int(run[0]), int(run[-1]) + 1
+                step = hi - lo if batch is None else batch
+                out.extend((g, a, min(a + step, hi)) for a in range(lo, hi, step))
+        return out
+
+    def commit(self, result: Any) -> Path:
+        """Write a :class:`~fomas.sweep.batch.BatchResult` (series first, metrics last)."""
+        b = result.batch
+        path = self.root / "batches" / f"{b.name}.nc"
+        if path.exists():
+            raise InputError(f"{path}: batch already committed")
+        if self.manifest.get("save_series"):
+            for k, ds in enumerate(result.series):
+                write_netcdf(ds, self.root / "series" / f"{b.name}-p{k}.nc")
+        write_netcdf(result.metrics, path)
+        return path
+
+    def read_batches(self) -> Iterator[tuple[int, xr.Dataset]]:
+        for g, r0, r1, p in self.batches():
+            with xr.open_dataset(p, engine="scipy") as ds:
+                ds = ds.load()
+            if ds.sizes.get("realization") != r1 - r0:
+                raise InputError(f"{p}: holds {ds.sizes.get('realization')} realizations")
+            yield g, ds
+
+    def consolidate(self, grid_coords: dict[str, np.ndarray]) -> xr.Dataset:
+        """Every committed batch in one dataset (see :func:`consolidate`)."""
+        return consolidate(self.read_batches(), self.grid_size, self.runs, grid_coords)
+
+    def series_files(self) -> list[Path]:
+        d = self.root / "series"
+        return sorted(d.glob("g*.nc")) if d.exists() else []
+
+
+def _fill(dtype: np.dtype) -> Any:
+    if dtype.kind == "b":
+        return False
+    if dtype.kind in "iu":
+        return -1
+    return np.nan
+
+
+def consolidate(
+    batches: Any, grid_size: int, runs: int, grid_coords: dict[str, np.ndarray]
+) -> xr.Dataset:
+    """Batches ``(g, metrics)`` as one dataset with dims (grid keys..., realization[, follower]).
+
+    Missing realizations are NaN (False for flags, -1 for counts) and ``done`` is False
+    there; with a different number of followers per grid point, the absent followers
+    are filled the same way. Integer counts come back as int64.
+    """
+    shape = tuple(len(v) for v in grid_coords.values())
+    keys = tuple(grid_coords)
+    if int(np.prod(shape)) != grid_size:
+        raise InputError(f"the grid coordinates give {np.prod(shape)} points, not {grid_size}")
+    arrays: dict[str, np.ndarray] = {}
+    dims: dict[str, tuple[str, ...]] = {}
+    done = np.zeros((grid_size, runs), dtype=bool)
+    n_f = 0
+    attrs: dict[str, Any] = {}
+    for g, ds in batches:
+        r = np.asarray(ds["realization"].values, dtype=np.int64)
+        done[g, r] = True
+        nf = ds.sizes.get("follower", 0)
+        if nf > n_f:
+            for name, arr in arrays.items():
+                if "follower" in dims[name]:
+                    pad = np.full((*arr.shape[:-1], nf - arr.shape[-1]), _fill(arr.dtype))
+                    arrays[name] = np.concatenate([arr, pad.astype(arr.dtype)], axis=-1)
+            n_f = nf
+        for name, da in ds.data_vars.items():
+            vals = np.asarray(da.transpose("realization", ...).values)
+            if vals.dtype.kind in "iu":
+                vals = vals.astype(np.int64)
+            if name not in arrays:
+                dims[name] = tuple(da.dims)
+                extra = (n_f,) if "follower" in da.dims else ()
+                arrays[name] = np.full((grid_size, runs, *extra), _fill(vals.dtype), vals.dtype)
+            if "follower" in da.dims:
+                arrays[name][g, r, : vals.shape[1]] = vals
+            else:
+                arrays[name][g, r] = vals
+        attrs = {k: v for k, v in ds.attrs.items() if k in ("band", "hull_tol")}
+    data = {}
+    for name, arr in arrays.items():
+        extra = ("follower",) if "follower" in dims[name] else ()
+        data[name] = ((*keys, "realization", *extra), arr.reshape(*shape, runs, *arr.shape[2:]))
+    data["done"] = ((*keys, "realization"), done.reshape(*shape, runs))
+    coords: dict[str, Any] = dict(grid_coords)
+    coords["realization"] = np.arange(runs)
+    if n_f:
+        coords["follower"] = np.arange(n_f)
+    return xr.Dataset(data, coords=coords, attrs=attrs)
