@@ -496,14 +496,16 @@ def test_compare_table_outputs(tmp_path):
     )
 
     md = to_markdown(rows).splitlines()
-    assert md[0].startswith("| Controller | Max error norm | Settling time [s]")
+    assert md[0].startswith("| Controller | Max error norm | Max error, 2nd half | Settling")
+    assert "Settling, all 5 % [s]" in md[0]
+    assert table[0]["late_max_error"] <= table[0]["max_error_norm"]
     assert set(md[1]) <= set("|:- ")
     assert len(md) == 2 + 3
     assert "—" in md[4]  # PID never settles
     assert to_markdown(table) == to_markdown(rows)
 
     tex = to_latex(rows)
-    assert tex.startswith(r"\begin{tabular}{lrrrrr}")
+    assert tex.startswith(r"\begin{tabular}{lrrrrrrr}")
     assert tex.rstrip().endswith(r"\end{tabular}")
     assert r"periodic\_SMC" in tex
     assert r"[\%]" in tex

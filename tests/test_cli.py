@@ -112,3 +112,84 @@ def test_list_show_validate(capsys, tmp_path):
     f.write_text(text.replace("[noise]", "[noise]\nsigmaa = 1"))
     assert main(["validate", str(f)]) == 2
     assert "unknown key `noise.sigmaa`; did you mean `sigma`" in capsys.readouterr().err
+
+
+def test_compare_table1(tmp_path, capsys):
+    import csv
+
+    out = tmp_path / "cmp"
+    rc = main(["compare", "example2", "--out", str(out), "--set", "simulation.t_end=0.6"])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "| proposed (event-triggered) |" in printed
+    for name in ("compare.csv", "compare.md", "compare.tex", "compare.json"):
+        assert (out / name).stat().st_size > 0
+    doc = json.loads((out / "compare.json").read_text())
+    names = [r["controller"] for r in doc["rows"]]
+    assert names == [
+        "no fault tolerance",
+        "fault tolerance only",
+        "fault tolerance + saturation",
+        "proposed (event-triggered)",
+        "scenario law",  # example2's own law is the plain u = -K C e
+    ]
+    assert {c["source"] for c in doc["claims"]} == {"table 1"}
+    assert all(isinstance(c["holds"], bool) for c in doc["claims"])
+    rows = list(csv.DictReader((out / "compare.csv").open()))
+    assert [r["controller"] for r in rows] == names
+    # time-triggered rows fire every step, the event-triggered ones fewer
+    periodic = doc["rows"][0]["events"]
+    assert doc["rows"][1]["events"] == doc["rows"][2]["events"] == periodic
+    assert doc["rows"][3]["events"] < periodic
+    assert sorted(p.name for p in (out / "figures").iterdir()) == [
+        "compare_error.png",
+        "compare_events.png",
+    ]
+    # each row is the scenario with its --set overrides: `fomas run` gives the same numbers
+    row = doc["rows"][3]
+    again = tmp_path / "again"
+    args = ["run", "example2", "--out", str(again), "--quiet", "--set", "simulation.t_end=0.6"]
+    for s in row["overrides"]:
+        args += ["--set", s]
+    assert main(args) == 0
+    a = json.loads((again / "summary.json").read_text())
+    b = json.loads((out / row["dir"] / "summary.json").read_text())
+    assert a["followers"] == b["followers"]
+    assert a["swarm"] == b["swarm"]
+
+
+def test_compare_needs_invertible_cb(tmp_path, capsys):
+    rc = main(
+        ["compare", "example1", "--out", str(tmp_path / "c"), "--set", "compare.C=[1.0, 0.0]"]
+    )
+    assert rc == 2
+    assert "not invertible" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
+
+
+def test_run_one_realization_of_a_grid_point(tmp_path):
+    from fomas.scenario import load
+    from fomas.sim import realization_seeds, simulate
+
+    out = tmp_path / "r"
+    args = ["run", "example1", "--out", str(out), "--quiet", "--set", "simulation.t_end=0.3"]
+    assert main([*args, "--grid-point", "2", "--realization", "3"]) == 0
+    sc = load("example1").with_overrides(["simulation.t_end=0.3"])
+    sim = sc.data["simulation"]
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = simulate(
+            sc.swarm(),
+            0.3,
+            sim["h"],
+            seeds=realization_seeds(sim["seed"], 1, start=3, key=(2,)),
+            save_every=sim["save_every"],
+        )
+    import xarray as xr
+
+    with xr.open_dataset(out / "results.nc", engine="scipy") as ds:
+        assert ds.attrs["grid_point"] == 2
+        assert ds.attrs["realization"] == 3
+        assert (ds["x"].values == res.x[:, 0]).all()

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +43,7 @@ from fomas.analysis.metrics import select_realization
 from fomas.errors import InputError
 from fomas.network import hull_distance as _distance_to_hull
 
-__all__ = ["FIGURES", "make_figures"]
+__all__ = ["FIGURES", "compare_errors", "make_figures"]
 
 #: The figures :func:`make_figures` can draw, in order (file name without ``.png``).
 FIGURES = (
@@ -779,3 +779,66 @@ def make_figures(
         _save(fig, path, dpi)
         written.append(path)
     return written
+
+
+def compare_errors(
+    runs: Mapping[str, xr.Dataset],
+    out_dir: str | os.PathLike[str],
+    *,
+    band: float = 0.02,
+    dpi: float = 150,
+) -> list[Path]:
+    """The comparison figures of ``fomas compare`` (table 1), one line per controller.
+
+    ``runs`` maps a controller's name to its run's dataset (one realization). Writes
+    ``compare_error.png`` (the swarm-mean containment error norm against time, log
+    scale, with the band) and ``compare_events.png`` (cumulative events against time)
+    into ``out_dir``; returns their paths.
+    """
+    if not isinstance(runs, Mapping) or not runs:
+        raise InputError("`runs` must be a non-empty {name: dataset} mapping")
+    band = positive_float("band", band)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    colors = _colors(len(runs))
+    fig = _figure(WIDTH, 3.0)
+    ax = fig.add_subplot()
+    handles = []
+    t_all = None
+    for (name, ds), c in zip(runs.items(), colors, strict=True):
+        d = _Data(select_realization(ds, 0), band)
+        err = d.error_norms()
+        if err is None:
+            continue
+        mean = np.nanmean(err, axis=1)
+        ax.plot(d.t, np.where(mean > 0, mean, np.nan), color=c, lw=1.0)
+        handles.append(Line2D([], [], color=c, lw=1.2, label=name))
+        t_all = d.t
+    ax.axhline(band, color=BAND_COLOR, lw=0.7, ls=":")
+    handles.append(Line2D([], [], color=BAND_COLOR, lw=0.7, ls=":", label=f"band {band:g}"))
+    ax.set_yscale("log")
+    _style(ax, "time [s]", "mean error norm")
+    if t_all is not None:
+        _time_axis(ax, t_all)
+    _legend_top(fig, handles, 2)
+    p1 = out / "compare_error.png"
+    _save(fig, p1, dpi)
+
+    fig = _figure(WIDTH, 3.0)
+    ax = fig.add_subplot()
+    handles = []
+    for (name, ds), c in zip(runs.items(), colors, strict=True):
+        sub = select_realization(ds, 0)
+        if "event_time" not in sub.variables:
+            continue
+        te = np.sort(np.asarray(sub["event_time"].values, dtype=float))
+        ax.step(te, np.arange(1, te.size + 1), where="post", color=c, lw=1.0)
+        handles.append(Line2D([], [], color=c, lw=1.2, label=name))
+    ax.set_yscale("log")
+    _style(ax, "time [s]", "events (cumulative, all followers)")
+    if t_all is not None:
+        _time_axis(ax, t_all)
+    _legend_top(fig, handles, 2)
+    p2 = out / "compare_events.png"
+    _save(fig, p2, dpi)
+    return [p1, p2]

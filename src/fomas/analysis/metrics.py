@@ -83,6 +83,7 @@ FOLLOWER_METRICS = (
     "settling_time_5pct",
     "initial_error",
     "max_error",
+    "late_max_error",
     "final_error",
     "iae",
     "events",
@@ -97,8 +98,11 @@ SWARM_METRICS = (
     "mean_final_error",
     "max_final_error",
     "max_error",
+    "late_max_error",
     "mean_iae",
     "mean_settling_time",
+    "settling_time_all_2pct",
+    "settling_time_all_5pct",
     "events_total",
     "events_periodic",
     "communication_saving",
@@ -115,7 +119,9 @@ SWARM_METRICS = (
 TABLE_COLUMNS = (
     ("controller", "Controller"),
     ("max_error_norm", "Max error norm"),
+    ("late_max_error", "Max error, 2nd half"),
     ("settling_time", "Settling time [s]"),
+    ("settling_time_5pct", "Settling, all 5 % [s]"),
     ("final_error", "Final error"),
     ("events", "Events"),
     ("communication_saving_pct", "Communication saving [%]"),
@@ -123,7 +129,9 @@ TABLE_COLUMNS = (
 
 _TABLE_FORMATS = {
     "max_error_norm": ".4g",
+    "late_max_error": ".3g",
     "settling_time": ".2f",
+    "settling_time_5pct": ".2f",
     "final_error": ".3g",
     "events": "d",
     "communication_saving_pct": ".1f",
@@ -427,6 +435,7 @@ def _follower_metrics(run: _Run, band: float) -> list[dict[str, Any]]:
     st_2 = settling_time(t, err, 0.02 * e0)
     st_5 = settling_time(t, err, 0.05 * e0)
     iae = _trapezoid(err, t)
+    late = t >= 0.5 * (t[0] + t[-1])
     lo, hi = run.u_min - _SAT_SLACK, run.u_max + _SAT_SLACK
     sat = np.any((run.u_raw < lo) | (run.u_raw > hi), axis=-1).mean(axis=0)
     effort = _trapezoid(np.sum(run.u_sat * run.u_sat, axis=-1), t)
@@ -444,6 +453,7 @@ def _follower_metrics(run: _Run, band: float) -> list[dict[str, Any]]:
                 "settling_time_5pct": _num(st_5[i]),
                 "initial_error": float(e0[i]),
                 "max_error": float(err[:, i].max()),
+                "late_max_error": float(err[late, i].max()),
                 "final_error": float(err[-1, i]),
                 "iae": float(iae[i]),
                 "events": int(counts[i]),
@@ -454,6 +464,11 @@ def _follower_metrics(run: _Run, band: float) -> list[dict[str, Any]]:
             }
         )
     return out
+
+
+def _latest(times: list[float | None]) -> float | None:
+    """When every follower has settled (None when one never does)."""
+    return None if any(v is None for v in times) else float(max(times, default=0.0))
 
 
 def _swarm_metrics(
@@ -476,10 +491,13 @@ def _swarm_metrics(
         "mean_final_error": float(final.mean()),
         "max_final_error": float(final.max()),
         "max_error": float(max(f["max_error"] for f in followers)),
+        "late_max_error": float(max(f["late_max_error"] for f in followers)),
         "mean_iae": float(np.mean([f["iae"] for f in followers])),
         "mean_settling_time": (
             float(np.mean(settle)) if all(s is not None for s in settle) else None
         ),
+        "settling_time_all_2pct": _latest([f["settling_time_2pct"] for f in followers]),
+        "settling_time_all_5pct": _latest([f["settling_time_5pct"] for f in followers]),
         "events_total": total,
         "events_periodic": periodic,
         "communication_saving": (1.0 - total / periodic) if periodic > 0 else None,
@@ -818,7 +836,10 @@ def compare_table(rows: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]
     -------
     list of dict
         Keys of :data:`TABLE_COLUMNS`: ``controller``, ``max_error_norm`` (max over
-        followers of ``max_error``), ``settling_time`` (``mean_settling_time``),
+        followers of ``max_error``), ``late_max_error`` (the same over the second half
+        of the run), ``settling_time`` (``mean_settling_time``, absolute band),
+        ``settling_time_5pct`` (``settling_time_all_5pct``: when every follower is within
+        5 % of its initial error for good, table 1's criterion),
         ``final_error`` (``mean_final_error``), ``events`` (``events_total``),
         ``communication_saving_pct`` (percent); None where null.
 
@@ -829,9 +850,9 @@ def compare_table(rows: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]
     >>> compare_table({"ET-SMC": s})[0]["communication_saving_pct"]
     88.0
     >>> print(to_markdown({"ET-SMC": s}))
-    | Controller | Max error norm | Settling time [s] | Final error | Events | Communication saving [%] |
-    |:---|---:|---:|---:|---:|---:|
-    | ET-SMC | 1.5 | 3.20 | 0.001 | 120 | 88.0 |
+    | Controller | Max error norm | Max error, 2nd half | Settling time [s] | Settling, all 5 % [s] | Final error | Events | Communication saving [%] |
+    |:---|---:|---:|---:|---:|---:|---:|---:|
+    | ET-SMC | 1.5 | — | 3.20 | — | 0.001 | 120 | 88.0 |
     """  # noqa: E501
     if not isinstance(rows, Mapping):
         raise InputError(
@@ -843,12 +864,15 @@ def compare_table(rows: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]
             raise InputError(f"`rows[{name!r}]` must be a summary(ds) dict")
         sw = s["swarm"]
         max_err = max((f["max_error"] for f in s["followers"]), default=None)
+        late = max((f.get("late_max_error", np.nan) for f in s["followers"]), default=None)
         saving = sw.get("communication_saving")
         table.append(
             {
                 "controller": str(name),
                 "max_error_norm": _num(max_err),
+                "late_max_error": _num(late),
                 "settling_time": _num(sw.get("mean_settling_time")),
+                "settling_time_5pct": _num(sw.get("settling_time_all_5pct")),
                 "final_error": _num(sw.get("mean_final_error")),
                 "events": None if sw.get("events_total") is None else int(sw["events_total"]),
                 "communication_saving_pct": None if saving is None else _num(100.0 * saving),
@@ -919,11 +943,11 @@ def to_latex(rows: Any, *, booktabs: bool = True) -> str:
     --------
     >>> print(to_latex([{"controller": "PID_1", "max_error_norm": 2.0, "settling_time": None,
     ...                  "final_error": 0.5, "events": 10, "communication_saving_pct": 0.0}]))
-    \begin{tabular}{lrrrrr}
+    \begin{tabular}{lrrrrrrr}
     \toprule
-    Controller & Max error norm & Settling time [s] & Final error & Events & Communication saving [\%] \\
+    Controller & Max error norm & Max error, 2nd half & Settling time [s] & Settling, all 5 \% [s] & Final error & Events & Communication saving [\%] \\
     \midrule
-    PID\_1 & 2 & — & 0.5 & 10 & 0.0 \\
+    PID\_1 & 2 & — & — & — & 0.5 & 10 & 0.0 \\
     \bottomrule
     \end{tabular}
     """  # noqa: E501

@@ -55,7 +55,7 @@ from fomas.sim import Disturbance, Swarm
 
 __all__ = ["Scenario", "load", "shipped", "shipped_path"]
 
-NUM, INT, STR, BOOL, MAT, DIST, LIST, SIGNAL = (
+NUM, INT, STR, BOOL, MAT, DIST, LIST, SIGNAL, TERMS, EDGES = (
     "number",
     "integer",
     "string",
@@ -64,6 +64,8 @@ NUM, INT, STR, BOOL, MAT, DIST, LIST, SIGNAL = (
     "dist",
     "list",
     "signal",
+    "signals",
+    "edges",
 )
 
 # A signal is an inline table { kind = "...", ... }; the keys each kind takes:
@@ -71,7 +73,7 @@ SIGNAL_KEYS: dict[str, dict[str, Any]] = {
     "constant": {"value": MAT},
     "sinusoid": {"amplitude": MAT, "omega": NUM, "phase": MAT, "offset": MAT},
     "step": {"value": MAT, "t0": NUM},
-    "sum": {"terms": LIST},
+    "sum": {"terms": TERMS},
 }
 
 SCHEMA: dict[str, dict[str, Any]] = {
@@ -87,7 +89,6 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "seed": INT,
         "method": ("pece", "rect", "gl", "trap"),
         "save_every": INT,
-        "realizations": INT,
         "history": ("auto", "direct", "soe"),
         "divergence_limit": NUM,
     },
@@ -99,7 +100,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "p_leader": NUM,
         "k": INT,
         "weight": NUM,
-        "edges": LIST,
+        "edges": EDGES,
         "alpha": MAT,
     },
     "agents": {
@@ -188,7 +189,6 @@ DEFAULTS: dict[str, Any] = {
     "simulation": {
         "method": "pece",
         "save_every": 1,
-        "realizations": 1,
         "history": "auto",
         "divergence_limit": 1e6,
     },
@@ -356,6 +356,27 @@ class Scenario:
                 raise self.err(path, value, "must be finite")
         elif kind == SIGNAL:
             self._check_signal(path, value)
+        elif kind == EDGES:
+            if not isinstance(value, list):
+                raise self.err(path, value, "must be a list of edges [src, dst] or [src, dst, w]")
+            for i, e in enumerate(value):
+                if (
+                    not isinstance(e, list)
+                    or len(e) not in (2, 3)
+                    or not all(isinstance(x, int) and not isinstance(x, bool) for x in e[:2])
+                ):
+                    raise self.err(
+                        f"{path}.{i}",
+                        e,
+                        "an edge is [src, dst] or [src, dst, weight], nodes as integers",
+                    )
+                if len(e) == 3:
+                    self._check(f"{path}.{i}", NUM, e[2])
+        elif kind == TERMS:
+            if not isinstance(value, list):
+                raise self.err(path, value, "must be a list of signals")
+            for i, term in enumerate(value):
+                self._check_signal(f"{path}.{i}", term)
         elif kind == DIST:
             if isinstance(value, dict):
                 if len(value) != 1 or next(iter(value)) not in ("uniform", "normal"):
@@ -388,13 +409,7 @@ class Scenario:
                     f"{self.source}: unknown key `{path}.{k}` for a {value['kind']!r} signal"
                     f"{_suggest(k, keys)} (its keys: kind, {', '.join(keys)})"
                 )
-            if k == "terms":
-                if not isinstance(v, list):
-                    raise self.err(f"{path}.terms", v, "must be a list of signals")
-                for i, term in enumerate(v):
-                    self._check_signal(f"{path}.terms.{i}", term)
-            else:
-                self._check(f"{path}.{k}", keys[k], v)
+            self._check(f"{path}.{k}", keys[k], v)
 
     def with_overrides(self, sets: list[str]) -> Scenario:
         """A copy with ``key.path=value`` overrides (values in TOML syntax).
@@ -455,6 +470,10 @@ class Scenario:
             return Uniform(a, b) if k == "uniform" else Normal(a, b)
         return np.asarray(v, dtype=float)
 
+    def agents(self) -> LinearAgents:
+        """The followers' model (without building the rest)."""
+        return self._part("agents", lambda: self._agents(self.data["agents"]))
+
     def swarm(self) -> Swarm:
         """Build the :class:`~fomas.sim.Swarm` (all parts validated, before any stepping)."""
         sw = self._swarm(self.data)
@@ -490,12 +509,7 @@ class Scenario:
             return Topology.k_nearest(xf, xl, net["k"], weight=w)
         if "edges" not in net:
             raise ConfigError(f"{self.source}: missing key `network.edges` (kind = 'edges')")
-        edges = []
-        for i, e in enumerate(net["edges"]):
-            if not isinstance(e, list) or len(e) not in (2, 3):
-                raise self.err(f"network.edges.{i}", e, "an edge is [src, dst] or [src, dst, w]")
-            edges.append((int(e[0]), int(e[1]), *e[2:]))
-        return Topology.from_edges(N, M, edges)
+        return Topology.from_edges(N, M, [tuple(e) for e in net["edges"]])
 
     def _agents(self, a: dict) -> LinearAgents:
         if a["model"] == "double-integrator":

@@ -1,0 +1,212 @@
+"""The paper's table 1: every baseline and the proposed scheme on one scenario and seed.
+
+Each row is the scenario with a few ``--set`` overrides, so every row can be rerun on
+its own with ``fomas run NAME --set ...`` and gives the same numbers. All rows keep the
+scenario's plant, faults, saturation, delay, disturbances, noise, network and seed;
+they differ only in the controller and the trigger (SPEC §4, "Baselines"):
+
+==================================  ========================================================
+row                                 controller and trigger
+==================================  ========================================================
+``no fault tolerance``              sliding-mode law without adaptation (rho_hat = 1,
+                                    f_hat = d_hat = 0), periodic (every step)
+``fault tolerance only``            adaptive sliding-mode law (rho, bias, disturbance
+                                    estimated), no anti-windup, periodic
+``fault tolerance + saturation``    the adaptive law with anti-windup (conditional
+                                    integration), periodic: time-triggered
+``proposed (event-triggered)``      the adaptive law with anti-windup and Theorem 1's delay
+                                    term ``H`` (when set), with the scenario's event trigger
+``scenario law``                    only when the scenario's own law is not the sliding-mode
+                                    law (the paper's examples use ``u = -K C e``): that law
+                                    with the scenario's trigger, as written in the file
+==================================  ========================================================
+
+The sliding-mode rows need ``C B`` invertible. The surface, gains and adaptation rates
+come from the scenario's ``[compare]`` table, else from its controller when that is the
+sliding-mode law, else ``C = C_file + B^T`` (the file's surface with the velocity added:
+``C = [1 0]`` with ``B = [0; 1]`` becomes ``[1 1]``), the file's ``K`` and ``eta = 0.1``.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+
+from fomas.control.laws import surface_matrix
+from fomas.errors import ConfigError, InputError
+
+__all__ = ["BASELINES", "baseline_overrides", "table1_claims"]
+
+BASELINES = (
+    "no fault tolerance",
+    "fault tolerance only",
+    "fault tolerance + saturation",
+    "proposed (event-triggered)",
+)
+SCENARIO_LAW = "scenario law"
+
+_SMC_KEYS = ("eta", "gamma_rho", "gamma_f", "gamma_d", "rho_min", "boundary_layer", "H")
+
+
+def _toml(v: Any) -> str:
+    """A value in TOML syntax for ``--set``."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
+    return json.dumps(v)
+
+
+def _surface(sc) -> tuple[list, Any]:
+    """The sliding-mode surface and gain of the fault-tolerant rows."""
+    d = sc.data
+    cmp, ctrl = d["compare"], d["controller"]
+    ag = sc.agents()
+    n, m = ag.n, ag.m
+    K = cmp.get("K", ctrl.get("K", 2.0))
+    if "C" in cmp:
+        C = cmp["C"]
+    elif ctrl["law"] == "smc" and "C" in ctrl:
+        C = ctrl["C"]
+    else:
+        if "C" in ctrl:
+            base = surface_matrix(ctrl["C"], n, m)
+        else:
+            base = np.zeros((m, n))
+            base[:, list(ag.position_index)[:m]] = np.eye(m)[:, : min(m, len(ag.position_index))]
+        if ag.B.ndim != 2:
+            raise ConfigError(
+                f"{sc.source}: the comparison needs one shared `B`; give `compare.C` explicitly"
+            )
+        C = (base + ag.B.T).tolist()
+    try:
+        Cm = surface_matrix(C, n, m)
+    except InputError as exc:
+        raise ConfigError(f"{sc.source}: [compare]: {exc}") from None
+    if ag.B.ndim == 2 and abs(np.linalg.det(Cm @ ag.B)) < 1e-12:
+        raise ConfigError(
+            f"{sc.source}: `compare.C` = {Cm.tolist()} gives C B = {(Cm @ ag.B).tolist()}, "
+            "not invertible; the sliding-mode rows need an invertible C B"
+        )
+    return Cm.tolist(), K
+
+
+def baseline_overrides(sc) -> dict[str, list[str]]:
+    """``{row name: --set overrides}`` for table 1 on the scenario ``sc``.
+
+    Examples
+    --------
+    >>> from fomas.scenario import load
+    >>> rows = baseline_overrides(load("example2"))
+    >>> list(rows)  # doctest: +NORMALIZE_WHITESPACE
+    ['no fault tolerance', 'fault tolerance only', 'fault tolerance + saturation',
+     'proposed (event-triggered)', 'scenario law']
+    >>> rows["proposed (event-triggered)"][:2]
+    ['controller.law="smc"', 'controller.C=[[1.0, 1.0]]']
+    """
+    d = sc.data
+    cmp, ctrl = d["compare"], d["controller"]
+    C, K = _surface(sc)
+    smc = [
+        'controller.law="smc"',
+        f"controller.C={_toml(C)}",
+        f"controller.K={_toml(K)}",
+    ]
+    for k in _SMC_KEYS:
+        if k in cmp:
+            smc.append(f"controller.{k}={_toml(cmp[k])}")
+        elif ctrl["law"] == "smc" and k in ctrl:
+            smc.append(f"controller.{k}={_toml(ctrl[k])}")
+    if not any(s.startswith("controller.eta=") for s in smc):
+        smc.append("controller.eta=0.1")
+    no_h = [s for s in smc if not s.startswith("controller.H=")] + ["controller.H=0.0"]
+    periodic = ['trigger.kind="periodic"', "trigger.period=0.0", "trigger.dwell=0.0"]
+    rows = {
+        BASELINES[0]: [*no_h, "controller.adaptive=false", *periodic],
+        BASELINES[1]: [
+            *no_h,
+            "controller.adaptive=true",
+            "controller.anti_windup=false",
+            *periodic,
+        ],
+        BASELINES[2]: [*no_h, "controller.adaptive=true", "controller.anti_windup=true", *periodic],
+        BASELINES[3]: [*smc, "controller.adaptive=true", "controller.anti_windup=true"],
+    }
+    if ctrl["law"] != "smc":
+        rows[SCENARIO_LAW] = []
+    return rows
+
+
+def _settle(row: dict) -> float:
+    v = row.get("settling_time_5pct")
+    return np.inf if v is None else float(v)
+
+
+def table1_claims(table: list[dict], summaries: dict[str, dict]) -> list[dict]:
+    """Table 1's ordering claims, judged on the measured rows (``compare_table`` output)."""
+    by = {r["controller"]: r for r in table}
+    if not all(b in by for b in BASELINES):
+        return []
+    rows4 = [by[b] for b in BASELINES]
+    none, ft, fts, prop = rows4
+
+    def fmt(r):
+        st = r["settling_time_5pct"]
+        return f"{r['controller']}: all within 5 % {'never' if st is None else f'from {st:.3g} s'}"
+
+    out = []
+    ordered = _settle(prop) <= _settle(fts) <= _settle(ft) and np.isfinite(_settle(prop))
+    out.append(
+        {
+            "claim": "the proposed scheme settles fastest (every follower within 5 % of its "
+            "initial error), then fault tolerance + saturation, then fault tolerance only "
+            "(≈18 s < ≈25 s < >40 s)",
+            "source": "table 1",
+            "holds": bool(ordered),
+            "measured": "; ".join(fmt(r) for r in (prop, fts, ft)),
+        }
+    )
+    late = [np.inf if r["late_max_error"] is None else r["late_max_error"] for r in rows4]
+    out.append(
+        {
+            "claim": "the proposed scheme has the smallest error norm once past the transient "
+            "(max over the second half of the run; table 1: very low < low < moderate < high)",
+            "source": "table 1",
+            "holds": bool(late[3] <= min(late[:3])),
+            "measured": ", ".join(
+                f"{r['controller']} {v:.3g}" for r, v in zip(rows4, late, strict=True)
+            ),
+        }
+    )
+    out.append(
+        {
+            "claim": "the proposed scheme triggers sparsely: fewer events than the "
+            "time-triggered rows",
+            "source": "table 1",
+            "holds": bool(prop["events"] < min(ft["events"], fts["events"])),
+            "measured": f"{prop['events']} events against {fts['events']} time-triggered",
+        }
+    )
+    s0 = summaries[BASELINES[0]]
+    unstable = s0["status"] != "ok" or none["settling_time_5pct"] is None
+    out.append(
+        {
+            "claim": "without fault tolerance the swarm does not settle (table 1: unstable)",
+            "source": "table 1",
+            "holds": bool(unstable),
+            "measured": (
+                f"status {s0['status']}, "
+                + (
+                    "never all within 5 %"
+                    if none["settling_time_5pct"] is None
+                    else f"all within 5 % from {none['settling_time_5pct']:.3g} s"
+                )
+                + f", final error {none['final_error']:.3g}"
+            ),
+        }
+    )
+    return out

@@ -1,0 +1,187 @@
+"""Scenario files reach every part of the engine, and refuse bad input by its key path."""
+
+import re
+
+import numpy as np
+import pytest
+
+from fomas.agents import Sinusoid, Step, Sum
+from fomas.errors import ConfigError
+from fomas.fractional import VaryingDelay
+from fomas.scenario import Scenario, load
+
+FULL = {
+    "scenario": {"name": "full", "kind": "surveillance"},
+    "simulation": {"q": 0.9, "t_end": 0.2, "h": 0.01, "seed": 3, "divergence_limit": 1e4},
+    "network": {"followers": 4, "leaders": 3, "kind": "ring"},
+    "agents": {"model": "double-integrator", "dim": 2, "damping": 0.1, "x0": {"uniform": [-1, 1]}},
+    "leaders": {
+        "B": [[0, 0], [0, 0], [1, 0], [0, 1]],
+        "reference": {"kind": "sinusoid", "amplitude": [0.0, 0.2], "omega": 0.5},
+        "x0": {"uniform": [1, 2]},
+    },
+    "controller": {"law": "smc", "C": [[1, 0, 1, 0], [0, 1, 0, 1]], "K": 2.0, "H": 0.5},
+    "reference": {"kind": "estimator", "kappa": 1.0, "drift": True},
+    "trigger": {"kind": "theorem3", "mu": 0.01, "delta": 1e-3, "dwell": 0.02},
+    "fault": {
+        "rho": {"uniform": [0.7, 1.0]},
+        "rho_onset": 0.1,
+        "bias": 0.1,
+        "bias_onset": 0.05,
+        "bias_signal": {"kind": "step", "value": 2.0, "t0": 0.1},
+        "Delta": [[0.1, 0, 0, 0], [0, 0.1, 0, 0]],
+        "Delta_onset": 0.1,
+    },
+    "saturation": {"u_min": [-1.0, -2.0], "u_max": [1.0, 2.0]},
+    "delay": {"kind": "sinusoid", "mean": 0.05, "amplitude": 0.01, "omega": 2.0},
+    "disturbance": {
+        "kind": "sum",
+        "terms": [
+            {"kind": "sinusoid", "amplitude": 0.1, "omega": 0.5},
+            {"kind": "step", "value": 0.05, "t0": 0.1},
+        ],
+        "channel": "input",
+    },
+    "noise": {"sigma": 0.01, "sensor_std": [0.01, 0.01, 0.0, 0.0]},
+    "gps_spoofing": [{"agents": [1], "bias": [0.5, 0.0], "drift": 0.1, "onset": 0.1}],
+    "links": {
+        "packet_loss": 0.1,
+        "delay": 0.02,
+        "false_data": [{"links": [[0, 1]], "value": 0.3, "onset": 0.1}],
+    },
+}
+
+
+def _full(**changes):
+    import copy
+
+    d = copy.deepcopy(FULL)
+    for key, value in changes.items():
+        table, k = key.split("__")
+        d[table][k] = value
+    return Scenario(d, "full.toml", "")
+
+
+def test_every_part_reaches_the_swarm():
+    sw = _full().swarm()
+    assert sw.agents.n == 4
+    assert sw.agents.m == 2
+    assert sw.topology.n_followers == 4
+    assert sw.topology.n_leaders == 3
+    assert isinstance(sw.leaders.reference, Sinusoid)
+    assert sw.controller.H == 0.5
+    assert sw.reference.drift
+    assert sw.trigger.dwell == 0.02
+    assert sw.fault.rho_onset == 0.1
+    assert isinstance(sw.fault.bias_signal, Step)
+    assert sw.fault.Delta.shape == (2, 4)
+    assert sw.saturation.u_max.tolist() == [1.0, 2.0]
+    assert isinstance(sw.delay, VaryingDelay)
+    assert sw.delay.tau_max == pytest.approx(0.06)
+    assert isinstance(sw.disturbance.signal, Sum)
+    assert sw.disturbance.channel == "input"
+    assert sw.sensor_noise.std.tolist() == [0.01, 0.01, 0.0, 0.0]
+    assert sw.gps_spoofing[0].agents == (1,)
+    assert sw.links.packet_loss == 0.1
+    assert sw.links.false_data[0].links == ((0, 1),)
+    assert sw.divergence_limit == 1e4
+
+
+def test_the_full_scenario_runs_and_draws_from_its_seed():
+    import warnings
+
+    from fomas.sim import simulate
+
+    sc = _full()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = simulate(sc.swarm(), 0.2, 0.01, seed=3)
+        b = simulate(_full().swarm(), 0.2, 0.01, seed=3)
+    assert a.status == "ok"
+    assert np.array_equal(a.x, b.x)
+    # the graph is drawn from the file's seed: the same edges every time
+    assert sc.swarm().topology.edges == _full().swarm().topology.edges
+
+
+def test_k_nearest_graph_from_the_seed():
+    a = _full(network__kind="k-nearest", network__k=2, links__false_data=[]).swarm()
+    b = _full(network__kind="k-nearest", network__k=2, links__false_data=[]).swarm()
+    assert a.topology.edges == b.topology.edges
+    assert a.topology.unreached_followers() == []
+    with pytest.raises(ConfigError, match=r"missing key `network.k`"):
+        _full(network__kind="k-nearest").swarm()
+
+
+def test_explicit_weights_and_edges():
+    sc = _full(
+        network__kind="edges",
+        network__edges=[[4, 0], [5, 1], [6, 2], [0, 3, 0.5], [1, 3], [0, 1]],
+        network__alpha=[[1, 0, 0], [0, 1, 0], [0, 0, 1], [0.4, 0.6, 0.0]],
+    )
+    sw = sc.swarm()
+    assert len(sw.topology.edges) == 6
+    assert sw.alpha[3] == [0.4, 0.6, 0.0]
+    bad = _full(network__alpha=[[1, 0, 0]] * 3 + [[0.5, 0.6, 0.0]])  # a row sums to 1.1
+    with pytest.raises(ConfigError, match=r"full.toml: the assembled swarm: .*sum"):
+        bad.swarm()
+
+
+@pytest.mark.parametrize(
+    ("sets", "match"),
+    [
+        (["gps_spoofing.0.onset=0.5"], None),
+        (["links.false_data.0.value=0.2"], None),
+        (["disturbance.terms.1.t0=0.3"], None),
+        (["gps_spoofing.3.onset=0.5"], r"needs an index 0\.\.0"),
+        (["links.packet_los=0.1"], r"unknown key `links.packet_los`; did you mean `packet_loss`"),
+        (["links.false_data.0.valeu=1"], r"unknown key `links.false_data.0.valeu`"),
+        (["disturbance.terms.0.omga=1"], r"`disturbance.terms.0.omga` for a 'sinusoid' signal"),
+        (["leaders.reference={ kind = 'ramp' }"], r"`leaders.reference`.*kind one of"),
+        (["agents.A=[[0.0]]"], r"`agents.A`.*model = 'double-integrator' defines its own"),
+        (["network.kind='edges'"], r"missing key `network.edges`"),
+        (["fault.rho=1.5"], r"\[fault\]: `rho` \(actuator effectiveness\) must be in \[0, 1\]"),
+        (["delay.amplitude=0.5"], r"\[delay\]: `amplitude` must be <= `mean`"),
+        (["links.packet_loss=1.0"], r"\[links\]: `packet_loss` must be a probability"),
+        (["simulation.q=0.4"], r"`sigma` > 0 needs q > 1/2"),
+    ],
+)
+def test_overrides_are_validated(sets, match):
+    if match is None:
+        _full().with_overrides(sets).swarm()
+        return
+    with pytest.raises(ConfigError, match=match):
+        _full().with_overrides(sets).swarm()
+
+
+def test_override_values_land():
+    sc = _full().with_overrides(["gps_spoofing.0.onset=0.5", "disturbance.terms.1.t0=0.3"])
+    assert sc.data["gps_spoofing"][0]["onset"] == 0.5
+    assert sc.data["disturbance"]["terms"][1]["t0"] == 0.3
+    sw = sc.swarm()
+    assert sw.gps_spoofing[0].onset == 0.5
+    assert sw.disturbance.signal.terms[1].t0 == 0.3
+
+
+def test_toml_errors_have_line_numbers(tmp_path):
+    f = tmp_path / "bad.toml"
+    f.write_text("[simulation]\nq = 0.9\nt_end = = 2\n")
+    with pytest.raises(ConfigError, match=re.escape(str(f)) + r": not valid TOML: .*line 3"):
+        load(str(f))
+
+
+@pytest.mark.parametrize("name", ["surveillance-2d", "surveillance-3d", "platoon", "large"])
+def test_shipped_application_scenarios_build(name):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sw = load(name).swarm()
+    if name == "platoon":
+        # the two-way chain between lead and tail interpolates the two linearly
+        alpha = sw.topology.containment_weights()
+        np.testing.assert_allclose(alpha[:, 0], [6 / 7, 5 / 7, 4 / 7, 3 / 7, 2 / 7, 1 / 7])
+    if name.startswith("surveillance"):
+        assert sw.gps_spoofing
+        assert sw.sensor_noise is not None
+    if name == "large":
+        assert sw.N >= 100
