@@ -178,7 +178,11 @@ def cmd_compare(args) -> int:
     claims = table1_claims(table, summaries)
     for row in table:
         row["status"] = summaries[row["controller"]]["status"]
-    md = to_markdown(table)
+    shown = [  # a diverged row says so in the printed tables
+        {**r, "controller": r["controller"] + (" (diverged)" if r["status"] != "ok" else "")}
+        for r in table
+    ]
+    md = to_markdown(shown)
     if not args.quiet:
         print(
             f"scenario {sc.name}, seed {sim['seed']}, q = {sim['q']:g}, t_end = {sim['t_end']:g} s"
@@ -191,7 +195,7 @@ def cmd_compare(args) -> int:
     def write(tmp: Path) -> None:
         to_csv(table, tmp / "compare.csv")
         (tmp / "compare.md").write_text(md + "\n")
-        (tmp / "compare.tex").write_text(to_latex(table) + "\n")
+        (tmp / "compare.tex").write_text(to_latex(shown) + "\n")
         doc = {
             "scenario": sc.name,
             "seed": int(sim["seed"]),

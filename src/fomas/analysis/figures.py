@@ -792,7 +792,8 @@ def compare_errors(
 
     ``runs`` maps a controller's name to its run's dataset (one realization). Writes
     ``compare_error.png`` (the swarm-mean containment error norm against time, log
-    scale, with the band) and ``compare_events.png`` (cumulative events against time)
+    scale, with the band) and ``compare_events.png`` (events per follower and second,
+    in 40 bins)
     into ``out_dir``; returns their paths.
     """
     if not isinstance(runs, Mapping) or not runs:
@@ -829,13 +830,18 @@ def compare_errors(
     handles = []
     for (name, ds), c in zip(runs.items(), colors, strict=True):
         sub = select_realization(ds, 0)
-        if "event_time" not in sub.variables:
+        if "event_time" not in sub.variables or "time" not in sub.coords:
             continue
-        te = np.sort(np.asarray(sub["event_time"].values, dtype=float))
-        ax.step(te, np.arange(1, te.size + 1), where="post", color=c, lw=1.0)
+        t = np.asarray(sub["time"].values, dtype=float)
+        n_f = sub.sizes.get("follower", 1)
+        edges = np.linspace(t[0], t[-1], 41)
+        te = np.asarray(sub["event_time"].values, dtype=float)
+        counts, _ = np.histogram(te, bins=edges)
+        rate = counts / (np.diff(edges) * n_f)
+        ax.stairs(rate, edges, color=c, lw=1.0, baseline=None)
         handles.append(Line2D([], [], color=c, lw=1.2, label=name))
-    ax.set_yscale("log")
-    _style(ax, "time [s]", "events (cumulative, all followers)")
+    _style(ax, "time [s]", "events per follower [1/s]")
+    ax.set_ylim(bottom=0)
     if t_all is not None:
         _time_axis(ax, t_all)
     _legend_top(fig, handles, 2)
