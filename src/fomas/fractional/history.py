@@ -133,6 +133,9 @@ class SingleHistory(_Base):
 
     * ``"rect"``: ``h^q/Γ(q+1) Σ_{j<=n} b_{n-j} x_j`` (kernel ``(t-s)^{q-1}/Γ(q)``),
     * ``"gl"``: ``Σ_{j=1}^{n+1} w_j x_{n+1-j}``.
+
+    ``silent[g]`` marks groups whose node values are always zero (the noise-free states
+    of a noise history): their sums are +0.0, computed without modes.
     """
 
     def __init__(
@@ -145,6 +148,7 @@ class SingleHistory(_Base):
         strategy: str = "soe",
         window: int = 32,
         tol: float = 1e-12,
+        silent: np.ndarray | None = None,
     ):
         self.kind = kind
         self.groups = groups
@@ -153,8 +157,16 @@ class SingleHistory(_Base):
         Kw = lay.window
         rows_L, dec, c0, om, nm = [], [], [], [], []
         self.soe_error = 0.0
-        for q in groups.q:
+        for gi, q in enumerate(groups.q):
             q = float(q)
+            if silent is not None and silent[gi]:
+                # a group whose nodes are all zero (noise-free states): zero weights and
+                # no modes give its sums, +0.0, without the work
+                rows_L.append(np.zeros(Kw))
+                for lst in (dec, c0, om):
+                    lst.append(np.zeros(0))
+                nm.append(0)
+                continue
             if kind == "rect":
                 Lw = rect_weights(q, Kw) * h**q / math.gamma(q + 1.0)  # Lw[m]: node n - m
                 rows_L.append(Lw[::-1].copy())

@@ -75,24 +75,28 @@ class BrownianIncrements:
             self.rngs = rngs
         size = int(np.prod(self.shape, dtype=np.int64))
         self.block = max(1, min(int(block), max(1, (1 << 21) // max(size, 1))))
-        self._buf = np.empty((0, size))
+        self._buf = np.empty((0, 0, size))
         self._pos = 0
 
     def _refill(self) -> None:
         m = self.block
         if self.rngs is None:
-            buf = self.rng.standard_normal((m, *self.shape))
+            self._buf = self.rng.standard_normal((m, *self.shape)).reshape(1, m, -1)
         else:
-            sub = self.shape[1:]
-            buf = np.stack([r.standard_normal((m, *sub)) for r in self.rngs], axis=1)
-        self._buf = buf.reshape(m, -1)
+            # one contiguous (block, rest) slab per generator, filled in place: the same
+            # draws as ``standard_normal((block, *rest))``, without a stacking copy
+            rest = int(np.prod(self.shape[1:], dtype=np.int64))
+            buf = np.empty((len(self.rngs), m, rest))  # fresh: earlier views stay valid
+            for i, r in enumerate(self.rngs):
+                r.standard_normal(out=buf[i])
+            self._buf = buf
         self._pos = 0
 
     def next(self) -> np.ndarray:
-        """The draws of the next step, flattened (a view valid until the next call)."""
-        if self._pos >= self._buf.shape[0]:
+        """The draws of the next step, flattened (valid until the next call)."""
+        if self._pos >= self._buf.shape[1]:
             self._refill()
-        out = self._buf[self._pos]
+        out = self._buf[:, self._pos].reshape(-1)
         self._pos += 1
         return out
 
@@ -100,10 +104,11 @@ class BrownianIncrements:
         """The draws of the next ``m`` steps, shape ``(m, size)``."""
         parts = []
         while m > 0:
-            if self._pos >= self._buf.shape[0]:
+            if self._pos >= self._buf.shape[1]:
                 self._refill()
-            k = min(m, self._buf.shape[0] - self._pos)
-            parts.append(self._buf[self._pos : self._pos + k])
+            k = min(m, self._buf.shape[1] - self._pos)
+            blk = self._buf[:, self._pos : self._pos + k]  # (generators, k, rest)
+            parts.append(blk.transpose(1, 0, 2).reshape(k, -1))
             self._pos += k
             m -= k
         return parts[0] if len(parts) == 1 else np.concatenate(parts)

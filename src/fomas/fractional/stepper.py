@@ -348,16 +348,16 @@ class Stepper:
             self.noise = BrownianIncrements(rng, self.shape)
             self.g_scale = sigma / math.sqrt(self.h)  # σ ΔW/h = σ ξ / sqrt(h)
             if isinstance(m, PECE | Trap):
-                cls = NumpySingleHistory if self.backend == "numpy" else SingleHistory
-                self.noise_hist = cls(
-                    "rect",
-                    self.groups,
-                    self.h,
-                    self.n_steps,
-                    strategy=self.history_name,
-                    window=self.window,
-                    tol=self.tol,
-                )
+                kw = {"strategy": self.history_name, "window": self.window, "tol": self.tol}
+                if self.backend == "numpy":
+                    self.noise_hist = NumpySingleHistory(
+                        "rect", self.groups, self.h, self.n_steps, **kw
+                    )
+                else:
+                    groups, silent = _noise_groups(q, noisy)
+                    self.noise_hist = SingleHistory(
+                        "rect", groups, self.h, self.n_steps, silent=silent, **kw
+                    )
         self.hq = self.h**q
         self.corr = None
         use = self.start_name == "lubich"
@@ -722,6 +722,22 @@ class Stepper:
     def _raise_nonfinite(self, n: int):
         t = self.t0 + n * self.h
         raise DivergenceError(f"`f` returned a non-finite value at step {n} (t = {t:.6g})")
+
+
+def _noise_groups(q: np.ndarray, noisy: np.ndarray) -> tuple[Groups, np.ndarray | None]:
+    """Groups of the noise history: the noisy states by order, the noise-free ones apart.
+
+    The noise-free states' increments are zero, so their group (``silent``) needs no
+    modes and no weights; the noisy states' sums are those of the plain grouping.
+    """
+    if noisy.all():
+        return Groups.from_orders(q), None
+    qs, inv = np.unique(q[noisy], return_inverse=True)
+    group = np.full(q.size, qs.size, dtype=np.int64)
+    group[noisy] = inv.ravel()
+    silent = np.zeros(qs.size + 1, dtype=bool)
+    silent[-1] = True
+    return Groups(np.append(qs, 1.0), group), silent
 
 
 def _is_numba_function(f: Any) -> bool:
