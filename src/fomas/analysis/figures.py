@@ -32,6 +32,7 @@ import numpy as np
 import xarray as xr
 from matplotlib import colormaps
 from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import FancyArrowPatch, Patch, Polygon
@@ -66,6 +67,8 @@ FS_LEGEND = 7
 HULL_COLOR = "tab:blue"
 LEADER_COLOR = "0.15"
 BAND_COLOR = "tab:red"
+GRAPH_MAX_ARROWS = 400  # more edges: drawn as plain lines
+RASTER_MAX_EVENTS = 20_000  # more events: the raster is drawn as an event-rate image
 
 
 # ---------------------------------------------------------------------- data access
@@ -462,31 +465,31 @@ def _graph(d: _Data) -> Figure | None:
     size_l = float(np.clip(0.75 * gap_l, 4.0, 14.0))
     fig = _figure(WIDTH, 3.6)
     ax = fig.add_subplot()
-    arrow = {"arrowstyle": "-|>", "mutation_scale": 6, "lw": 0.6, "zorder": 1}
-    for i in range(n_f):
-        for j in range(n_f):
-            if i != j and A[i, j] != 0:  # edge j -> i
+    ff = [(j, i) for i in range(n_f) for j in range(n_f) if i != j and A[i, j] != 0]
+    lf = [] if B is None else [(j, i) for i in range(n_f) for j in range(n_l) if B[i, j] != 0]
+    if len(ff) + len(lf) > GRAPH_MAX_ARROWS:
+        # too many arrows to draw one by one: straight lines, direction omitted
+        for pairs, src, color in ((ff, pf, "0.35"), (lf, pl, "tab:orange")):
+            segs = [(src[j], pf[i]) for j, i in pairs]
+            ax.add_collection(LineCollection(segs, colors=color, lw=0.3, alpha=0.5, zorder=1))
+        ax.set_title(
+            f"{len(ff) + len(lf)} edges, directions omitted", fontsize=FS_LEGEND, color="0.3"
+        )
+    else:
+        arrow = {"arrowstyle": "-|>", "mutation_scale": 6, "lw": 0.6, "zorder": 1}
+        for pairs, src, rad, shrink, color in (
+            (ff, pf, 0.15, size_f, "0.35"),
+            (lf, pl, 0.08, size_l, "tab:orange"),
+        ):
+            for j, i in pairs:  # edge j -> i
                 ax.add_patch(
                     FancyArrowPatch(
-                        pf[j],
+                        src[j],
                         pf[i],
-                        connectionstyle="arc3,rad=0.15",
-                        shrinkA=size_f / 2 + 0.5,
+                        connectionstyle=f"arc3,rad={rad}",
+                        shrinkA=shrink / 2 + 0.5,
                         shrinkB=size_f / 2 + 0.5,
-                        color="0.35",
-                        **arrow,
-                    )
-                )
-        for j in range(n_l):
-            if B is not None and B[i, j] != 0:
-                ax.add_patch(
-                    FancyArrowPatch(
-                        pl[j],
-                        pf[i],
-                        connectionstyle="arc3,rad=0.08",
-                        shrinkA=size_l / 2 + 0.5,
-                        shrinkB=size_f / 2 + 0.5,
-                        color="tab:orange",
+                        color=color,
                         **arrow,
                     )
                 )
@@ -557,17 +560,39 @@ def _events(d: _Data) -> Figure | None:
     fig = _figure(WIDTH, 3.8)
     top, bottom = fig.subplots(2, 1, height_ratios=[3, 2])
     colors = _colors(ids.size)
-    per = [np.sort(ev_t[ev_f == i]) for i in ids]
-    top.eventplot(
-        per, lineoffsets=np.arange(ids.size), linelengths=0.7, linewidths=0.5, colors=colors
-    )
+    masks = [ev_f == i for i in ids]
+    per = [np.sort(ev_t[mk]) for mk in masks]
+    t0 = min(d.t[0], ev_t.min()) if d.t.size else ev_t.min()
+    t1 = max(d.t[-1], ev_t.max()) if d.t.size else ev_t.max()
+    if ev_t.size > RASTER_MAX_EVENTS:
+        # too many ticks to draw one by one: the event rate per follower as an image
+        edges = np.linspace(t0, t1 if t1 > t0 else t0 + 1.0, 201)
+        row = np.full(ev_f.shape, -1.0)
+        for k, mk in enumerate(masks):
+            row[mk] = k
+        counts, _, _ = np.histogram2d(row, ev_t, bins=[np.arange(ids.size + 1) - 0.5, edges])
+        img = top.imshow(
+            counts / np.diff(edges)[None, :],
+            aspect="auto",
+            origin="lower",
+            interpolation="nearest",
+            extent=(edges[0], edges[-1], -0.5, ids.size - 0.5),
+            cmap="Greys",
+        )
+        bar = fig.colorbar(img, ax=top, pad=0.02)
+        bar.set_label("events / s", fontsize=FS_LEGEND)
+        bar.ax.tick_params(labelsize=FS_TICK)
+    else:
+        top.eventplot(
+            per, lineoffsets=np.arange(ids.size), linelengths=0.7, linewidths=0.5, colors=colors
+        )
     step = max(1, int(np.ceil(ids.size / 12)))
     top.set_yticks(np.arange(0, ids.size, step), [str(i) for i in ids[::step]])
     top.set_ylim(-0.7, ids.size - 0.3)
     _style(top, "time [s]", "follower")
     top.grid(False)
     if d.t.size > 1:
-        top.set_xlim(min(d.t[0], ev_t.min()), max(d.t[-1], ev_t.max()))
+        top.set_xlim(t0, t1)
     gaps = np.concatenate([np.diff(p) for p in per]) if per else np.zeros(0)
     gaps = gaps[gaps > 0]
     if gaps.size:
