@@ -2,6 +2,7 @@
 
 import math
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from fomas.agents import (
     Sinusoid,
     Uniform,
 )
+from fomas.agents.sensors import GPSSpoofing
 from fomas.control import (
     Eq4Trigger,
     LinearProtocol,
@@ -25,6 +27,7 @@ from fomas.control import (
     SlidingModeLaw,
     Theorem3Trigger,
 )
+from fomas.control.estimator import IdealReference
 from fomas.errors import FomasWarning, InputError
 from fomas.fractional import ConstantDelay, Stepper, VaryingDelay
 from fomas.network import LinkModel, Topology, in_hull
@@ -247,6 +250,102 @@ def test_same_seed_same_bits_and_batches_split():
     assert np.array_equal(a.x, b.x)
     assert np.array_equal(a.x[:, 2], c.x[:, 0])
     assert not np.array_equal(a.x[:, 0], a.x[:, 1])
+
+
+_RESULT_FIELDS = ("x", "x_leaders", "yhat", "s", "u_raw", "u_sat", "event_step", "event_follower")
+
+
+def _bits(a, b):
+    """Same shapes and the same bytes, field by field (``est`` when both have it)."""
+    for f in (*_RESULT_FIELDS, "est"):
+        x, y = getattr(a, f), getattr(b, f)
+        if x is None and y is None:
+            continue
+        assert x.shape == y.shape, f
+        assert x.tobytes() == y.tobytes(), f
+
+
+def _compiled_cases():
+    top = Topology.random(7, 3, 0.3, np.random.default_rng(4))
+    base = Swarm(
+        agents=LinearAgents([[0.0, 1.0], [-2.5, -0.6]], [0.0, 1.0]),
+        leaders=Leaders([[0.0, 1.0], [-1.2, -0.25]]),
+        topology=top,
+        controller=PlainLaw(K=2.5, C=[1.0, 0.3]),
+        q=0.85,
+        reference=ReferenceEstimator(kappa=2.0, boundary_layer=0.01),
+        trigger=Eq4Trigger(delta=0.015),
+        fault=ActuatorFault(rho=Uniform(0.8, 1.0), bias=Normal(0.0, 0.05)),
+        saturation=Saturation.symmetric(1.2),
+        delay=ConstantDelay(0.05),
+        disturbance=Disturbance(Sinusoid(0.08, 0.3)),
+        sigma=0.04,
+        x0=Uniform(-1.5, 1.5),
+        x0_leaders=Uniform(1.0, 2.5),
+    )
+    smc = SlidingModeLaw(K=2.5, eta=0.1, C=[1.0, 1.0], gamma_rho=0.5)
+    return {
+        "plain-eq4-delay-noise": base,
+        "smc-adaptive": replace(base, controller=smc),
+        "smc-plain-sign-drift": replace(
+            base,
+            controller=SlidingModeLaw(K=2.0, C=[0.5, 1.0], adaptive=False, boundary_layer=0.0),
+            reference=ReferenceEstimator(kappa=2.0, drift=True),
+            trigger=Periodic(),
+            delay=None,
+        ),
+        "ideal-theorem3-dwell-sensors": replace(
+            base,
+            reference=IdealReference(),
+            trigger=Theorem3Trigger(mu=0.05, delta=1e-4, dwell=0.01),
+            sensor_noise=SensorNoise(0.01),
+            gps_spoofing=(GPSSpoofing(agents=(0, 3), bias=0.2, drift=0.05, onset=0.2),),
+        ),
+        "periodic-per-follower-delay-onsets": replace(
+            base,
+            controller=smc,
+            trigger=Periodic(period=0.01),
+            delay=ConstantDelay(np.linspace(0.02, 0.1, 7)),
+            saturation=Saturation(-0.7, 1.1),
+            fault=ActuatorFault(
+                rho=Uniform(0.5, 0.9),
+                bias=0.1,
+                rho_onset=0.2,
+                bias_onset=0.3,
+                bias_signal=Sinusoid(1.0, 2.0),
+            ),
+            sigma=np.r_[np.zeros(3), np.full(4, 0.05)][:, None] * np.ones((7, 2)),
+        ),
+    }
+
+
+@pytest.mark.parametrize("case", list(_compiled_cases()))
+def test_compiled_step_same_bits_as_numpy_path_and_in_any_batch(case, monkeypatch):
+    """The compiled step of the common configuration equals the numpy path bit for bit,
+    and a realization has the same bits alone as inside a batch (600 steps: the
+    compressed history)."""
+    import fomas.sim.engine as engine
+    from fomas.sim import realization_seeds
+
+    sw = _compiled_cases()[case]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FomasWarning)
+        monkeypatch.setattr(engine, "_COMPILED", False)
+        ref = simulate(sw, 0.6, 1e-3, seed=5, n_realizations=3)
+        monkeypatch.setattr(engine, "_COMPILED", True)
+        L = engine._Loop(sw, 1e-3, 600, realization_seeds(5, 1), "pece", "auto")
+        assert engine._Fast(L).ok
+        fast = simulate(sw, 0.6, 1e-3, seed=5, n_realizations=3)
+        alone = simulate(sw, 0.6, 1e-3, seeds=realization_seeds(5, 1, start=2))
+    _bits(ref, fast)
+    assert ref.event_step.size > 0
+    sel = fast.event_realization == 2
+    for f in _RESULT_FIELDS[:6]:
+        assert getattr(fast, f)[:, 2].tobytes() == getattr(alone, f)[:, 0].tobytes(), f
+    assert np.array_equal(fast.event_step[sel], alone.event_step)
+    assert np.array_equal(fast.event_follower[sel], alone.event_follower)
+    if fast.est is not None:
+        assert fast.est[:, 2].tobytes() == alone.est[:, 0].tobytes()
 
 
 def test_bad_input_named_before_stepping():

@@ -28,6 +28,7 @@ import time as _time
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba as nb
 import numpy as np
 import scipy.sparse as sp
 
@@ -44,7 +45,13 @@ from fomas.control.laws import (
     gain_matrix,
     surface_matrix,
 )
-from fomas.control.triggers import Periodic, Trigger, check_lemma5
+from fomas.control.triggers import (
+    Eq4Trigger,
+    Periodic,
+    Theorem3Trigger,
+    Trigger,
+    check_lemma5,
+)
 from fomas.errors import DivergenceError, InputError
 from fomas.fractional import ConstantDelay, DelayBuffer, Stepper, VaryingDelay
 from fomas.fractional.noise import BrownianIncrements
@@ -443,6 +450,110 @@ class _Loop:
         return self.deg * own - Sx.swapaxes(0, 1)
 
 
+_COMPILED = True  # the compiled step for the common configuration (tests turn it off)
+
+
+class _Fast:
+    """Arrays of the compiled step (:func:`_fast_control`, :func:`_fast_rhs`), or why not.
+
+    Taken when the configuration is the common one: shared ``A``, ``B``, ``A_L``; the
+    plain or sliding-mode law (no delay term); eq. 4, Theorem 3 or periodic triggers;
+    constant (or no) input delay; no link model; no state-dependent fault, leader input
+    or input-channel disturbance. Everything else runs the numpy path.
+    """
+
+    def __init__(self, L: _Loop):
+        sw, c = L.sw, L.ctrl
+        R, N, n, m = L.R, L.N, L.n, L.m
+        self.ok = False
+        if not _COMPILED:
+            return
+        if not isinstance(c, PlainLaw | SlidingModeLaw) or L.protocol:
+            return
+        if L.smc and c.H > 0 and L.delay is not None:
+            return
+        if np.ndim(L.A) != 2 or np.ndim(L.B) != 2 or np.ndim(L.AL) != 2:
+            return
+        if L.Delta is not None or L.lref is not None or L.link_active:
+            return
+        if L.delay is not None and L.lag is None:
+            return
+        trig = L.trigger
+        if isinstance(trig, Periodic):
+            self.trig, self.tp = 0, (0.0, 0.0)
+        elif isinstance(trig, Eq4Trigger):
+            self.trig, self.tp = 1, (float(trig.delta), 0.0)
+        elif isinstance(trig, Theorem3Trigger):
+            self.trig, self.tp = 2, (float(trig.mu), float(trig.delta))
+        else:
+            return
+        dist = L.dist
+        self.zeta = None
+        if dist is not None:
+            if dist.channel != "state":
+                return
+            sig = np.asarray(dist.signal(0.0), dtype=float)
+            if sig.ndim > 2 or np.broadcast_shapes(sig.shape, (N, n)) != (N, n):
+                return
+        sat = L.sat
+        self.sat_on = bool(sat.active)
+        try:
+            self.lo = np.ascontiguousarray(np.broadcast_to(sat.u_min, (N, m)), dtype=float)
+            self.hi = np.ascontiguousarray(np.broadcast_to(sat.u_max, (N, m)), dtype=float)
+        except ValueError:
+            return
+        f = sw.fault
+        try:
+            np.broadcast_to(L.rho, (R, N, m))
+            np.broadcast_to(L.bias, (R, N, m))
+        except ValueError:
+            return
+        self.ok = True
+        f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+        self.A, self.B, self.AL, self.C = f64(L.A), f64(L.B), f64(L.AL), f64(L.C)
+        self.K = f64(L.K)
+        z2 = np.zeros((1, 1))
+        self.CA = f64(L.CA) if L.smc else z2
+        self.CAL = f64(L.CAL) if L.smc and L.CAL is not None else z2
+        self.CB = f64(L.CB) if L.smc else z2
+        self.CBinv = f64(L.CBinv) if L.smc else z2
+        self.eta = float(c.eta) if L.smc else 0.0
+        self.sbl = float(c.boundary_layer) if L.smc else 0.0
+        self.rho_min = float(c.rho_min) if L.smc else 1.0
+        self.g = (float(c.gamma_rho), float(c.gamma_f), float(c.gamma_d)) if L.smc else (0.0,) * 3
+        self.anti_windup = bool(L.smc and c.anti_windup)
+        S = L.S
+        self.indptr = S.indptr.astype(np.int64)
+        self.eidx = S.indices.astype(np.int64)
+        self.data = S.data.astype(float)
+        self.deg = f64(L.deg)
+        self.kappa = float(sw.reference.kappa) if L.distributed else 0.0
+        self.bl = float(sw.reference.boundary_layer) if L.distributed else 0.0
+        self.drift = bool(L.distributed and sw.reference.drift)
+        self.fire = np.zeros((R, N), dtype=bool)
+        self.s = np.zeros((R, N, m))
+        self.u_sat = np.zeros((R, N, m))
+        self.Bw = np.zeros((R, N, n))
+        self.rate = np.zeros((R, N, n))
+        self.adapt = np.zeros((R, N * 3 * m)) if L.adaptive else np.zeros((R, 1))
+        self.est_off = L.sl["est"].start if L.adaptive else -1
+        self.yh_off = L.sl["yhat"].start if L.distributed else -1
+        self.vL_off = L.sl["vL"].start
+        if L.lag is not None:
+            self.lag = L.lag.astype(np.int64)
+            self.lag_uniform = bool(L.lag_uniform)
+        else:
+            self.lag = np.zeros(N, dtype=np.int64)
+            self.lag_uniform = True
+            L.lag_ring = np.zeros((1, R, N, m))
+        self.ones = np.ones((R, N, m))
+        self.zeros = np.zeros((R, N, m))
+        self.rho = np.ascontiguousarray(np.broadcast_to(L.rho, (R, N, m)), dtype=float)
+        self.bias = np.ascontiguousarray(np.broadcast_to(L.bias, (R, N, m)), dtype=float)
+        self.fault = f
+        self.z0 = np.zeros((N, n))
+
+
 def simulate(
     swarm: Swarm,
     t_end: float,
@@ -553,6 +664,32 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
             out[:, sl["est"]] = held["adapt"]
         return out
 
+    fast = _Fast(L)
+    if fast.ok:
+        yh_off, est_off, drift = fast.yh_off, fast.est_off, fast.drift
+
+        def rhs(t, y):  # the compiled right-hand side
+            out = np.empty_like(y)
+            z = np.broadcast_to(dist.signal(t), (N, n)) if dist_state else fast.z0
+            _fast_rhs(
+                y,
+                out,
+                n,
+                N,
+                M,
+                fast.A,
+                fast.Bw,
+                z,
+                dist_state,
+                fast.AL,
+                yh_off,
+                fast.rate,
+                drift,
+                est_off,
+                fast.adapt,
+            )
+            return out
+
     next_progress = _time.perf_counter() + 0.5
     for nstep in range(n_steps + 1):
         t = nstep * h
@@ -568,103 +705,202 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
                 f"{v[r_, i_, j_]:.3g} (limit {sw.divergence_limit:g})"
             )
             break
-        # 1. measurement
-        vm = v
-        if sw.gps_spoofing:
-            vm = vm.copy()
-            for g in sw.gps_spoofing:
-                off = g.offset(t)
-                for a in g.agents:
-                    vm[:, a, L.pos] += off
-        if L.sensor_std is not None:
-            vm = vm + L.sensor_std * L.sensor_draw.next().reshape(R, N, n)
-        # 2. reference, error, surface
-        ref_true = np.einsum("ij,rjk->rik", alpha, vL)
-        yh = y[:, sl["yhat"]].reshape(R, N, n) if L.distributed else ref_true
-        e_hat = vm - yh
-        s = _lin(C, e_hat)
-        # 3. trigger
-        if nstep == 0 or L.every_step:
-            fire = np.ones((R, N), dtype=bool)
-        elif isinstance(L.trigger, Periodic):
-            fire = np.full((R, N), nstep % L.period_steps == 0)
-        else:
-            fire = L.trigger.condition(s, vm, L.v_last)
-            if L.dwell > 0:
-                fire &= (t - L.last_event) >= L.dwell - 1e-12
-        if fire.any():
-            rr, ff = np.nonzero(fire)
-            ev_steps.append(np.full(rr.size, nstep, dtype=np.int64))
-            ev_r.append(rr)
-            ev_f.append(ff)
-            L.last_event[fire] = t
-            L.v_last[fire] = vm[fire]
-        # 4. communication and the estimator
-        if L.use_links:
-            L.broadcast[fire] = (yh if L.distributed else vm)[fire]
-            node_vals = np.concatenate([L.broadcast, vL], axis=1)
-            recv = L._received(nstep, t, node_vals)
-            own = yh if L.distributed else vm
-            z = L._aggregate(own, recv)
-            if L.distributed:
-                held["est_rate"] = ests.rate(z)
-        # 5. control (sampled at events, held otherwise)
-        if isinstance(ctrl, PlainLaw):
-            u_new = -_lin(L.K, s)
-        elif isinstance(ctrl, SaturatedLinearLaw):
-            u_new = L.law_sat(-_lin(L.Kx, e_hat))
-        elif isinstance(ctrl, LinearProtocol):
-            u_new = -_lin(L.Kx, z)
-        else:
-            est = y[:, sl["est"]].reshape(R, N, 3, m) if L.adaptive else None
-            nu = -_lin(L.K, s) - ctrl.eta * ctrl.sgn(s) - _lin(L.CA, vm)
-            nu = nu + (_lin(L.CAL, yh) if L.CAL is not None else 0.0)
-            if ctrl.H > 0 and L.delay is not None:
-                L.sbuf.push(t, s)
-                nu = nu - ctrl.H * L.sbuf.get(t, _tau(L, t))
-            if est is not None:
-                nu = nu - _lin(L.CB, est[:, :, 1]) - est[:, :, 2]
-            u_new = _lin(L.CBinv, nu)
-            if est is not None:
-                u_new = u_new / np.maximum(est[:, :, 0], ctrl.rho_min)
-        L.u_held = np.where(fire[..., None], u_new, L.u_held)
-        # 6. delay, saturation, faults
-        if L.lag is not None:
-            H = L.lag_ring.shape[0]
-            L.lag_ring[nstep % H] = L.u_held
-            if L.lag_uniform:
-                k = nstep - int(L.lag[0])
-                u_del = L.lag_ring[k % H] if k >= 0 else L.lag_ring[0] * 0.0
+        if fast.ok:
+            if sw.gps_spoofing or L.sensor_std is not None:
+                vm = v.copy()
+                for g in sw.gps_spoofing:
+                    off = g.offset(t)
+                    for a in g.agents:
+                        vm[:, a, L.pos] += off
+                if L.sensor_std is not None:
+                    vm = vm + L.sensor_std * L.sensor_draw.next().reshape(R, N, n)
             else:
-                k = nstep - L.lag
-                u_del = L.lag_ring[k % H, :, np.arange(N)].swapaxes(0, 1)
-                u_del = np.where((k >= 0)[None, :, None], u_del, 0.0)
-        elif L.delay is not None:
-            L.ubuf.push(t, L.u_held)
-            u_del = L.ubuf.get(t, _tau(L, t))
+                vm = v
+            if L.distributed:
+                yh = y[:, sl["yhat"]].reshape(R, N, n)
+            else:
+                yh = np.einsum("ij,rjk->rik", alpha, vL)
+            all_fire = nstep == 0 or L.every_step
+            if isinstance(L.trigger, Periodic):
+                all_fire = all_fire or nstep % L.period_steps == 0
+            rho_t = fast.rho if t >= fault.rho_onset else fast.ones
+            if t < fault.bias_onset:
+                bias_t = fast.zeros
+            elif fault.bias_signal is None:
+                bias_t = fast.bias
+            else:
+                bias_t = np.ascontiguousarray(
+                    np.broadcast_to(L.bias * fault.bias_signal(t), (R, N, m)), dtype=float
+                )
+            H_lag = L.lag_ring.shape[0]
+            nfire = _fast_control(
+                y,
+                vm,
+                yh,
+                0,
+                fast.vL_off,
+                n,
+                M,
+                fast.C,
+                fast.trig,
+                fast.tp[0],
+                fast.tp[1],
+                L.dwell,
+                t,
+                all_fire,
+                L.last_event,
+                L.v_last,
+                fast.fire,
+                fast.s,
+                L.distributed,
+                L.broadcast,
+                fast.indptr,
+                fast.eidx,
+                fast.data,
+                L.src,
+                fast.deg,
+                fast.kappa,
+                fast.bl,
+                fast.rate,
+                L.smc,
+                fast.K,
+                fast.eta,
+                fast.sbl,
+                fast.CA,
+                fast.CAL,
+                L.smc and L.CAL is not None,
+                fast.CB,
+                fast.CBinv,
+                L.adaptive,
+                est_off,
+                fast.rho_min,
+                L.u_held,
+                L.lag_ring,
+                nstep % H_lag,
+                fast.lag,
+                fast.lag_uniform,
+                nstep,
+                L.lag is not None,
+                fast.u_sat,
+                fast.sat_on,
+                fast.lo,
+                fast.hi,
+                rho_t,
+                bias_t,
+                fast.B,
+                fast.Bw,
+                fast.g[0],
+                fast.g[1],
+                fast.g[2],
+                fast.anti_windup,
+                fast.adapt,
+            )
+            if nfire:
+                rr, ff = np.nonzero(fast.fire)
+                ev_steps.append(np.full(rr.size, nstep, dtype=np.int64))
+                ev_r.append(rr)
+                ev_f.append(ff)
+            s, u_sat = fast.s, fast.u_sat
         else:
-            u_del = L.u_held
-        u_sat = sat(u_del) if sat.active else u_del
-        rho = L.rho if t >= fault.rho_onset else 1.0
-        bias = L.bias if t >= fault.bias_onset else 0.0
-        if fault.bias_signal is not None and t >= fault.bias_onset:
-            bias = bias * fault.bias_signal(t)
-        w = rho * u_sat + bias
-        held["Bw"] = _lin(B, w)
-        if L.adaptive:
-            CBs = _lin(L.CB.T, s)
-            rates = np.empty((R, N, 3, m))
-            est = y[:, sl["est"]].reshape(R, N, 3, m)
-            rr_ = ctrl.gamma_rho * u_sat * CBs
-            rh = est[:, :, 0]
-            rr_ = np.where(((rh <= ctrl.rho_min) & (rr_ < 0)) | ((rh >= 1.0) & (rr_ > 0)), 0.0, rr_)
-            rates[:, :, 0] = rr_
-            rates[:, :, 1] = ctrl.gamma_f * CBs
-            rates[:, :, 2] = ctrl.gamma_d * s
-            if ctrl.anti_windup and sat.active:
-                frozen = (u_del > sat.u_max) | (u_del < sat.u_min)
-                rates = np.where(frozen[:, :, None, :], 0.0, rates)
-            held["adapt"] = rates.reshape(R, -1)
+            # 1. measurement
+            vm = v
+            if sw.gps_spoofing:
+                vm = vm.copy()
+                for g in sw.gps_spoofing:
+                    off = g.offset(t)
+                    for a in g.agents:
+                        vm[:, a, L.pos] += off
+            if L.sensor_std is not None:
+                vm = vm + L.sensor_std * L.sensor_draw.next().reshape(R, N, n)
+            # 2. reference, error, surface
+            ref_true = np.einsum("ij,rjk->rik", alpha, vL)
+            yh = y[:, sl["yhat"]].reshape(R, N, n) if L.distributed else ref_true
+            e_hat = vm - yh
+            s = _lin(C, e_hat)
+            # 3. trigger
+            if nstep == 0 or L.every_step:
+                fire = np.ones((R, N), dtype=bool)
+            elif isinstance(L.trigger, Periodic):
+                fire = np.full((R, N), nstep % L.period_steps == 0)
+            else:
+                fire = L.trigger.condition(s, vm, L.v_last)
+                if L.dwell > 0:
+                    fire &= (t - L.last_event) >= L.dwell - 1e-12
+            if fire.any():
+                rr, ff = np.nonzero(fire)
+                ev_steps.append(np.full(rr.size, nstep, dtype=np.int64))
+                ev_r.append(rr)
+                ev_f.append(ff)
+                L.last_event[fire] = t
+                L.v_last[fire] = vm[fire]
+            # 4. communication and the estimator
+            if L.use_links:
+                L.broadcast[fire] = (yh if L.distributed else vm)[fire]
+                node_vals = np.concatenate([L.broadcast, vL], axis=1)
+                recv = L._received(nstep, t, node_vals)
+                own = yh if L.distributed else vm
+                z = L._aggregate(own, recv)
+                if L.distributed:
+                    held["est_rate"] = ests.rate(z)
+            # 5. control (sampled at events, held otherwise)
+            if isinstance(ctrl, PlainLaw):
+                u_new = -_lin(L.K, s)
+            elif isinstance(ctrl, SaturatedLinearLaw):
+                u_new = L.law_sat(-_lin(L.Kx, e_hat))
+            elif isinstance(ctrl, LinearProtocol):
+                u_new = -_lin(L.Kx, z)
+            else:
+                est = y[:, sl["est"]].reshape(R, N, 3, m) if L.adaptive else None
+                nu = -_lin(L.K, s) - ctrl.eta * ctrl.sgn(s) - _lin(L.CA, vm)
+                nu = nu + (_lin(L.CAL, yh) if L.CAL is not None else 0.0)
+                if ctrl.H > 0 and L.delay is not None:
+                    L.sbuf.push(t, s)
+                    nu = nu - ctrl.H * L.sbuf.get(t, _tau(L, t))
+                if est is not None:
+                    nu = nu - _lin(L.CB, est[:, :, 1]) - est[:, :, 2]
+                u_new = _lin(L.CBinv, nu)
+                if est is not None:
+                    u_new = u_new / np.maximum(est[:, :, 0], ctrl.rho_min)
+            L.u_held = np.where(fire[..., None], u_new, L.u_held)
+            # 6. delay, saturation, faults
+            if L.lag is not None:
+                H = L.lag_ring.shape[0]
+                L.lag_ring[nstep % H] = L.u_held
+                if L.lag_uniform:
+                    k = nstep - int(L.lag[0])
+                    u_del = L.lag_ring[k % H] if k >= 0 else L.lag_ring[0] * 0.0
+                else:
+                    k = nstep - L.lag
+                    u_del = L.lag_ring[k % H, :, np.arange(N)].swapaxes(0, 1)
+                    u_del = np.where((k >= 0)[None, :, None], u_del, 0.0)
+            elif L.delay is not None:
+                L.ubuf.push(t, L.u_held)
+                u_del = L.ubuf.get(t, _tau(L, t))
+            else:
+                u_del = L.u_held
+            u_sat = sat(u_del) if sat.active else u_del
+            rho = L.rho if t >= fault.rho_onset else 1.0
+            bias = L.bias if t >= fault.bias_onset else 0.0
+            if fault.bias_signal is not None and t >= fault.bias_onset:
+                bias = bias * fault.bias_signal(t)
+            w = rho * u_sat + bias
+            held["Bw"] = _lin(B, w)
+            if L.adaptive:
+                CBs = _lin(L.CB.T, s)
+                rates = np.empty((R, N, 3, m))
+                est = y[:, sl["est"]].reshape(R, N, 3, m)
+                rr_ = ctrl.gamma_rho * u_sat * CBs
+                rh = est[:, :, 0]
+                rr_ = np.where(
+                    ((rh <= ctrl.rho_min) & (rr_ < 0)) | ((rh >= 1.0) & (rr_ > 0)), 0.0, rr_
+                )
+                rates[:, :, 0] = rr_
+                rates[:, :, 1] = ctrl.gamma_f * CBs
+                rates[:, :, 2] = ctrl.gamma_d * s
+                if ctrl.anti_windup and sat.active:
+                    frozen = (u_del > sat.u_max) | (u_del < sat.u_min)
+                    rates = np.where(frozen[:, :, None, :], 0.0, rates)
+                held["adapt"] = rates.reshape(R, -1)
         # record
         if k_rec < T and idx[k_rec] == nstep:
             rec["x"][k_rec] = v
@@ -722,3 +958,310 @@ def _tau(L: _Loop, t: float) -> np.ndarray:
     if tau.ndim == 0 or tau.size == 1:
         return tau.reshape(())
     return np.broadcast_to(tau.reshape(1, L.N, 1), (L.R, L.N, L.m))
+
+
+# -- compiled step of the common configuration ------------------------------------------
+# Every loop below runs realization by realization and performs, per entry, exactly the
+# arithmetic of the numpy path above (same operations, same order: ``_lin``'s fixed
+# order, CSR rows in storage order, numpy's ``sum`` of fewer than 9 terms), so the two
+# paths give the same bits and a realization's result never depends on its batch.
+_NJIT = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
+
+
+@nb.njit(**_NJIT)
+def _sgn(z, width):
+    if width > 0:
+        x = z / width
+        if x < -1.0:
+            return -1.0
+        if x > 1.0:
+            return 1.0
+        return x
+    if z > 0:
+        return 1.0
+    if z < 0:
+        return -1.0
+    if z == 0:
+        return 0.0
+    return z  # NaN
+
+
+@nb.njit(**_NJIT)
+def _mx(a, b):  # np.maximum
+    if np.isnan(a) or np.isnan(b):
+        return a + b
+    return a if a > b else b
+
+
+@nb.njit(**_NJIT)
+def _mn(a, b):  # np.minimum
+    if np.isnan(a) or np.isnan(b):
+        return a + b
+    return a if a < b else b
+
+
+@nb.njit(**_NJIT)
+def _sumsq(x, r, i):
+    """``np.sum(x[r, i] ** 2)`` as numpy reduces it (first term, then the rest in order)."""
+    c = x.shape[2]
+    acc = x[r, i, 0] * x[r, i, 0]
+    if c > 1:
+        rest = -0.0
+        for j in range(1, c):
+            rest += x[r, i, j] * x[r, i, j]
+        acc = acc + rest
+    return acc
+
+
+@nb.njit(**_NJIT)
+def _any_beyond(y, limit):
+    bad = False
+    for k in range(y.size):
+        if not abs(y.flat[k]) <= limit:
+            bad = True
+            break
+    return bad
+
+
+@nb.njit(**_NJIT)
+def _fast_control(
+    y,
+    vm,
+    yh,
+    v_off,
+    vL_off,
+    n,
+    M,
+    C,
+    trig,
+    tp0,
+    tp1,
+    dwell,
+    t,
+    all_fire,
+    last_event,
+    v_last,
+    fire,
+    s,
+    distributed,
+    broadcast,
+    indptr,
+    eidx,
+    data,
+    src,
+    deg,
+    kappa,
+    bl,
+    rate,
+    smc,
+    K,
+    eta,
+    sbl,
+    CA,
+    CAL,
+    has_cal,
+    CB,
+    CBinv,
+    adaptive,
+    est_off,
+    rho_min,
+    u_held,
+    lag_ring,
+    slot,
+    lag,
+    lag_uniform,
+    nstep,
+    has_delay,
+    u_sat,
+    sat_on,
+    lo,
+    hi,
+    rho,
+    bias,
+    B,
+    Bw,
+    g_rho,
+    g_f,
+    g_d,
+    anti_windup,
+    adapt,
+):
+    """One step of the closed loop, from the measurement to ``B w`` and the rates.
+
+    Returns the number of followers that fired.
+    """
+    R, N, m = s.shape
+    nfire = 0
+    tmp = np.empty(m)
+    nu = np.empty(m)
+    e = np.empty(n)
+    H = lag_ring.shape[0]
+    for r in range(R):
+        # 2.-3. surface and trigger
+        for i in range(N):
+            for k in range(n):
+                e[k] = vm[r, i, k] - yh[r, i, k]
+            for k in range(m):
+                acc = e[0] * C[k, 0]
+                for j in range(1, n):
+                    acc = acc + e[j] * C[k, j]
+                s[r, i, k] = acc
+            if all_fire:
+                f = True
+            elif trig == 0:  # periodic, between its instants
+                f = False
+            elif trig == 1:  # eq. 4
+                f = _sumsq(s, r, i) >= tp0 * _sumsq(vm, r, i)
+            else:  # Theorem 3
+                d0 = v_last[r, i, 0] - vm[r, i, 0]
+                acc = d0 * d0
+                if n > 1:
+                    rest = -0.0
+                    for j in range(1, n):
+                        dj = v_last[r, i, j] - vm[r, i, j]
+                        rest += dj * dj
+                    acc = acc + rest
+                f = acc >= tp0 * _sumsq(vm, r, i) + tp1
+            if f and dwell > 0 and not all_fire:
+                f = (t - last_event[r, i]) >= dwell - 1e-12
+            fire[r, i] = f
+            if f:
+                nfire += 1
+                last_event[r, i] = t
+                for k in range(n):
+                    v_last[r, i, k] = vm[r, i, k]
+                    broadcast[r, i, k] = yh[r, i, k]
+        # 4. the estimator: z_i = deg_i yhat_i - sum_e w_e x_src(e) (CSR order)
+        if distributed:
+            for i in range(N):
+                for k in range(n):
+                    acc = 0.0
+                    for jj in range(indptr[i], indptr[i + 1]):
+                        sj = src[eidx[jj]]
+                        x = broadcast[r, sj, k] if sj < N else y[r, vL_off + (sj - N) * n + k]
+                        acc += data[jj] * x
+                    z = deg[i, 0] * yh[r, i, k] - acc
+                    rate[r, i, k] = -kappa * _sgn(z, bl)
+        # 5.-6. control, delay, saturation, faults; adaptive rates
+        for i in range(N):
+            if fire[r, i]:
+                if smc:
+                    for k in range(m):
+                        acc = s[r, i, 0] * K[k, 0]
+                        for j in range(1, m):
+                            acc = acc + s[r, i, j] * K[k, j]
+                        a2 = vm[r, i, 0] * CA[k, 0]
+                        for j in range(1, n):
+                            a2 = a2 + vm[r, i, j] * CA[k, j]
+                        v = -acc - eta * _sgn(s[r, i, k], sbl) - a2
+                        if has_cal:
+                            a3 = yh[r, i, 0] * CAL[k, 0]
+                            for j in range(1, n):
+                                a3 = a3 + yh[r, i, j] * CAL[k, j]
+                            v = v + a3
+                        else:
+                            v = v + 0.0
+                        nu[k] = v
+                    if adaptive:
+                        b0 = est_off + i * 3 * m
+                        for k in range(m):
+                            acc = y[r, b0 + m] * CB[k, 0]
+                            for j in range(1, m):
+                                acc = acc + y[r, b0 + m + j] * CB[k, j]
+                            tmp[k] = acc
+                        for k in range(m):
+                            nu[k] = nu[k] - tmp[k] - y[r, b0 + 2 * m + k]
+                    for k in range(m):
+                        acc = nu[0] * CBinv[k, 0]
+                        for j in range(1, m):
+                            acc = acc + nu[j] * CBinv[k, j]
+                        if adaptive:
+                            acc = acc / _mx(y[r, est_off + i * 3 * m + k], rho_min)
+                        u_held[r, i, k] = acc
+                else:
+                    for k in range(m):
+                        acc = s[r, i, 0] * K[k, 0]
+                        for j in range(1, m):
+                            acc = acc + s[r, i, j] * K[k, j]
+                        tmp[k] = -acc
+                    for k in range(m):
+                        u_held[r, i, k] = tmp[k]
+            for k in range(m):
+                if has_delay:
+                    lag_ring[slot, r, i, k] = u_held[r, i, k]
+        for i in range(N):
+            for k in range(m):
+                if has_delay:
+                    kk = nstep - lag[i]
+                    if kk >= 0:
+                        ud = lag_ring[kk % H, r, i, k]
+                    elif lag_uniform:
+                        ud = lag_ring[0, r, i, k] * 0.0
+                    else:
+                        ud = 0.0
+                else:
+                    ud = u_held[r, i, k]
+                us = _mn(_mx(ud, lo[i, k]), hi[i, k]) if sat_on else ud
+                u_sat[r, i, k] = us
+                tmp[k] = rho[r, i, k] * us + bias[r, i, k]
+                if adaptive:
+                    b0 = est_off + i * 3 * m
+                    acc = s[r, i, 0] * CB[0, k]
+                    for j in range(1, m):
+                        acc = acc + s[r, i, j] * CB[j, k]
+                    rr = g_rho * us * acc
+                    rh = y[r, b0 + k]
+                    if ((rh <= rho_min) and (rr < 0)) or ((rh >= 1.0) and (rr > 0)):
+                        rr = 0.0
+                    r1 = g_f * acc
+                    r2 = g_d * s[r, i, k]
+                    if anti_windup and sat_on and ((ud > hi[i, k]) or (ud < lo[i, k])):
+                        rr, r1, r2 = 0.0, 0.0, 0.0
+                    adapt[r, i * 3 * m + k] = rr
+                    adapt[r, i * 3 * m + m + k] = r1
+                    adapt[r, i * 3 * m + 2 * m + k] = r2
+            for k in range(n):
+                acc = tmp[0] * B[k, 0]
+                for j in range(1, m):
+                    acc = acc + tmp[j] * B[k, j]
+                Bw[r, i, k] = acc
+    return nfire
+
+
+@nb.njit(**_NJIT)
+def _fast_rhs(y, out, n, N, M, A, Bw, zeta, has_zeta, AL, yh_off, rate, drift, est_off, adapt):
+    """The right-hand side of the common configuration (the numpy ``rhs`` of ``_run``)."""
+    R = y.shape[0]
+    vL_off = N * n
+    for r in range(R):
+        for i in range(N):
+            b = i * n
+            for k in range(n):
+                acc = y[r, b] * A[k, 0]
+                for j in range(1, n):
+                    acc = acc + y[r, b + j] * A[k, j]
+                acc = acc + Bw[r, i, k]
+                if has_zeta:
+                    acc = acc + zeta[i, k]
+                out[r, b + k] = acc
+        for i in range(M):
+            b = vL_off + i * n
+            for k in range(n):
+                acc = y[r, b] * AL[k, 0]
+                for j in range(1, n):
+                    acc = acc + y[r, b + j] * AL[k, j]
+                out[r, b + k] = acc
+        if yh_off >= 0:
+            for i in range(N):
+                b = yh_off + i * n
+                for k in range(n):
+                    v = rate[r, i, k]
+                    if drift:
+                        acc = y[r, b] * AL[k, 0]
+                        for j in range(1, n):
+                            acc = acc + y[r, b + j] * AL[k, j]
+                        v = v + acc
+                    out[r, b + k] = v
+        if est_off >= 0:
+            for j in range(adapt.shape[1]):
+                out[r, est_off + j] = adapt[r, j]
