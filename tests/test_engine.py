@@ -348,6 +348,26 @@ def test_compiled_step_same_bits_as_numpy_path_and_in_any_batch(case, monkeypatc
         assert fast.est[:, 2].tobytes() == alone.est[:, 0].tobytes()
 
 
+@pytest.mark.parametrize("method", ["pece", "trap"])
+def test_history_layouts_same_bits(method, monkeypatch):
+    """Regrouped history columns (a batch's interleaved orders made contiguous) and noise
+    sums computed a block of steps ahead give the bits of the plain per-step layout."""
+    import fomas.fractional.stepper as stepper
+    from fomas.sim import realization_seeds
+
+    sw = _compiled_cases()["smc-adaptive"]
+    sw = replace(sw, sigma=np.r_[np.zeros(3), np.full(4, 0.05)][:, None] * np.ones((7, 2)))
+    runs = []
+    for min_states, block in ((10**9, 1), (0, 64), (0, 7)):
+        monkeypatch.setattr(stepper, "GROUPED_MIN_STATES", min_states)
+        monkeypatch.setattr(stepper, "NOISE_BLOCK_STEPS", block)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FomasWarning)
+            runs.append(simulate(sw, 0.6, 1e-3, seeds=realization_seeds(5, 3), method=method))
+    for r in runs[1:]:
+        _bits(runs[0], r)
+
+
 def test_bad_input_named_before_stepping():
     top = Topology.ring(4, 3)
     good = {

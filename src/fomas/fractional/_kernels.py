@@ -234,6 +234,154 @@ def push_pece(
                     o_t[i] += wt * vt
 
 
+_CHUNK = 512  # states per chunk of a block push (their ring columns and modes stay in cache)
+
+
+@nb.njit(**_JIT)
+def push_single_block(
+    X, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmodes, OUT, order, use_order
+):
+    """``OUT[b] = push_single(X[b])`` for nodes ``count .. count + B - 1``, in one call.
+
+    For inputs known ahead (noise increments), chunk by chunk of states: each chunk's ring
+    columns and modes stay in cache over the block's steps. Every state sees exactly the
+    per-step arithmetic of :func:`push_single`, so the sums have the same bits.
+    ``use_order``: internal column ``j`` holds state ``order[j]`` (see ``push_single_p``).
+    """
+    B = X.shape[0]
+    d = X.shape[1]
+    single = Lr.shape[0] == 1
+    small = single and d <= _SMALL
+    st, en, gr = _runs(group)
+    for r in range(st.size):
+        g = 0 if single else gr[r]
+        nm = nmodes[g]
+        for c_s in range(st[r], en[r], _CHUNK):
+            c_e = min(c_s + _CHUNK, en[r])
+            ln = c_e - c_s
+            acc = np.empty(ln)
+            for b in range(B):
+                n = count + b
+                slot = n % R
+                xrow = X[b]
+                for i in range(ln):
+                    col = c_s + i
+                    v = xrow[order[col]] if use_order else xrow[col]
+                    ring[slot, col] = v
+                    if wrap:
+                        ring[slot + R, col] = v
+                e = slot + R if wrap else slot
+                k = min(n + 1, K)
+                off = K - k
+                base = e - k + 1
+                for i in range(ln):
+                    acc[i] = 0.0
+                for j in range(k):
+                    w = Lr[g, off + j]
+                    row = ring[base + j, c_s:c_e]
+                    for i in range(ln):
+                        acc[i] += w * row[i]
+                if n >= K:
+                    xr = ring[e - K, c_s:c_e]
+                    if small:
+                        for i in range(ln):
+                            a_i = acc[i]
+                            xi = xr[i]
+                            for m in range(nm):
+                                v = dec[0, m] * modes[m, c_s + i] + c0[0, m] * xi
+                                modes[m, c_s + i] = v
+                                a_i += om[0, m] * v
+                            acc[i] = a_i
+                    else:
+                        for m in range(nm):
+                            a, bb, w = dec[g, m], c0[g, m], om[g, m]
+                            mm = modes[m, c_s:c_e]
+                            for i in range(ln):
+                                v = a * mm[i] + bb * xr[i]
+                                mm[i] = v
+                                acc[i] += w * v
+                orow = OUT[b]
+                for i in range(ln):
+                    col = c_s + i
+                    if use_order:
+                        orow[order[col]] = acc[i]
+                    else:
+                        orow[col] = acc[i]
+
+
+@nb.njit(**_JIT)
+def push_single_p(order, x, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmodes, out):
+    """:func:`push_single` on a history that keeps state ``order[j]`` in column ``j``."""
+    d = x.size
+    xb = np.empty(d)
+    ob = np.empty(d)
+    for j in range(d):
+        xb[j] = x[order[j]]
+    push_single(xb, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmodes, ob)
+    for j in range(d):
+        out[order[j]] = ob[j]
+
+
+@nb.njit(**_JIT)
+def push_pece_p(
+    order,
+    x,
+    count,
+    ring,
+    R,
+    wrap,
+    K,
+    Lr,
+    Cr,
+    A0,
+    group,
+    modes_r,
+    dec,
+    rc0,
+    rom,
+    modes_t,
+    tc0,
+    tc1,
+    tom,
+    nmodes,
+    out_r,
+    out_t,
+):
+    """:func:`push_pece` on a history that keeps state ``order[j]`` in column ``j``."""
+    d = x.size
+    xb = np.empty(d)
+    rb = np.empty(d)
+    tb = np.empty(d)
+    for j in range(d):
+        xb[j] = x[order[j]]
+    push_pece(
+        xb,
+        count,
+        ring,
+        R,
+        wrap,
+        K,
+        Lr,
+        Cr,
+        A0,
+        group,
+        modes_r,
+        dec,
+        rc0,
+        rom,
+        modes_t,
+        tc0,
+        tc1,
+        tom,
+        nmodes,
+        rb,
+        tb,
+    )
+    for j in range(d):
+        out_r[order[j]] = rb[j]
+        out_t[order[j]] = tb[j]
+
+
 @nb.njit(**_JIT)
 def first_nonfinite(a):
     """Index of the first non-finite entry of a 1-d array, or -1."""

@@ -108,9 +108,43 @@ def _pad(rows: list[np.ndarray], width: int) -> np.ndarray:
 class _Base:
     layout: _Layout
     count: int
+    groups: Groups
+    order: np.ndarray | None = None  # internal column j holds state order[j]
 
     def _arrays(self) -> list[np.ndarray]:
         raise NotImplementedError
+
+    def _state_names(self) -> tuple[str, ...]:
+        raise NotImplementedError
+
+    @property
+    def igroup(self) -> np.ndarray:
+        """Group of each internal column."""
+        g = self.groups.group
+        return g if self.order is None else self._igroup
+
+    def set_order(self, order: np.ndarray | None) -> None:
+        """Keep the states internally in ``order`` (before any push).
+
+        States of one order contiguous across a batch make long runs for the kernels'
+        state loops; each state's arithmetic is unchanged, so are the bits.
+        """
+        if self.count:
+            raise ValueError("set_order before the first push")  # pragma: no cover
+        if order is None:
+            self.order = None
+            return
+        self.order = np.ascontiguousarray(order, dtype=np.int64)
+        self._igroup = np.ascontiguousarray(self.groups.group[self.order])
+
+    def natural(self) -> None:
+        """Put the internal columns back in state order (for the whole-run loops)."""
+        if self.order is None:
+            return
+        inv = np.argsort(self.order)
+        for name in self._state_names():
+            setattr(self, name, np.ascontiguousarray(getattr(self, name)[:, inv]))
+        self.order = None
 
     @property
     def nbytes(self) -> int:
@@ -216,12 +250,30 @@ class SingleHistory(_Base):
     def _arrays(self):
         return [self.ring, self.modes]
 
+    def _state_names(self):
+        return ("ring", "modes")
+
     def push(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         lay = self.layout
         if out is None:
             out = np.empty(lay.d)
-        kernels.push_single(x, self.count, *self.kernel_args(), out)
+        if self.order is None:
+            kernels.push_single(x, self.count, *self.kernel_args(), out)
+        else:
+            kernels.push_single_p(self.order, x, self.count, *self.kernel_args(), out)
         self.count += 1
+        return out
+
+    def push_block(self, X: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``push`` of each row of ``X`` (nodes known ahead), in one compiled call."""
+        X = np.ascontiguousarray(X, dtype=float)
+        if out is None:
+            out = np.empty_like(X)
+        order = self.order if self.order is not None else np.zeros(1, dtype=np.int64)
+        kernels.push_single_block(
+            X, self.count, *self.kernel_args(), out, order, self.order is not None
+        )
+        self.count += X.shape[0]
         return out
 
     def kernel_args(self):
@@ -232,7 +284,7 @@ class SingleHistory(_Base):
             lay.wrap,
             lay.window,
             self.Lr,
-            self.groups.group,
+            self.igroup,
             self.modes,
             self.dec,
             self.c0,
@@ -318,6 +370,9 @@ class PeceHistory(_Base):
     def _arrays(self):
         return [self.ring, self.modes_r, self.modes_t]
 
+    def _state_names(self):
+        return ("ring", "modes_r", "modes_t")
+
     def push(
         self, f: np.ndarray, out_r: np.ndarray | None = None, out_t: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
@@ -326,7 +381,10 @@ class PeceHistory(_Base):
             out_r = np.empty(lay.d)
         if out_t is None:
             out_t = np.empty(lay.d)
-        kernels.push_pece(f, self.count, *self.kernel_args(), out_r, out_t)
+        if self.order is None:
+            kernels.push_pece(f, self.count, *self.kernel_args(), out_r, out_t)
+        else:
+            kernels.push_pece_p(self.order, f, self.count, *self.kernel_args(), out_r, out_t)
         self.count += 1
         return out_r, out_t
 
@@ -340,7 +398,7 @@ class PeceHistory(_Base):
             self.Lr,
             self.Cr,
             self.A0,
-            self.groups.group,
+            self.igroup,
             self.modes_r,
             self.dec,
             self.rc0,

@@ -44,6 +44,7 @@ RHS = Callable[[float, np.ndarray], Any]
 JAC = Callable[[float, np.ndarray], Any]
 
 AUTO_DIRECT_MAX_STEPS = 512  # "auto" history: the direct sum up to this many steps
+NOISE_BLOCK_STEPS = 64  # noise-history sums computed ahead per compiled call (see _noise_sum)
 
 
 class _Method:
@@ -339,9 +340,13 @@ class Stepper:
             self.tol,
             self.backend,
         )
+        if self.backend == "numba":
+            self.hist.set_order(_grouped_order(self.groups.group))
         self.has_noise = bool(np.any(noisy))
         self.noise = None
         self.noise_hist = None
+        self._nz_block = np.zeros((0, self.yflat.size))
+        self._nz_pos = 0
         if self.has_noise:
             if rng is None:
                 raise InputError("`rng` is required when `sigma` > 0: pass a numpy Generator")
@@ -358,6 +363,7 @@ class Stepper:
                     self.noise_hist = SingleHistory(
                         "rect", groups, self.h, self.n_steps, silent=silent, **kw
                     )
+                    self.noise_hist.set_order(_grouped_order(groups.group))
         self.hq = self.h**q
         self.corr = None
         use = self.start_name == "lubich"
@@ -412,6 +418,24 @@ class Stepper:
     def _draw(self) -> np.ndarray:
         return self.g_scale * self.noise.next()
 
+    def _noise_sum(self) -> np.ndarray:
+        """The noise history's sum for this step (PECE, trap).
+
+        The increments do not depend on the state, so the compiled history takes them
+        a block of steps at a time (:meth:`SingleHistory.push_block`, same bits as one
+        push per step) and the steps are served from the block.
+        """
+        if not isinstance(self.noise_hist, SingleHistory):
+            return self.noise_hist.push(self._draw())
+        if self._nz_pos >= self._nz_block.shape[0]:
+            B = max(1, min(NOISE_BLOCK_STEPS, self.n_steps - self.n))
+            G = self.g_scale * self.noise.take(B)
+            self._nz_block = self.noise_hist.push_block(G)
+            self._nz_pos = 0
+        out = self._nz_block[self._nz_pos]
+        self._nz_pos += 1
+        return out
+
     # -- stepping -----------------------------------------------------------------
     def step(self, rhs: RHS, fn: np.ndarray | None = None, jac: JAC | None = None) -> np.ndarray:
         """Advance from ``t_n`` to ``t_{n+1}``; return ``y_{n+1}`` (state shape).
@@ -447,7 +471,7 @@ class Stepper:
                 corr_add(n, corr.WR, corr.s, self.groups.group, corr.fstore, f, R)
             yp = self.y0 + R
             if self.has_noise:
-                Nz = self.noise_hist.push(self._draw())
+                Nz = self._noise_sum()
                 yp += Nz
             t1 = self.t0 + (n + 1) * self.h
             fp = self._eval(rhs, t1, yp, n + 1)
@@ -477,7 +501,7 @@ class Stepper:
                     c = c + w_new[g]
             y = self.y0 + R
             if self.has_noise:
-                Nz = self.noise_hist.push(self._draw())
+                Nz = self._noise_sum()
                 base += Nz
                 y += Nz
             if n == 0 and corr is not None and not self.has_noise and m.start_substeps > 1:
@@ -640,6 +664,12 @@ class Stepper:
         """Advance ``n_total`` steps with a numba ``f`` entirely in compiled code."""
         from fomas.fractional import _drivers
 
+        self.hist.natural()  # the whole-run loops address the states in their own order
+        if self.noise_hist is not None:
+            self.noise_hist.natural()
+        if self._nz_pos < self._nz_block.shape[0]:  # pragma: no cover - solve() never mixes
+            raise SolverError("a block of noise sums is pending: finish it with `step`")
+
         shape = self.shape
         fn = np.empty(self.yflat.size)
         status = _drivers._eval(f, self.t, self.yflat.copy(), shape, fn)
@@ -722,6 +752,23 @@ class Stepper:
     def _raise_nonfinite(self, n: int):
         t = self.t0 + n * self.h
         raise DivergenceError(f"`f` returned a non-finite value at step {n} (t = {t:.6g})")
+
+
+GROUPED_MIN_STATES = 256  # from this many states, interleaved orders are regrouped
+
+
+def _grouped_order(group: np.ndarray) -> np.ndarray | None:
+    """A stable order that makes the states of each group contiguous, when they are not.
+
+    A batch of realizations repeats the per-realization layout (orders interleave:
+    ``q, q, 1, q, q, 1, ...``); regrouped, the kernels' state loops run long.
+    """
+    if group.size < GROUPED_MIN_STATES:
+        return None
+    runs = 1 + int(np.count_nonzero(group[1:] != group[:-1]))
+    if runs <= int(np.unique(group).size):
+        return None
+    return np.argsort(group, kind="stable")
 
 
 def _noise_groups(q: np.ndarray, noisy: np.ndarray) -> tuple[Groups, np.ndarray | None]:
