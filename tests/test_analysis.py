@@ -355,7 +355,7 @@ def test_summary_structure_and_json():
         "all_contained_final",
         "mean_error_curve_below_band_at",
     } <= set(s["swarm"])
-    assert [c["source"] for c in s["claims"]] == ["abstract", "section 5", "table 1"]
+    assert [c["source"] for c in s["claims"]] == ["abstract", "section 5", "table 2", "table 1"]
     assert all(set(c) == {"claim", "source", "holds", "measured"} for c in s["claims"])
     text = format_table(s)
     assert "synthetic" in text
@@ -394,19 +394,23 @@ def test_diverged_run_measured_before_the_blow_up():
 
 def test_claims_true_and_false():
     good = claims(make_dataset(rates=2.0))
-    assert [c["holds"] for c in good] == [True, True, True]
+    assert [c["holds"] for c in good] == [True, True, True, True]
     assert good[0]["claim"] == "average follower tracking error below 0.02 within 5 s"
     assert good[0]["source"] == "abstract"
     assert "below 0.02 from t = 1.96 s" in good[0]["measured"]
     assert good[1]["claim"] == "every follower ends inside the leaders' convex hull"
-    assert good[2]["source"] == "table 1"
-    assert "saving" in good[2]["measured"]
+    assert good[2]["source"] == "table 2"
+    assert good[2]["measured"] == "4 of 4 followers settle into the band, the last at t = 1.96 s"
+    assert good[3]["source"] == "table 1"
+    assert "saving" in good[3]["measured"]
 
     # slow convergence: mean error exp(-0.3 * 5) = 0.22 at t = 5 s
     slow = make_dataset(rates=0.3)
     verdict = claims(slow)
     assert verdict[0]["holds"] is False
     assert "at most 0.223 for t >= 5 s" in verdict[0]["measured"]
+    assert verdict[2]["holds"] is False  # would settle at ln(50) / 0.3 = 13 s
+    assert verdict[2]["measured"] == "0 of 4 followers settle into the band"  # run ends at 10 s
     # a follower left outside the hull
     out = make_dataset(rates=[1.0, 0.0, 1.0, 1.0], e0=[1.0, 30.0, 1.0, 1.0])
     assert claims(out)[1]["holds"] is False
@@ -418,7 +422,7 @@ def test_claims_true_and_false():
         event_time=("event", np.tile(t, 4)),
         event_follower=("event", np.repeat(np.arange(4), t.size)),
     )
-    table1 = claims(every)[2]
+    table1 = claims(every)[3]
     assert table1["holds"] is False
     assert "saving 0.0 %" in table1["measured"]
     # a run shorter than the claim's 5 s cannot support it

@@ -36,7 +36,7 @@ Examples
 >>> s["swarm"]["events_total"], s["swarm"]["events_periodic"]
 (3, 2000)
 >>> [c["holds"] for c in s["claims"]]
-[True, True, True]
+[True, True, True, True]
 """
 
 from __future__ import annotations
@@ -684,6 +684,21 @@ def _claims(
         }
     )
 
+    # table 2: every follower settled into the band by about 5 s
+    st = [f["settling_time"] for f in metrics["followers"]]
+    done = [v for v in st if v is not None]
+    latest = max(done) if done else None
+    out.append(
+        {
+            "claim": f"every follower settles into the {metrics.get('band', 0.02):g} band by 5.2 s "
+            "(table 2: settling times 4.8-5.2 s, max tracking errors 0.017-0.020)",
+            "source": "table 2",
+            "holds": bool(len(done) == len(st) and latest <= 5.2 + 1e-9) and not diverged,
+            "measured": f"{len(done)} of {len(st)} followers settle into the band"
+            + (f", the last at t = {latest:.3g} s" if latest is not None else ""),
+        }
+    )
+
     # table 1: communication saving
     saving = swarm["communication_saving"]
     out.append(
@@ -727,9 +742,10 @@ def claims(
     -------
     list of dict
         ``{"claim", "source", "holds", "measured"}`` for the abstract's error claim
-        (source ``"abstract"``), containment in the hull (``"section 5"``) and the
+        (source ``"abstract"``), containment in the hull (``"section 5"``), every
+        follower settled into the summary's band by 5.2 s (``"table 2"``) and the
         saving against periodic communication (``"table 1"``, holds when > 0). A run
-        that did not end ``"ok"`` fails the first two.
+        that did not end ``"ok"`` fails the first three.
     """
     ds = _check_dataset(ds)
     threshold = positive_float("threshold", threshold)
@@ -766,7 +782,7 @@ def per_realization_metrics(
         Per-follower metrics (:data:`FOLLOWER_METRICS`) with dims
         ``(realization, follower)``; swarm metrics (:data:`SWARM_METRICS`) with dim
         ``(realization,)``, named with a ``swarm_`` prefix; ``diverged`` and
-        ``claim_abstract``, ``claim_section_5``, ``claim_table_1`` (bool, per
+        ``claim_abstract``, ``claim_section_5``, ``claim_table_2``, ``claim_table_1`` (bool, per
         realization). Nulls are NaN.
     """
     ds = _check_dataset(ds)
@@ -784,6 +800,7 @@ def per_realization_metrics(
         "diverged": [],
         "claim_abstract": [],
         "claim_section_5": [],
+        "claim_table_2": [],
         "claim_table_1": [],
     }
     ids = None
@@ -797,7 +814,9 @@ def per_realization_metrics(
             per_s[k].append(np.nan if v is None else v)
         extra["diverged"].append(s["status"] != "ok")
         for c, key in zip(
-            s["claims"], ("claim_abstract", "claim_section_5", "claim_table_1"), strict=True
+            s["claims"],
+            ("claim_abstract", "claim_section_5", "claim_table_2", "claim_table_1"),
+            strict=True,
         ):
             extra[key].append(c["holds"])
     data: dict[str, Any] = {}
