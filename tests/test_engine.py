@@ -368,6 +368,27 @@ def test_history_layouts_same_bits(method, monkeypatch):
         _bits(runs[0], r)
 
 
+def test_packed_events_unpack_in_logging_order():
+    from fomas.sim.engine import _unpack_events
+
+    rng = np.random.default_rng(2)
+    R, N = 3, 5
+    steps = [0, 4, 5, 9, 12]
+    flags = [rng.random((R, N)) < 0.4 for _ in steps]
+    want = [np.nonzero(f) for f in flags]
+    for chunk in (1, 2, 1024):
+        s_, r_, f_ = (
+            np.concatenate(a)
+            for a in _unpack_events(steps, [np.packbits(f) for f in flags], R, N, chunk=chunk)
+        )
+        assert s_.dtype == r_.dtype == f_.dtype == np.int64
+        assert np.array_equal(
+            s_, np.concatenate([np.full(w[0].size, k) for k, w in zip(steps, want, strict=True)])
+        )
+        assert np.array_equal(r_, np.concatenate([w[0] for w in want]))
+        assert np.array_equal(f_, np.concatenate([w[1] for w in want]))
+
+
 def test_bad_input_named_before_stepping():
     top = Topology.ring(4, 3)
     good = {

@@ -383,6 +383,26 @@ def push_pece_p(
 
 
 @nb.njit(**_JIT)
+def pece_predict(y0, R, Nz, has_noise, out):
+    """``out = y0 + R (+ Nz)``: the PECE predictor, in numpy's order."""
+    for i in range(out.size):
+        v = y0[i] + R[i]
+        if has_noise:
+            v += Nz[i]
+        out[i] = v
+
+
+@nb.njit(**_JIT)
+def pece_correct(y0, T, newest, fp, Nz, has_noise, out):
+    """``out = y0 + T + newest * fp (+ Nz)``: the PECE corrector, in numpy's order."""
+    for i in range(out.size):
+        v = y0[i] + T[i] + newest[i] * fp[i]
+        if has_noise:
+            v += Nz[i]
+        out[i] = v
+
+
+@nb.njit(**_JIT)
 def first_nonfinite(a):
     """Index of the first non-finite entry of a 1-d array, or -1."""
     for i in range(a.size):

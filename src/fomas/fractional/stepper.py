@@ -30,6 +30,7 @@ import numpy as np
 
 from fomas._checks import broadcast, finite_array, fractional_order, one_of, positive_float
 from fomas.errors import DivergenceError, InputError, SolverError
+from fomas.fractional._kernels import pece_correct, pece_predict
 from fomas.fractional.history import Groups, PeceHistory, SingleHistory
 from fomas.fractional.noise import BrownianIncrements
 from fomas.fractional.reference import NumpyPeceHistory, NumpySingleHistory
@@ -465,7 +466,16 @@ class Stepper:
             if n < corr.S:
                 corr.fstore[n] = f
             corr.weights(n)
-        if isinstance(m, PECE):
+        if isinstance(m, PECE) and corr is None and isinstance(self.hist, PeceHistory):
+            # the plain scheme, with the arithmetic of the general branch below fused
+            R, T = self.hist.push(f)
+            Nz = self._noise_sum() if self.has_noise else R
+            yp = np.empty_like(R)
+            pece_predict(self.y0, R, Nz, self.has_noise, yp)
+            fp = self._eval(rhs, self.t0 + (n + 1) * self.h, yp, n + 1)
+            y = np.empty_like(R)
+            pece_correct(self.y0, T, self.hist.newest, fp, Nz, self.has_noise, y)
+        elif isinstance(m, PECE):
             R, T = self.hist.push(f)
             if corr is not None:
                 corr_add(n, corr.WR, corr.s, self.groups.group, corr.fstore, f, R)

@@ -623,6 +623,7 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
     }
     rec_est = np.empty((T, R, N, 3, m)) if L.adaptive else None
     ev_steps, ev_r, ev_f = [], [], []
+    fired_steps, fired_bits = [], []  # events of the compiled step, packed
     st = L.stepper
     sl = L.sl
     alpha = L.alpha
@@ -667,10 +668,17 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
     fast = _Fast(L)
     if fast.ok:
         yh_off, est_off, drift = fast.yh_off, fast.est_off, fast.drift
+        zeta_t = [None, None]  # the last disturbance sample (a pure function of t)
 
         def rhs(t, y):  # the compiled right-hand side
             out = np.empty_like(y)
-            z = np.broadcast_to(dist.signal(t), (N, n)) if dist_state else fast.z0
+            if not dist_state:
+                z = fast.z0
+            elif t == zeta_t[0]:  # the corrector's t_{n+1} is the next step's t_n
+                z = zeta_t[1]
+            else:
+                z = _as2d(dist.signal(t))
+                zeta_t[0], zeta_t[1] = t, z
             _fast_rhs(
                 y,
                 out,
@@ -690,13 +698,68 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
             )
             return out
 
+        H_lag = L.lag_ring.shape[0]
+        consts = (
+            0,
+            fast.vL_off,
+            n,
+            M,
+            fast.C,
+            fast.trig,
+            fast.tp[0],
+            fast.tp[1],
+            L.dwell,
+            L.last_event,
+            L.v_last,
+            fast.fire,
+            fast.s,
+            L.distributed,
+            L.broadcast,
+            fast.indptr,
+            fast.eidx,
+            fast.data,
+            L.src,
+            fast.deg,
+            fast.kappa,
+            fast.bl,
+            fast.rate,
+            L.smc,
+            fast.K,
+            fast.eta,
+            fast.sbl,
+            fast.CA,
+            fast.CAL,
+            L.smc and L.CAL is not None,
+            fast.CB,
+            fast.CBinv,
+            L.adaptive,
+            est_off,
+            fast.rho_min,
+            L.u_held,
+            L.lag_ring,
+            fast.lag,
+            fast.lag_uniform,
+            L.lag is not None,
+            fast.u_sat,
+            fast.sat_on,
+            fast.lo,
+            fast.hi,
+            fast.B,
+            fast.Bw,
+            fast.g[0],
+            fast.g[1],
+            fast.g[2],
+            fast.anti_windup,
+            fast.adapt,
+        )
+
     next_progress = _time.perf_counter() + 0.5
     for nstep in range(n_steps + 1):
         t = nstep * h
         y = st.y
         v = y[:, sl["v"]].reshape(R, N, n)
         vL = y[:, sl["vL"]].reshape(R, M, n)
-        if not np.abs(y).max() <= sw.divergence_limit:  # also catches NaN
+        if _any_beyond(y, sw.divergence_limit):  # also catches NaN
             bad = np.argwhere(~np.isfinite(v) | (np.abs(v) > sw.divergence_limit))
             r_, i_, j_ = (int(b) for b in bad[0]) if bad.size else (0, 0, 0)
             status = "diverged"
@@ -732,74 +795,12 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
                 bias_t = np.ascontiguousarray(
                     np.broadcast_to(L.bias * fault.bias_signal(t), (R, N, m)), dtype=float
                 )
-            H_lag = L.lag_ring.shape[0]
             nfire = _fast_control(
-                y,
-                vm,
-                yh,
-                0,
-                fast.vL_off,
-                n,
-                M,
-                fast.C,
-                fast.trig,
-                fast.tp[0],
-                fast.tp[1],
-                L.dwell,
-                t,
-                all_fire,
-                L.last_event,
-                L.v_last,
-                fast.fire,
-                fast.s,
-                L.distributed,
-                L.broadcast,
-                fast.indptr,
-                fast.eidx,
-                fast.data,
-                L.src,
-                fast.deg,
-                fast.kappa,
-                fast.bl,
-                fast.rate,
-                L.smc,
-                fast.K,
-                fast.eta,
-                fast.sbl,
-                fast.CA,
-                fast.CAL,
-                L.smc and L.CAL is not None,
-                fast.CB,
-                fast.CBinv,
-                L.adaptive,
-                est_off,
-                fast.rho_min,
-                L.u_held,
-                L.lag_ring,
-                nstep % H_lag,
-                fast.lag,
-                fast.lag_uniform,
-                nstep,
-                L.lag is not None,
-                fast.u_sat,
-                fast.sat_on,
-                fast.lo,
-                fast.hi,
-                rho_t,
-                bias_t,
-                fast.B,
-                fast.Bw,
-                fast.g[0],
-                fast.g[1],
-                fast.g[2],
-                fast.anti_windup,
-                fast.adapt,
+                y, vm, yh, t, all_fire, nstep, nstep % H_lag, rho_t, bias_t, *consts
             )
-            if nfire:
-                rr, ff = np.nonzero(fast.fire)
-                ev_steps.append(np.full(rr.size, nstep, dtype=np.int64))
-                ev_r.append(rr)
-                ev_f.append(ff)
+            if nfire:  # who fired, as packed flags: the event lists are made at the end
+                fired_steps.append(nstep)
+                fired_bits.append(np.packbits(fast.fire))
             s, u_sat = fast.s, fast.u_sat
         else:
             # 1. measurement
@@ -925,6 +926,8 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
     if progress is not None:
         progress(n_steps if status == "ok" else nstep, n_steps)
     T_done = k_rec
+    if fired_steps:
+        ev_steps, ev_r, ev_f = _unpack_events(fired_steps, fired_bits, R, N)
     cat = (lambda a: np.concatenate(a)) if ev_steps else (lambda a: np.zeros(0, dtype=np.int64))
     x = rec["x"][:T_done]
     xL = rec["x_leaders"][:T_done]
@@ -951,6 +954,27 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
         wall_time=_time.perf_counter() - t_wall,
         info={"state_size": L.D, "n_realizations": R},
     )
+
+
+def _unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):
+    """Event lists (step, realization, follower) from packed per-step flags, in the order
+    the numpy path logs them: by step, then realization, then follower."""
+    out_s, out_r, out_f = [], [], []
+    for k in range(0, len(steps), chunk):
+        flags = np.unpackbits(np.stack(bits[k : k + chunk]), axis=1, count=R * N)
+        j, rf = np.nonzero(flags.reshape(-1, R * N))
+        out_s.append(np.asarray(steps[k : k + chunk], dtype=np.int64)[j])
+        out_r.append(rf // N)
+        out_f.append(rf % N)
+    return out_s, out_r, out_f
+
+
+def _as2d(a) -> np.ndarray:
+    """A value broadcastable to ``(N, n)`` as a 2-d float array (``(1, 1)``, ``(1, n)``, ...)."""
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 2:
+        return a
+    return a.reshape(1, -1) if a.ndim == 1 else a.reshape(1, 1)
 
 
 def _tau(L: _Loop, t: float) -> np.ndarray:
@@ -1028,6 +1052,12 @@ def _fast_control(
     y,
     vm,
     yh,
+    t,
+    all_fire,
+    nstep,
+    slot,
+    rho,
+    bias,
     v_off,
     vL_off,
     n,
@@ -1037,8 +1067,6 @@ def _fast_control(
     tp0,
     tp1,
     dwell,
-    t,
-    all_fire,
     last_event,
     v_last,
     fire,
@@ -1067,17 +1095,13 @@ def _fast_control(
     rho_min,
     u_held,
     lag_ring,
-    slot,
     lag,
     lag_uniform,
-    nstep,
     has_delay,
     u_sat,
     sat_on,
     lo,
     hi,
-    rho,
-    bias,
     B,
     Bw,
     g_rho,
@@ -1241,8 +1265,8 @@ def _fast_rhs(y, out, n, N, M, A, Bw, zeta, has_zeta, AL, yh_off, rate, drift, e
                 for j in range(1, n):
                     acc = acc + y[r, b + j] * A[k, j]
                 acc = acc + Bw[r, i, k]
-                if has_zeta:
-                    acc = acc + zeta[i, k]
+                if has_zeta:  # zeta broadcast to (N, n)
+                    acc = acc + zeta[i if zeta.shape[0] > 1 else 0, k if zeta.shape[1] > 1 else 0]
                 out[r, b + k] = acc
         for i in range(M):
             b = vL_off + i * n
