@@ -1,10 +1,30 @@
 """Scenario files: validated TOML that builds a :class:`fomas.sim.Swarm` (SPEC §6, §8).
 
-Every table and key is known: an unknown key is refused with the closest valid name;
-every value is checked with the file, the key path, the value and what is allowed in
-the message. ``--set key.path=value`` overrides go through the same checks.
-Distributions are written ``{ uniform = [low, high] }`` or ``{ normal = [mean, std] }``
-and drawn per realization from the scenario's seed.
+Every table and key is known (:data:`SCHEMA`): an unknown key is refused with the
+closest valid name; every value is checked with the file, the key path, the value and
+what is allowed in the message. ``--set key.path=value`` overrides go through the same
+checks; key paths are dotted as in the file, with an index into arrays of tables
+(``gps_spoofing.0.onset``). Value forms:
+
+- distributions ``{ uniform = [low, high] }`` or ``{ normal = [mean, std] }`` (``low``
+  and ``high`` may be one value per state), drawn per realization from the seed;
+- signals ``{ kind = "constant" | "sinusoid" | "step" | "sum", ... }`` (keys in
+  :data:`SIGNAL_KEYS`; a sum has ``terms = [signal, ...]``), for ``leaders.reference``,
+  ``fault.bias_signal`` and the ``[disturbance]`` table itself;
+- arrays of tables ``[[gps_spoofing]]`` and ``[[links.false_data]]``, one per attack.
+
+Tables: ``[scenario]`` (name, description, kind: ``"platoon"`` adds the spacing
+figure), ``[simulation]`` (q, t_end, h, seed, method, history, save_every,
+divergence_limit), ``[network]`` (random, ring, chain, k-nearest or explicit edges;
+explicit weights ``alpha``), ``[agents]`` (``model = "linear"`` with A, B, or
+``"double-integrator"``, ``"vehicle"``), ``[leaders]``, ``[controller]``,
+``[reference]``, ``[trigger]``, ``[fault]``, ``[saturation]``, ``[delay]`` (constant
+``tau`` or ``kind = "sinusoid"``), ``[disturbance]``, ``[noise]`` (Brownian ``sigma``,
+``sensor_std``), ``[[gps_spoofing]]``, ``[links]`` (packet_loss, delay, false data) and
+``[compare]`` (the sliding-mode surface and gains of ``fomas compare``, see
+:mod:`fomas.scenario.baselines`). Random graphs (and the positions k-nearest uses)
+are drawn from ``SeedSequence(seed, spawn_key=(2**31,))``, apart from the realizations'
+streams.
 """
 
 from __future__ import annotations
