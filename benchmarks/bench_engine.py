@@ -6,7 +6,12 @@
 (a) 18 followers, 6 leaders, n = 2, distributed estimator, delay 0.25 s, faults,
     saturation, noise, eq. 4 trigger, 20 s at h = 1e-3 (the adaptive sliding-mode law
     with C = [1, 1] is timed too, since the paper's C = [1 0] admits only the plain law);
-(b) 1000 followers, 10 leaders, 1e4 steps; and the cost per step against swarm size.
+(b) 1000 followers, 10 leaders, 1e4 steps; and the cost per step against swarm size;
+(c) batched throughput: run (a) (plain law) with n_realizations = 1, 10, 100 (realizations
+    on the leading axis), in realizations per second and relative to R = 1 (recording every
+    step as (a) does, and every 100th step as a Monte Carlo study would); then the floor:
+    the cost per realization-step of the fractional history kernels and the Brownian draws
+    alone at R = 100, which no batching removes.
 """
 
 from __future__ import annotations
@@ -61,8 +66,52 @@ def run(spec):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # Lemma 5 (C = [1 0])
         t0 = time.perf_counter()
-        r = simulate(sw, spec["t_end"], spec["h"], seed=1, save_every=spec.get("save_every", 1))
+        r = simulate(
+            sw,
+            spec["t_end"],
+            spec["h"],
+            seed=1,
+            n_realizations=spec.get("R", 1),
+            save_every=spec.get("save_every", 1),
+        )
         return time.perf_counter() - t0, r
+
+
+def floor(R: int = 100, steps: int = 512, reps: int = 3) -> dict[str, float]:
+    """Microseconds per realization-step of the kernels batching cannot amortize (best of reps).
+
+    The state of run (a) at R realizations: the PECE history of every state, the noise
+    history of the noisy ones (a block of steps per call) and the Brownian draws, as the
+    engine's stepper builds them (20 s at h = 1e-3: 83 modes for q = 0.85).
+    """
+    from fomas.fractional import Stepper
+
+    sw = example2_like()
+    q1 = np.r_[np.full(2 * (sw.N + sw.M), 0.85), np.full(2 * sw.N, 1.0)]
+    sig = np.r_[np.full(2 * sw.N, 0.04), np.zeros(2 * (sw.M + sw.N))]
+    st = Stepper("pece", q=np.tile(q1, (R, 1)), h=1e-3, n_steps=20000, sigma=np.tile(sig, (R, 1)))
+    st.init(np.zeros((R, q1.size)), rng=[np.random.default_rng(i) for i in range(R)])
+    f = np.random.default_rng(0).standard_normal(R * q1.size)
+    G = np.random.default_rng(1).standard_normal((64, R * q1.size)) * np.tile(sig, R)
+    for _ in range(64):  # past the window: the modes are in use
+        st.hist.push(f)
+    st.noise_hist.push_block(G)
+    best = {"pece history": np.inf, "noise history": np.inf, "Brownian draws": np.inf}
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            st.hist.push(f)
+        t1 = time.perf_counter()
+        for _ in range(steps // 64):
+            st.noise_hist.push_block(G)
+        t2 = time.perf_counter()
+        st.noise._refill()  # one block of draws: all R generators
+        t3 = time.perf_counter()
+        us = 1e6 / R
+        best["pece history"] = min(best["pece history"], (t1 - t0) * us / steps)
+        best["noise history"] = min(best["noise history"], (t2 - t1) * us / (steps // 64 * 64))
+        best["Brownian draws"] = min(best["Brownian draws"], (t3 - t2) * us / st.noise.block)
+    return best
 
 
 def rss(spec: dict) -> float | None:
@@ -73,6 +122,7 @@ def rss(spec: dict) -> float | None:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--no-batch", action="store_true", help="skip (c), the batched runs")
     ap.add_argument("--single", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.single:
@@ -110,6 +160,34 @@ def main():
             f"{1e6 * tm / steps / spec['N']:>14.2f} {'' if mem is None else f'{mem:.0f}Mi':>9}",
             flush=True,
         )
+    if args.no_batch:
+        return
+    print(
+        f"\n{'(c) batched, run (a) plain law':36} {'R':>4} {'save':>5} {'wall [s]':>9} "
+        f"{'us/step':>9} {'real./s':>8} {'x R=1':>6} {'peak RSS':>9}"
+    )
+    base = {}
+    for R, every in ((1, 1), (10, 1), (100, 1), (1, 100), (10, 100), (100, 100)):
+        spec = {"N": 18, "M": 6, "t_end": 20.0, "h": 1e-3, "R": R, "save_every": every}
+        times = [run(spec)[0] for _ in range(reps if R < 100 else 1)]
+        tm = statistics.median(times)
+        thr = R / tm
+        base.setdefault(every, thr)
+        mem = rss(spec)
+        print(
+            f"{'':36} {R:>4} {every:>5} {tm:>9.2f} {1e6 * tm / 20000:>9.1f} {thr:>8.2f} "
+            f"{thr / base[every]:>6.1f} {'' if mem is None else f'{mem:.0f}Mi':>9}",
+            flush=True,
+        )
+    fl = floor()
+    tot = sum(fl.values())
+    t1 = 1e6 / base[1] / 20000  # us per step at R = 1, recording every step
+    print(
+        "    floor at R = 100, us per realization-step: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in fl.items())
+        + f"; sum {tot:.2f}: R = 1 takes {t1:.1f} us a step, so batching can give at most "
+        f"{t1 / tot:.1f}x the R = 1 throughput"
+    )
 
 
 if __name__ == "__main__":

@@ -301,6 +301,23 @@ def _compiled_cases():
             sensor_noise=SensorNoise(0.01),
             gps_spoofing=(GPSSpoofing(agents=(0, 3), bias=0.2, drift=0.05, onset=0.2),),
         ),
+        "three-states-theorem3": replace(
+            base,
+            agents=LinearAgents([[0, 1, 0], [0, 0, 1], [-1, -2, -1.5]], [0, 0, 1]),
+            leaders=Leaders([[0, 1, 0], [0, 0, 1], [-0.5, -1, -1]]),
+            controller=SlidingModeLaw(K=2.0, C=[1.0, 1.0, 0.5]),
+            trigger=Theorem3Trigger(mu=0.02, delta=1e-4),
+            x0=Uniform(-0.5, 0.5),
+            x0_leaders=Uniform(0.2, 0.6),
+        ),
+        "three-states-eq4": replace(
+            base,
+            agents=LinearAgents([[0, 1, 0], [0, 0, 1], [-1, -2, -1.5]], [0, 0, 1]),
+            leaders=Leaders([[0, 1, 0], [0, 0, 1], [-0.5, -1, -1]]),
+            controller=PlainLaw(K=2.0, C=[1.0, 1.0, 0.5]),
+            x0=Uniform(-0.5, 0.5),
+            x0_leaders=Uniform(0.2, 0.6),
+        ),
         "periodic-per-follower-delay-onsets": replace(
             base,
             controller=smc,

@@ -459,7 +459,8 @@ class _Fast:
     Taken when the configuration is the common one: shared ``A``, ``B``, ``A_L``; the
     plain or sliding-mode law (no delay term); eq. 4, Theorem 3 or periodic triggers;
     constant (or no) input delay; no link model; no state-dependent fault, leader input
-    or input-channel disturbance. Everything else runs the numpy path.
+    or input-channel disturbance; at most 7 states and inputs per agent. Everything else
+    runs the numpy path.
     """
 
     def __init__(self, L: _Loop):
@@ -473,6 +474,8 @@ class _Fast:
         if L.smc and c.H > 0 and L.delay is not None:
             return
         if np.ndim(L.A) != 2 or np.ndim(L.B) != 2 or np.ndim(L.AL) != 2:
+            return
+        if n > 7 or m > 7:  # numpy sums 8 terms and more pairwise (the triggers' norms)
             return
         if L.Delta is not None or L.lref is not None or L.link_active:
             return
@@ -987,7 +990,7 @@ def _tau(L: _Loop, t: float) -> np.ndarray:
 # -- compiled step of the common configuration ------------------------------------------
 # Every loop below runs realization by realization and performs, per entry, exactly the
 # arithmetic of the numpy path above (same operations, same order: ``_lin``'s fixed
-# order, CSR rows in storage order, numpy's ``sum`` of fewer than 9 terms), so the two
+# order, CSR rows in storage order, numpy's ``sum`` of fewer than 8 terms), so the two
 # paths give the same bits and a realization's result never depends on its batch.
 _NJIT = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
 
@@ -1026,14 +1029,11 @@ def _mn(a, b):  # np.minimum
 
 @nb.njit(**_NJIT)
 def _sumsq(x, r, i):
-    """``np.sum(x[r, i] ** 2)`` as numpy reduces it (first term, then the rest in order)."""
+    """``np.sum(x[r, i] ** 2)`` as numpy reduces fewer than 8 terms: in order."""
     c = x.shape[2]
     acc = x[r, i, 0] * x[r, i, 0]
-    if c > 1:
-        rest = -0.0
-        for j in range(1, c):
-            rest += x[r, i, j] * x[r, i, j]
-        acc = acc + rest
+    for j in range(1, c):
+        acc += x[r, i, j] * x[r, i, j]
     return acc
 
 
@@ -1139,12 +1139,9 @@ def _fast_control(
             else:  # Theorem 3
                 d0 = v_last[r, i, 0] - vm[r, i, 0]
                 acc = d0 * d0
-                if n > 1:
-                    rest = -0.0
-                    for j in range(1, n):
-                        dj = v_last[r, i, j] - vm[r, i, j]
-                        rest += dj * dj
-                    acc = acc + rest
+                for j in range(1, n):
+                    dj = v_last[r, i, j] - vm[r, i, j]
+                    acc += dj * dj
                 f = acc >= tp0 * _sumsq(vm, r, i) + tp1
             if f and dwell > 0 and not all_fire:
                 f = (t - last_event[r, i]) >= dwell - 1e-12
