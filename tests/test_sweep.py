@@ -438,3 +438,20 @@ def test_save_series_and_cli_table(tmp_path, capsys):
 
     s = summary(ds, realization=1)
     assert s["swarm"]["mean_final_error"] == float(m["swarm_mean_final_error"].values[1])
+
+
+def test_force_replaces_a_store_and_orphan_series_are_dropped(tmp_path):
+    out = tmp_path / "s"
+    args = ["sweep", NAME, "--runs", "2", "--out", str(out), "--quiet", "--workers", "0"]
+    args += ["--set", SETS[0], "--no-figures"]
+    assert main([*args, "--grid", "simulation.q=0.8"]) == 0
+    assert main([*args, "--grid", "simulation.q=0.9"]) == 2
+    assert main([*args, "--grid", "simulation.q=0.9", "--force", "--save-series"]) == 0
+    assert _open(out / "metrics.nc")["simulation.q"].values.tolist() == [0.9]
+    # series whose batch never committed (killed between the two writes) are removed
+    (out / "batches" / "g000000-r00000000-00000002.nc").unlink()
+    orphan = out / "series" / "g000000-r00000000-00000002-p0.nc"
+    assert orphan.exists()
+    with Store.open(out) as st:
+        assert st.missing() == [(0, 0, 2)]
+    assert not orphan.exists()

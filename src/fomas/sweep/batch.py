@@ -109,18 +109,40 @@ def _relabel(ds: xr.Dataset, r0: int, n: int, g: int) -> xr.Dataset:
     return ds
 
 
-def run_batch(b: Batch) -> BatchResult:
-    """Run and measure one batch (see the module docstring)."""
+def _metrics(ds: xr.Dataset, r0: int, n: int, band: float, hull_tol: float) -> xr.Dataset:
+    """:func:`~fomas.analysis.per_realization_metrics` of each realization on its own.
+
+    Each realization is cut out with its own events exactly as
+    :func:`~fomas.analysis.select_realization` does (same bits), after one sort of the
+    events by realization, instead of a scan of every event per realization.
+    """
     from fomas.analysis import per_realization_metrics
 
+    if "realization" not in ds.dims:
+        m = per_realization_metrics(ds, band, hull_tol=hull_tol)
+        return m.assign_coords(realization=np.arange(r0, r0 + 1))
+    ev = np.asarray(ds["event_realization"].values)
+    labels = np.asarray(ds["realization"].values)
+    order = np.argsort(ev, kind="stable")
+    cuts = np.searchsorted(ev[order], labels, side="left")
+    ends = np.searchsorted(ev[order], labels, side="right")
+    parts = []
+    for i in range(n):
+        sub = ds.isel(realization=i, event=order[cuts[i] : ends[i]])
+        parts.append(per_realization_metrics(sub, band, hull_tol=hull_tol))
+    m = xr.concat(parts, "realization", data_vars="all", coords="minimal", compat="override")
+    return m.assign_coords(realization=np.arange(r0, r0 + n))
+
+
+def run_batch(b: Batch) -> BatchResult:
+    """Run and measure one batch (see the module docstring)."""
     t0 = time.perf_counter()
     caught: list[str] = []
     splits = [0]
     parts = []
     series = []
     for r0, n, ds in _pieces(b, b.r0, b.n, caught, splits):
-        m = per_realization_metrics(ds, b.band, hull_tol=b.hull_tol)
-        parts.append(m.assign_coords(realization=np.arange(r0, r0 + n)))
+        parts.append(_metrics(ds, r0, n, b.band, b.hull_tol))
         if b.save_series:
             series.append(_relabel(ds, r0, n, b.g))
     metrics = parts[0] if len(parts) == 1 else xr.concat(parts, "realization")

@@ -36,10 +36,19 @@ from fomas.sweep.batch import Batch, BatchResult, run_batch
 from fomas.sweep.grid import Grid
 from fomas.sweep.store import FORMAT, Store, write_netcdf, write_text
 
-__all__ = ["DEFAULT_MAX_BATCH", "SweepResult", "default_workers", "sweep"]
+__all__ = [
+    "BATCH_BYTES",
+    "DEFAULT_MAX_BATCH",
+    "SweepResult",
+    "default_workers",
+    "realization_bytes",
+    "sweep",
+]
 
 #: Largest batch the automatic batch size picks (realizations per task).
 DEFAULT_MAX_BATCH = 100
+#: Memory the automatic batch size allows one batch (see :func:`realization_bytes`).
+BATCH_BYTES = 2 * 2**30
 
 
 def default_workers() -> int:
@@ -185,12 +194,31 @@ def _n_workers(client: Any) -> int:
     return max(1, len(client.scheduler_info(n_workers=-1).get("workers", {})))
 
 
-def _auto_batch(n_missing: int, runs: int, workers: int) -> int:
-    """At most :data:`DEFAULT_MAX_BATCH` realizations; two tasks per worker at least on a
-    cluster (``workers > 0``), the largest batches in this process (``workers == 0``)."""
+def realization_bytes(sc: Any) -> int:
+    """A rough upper estimate of the memory one realization of ``sc`` takes in a batch.
+
+    The recorded signals (``x``, ``ref``, ``yhat``, ``e``, leaders, ``s``, ``u_raw``,
+    ``u_sat``, hull distances) at every saved sample, times 4 for the engine's and the
+    dataset's copies (measured: about 17 MB for example2, T = 20 s, h = 1e-3, every 10th
+    step saved).
+    """
+    sim, net = sc.data["simulation"], sc.data["network"]
+    n = np.atleast_2d(np.asarray(sc.data["agents"]["A"], dtype=float)).shape[0]
+    m = np.asarray(sc.data["agents"]["B"], dtype=float).reshape(n, -1).shape[1]
+    N, M = int(net["followers"]), int(net["leaders"])
+    steps = max(1, math.ceil(float(sim["t_end"]) / float(sim["h"]) - 1e-9))
+    saved = steps // int(sim["save_every"]) + 2
+    return 4 * 8 * saved * (4 * N * n + M * n + 4 * N * m + N)
+
+
+def _auto_batch(n_missing: int, runs: int, workers: int, points: Sequence[Any]) -> int:
+    """At most :data:`DEFAULT_MAX_BATCH` realizations and :data:`BATCH_BYTES` of memory;
+    two tasks per worker at least on a cluster (``workers > 0``), else the largest."""
+    per = max(realization_bytes(sc) for sc in points)
+    cap = max(1, min(DEFAULT_MAX_BATCH, runs, BATCH_BYTES // per))
     if workers == 0:
-        return max(1, min(DEFAULT_MAX_BATCH, runs))
-    return max(1, min(DEFAULT_MAX_BATCH, runs, math.ceil(n_missing / (2 * workers))))
+        return cap
+    return max(1, min(cap, math.ceil(n_missing / (2 * workers))))
 
 
 def _dask_results(client: Any, tasks: list[Batch]) -> Iterator[BatchResult]:
@@ -204,6 +232,12 @@ def _dask_results(client: Any, tasks: list[Batch]) -> Iterator[BatchResult]:
             try:
                 res = fut.result()
             except Exception as exc:  # a failed task: commit the others, raise at the end
+                if type(exc).__name__ == "KilledWorker":
+                    exc = FomasError(
+                        f"batch {fut.key} was running on every worker that died ({exc}); "
+                        "out of memory? Try a smaller --batch. Committed batches are kept: "
+                        "re-run the same command to resume"
+                    )
                 errors.append(exc)
                 continue
             finally:
@@ -260,7 +294,8 @@ def sweep(
         Address of an existing Dask scheduler to use instead (``tcp://host:port``).
     batch
         Realizations per batch (one engine call); default: enough batches for two per
-        worker, at most :data:`DEFAULT_MAX_BATCH`. Results do not depend on it.
+        worker, at most :data:`DEFAULT_MAX_BATCH` and about :data:`BATCH_BYTES` of
+        memory (:func:`realization_bytes`). Results do not depend on it.
     save_series
         Also store every realization's full time series (``series/`` in the store).
     force
@@ -315,7 +350,7 @@ def sweep(
             )
             with ctx as client:
                 n_work = 0 if client is None else _n_workers(client)
-                used_batch = batch or _auto_batch(n_missing, runs, n_work)
+                used_batch = batch or _auto_batch(n_missing, runs, n_work, points)
                 tasks = [
                     Batch(g, r0, r1, points[g], save_series, band, hull_tol)
                     for g, r0, r1 in store.missing(used_batch)

@@ -11,12 +11,14 @@ Layout of ``DIR`` (``fomas sweep ... --out DIR``)::
 
 A batch is committed by writing it to a temporary file in ``batches/``, flushing it to
 disk and renaming it into place (atomic on POSIX), so a batch file is either complete
-or absent; temporary files left by an interrupted process are removed on the next
-open. What is done is read from the batch files alone, so re-running the same sweep
-computes exactly the realizations no batch file holds: nothing is computed twice and
-nothing is dropped. A store whose manifest differs from the sweep asked for (another
-scenario text, ``--set``, grid, number of runs or ``--save-series``) is refused. One
-process at a time holds the store (an advisory lock on ``DIR/.lock``).
+or absent; its series (``--save-series``) are written before it. Temporary files left
+by an interrupted process, and series of a batch whose metrics file never landed, are
+removed on the next open. What is done is read from the batch files alone, so
+re-running the same sweep computes exactly the realizations no batch file holds:
+nothing is computed twice and nothing is dropped. A store whose manifest differs from
+the sweep asked for (another scenario text, ``--set``, grid, number of runs or
+``--save-series``) is refused. One process at a time holds the store (an advisory lock
+on ``DIR/.lock``).
 
 Examples
 --------
@@ -158,6 +160,10 @@ class Store:
         for d in ("batches", "series"):
             for tmp in (root / d).glob(".*.tmp") if (root / d).exists() else ():
                 tmp.unlink(missing_ok=True)  # left by an interrupted commit
+        committed = {p.stem for *_, p in st.batches()}
+        for p in st.series_files():
+            if p.stem.rsplit("-p", 1)[0] not in committed:
+                p.unlink(missing_ok=True)  # series of a batch whose metrics never landed
         return st
 
     @classmethod
