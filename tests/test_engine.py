@@ -229,6 +229,35 @@ def test_distributed_estimator_converges_to_alpha_vL():
     assert err <= err0 / 100
 
 
+def test_drift_estimator_follows_leaders_with_a_known_input():
+    # leaders D^q v_L = A_L v_L + B_L r(t), r known to the followers: with the leader
+    # model and r as drift, the estimation error obeys D^q e = A_L e - kappa sat(...),
+    # whatever r is, so it is the same as for leaders without input
+    top = Topology.random(6, 3, 0.4, np.random.default_rng(2))
+
+    def run(ref_input):
+        sw = Swarm(
+            agents=LinearAgents(A2, [0.0, 1.0]),
+            leaders=Leaders([[0.0, 1.0], [0.0, 0.0]], B=[0.0, 1.0], reference=ref_input),
+            topology=top,
+            controller=SlidingModeLaw(K=2.0, eta=0.1, C=[1.0, 1.0], adaptive=False),
+            reference=ReferenceEstimator(kappa=2.0, boundary_layer=0.05, drift=True),
+            q=0.9,
+            x0=Uniform(-1.0, 1.0),
+            x0_leaders=[[1.0, 0.5], [2.0, 0.5], [1.5, 0.5]],
+        )
+        return simulate(sw, 8.0, 1e-3, seed=1)
+
+    moving, plain = run(Sinusoid(0.5, 1.0)), run(None)
+    assert np.abs(moving.x_leaders - plain.x_leaders).max() > 0.5  # the input matters
+    err_moving = moving.yhat - moving.ref
+    np.testing.assert_allclose(err_moving, plain.yhat - plain.ref, atol=1e-8)
+    late = moving.t >= 4.0
+    assert np.abs(err_moving[late]).max() <= 1e-2
+    # the sliding-mode law, told the same input, keeps the followers near the target
+    assert np.abs(moving.e[-1]).max() <= 0.1
+
+
 def test_same_seed_same_bits_and_batches_split():
     """Realization r is the same whatever batch it runs in (noise, sensors, packet loss)."""
     sw = _trigger_swarm(Periodic())

@@ -7,8 +7,10 @@ neighbours' *estimates* exchanged:
     y_hat_i' = -kappa sign( sum_j a_ij (y_hat_i - y_hat_j) + sum_k b_ik (y_hat_i - v_Lk) )
 
 (integer order); with ``drift=True`` the leader model is added,
-``D^q y_hat_i = A_L y_hat_i - kappa sign(...)`` (order q, exact for leaders obeying
-eq. 2). ``boundary_layer > 0`` replaces ``sign(z)`` by ``clip(z / boundary_layer, -1, 1)``.
+``D^q y_hat_i = A_L y_hat_i + B_L r(t) - kappa sign(...)`` (order q, exact for leaders
+obeying eq. 2; ``B_L r`` is the leaders' known reference input, when they have one).
+The sliding-mode law adds ``C B_L r(t)`` to its equivalent control likewise.
+``boundary_layer > 0`` replaces ``sign(z)`` by ``clip(z / boundary_layer, -1, 1)``.
 Its fixed point is ``alpha v_L``. :class:`IdealReference` hands every follower
 ``alpha v_L`` directly (the centralized idealisation).
 """

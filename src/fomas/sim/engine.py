@@ -663,6 +663,8 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
             r = held["est_rate"]
             if ests.drift:
                 r = r + _lin(AL, y[:, sl["yhat"]].reshape(R, N, n))
+                if L.lref is not None:  # the leaders' known input, so that D^q y_hat tracks
+                    r = r + _lin(L.BL, np.broadcast_to(L.lref(t), (R, N, L.BL.shape[-1])))
             out[:, sl["yhat"]] = r.reshape(R, -1)
         if L.adaptive:
             out[:, sl["est"]] = held["adapt"]
@@ -857,6 +859,8 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
                 est = y[:, sl["est"]].reshape(R, N, 3, m) if L.adaptive else None
                 nu = -_lin(L.K, s) - ctrl.eta * ctrl.sgn(s) - _lin(L.CA, vm)
                 nu = nu + (_lin(L.CAL, yh) if L.CAL is not None else 0.0)
+                if L.lref is not None:  # the leaders' known input moves the target too
+                    nu = nu + _lin(L.C @ L.BL, np.broadcast_to(L.lref(t), (R, N, L.BL.shape[-1])))
                 if ctrl.H > 0 and L.delay is not None:
                     L.sbuf.push(t, s)
                     nu = nu - ctrl.H * L.sbuf.get(t, _tau(L, t))
