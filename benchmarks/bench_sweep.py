@@ -1,6 +1,6 @@
 """Sweep throughput: batching in one process, 2 workers against 1, 1000 realizations.
 
-    python benchmarks/bench_sweep.py            (example2, T = 20 s, h = 1e-3; ~15 min on 2 cores)
+    python benchmarks/bench_sweep.py            (example2, T = 20 s, h = 1e-3; ~20 min on 2 cores)
     python benchmarks/bench_sweep.py --quick    (T = 2 s, smaller counts)
 
 (a) realizations per second of one batch (engine + metrics, as a sweep's worker runs
@@ -90,6 +90,7 @@ def main() -> None:
     ap.add_argument("--sizes", help="batch sizes, comma-separated (default 1,10,100,1000)")
     ap.add_argument("--workers-runs", type=int, help="realizations for 2 workers vs 1")
     ap.add_argument("--runs", type=int, help="realizations of part (c) (default 1000)")
+    ap.add_argument("--parts", default="abc", help="which parts to run (default abc)")
     args = ap.parse_args()
     t_end = args.t_end or (2.0 if args.quick else 20.0)
     sizes = [
@@ -104,67 +105,72 @@ def main() -> None:
         f"example2: 18 followers, 6 leaders, T = {t_end:g} s, h = 1e-3 ({n_steps} steps), "
         f"{os.cpu_count()} cores, numpy {np.__version__}"
     )
+    print(f"load average at start {os.getloadavg()[0]:.2f} (other processes share the cores)")
 
-    print("\n(a) one batch in one process (engine + dataset, then per-realization metrics)")
-    rows = one_process(sc, sizes)
-    base = None
-    print(
-        f"{'batch':>6} {'wall [s]':>9} {'engine':>8} {'metrics':>8} {'real/s':>8} "
-        f"{'us/(real*step)':>15} {'x batch 1':>10} {'peak RSS [MiB]':>15}"
-    )
-    for r in rows:
-        wall = r["engine"] + r["metrics"]
-        rate = r["batch"] / wall
-        base = base or rate
-        us = 1e6 * wall / (r["batch"] * n_steps)
+    if "a" in args.parts:
+        print("\n(a) one batch in one process (engine + dataset, then per-realization metrics)")
+        rows = one_process(sc, sizes)
+        base = None
         print(
-            f"{r['batch']:>6} {wall:>9.2f} {r['engine']:>8.2f} {r['metrics']:>8.2f} "
-            f"{rate:>8.2f} {us:>15.2f} {rate / base:>10.2f} {r['rss']:>15.0f}"
+            f"{'batch':>6} {'wall [s]':>9} {'engine':>8} {'metrics':>8} {'real/s':>8} "
+            f"{'us/(real*step)':>15} {'x batch 1':>10} {'peak RSS [MiB]':>15}"
         )
-    b = np.array([r["batch"] for r in rows], dtype=float)
-    t = np.array([r["engine"] for r in rows]) / n_steps
-    if b.size >= 2:
-        A = np.stack([np.ones_like(b), b], axis=1)
-        (a, c), *_ = np.linalg.lstsq(A / t[:, None], np.ones_like(t), rcond=None)  # rel. fit
-        print(
-            f"engine fit t/step = a + c*b: a = {1e6 * a:.1f} us per step (amortized by "
-            f"batching), c = {1e6 * c:.1f} us per realization-step (not amortized)"
-        )
-        if c > 0:
+        for r in rows:
+            wall = r["engine"] + r["metrics"]
+            rate = r["batch"] / wall
+            base = base or rate
+            us = 1e6 * wall / (r["batch"] * n_steps)
             print(
-                f"  -> batching can gain at most (a + c) / c = {(a + c) / c:.1f}x per "
-                f"realization over batch 1 (target 20x at batch 100: "
-                f"{'reachable' if (a + c) / (a / 100 + c) >= 20 else 'not reachable'} "
-                f"with this engine)"
+                f"{r['batch']:>6} {wall:>9.2f} {r['engine']:>8.2f} {r['metrics']:>8.2f} "
+                f"{rate:>8.2f} {us:>15.2f} {rate / base:>10.2f} {r['rss']:>15.0f}"
             )
+        b = np.array([r["batch"] for r in rows], dtype=float)
+        t = np.array([r["engine"] for r in rows]) / n_steps
+        if b.size >= 2:
+            A = np.stack([np.ones_like(b), b], axis=1)
+            (a, c), *_ = np.linalg.lstsq(A / t[:, None], np.ones_like(t), rcond=None)  # rel. fit
+            print(
+                f"engine fit t/step = a + c*b: a = {1e6 * a:.1f} us per step (amortized by "
+                f"batching), c = {1e6 * c:.1f} us per realization-step (not amortized)"
+            )
+            if c > 0:
+                print(
+                    f"  -> batching can gain at most (a + c) / c = {(a + c) / c:.1f}x per "
+                    f"realization over batch 1 (target 20x at batch 100: "
+                    f"{'reachable' if (a + c) / (a / 100 + c) >= 20 else 'not reachable'} "
+                    f"with this engine)"
+                )
 
-    print(
-        f"\n(b) sweep on an embedded local cluster, {w_runs} realizations, batches of "
-        f"{max(1, w_runs // 4)}"
-    )
-    t1 = on_cluster("example2", w_runs, sets, 1, max(1, w_runs // 4))
-    t2 = on_cluster("example2", w_runs, sets, 2, max(1, w_runs // 4))
-    s1, s2 = cluster_start_stop(1), cluster_start_stop(2)
-    print(f"(cluster start, fomas import and close: {s1:.1f} s for 1 worker, {s2:.1f} s for 2)")
-    print(f"1 worker  {t1:7.2f} s  {w_runs / t1:6.2f} real/s")
-    print(
-        f"2 workers {t2:7.2f} s  {w_runs / t2:6.2f} real/s   speed-up {t1 / t2:.2f}x "
-        f"(target >= 1.7x)"
-    )
+    if "b" in args.parts:
+        print(
+            f"\n(b) sweep on an embedded local cluster, {w_runs} realizations, batches of "
+            f"{max(1, w_runs // 4)}"
+        )
+        t1 = on_cluster("example2", w_runs, sets, 1, max(1, w_runs // 4))
+        t2 = on_cluster("example2", w_runs, sets, 2, max(1, w_runs // 4))
+        s1, s2 = cluster_start_stop(1), cluster_start_stop(2)
+        print(f"(cluster start, fomas import and close: {s1:.1f} s for 1 worker, {s2:.1f} s for 2)")
+        print(f"1 worker  {t1:7.2f} s  {w_runs / t1:6.2f} real/s")
+        print(
+            f"2 workers {t2:7.2f} s  {w_runs / t2:6.2f} real/s   speed-up {t1 / t2:.2f}x "
+            f"(target >= 1.7x)"
+        )
 
-    w = default_workers()
-    print(
-        f"\n(c) {runs} realizations, defaults ({w} workers, automatic batches), "
-        f"statistics and figures"
-    )
-    with tempfile.TemporaryDirectory() as d:
-        t0 = time.perf_counter()
-        res = sweep("example2", runs, Path(d) / "s", sets=sets, progress=True)
-        dt = time.perf_counter() - t0
-    print(
-        f"{runs} realizations in {dt:.1f} s ({runs / dt:.2f} real/s, batches of "
-        f"{res.batch_size} on {res.workers} workers; target <= 180 s for 1000)"
-    )
+    if "c" in args.parts:
+        w = default_workers()
+        print(
+            f"\n(c) {runs} realizations, defaults ({w} workers, automatic batches), "
+            f"statistics and figures"
+        )
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            res = sweep("example2", runs, Path(d) / "s", sets=sets, progress=True)
+            dt = time.perf_counter() - t0
+        print(f"load average at the end {os.getloadavg()[0]:.2f}")
+        print(
+            f"{runs} realizations in {dt:.1f} s ({runs / dt:.2f} real/s, batches of "
+            f"{res.batch_size} on {res.workers} workers; target <= 180 s for 1000)"
+        )
 
 
 if __name__ == "__main__":

@@ -111,7 +111,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument(
         "--batch",
         type=int,
-        help="realizations per batch (default: at most 100 and about 2 GiB, and two batches "
+        help="realizations per batch (default: at most 20 and about 2 GiB, and two batches "
         "per worker at least)",
     )
     p.add_argument("--out", required=True, help="the store's directory (resumed if it exists)")

@@ -45,8 +45,10 @@ __all__ = [
     "sweep",
 ]
 
-#: Largest batch the automatic batch size picks (realizations per task).
-DEFAULT_MAX_BATCH = 100
+#: Largest batch the automatic batch size picks (realizations per task). Past about 20
+#: realizations the engine's state no longer fits the caches: example2 (T = 20 s,
+#: h = 1e-3) ran 3.3 realizations/s at batch 10 and 20, 3.1 at 40, 2.4 at 100 (one core).
+DEFAULT_MAX_BATCH = 20
 #: Memory the automatic batch size allows one batch (see :func:`realization_bytes`).
 BATCH_BYTES = 2 * 2**30
 
@@ -162,9 +164,14 @@ def _quiet_dask(level: int = logging.ERROR) -> Iterator[None]:
 
 @contextlib.contextmanager
 def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
+    import dask
     from distributed import Client, LocalCluster
 
-    with _quiet_dask():
+    # keep Dask's one-thread limits for BLAS/OpenMP in the workers, but not its
+    # MALLOC_TRIM_THRESHOLD_: it turns glibc's adaptive mmap threshold off, and the
+    # engine's per-step temporaries then cost page faults (10-20 % slower batches here)
+    no_trim = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+    with _quiet_dask(), dask.config.set(no_trim if scheduler is None else {}):
         if scheduler is not None:
             try:
                 client = Client(scheduler, timeout="20s")
