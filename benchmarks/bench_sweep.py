@@ -96,7 +96,7 @@ def main() -> None:
     sizes = [
         int(s) for s in (args.sizes or ("1,10,100" if args.quick else "1,10,100,1000")).split(",")
     ]
-    w_runs = args.workers_runs or (20 if args.quick else 40)
+    w_runs = args.workers_runs or (20 if args.quick else 80)
     runs = args.runs or (200 if args.quick else 1000)
     sets = [f"simulation.t_end={t_end}", "simulation.h=0.001"]
     sc = load("example2").with_overrides(sets)
