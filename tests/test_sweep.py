@@ -89,6 +89,7 @@ def test_grid_points_last_key_fastest():
     assert g.point_sets(1) == ["a.x=1", "b.y=20"]
     assert g.point_sets(3) == ["a.x=2", "b.y=10"]
     assert g.points()[5] == ("2", "30")
+    assert Grid.parse(["gps_spoofing.0.onset=1,2"]).point_sets(1) == ["gps_spoofing.0.onset=2"]
     assert Grid.parse([]).size == 1
     assert Grid.parse([]).point_sets(0) == []
     coords = Grid.parse(["a.x=1,2.5", "b.y='eq4',periodic"]).coords()

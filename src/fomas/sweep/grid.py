@@ -1,4 +1,8 @@
-"""Parameter grids: ``--grid table.key=v1,v2,...`` parsed and checked like ``--set``.
+"""Parameter grids: ``--grid key.path=v1,v2,...`` parsed and checked like ``--set``.
+
+Key paths are dotted as ``--set`` takes them (``simulation.q``,
+``disturbance.terms.1.omega``); values are in TOML syntax, split at the commas outside
+brackets, braces and quotes.
 
 Grid point ``g`` indexes the cartesian product of the grid's values in the order the
 keys were given, the last key varying fastest (as :func:`itertools.product`): with
@@ -79,7 +83,7 @@ class Grid:
 
     @classmethod
     def parse(cls, specs: list[str] | tuple[str, ...]) -> Grid:
-        """Parse ``table.key=v1,v2,...`` items (syntax only; see :meth:`check`)."""
+        """Parse ``key.path=v1,v2,...`` items (syntax only; see :meth:`check`)."""
         keys: list[str] = []
         values: list[tuple[str, ...]] = []
         for item in specs or ():
@@ -87,7 +91,7 @@ class Grid:
                 raise ConfigError(f"--grid {item!r}: expected table.key=v1,v2,...")
             key, text = item.split("=", 1)
             key = key.strip()
-            if len(key.split(".")) != 2 or not all(key.split(".")):
+            if len(key.split(".")) < 2 or not all(key.split(".")):
                 raise ConfigError(f"--grid {item!r}: keys are table.key, e.g. simulation.q")
             if key in keys:
                 raise ConfigError(f"--grid {key}: given twice (one --grid per key)")

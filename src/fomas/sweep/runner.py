@@ -209,10 +209,11 @@ def realization_bytes(sc: Any) -> int:
     dataset's copies (measured: about 17 MB for example2, T = 20 s, h = 1e-3, every 10th
     step saved).
     """
-    sim, net = sc.data["simulation"], sc.data["network"]
-    n = np.atleast_2d(np.asarray(sc.data["agents"]["A"], dtype=float)).shape[0]
-    m = np.asarray(sc.data["agents"]["B"], dtype=float).reshape(n, -1).shape[1]
-    N, M = int(net["followers"]), int(net["leaders"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # reported once by the grid check
+        sw = sc.swarm()
+    sim = sc.data["simulation"]
+    N, M, n, m = sw.N, sw.M, sw.agents.n, sw.agents.m
     steps = max(1, math.ceil(float(sim["t_end"]) / float(sim["h"]) - 1e-9))
     saved = steps // int(sim["save_every"]) + 2
     return 4 * 8 * saved * (4 * N * n + M * n + 4 * N * m + N)
