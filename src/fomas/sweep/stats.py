@@ -69,6 +69,7 @@ _HEADLINE = (
     "swarm_all_contained_final",
     "claim_abstract",
     "claim_section_5",
+    "claim_table_2",
     "claim_table_1",
     "diverged",
 )
@@ -237,7 +238,11 @@ _LABELS = {
     "swarm_all_contained_final": "share all contained",
     "claim_abstract": "share: abstract claim",
     "claim_section_5": "share: contained claim",
+    "claim_table_2": "share: settled claim",
     "claim_table_1": "share: saving claim",
+    "swarm_late_max_error": "max |e|, 2nd half",
+    "swarm_settling_time_all_2pct": "all in 2 % from [s]",
+    "swarm_settling_time_all_5pct": "all in 5 % from [s]",
     "diverged": "share diverged",
 }
 _MAX_LINES = 8
