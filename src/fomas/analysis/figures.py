@@ -560,16 +560,20 @@ def _events(d: _Data) -> Figure | None:
     fig = _figure(WIDTH, 3.8)
     top, bottom = fig.subplots(2, 1, height_ratios=[3, 2])
     colors = _colors(ids.size)
-    masks = [ev_f == i for i in ids]
-    per = [np.sort(ev_t[mk]) for mk in masks]
+    order = np.argsort(ev_f, kind="stable")  # one sort, then a slice per follower
+    f_sorted = ev_f[order]
+    spans = [
+        (np.searchsorted(f_sorted, i, "left"), np.searchsorted(f_sorted, i, "right")) for i in ids
+    ]
+    per = [np.sort(ev_t[order[lo:hi]]) for lo, hi in spans]
     t0 = min(d.t[0], ev_t.min()) if d.t.size else ev_t.min()
     t1 = max(d.t[-1], ev_t.max()) if d.t.size else ev_t.max()
     if ev_t.size > RASTER_MAX_EVENTS:
         # too many ticks to draw one by one: the event rate per follower as an image
         edges = np.linspace(t0, t1 if t1 > t0 else t0 + 1.0, 201)
         row = np.full(ev_f.shape, -1.0)
-        for k, mk in enumerate(masks):
-            row[mk] = k
+        for k, (lo, hi) in enumerate(spans):
+            row[order[lo:hi]] = k
         counts, _, _ = np.histogram2d(row, ev_t, bins=[np.arange(ids.size + 1) - 0.5, edges])
         img = top.imshow(
             counts / np.diff(edges)[None, :],
