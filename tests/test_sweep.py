@@ -161,7 +161,9 @@ def test_same_bits_across_batch_sizes_and_worker_counts(reference, cluster, tmp_
     # the embedded local cluster with one worker, through the command
     args = ["sweep", NAME, "--runs", str(RUNS), "--out", str(tmp_path / "b"), "--quiet"]
     args += ["--grid", GRID[0], "--set", SETS[0], "--workers", "1", "--batch", "3"]
+    env = dict(os.environ)
     assert main([*args, "--no-figures"]) == 0
+    assert dict(os.environ) == env  # the embedded cluster leaves no variables behind
     assert_same_bits(ref, _open(tmp_path / "b" / "metrics.nc"))
     assert _store_batches(tmp_path / "b") == [(0, 0, 3), (0, 3, 4), (1, 0, 3), (1, 3, 4)]
     # an existing cluster of two workers, batches of two

@@ -182,6 +182,7 @@ def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
             finally:
                 client.close()
             return
+        env = os.environ.copy()  # the nanny sets OMP_NUM_THREADS & co. here, for its workers
         cluster = LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
@@ -195,6 +196,8 @@ def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
                 yield client
         finally:
             cluster.close()
+            os.environ.clear()
+            os.environ.update(env)
 
 
 def _n_workers(client: Any) -> int:
