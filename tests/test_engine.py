@@ -463,9 +463,39 @@ def test_bad_input_named_before_stepping():
         Topology.from_edges(3, 1, [(3, 0), (0, 1)])
     with pytest.raises(InputError, match=r"x0"):
         simulate(Swarm(**{**good, "x0": np.zeros((5, 2))}), 1.0, 1e-2)
+    # shapes that fit no axis are named before stepping
+    with pytest.raises(InputError, match=r"`sigma` of shape \(3,\) does not fit"):
+        simulate(Swarm(**{**good, "sigma": [0.1, 0.1, 0.1]}), 1.0, 1e-2)
+    with pytest.raises(InputError, match=r"`links.packet_loss` of shape \(2,\)"):
+        simulate(Swarm(**{**good, "links": LinkModel(packet_loss=[0.1, 0.2])}), 1.0, 1e-2)
+    with pytest.raises(InputError, match=r"`saturation.u_max` of shape \(2,\)"):
+        simulate(Swarm(**{**good, "saturation": Saturation(-1.0, [1.0, 2.0])}), 1.0, 1e-2)
+    dist = Disturbance(Sinusoid([0.1, 0.1, 0.1], 1.0))
+    with pytest.raises(InputError, match=r"`disturbance` of shape \(3,\)"):
+        simulate(Swarm(**{**good, "disturbance": dist}), 1.0, 1e-2)
+    with pytest.raises(InputError, match=r"`x0` must give \(4, 2\) values"):
+        simulate(Swarm(**{**good, "x0": Uniform([0.0] * 3, [1.0] * 3)}), 1.0, 1e-2)
+    with pytest.raises(InputError, match=r"`divergence_limit` must be a number > 0"):
+        simulate(Swarm(**{**good, "divergence_limit": -1.0}), 1.0, 1e-2)
+    with pytest.raises(InputError, match=r"initial state is already beyond `divergence_limit`"):
+        simulate(Swarm(**{**good, "x0": 1e7}), 1.0, 1e-2)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         simulate(Swarm(**good), 0.1, 1e-2)  # periodic trigger: no Lemma 5 warning
+
+
+def test_theorem1_term_without_delay_and_delays_longer_than_the_run():
+    base = {"saturation": Saturation()}
+    h0 = simulate(_smc_swarm(**base), 1.0, 1e-2)
+    sw_h = _smc_swarm(**base, controller=replace(_smc_swarm().controller, H=2.0))
+    h2 = simulate(sw_h, 1.0, 1e-2)
+    assert np.abs(h2.x - h0.x).max() > 1e-3  # -H s(t) acts with no delay (tau = 0)
+    tau0 = simulate(replace(sw_h, delay=ConstantDelay(0.0)), 1.0, 1e-2)
+    np.testing.assert_allclose(tau0.x, h2.x, rtol=0, atol=1e-12)
+    # a delay longer than the run: the input never arrives, and the ring stays small
+    late = simulate(_smc_swarm(delay=ConstantDelay(1e3)), 0.05, 1e-2)
+    assert late.status == "ok"
+    assert not late.u_sat.any()
 
 
 def test_divergence_stops_with_a_diagnostic():

@@ -170,9 +170,65 @@ class Swarm:
                 bad = [lk for lk in fd.links if lk not in edges]
                 if bad:
                     raise InputError(f"`false_data.links` {bad} are not edges of the topology")
+        n, m = ag.n, ag.m
         for name, v, rows in (("x0", self.x0, N), ("x0_leaders", self.x0_leaders, M)):
+            # a distribution's parameters must fit too: draw once from a throwaway stream
+            try:
+                x = draw(name, v, np.random.default_rng(0), (rows, n))
+            except ValueError:
+                x = np.zeros(0)
+            if x.shape != (rows, n):
+                raise InputError(
+                    f"`{name}` must give ({rows}, {n}) values (one, one per state, or one per "
+                    f"agent and state), got {v!r}"
+                )
+        lim = self.divergence_limit
+        if isinstance(lim, bool) or not (isinstance(lim, int | float) and lim > 0):
+            raise InputError(f"`divergence_limit` must be a number > 0, got {lim!r}")
+        _fits("sigma", sig, (N, n), "one value, one per state or one per follower and state")
+        if self.sensor_noise is not None:
+            _fits("sensor_noise.std", self.sensor_noise.std, (N, n), "one value or one per state")
+        sat = self.saturation
+        for name, v in (("saturation.u_min", sat.u_min), ("saturation.u_max", sat.u_max)):
+            _fits(name, v, (N, m), f"one value or one per input (m = {m})")
+        f = self.fault
+        for name, v in (("fault.rho", f.rho), ("fault.bias", f.bias)):
             if not isinstance(v, Dist):
-                draw(name, v, np.random.default_rng(0), (rows, ag.n))
+                _fits(name, v, (N, m), f"one value or one per input (m = {m})")
+        if f.bias_signal is not None:
+            _fits("fault.bias_signal", f.bias_signal(0.0), (N, m), "one value or one per input")
+        if self.disturbance is not None:
+            z = self.disturbance.signal(0.0)
+            if self.disturbance.channel == "state":
+                _fits("disturbance", z, (N, n), f"one value or one per state (n = {n})")
+            else:
+                _fits("disturbance", z, (N, m), f"one value or one per input (m = {m})")
+        if self.leaders.reference is not None:
+            r = self.leaders.reference(0.0)
+            k = self.leaders.B.shape[-1]
+            _fits("leaders.reference", r, (M, k), f"one value or one per column of B_L ({k})")
+        n_pos = len(ag.position_index)
+        for g in self.gps_spoofing:
+            _fits("gps_spoofing.bias", g.bias, (n_pos,), f"one value or one per position ({n_pos})")
+            _fits("gps_spoofing.drift", g.drift, (n_pos,), "one value or one per position")
+        if self.links is not None:
+            E = len(self.topology.edges)
+            for name, v in (
+                ("links.packet_loss", self.links.packet_loss),
+                ("links.delay", self.links.delay),
+            ):
+                _fits(name, v, (E,), f"one value or one per edge ({E})")
+            for fd in self.links.false_data:
+                _fits("false_data.value", fd.value, (n,), f"one value or one per state (n = {n})")
+
+
+def _fits(name: str, value: Any, shape: tuple[int, ...], allowed: str) -> None:
+    """Refuse ``value`` unless it broadcasts to ``shape``."""
+    arr = np.asarray(value)
+    try:
+        np.broadcast_to(arr, shape)
+    except ValueError:
+        raise InputError(f"`{name}` of shape {arr.shape} does not fit: {allowed}") from None
 
 
 def realization_seeds(seed: int, n: int, start: int = 0, key: tuple[int, ...] = ()):
@@ -355,7 +411,8 @@ class _Loop:
                 # the newest sample with stamp <= t - tau is lag steps old: a fixed-lag ring
                 tau = np.broadcast_to(tau.reshape(-1), (N,))
                 self.lag = np.ceil(tau / h - 1e-9).astype(np.int64)
-                self.lag_ring = np.zeros((int(self.lag.max()) + 1, R, N, m))
+                # a sample older than the run is never read: the ring needs at most n_steps + 1
+                self.lag_ring = np.zeros((int(min(self.lag.max(), n_steps)) + 1, R, N, m))
                 self.lag_uniform = bool((self.lag == self.lag[0]).all())
             else:
                 self.ubuf = DelayBuffer.for_delay((R, N, m), self.delay.tau_max, h)
@@ -411,7 +468,8 @@ class _Loop:
                 self.loss_thr = ndtri(p)  # P(xi < thr) = p
             self.loss_draw = BrownianIncrements([_streams(ss, 3) for ss in seeds], (R, self.E))
         d = np.broadcast_to(lk.delay, (self.E,))
-        self.link_lag = np.round(d / self.h).astype(np.int64)
+        # as for the input delay: the newest message sent at or before t - d
+        self.link_lag = np.minimum(np.ceil(d / self.h - 1e-9), self.n_steps).astype(np.int64)
         self.H_ring = int(self.link_lag.max()) + 1
         self.ring = np.zeros((self.H_ring, R, N + M, self.n))
         self.recv = None
@@ -471,7 +529,7 @@ class _Fast:
             return
         if not isinstance(c, PlainLaw | SlidingModeLaw) or L.protocol:
             return
-        if L.smc and c.H > 0 and L.delay is not None:
+        if L.smc and c.H > 0:
             return
         if np.ndim(L.A) != 2 or np.ndim(L.B) != 2 or np.ndim(L.AL) != 2:
             return
@@ -767,6 +825,12 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
         if _any_beyond(y, sw.divergence_limit):  # also catches NaN
             bad = np.argwhere(~np.isfinite(v) | (np.abs(v) > sw.divergence_limit))
             r_, i_, j_ = (int(b) for b in bad[0]) if bad.size else (0, 0, 0)
+            if nstep == 0:
+                raise InputError(
+                    f"the initial state is already beyond `divergence_limit` = "
+                    f"{sw.divergence_limit:g}: follower {i_} (realization {r_}), state {j_} = "
+                    f"{v[r_, i_, j_]:.3g}"
+                )
             status = "diverged"
             message = (
                 f"follower {i_} (realization {r_}) diverged at t = {t:.4g} s: state {j_} = "
@@ -864,6 +928,8 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
                 if ctrl.H > 0 and L.delay is not None:
                     L.sbuf.push(t, s)
                     nu = nu - ctrl.H * L.sbuf.get(t, _tau(L, t))
+                elif ctrl.H > 0:  # no delay: Theorem 1's term is -H s(t)
+                    nu = nu - ctrl.H * s
                 if est is not None:
                     nu = nu - _lin(L.CB, est[:, :, 1]) - est[:, :, 2]
                 u_new = _lin(L.CBinv, nu)
