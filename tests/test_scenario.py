@@ -132,12 +132,21 @@ def test_explicit_weights_and_edges():
         (["gps_spoofing.0.onset=0.5"], None),
         (["links.false_data.0.value=0.2"], None),
         (["disturbance.terms.1.t0=0.3"], None),
-        (["gps_spoofing.3.onset=0.5"], r"needs an index 0\.\.0"),
+        (["gps_spoofing.3.onset=0.5"], r"`gps_spoofing` has indices 0\.\.0, got '3'"),
+        (["controller.K.0=3"], r"`controller.K` is a value, not a table"),
+        (["controller.eta.x=3"], r"`controller.eta` = \{'x': 3\}: must be a finite number"),
+        (["trigger.period=0.1"], r"`trigger.period`.*kind = 'theorem3' does not use it"),
+        (['trigger={ kind = "periodic", period = 0.1 }'], None),
+        (["trigger=3"], r"a whole table takes an inline table"),
+        (["saturation.limit=2.0"], r"give either `limit` or `u_min`/`u_max`"),
+        (["simulation.seed=-1"], r"`simulation.seed` = -1: must be >= 0"),
+        (["simulation.t_end=0.205"], r"must be a whole number of steps h = 0.01"),
+        (["gps_spoofing.0.agents=[1.7]"], r"must be a list of integer indices"),
         (["links.packet_los=0.1"], r"unknown key `links.packet_los`; did you mean `packet_loss`"),
         (["links.false_data.0.valeu=1"], r"unknown key `links.false_data.0.valeu`"),
         (["disturbance.terms.0.omga=1"], r"`disturbance.terms.0.omga` for a 'sinusoid' signal"),
         (["leaders.reference={ kind = 'ramp' }"], r"`leaders.reference`.*kind one of"),
-        (["agents.A=[[0.0]]"], r"`agents.A`.*model = 'double-integrator' defines its own"),
+        (["agents.A=[[0.0]]"], r"`agents.A`.*model = 'double-integrator' does not use it"),
         (["network.kind='edges'"], r"missing key `network.edges`"),
         (["fault.rho=1.5"], r"\[fault\]: `rho` \(actuator effectiveness\) must be in \[0, 1\]"),
         (["delay.amplitude=0.5"], r"\[delay\]: `amplitude` must be <= `mean`"),
@@ -151,6 +160,18 @@ def test_overrides_are_validated(sets, match):
         return
     with pytest.raises(ConfigError, match=match):
         _full().with_overrides(sets).swarm()
+
+
+def test_keys_a_kind_would_ignore_are_refused():
+    sc = load("example2")  # the plain law u = -K C e
+    with pytest.raises(ConfigError, match=r"`controller.eta` = 0.5: law = 'plain' does not use"):
+        sc.with_overrides(["controller.eta=0.5"])
+    with pytest.raises(ConfigError, match=r"`reference.kappa` = 1.0: kind = 'ideal' does not"):
+        sc.with_overrides(['reference={ kind = "ideal", kappa = 1.0 }'])
+    with pytest.raises(ConfigError, match=r"has no entries"):
+        sc.with_overrides(["gps_spoofing.0.onset=1.0"])
+    ideal = sc.with_overrides(['reference={ kind = "ideal" }'])
+    assert ideal.data["reference"] == {"kind": "ideal"}
 
 
 def test_override_values_land():

@@ -67,7 +67,8 @@ def _surface(sc) -> tuple[list, Any]:
     cmp, ctrl = d["compare"], d["controller"]
     ag = sc.agents()
     n, m = ag.n, ag.m
-    K = cmp.get("K", ctrl.get("K", 2.0))
+    # the file's K is the sliding-mode gain only for the plain and sliding-mode laws
+    K = cmp.get("K", ctrl.get("K", 2.0) if ctrl["law"] in ("plain", "smc") else 2.0)
     if "C" in cmp:
         C = cmp["C"]
     elif ctrl["law"] == "smc" and "C" in ctrl:
@@ -95,8 +96,16 @@ def _surface(sc) -> tuple[list, Any]:
     return Cm.tolist(), K
 
 
+def _inline(table: dict) -> str:
+    """A dict as a TOML inline table."""
+    return "{ " + ", ".join(f"{k} = {_toml(v)}" for k, v in table.items()) + " }"
+
+
 def baseline_overrides(sc) -> dict[str, list[str]]:
     """``{row name: --set overrides}`` for table 1 on the scenario ``sc``.
+
+    Each row replaces the ``[controller]`` table (and, for the time-triggered rows, the
+    ``[trigger]`` table) whole.
 
     Examples
     --------
@@ -105,36 +114,34 @@ def baseline_overrides(sc) -> dict[str, list[str]]:
     >>> list(rows)  # doctest: +NORMALIZE_WHITESPACE
     ['no fault tolerance', 'fault tolerance only', 'fault tolerance + saturation',
      'proposed (event-triggered)', 'scenario law']
-    >>> rows["proposed (event-triggered)"][:2]
-    ['controller.law="smc"', 'controller.C=[[1.0, 1.0]]']
-    """
+    >>> print(rows["proposed (event-triggered)"][0])
+    controller={ law = "smc", C = [[1.0, 1.0]], K = 2.5, eta = 0.1, adaptive = true, anti_windup = true }
+    >>> rows["no fault tolerance"][1]
+    'trigger={ kind = "periodic", period = 0.0 }'
+    """  # noqa: E501
     d = sc.data
     cmp, ctrl = d["compare"], d["controller"]
     C, K = _surface(sc)
-    smc = [
-        'controller.law="smc"',
-        f"controller.C={_toml(C)}",
-        f"controller.K={_toml(K)}",
-    ]
+    smc: dict[str, Any] = {"law": "smc", "C": C, "K": K}
     for k in _SMC_KEYS:
         if k in cmp:
-            smc.append(f"controller.{k}={_toml(cmp[k])}")
+            smc[k] = cmp[k]
         elif ctrl["law"] == "smc" and k in ctrl:
-            smc.append(f"controller.{k}={_toml(ctrl[k])}")
-    if not any(s.startswith("controller.eta=") for s in smc):
-        smc.append("controller.eta=0.1")
-    no_h = [s for s in smc if not s.startswith("controller.H=")] + ["controller.H=0.0"]
-    periodic = ['trigger.kind="periodic"', "trigger.period=0.0", "trigger.dwell=0.0"]
+            smc[k] = ctrl[k]
+    smc.setdefault("eta", 0.1)
+    no_h = {k: v for k, v in smc.items() if k != "H"}
+    periodic = 'trigger={ kind = "periodic", period = 0.0 }'
     rows = {
-        BASELINES[0]: [*no_h, "controller.adaptive=false", *periodic],
+        BASELINES[0]: [f"controller={_inline({**no_h, 'adaptive': False})}", periodic],
         BASELINES[1]: [
-            *no_h,
-            "controller.adaptive=true",
-            "controller.anti_windup=false",
-            *periodic,
+            f"controller={_inline({**no_h, 'adaptive': True, 'anti_windup': False})}",
+            periodic,
         ],
-        BASELINES[2]: [*no_h, "controller.adaptive=true", "controller.anti_windup=true", *periodic],
-        BASELINES[3]: [*smc, "controller.adaptive=true", "controller.anti_windup=true"],
+        BASELINES[2]: [
+            f"controller={_inline({**no_h, 'adaptive': True, 'anti_windup': True})}",
+            periodic,
+        ],
+        BASELINES[3]: [f"controller={_inline({**smc, 'adaptive': True, 'anti_windup': True})}"],
     }
     if ctrl["law"] != "smc":
         rows[SCENARIO_LAW] = []

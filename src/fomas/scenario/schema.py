@@ -227,6 +227,54 @@ DEFAULTS: dict[str, Any] = {
     "links": {},
     "compare": {},
 }
+_NET = ("followers", "leaders", "kind", "alpha")
+_SIG = {k: ("kind", "channel", *keys) for k, keys in SIGNAL_KEYS.items()}
+#: Keys each kind of a table takes (``table: (selector, {kind: keys})``): a key the
+#: chosen kind would ignore is refused rather than silently dropped.
+KIND_KEYS: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
+    "network": (
+        "kind",
+        {
+            "random": (*_NET, "p", "p_leader", "weight"),
+            "ring": (*_NET, "weight"),
+            "chain": (*_NET, "weight"),
+            "k-nearest": (*_NET, "k", "weight"),
+            "edges": (*_NET, "edges"),
+        },
+    ),
+    "agents": (
+        "model",
+        {
+            "linear": ("model", "A", "B", "position_index", "x0"),
+            "double-integrator": ("model", "dim", "damping", "x0"),
+            "vehicle": ("model", "tau_engine", "x0"),
+        },
+    ),
+    "controller": (
+        "law",
+        {
+            "plain": ("law", "K", "C"),
+            "smc": tuple(SCHEMA["controller"]),
+            "saturated-linear": ("law", "K"),
+            "protocol": ("law", "K"),
+        },
+    ),
+    "reference": ("kind", {"estimator": tuple(SCHEMA["reference"]), "ideal": ("kind",)}),
+    "trigger": (
+        "kind",
+        {
+            "eq4": ("kind", "delta", "dwell"),
+            "theorem3": ("kind", "mu", "delta", "dwell"),
+            "periodic": ("kind", "period", "dwell"),
+        },
+    ),
+    "delay": (
+        "kind",
+        {"constant": ("kind", "tau"), "sinusoid": ("kind", "mean", "amplitude", "omega")},
+    ),
+    "disturbance": ("kind", {"none": ("kind", "channel"), **_SIG}),
+}
+
 REQUIRED = {
     "simulation": ("q", "t_end", "h", "seed"),
     "network": ("followers", "leaders"),
@@ -302,6 +350,44 @@ class Scenario:
             for k in keys:
                 if k not in out[table]:
                     raise ConfigError(f"{self.source}: missing key `{table}.{k}`")
+        for table, (selector, kinds) in KIND_KEYS.items():
+            kind = out[table][selector]
+            for k, v in data.get(table, {}).items():
+                if k not in kinds[kind]:
+                    raise self.err(
+                        f"{table}.{k}",
+                        v,
+                        f"{selector} = {kind!r} does not use it (its keys: "
+                        f"{', '.join(kinds[kind])}); replace the whole table to switch kinds, "
+                        f"e.g. --set '{table}={{ {selector} = ... }}'",
+                    )
+        sat = data.get("saturation", {})
+        if "limit" in sat and ("u_min" in sat or "u_max" in sat):
+            raise self.err(
+                "saturation.limit", sat["limit"], "give either `limit` or `u_min`/`u_max`, not both"
+            )
+        sim = out["simulation"]
+        if sim["seed"] < 0:
+            raise self.err("simulation.seed", sim["seed"], "must be >= 0")
+        if sim["h"] > 0 and sim["t_end"] > 0:
+            ratio = sim["t_end"] / sim["h"]
+            if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+                raise self.err(
+                    "simulation.t_end",
+                    sim["t_end"],
+                    f"must be a whole number of steps h = {sim['h']:g} (t_end / h = {ratio:.6g})",
+                )
+        for path, v in (
+            ("agents.position_index", out["agents"].get("position_index", [])),
+            *(
+                (f"gps_spoofing.{i}.agents", g.get("agents", []))
+                for i, g in enumerate(out["gps_spoofing"])
+            ),
+        ):
+            if not isinstance(v, list) or not all(
+                isinstance(x, int) and not isinstance(x, bool) for x in v
+            ):
+                raise self.err(path, v, "must be a list of integer indices")
         ag = out["agents"]
         if ag["model"] == "linear":
             for k in ("A", "B"):
@@ -309,17 +395,8 @@ class Scenario:
                     raise ConfigError(
                         f"{self.source}: missing key `agents.{k}` (needed by model = 'linear')"
                     )
-        else:
-            for k in ("A", "B", "position_index"):
-                if k in data.get("agents", {}):
-                    raise self.err(
-                        f"agents.{k}",
-                        data["agents"][k],
-                        f"model = {ag['model']!r} defines its own A, B and positions; "
-                        "use model = 'linear' to give them",
-                    )
-        if ag["model"] == "linear" and "A" not in out["leaders"]:
-            raise ConfigError(f"{self.source}: missing key `leaders.A`")
+            if "A" not in out["leaders"]:
+                raise ConfigError(f"{self.source}: missing key `leaders.A`")
         return out
 
     def _check_body(self, prefix: str, schema: dict, body: Any) -> None:
@@ -444,7 +521,7 @@ class Scenario:
                 raise ConfigError(f"--set {item!r}: expected key.path=value")
             key, val = item.split("=", 1)
             parts = key.strip().split(".")
-            if len(parts) < 2 or not all(parts):
+            if not all(parts):
                 raise ConfigError(f"--set {item!r}: keys are table.key, e.g. simulation.q")
             try:
                 v = tomllib.loads(f"v = {val.strip()}")["v"]
@@ -455,30 +532,44 @@ class Scenario:
                     f"--set {item!r}: unknown table `[{parts[0]}]`{_suggest(parts[0], SCHEMA)}"
                     f" (tables: {', '.join(SCHEMA)})"
                 )
+            if len(parts) == 1:  # a whole table: --set 'trigger={ kind = "periodic" }'
+                if not isinstance(v, dict | list):
+                    raise ConfigError(
+                        f"--set {item!r}: a whole table takes an inline table "
+                        f"{{ key = value, ... }}; a single key is {parts[0]}.KEY=VALUE"
+                    )
+                data[parts[0]] = v
+                continue
             cur: Any = data
             for i, part in enumerate(parts[:-1]):
                 cur = self._descend(cur, part, parts[: i + 1], item, parts[i + 1])
+            if not isinstance(cur, dict | list):
+                raise ConfigError(
+                    f"--set {item!r}: `{'.'.join(parts[:-1])}` is a value, not a table"
+                )
             last = parts[-1]
             if isinstance(cur, list):
                 idx = self._index(cur, last, parts, item)
                 cur[idx] = v
             else:
                 cur[last] = v
-        return Scenario(data, self.source + " (with --set)", self.text, (*self.overrides, *sets))
+        source = (
+            self.source if self.source.endswith(" (with --set)") else self.source + " (with --set)"
+        )
+        return Scenario(data, source, self.text, (*self.overrides, *sets))
 
     def _index(self, seq: list, part: str, parts, item) -> int:
         if not part.isdigit() or int(part) >= len(seq):
-            raise ConfigError(
-                f"--set {item!r}: `{'.'.join(parts)}` needs an index 0..{len(seq) - 1} "
-                f"into the {len(seq)} entries there, got {part!r}"
-            )
+            where = f"`{'.'.join(parts[:-1])}`"
+            have = f"indices 0..{len(seq) - 1}" if seq else "no entries (add them in the file)"
+            raise ConfigError(f"--set {item!r}: {where} has {have}, got {part!r}")
         return int(part)
 
     def _descend(self, cur: Any, part: str, parts, item, nxt: str) -> Any:
         if isinstance(cur, list):
             return cur[self._index(cur, part, parts, item)]
         if not isinstance(cur, dict):
-            raise ConfigError(f"--set {item!r}: `{'.'.join(parts[:-1])}` is not a table")
+            raise ConfigError(f"--set {item!r}: `{'.'.join(parts[:-1])}` is a value, not a table")
         if part not in cur:
             cur[part] = [] if nxt.isdigit() else {}
         return cur[part]
