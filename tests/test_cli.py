@@ -97,10 +97,17 @@ def test_missing_scenario_lists_shipped(capsys):
     assert "example1" in err
 
 
-def test_non_empty_out_refused(tmp_path):
+def test_non_empty_out_refused(tmp_path, capsys):
     (tmp_path / "keep.txt").write_text("x")
-    with pytest.raises(SystemExit, match="not empty"):
-        main(["run", "example1", "--out", str(tmp_path), "--quiet"])
+    assert main(["run", "example1", "--out", str(tmp_path), "--quiet"]) == 2
+    assert "exists and is not empty (use --force" in capsys.readouterr().err
+    assert main(["compare", "example1", "--out", str(tmp_path / "keep.txt")]) == 2
+    assert "is a file, not a directory" in capsys.readouterr().err
+    (tmp_path / "store").mkdir()
+    (tmp_path / "store" / "sweep.json").write_text("{}")
+    assert main(["run", "example1", "--out", str(tmp_path / "store"), "--force"]) == 2
+    assert "holds a sweep's store" in capsys.readouterr().err
+    assert (tmp_path / "store" / "sweep.json").exists()
 
 
 def test_list_show_validate(capsys, tmp_path):

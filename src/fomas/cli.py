@@ -42,8 +42,17 @@ def _print_warnings(caught) -> None:
 
 
 def _prepare_out(out: Path, force: bool) -> None:
+    from fomas.errors import ConfigError
+
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is a file, not a directory")
+    if out.is_dir() and (out / "sweep.json").exists():
+        raise ConfigError(
+            f"--out {out} holds a sweep's store; give another --out (not even --force "
+            "replaces a store from here: use fomas sweep --force)"
+        )
     if out.exists() and any(out.iterdir()) and not force:
-        raise SystemExit(f"fomas: --out {out} exists and is not empty (use --force to replace it)")
+        raise ConfigError(f"--out {out} exists and is not empty (use --force to replace it)")
 
 
 def _run_seeds(seed: int, realization: int, grid_point: int | None):
