@@ -458,3 +458,34 @@ def test_force_replaces_a_store_and_orphan_series_are_dropped(tmp_path):
     with Store.open(out) as st:
         assert st.missing() == [(0, 0, 2)]
     assert not orphan.exists()
+
+
+def test_padded_followers_are_not_counted(tmp_path):
+    """A grid over the swarm size pads the smaller points' follower counts with -1."""
+    res = sweep(
+        "example2",
+        2,
+        tmp_path / "s",
+        grid=["network.followers=4,6"],
+        sets=["simulation.t_end=0.2"],
+        workers=0,
+        figures=False,
+    )
+    ev = res.stats["events"].sel(stat="n")
+    small = ev.isel({"network.followers": 0})
+    assert small.sel(follower=[0, 1, 2, 3]).values.tolist() == [2.0] * 4
+    assert small.sel(follower=[4, 5]).values.tolist() == [0.0, 0.0]
+    assert np.isnan(res.stats["events"].sel(stat="mean").isel({"network.followers": 0})[4])
+    assert (res.stats["events"].sel(stat="mean").isel({"network.followers": 1}) > 0).all()
+
+
+def test_scenario_object_overrides_belong_to_the_store(tmp_path):
+    from fomas.errors import ConfigError as _ConfigError
+    from fomas.scenario import load
+
+    base = load("example1")
+    a = base.with_overrides(["simulation.t_end=0.2"])
+    sweep(a, 1, tmp_path / "s", workers=0, figures=False)
+    b = base.with_overrides(["simulation.t_end=0.3"])
+    with pytest.raises(_ConfigError, match="different sweep"):
+        sweep(b, 1, tmp_path / "s", workers=0, figures=False)

@@ -133,7 +133,8 @@ def _manifest(sc: Any, sets: list[str], grid: Grid, runs: int, save_series: bool
         "format": FORMAT,
         "scenario_name": sc.name,
         "scenario_sha256": hashlib.sha256(sc.text.encode()).hexdigest(),
-        "sets": list(sets),
+        # a Scenario object's own overrides count as --set too
+        "sets": [*getattr(sc, "overrides", []), *sets],
         "grid_keys": list(grid.keys),
         "grid_values": [list(v) for v in grid.values],
         "grid_size": grid.size,
@@ -175,7 +176,7 @@ def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
         if scheduler is not None:
             try:
                 client = Client(scheduler, timeout="20s")
-            except (OSError, TimeoutError) as exc:
+            except (OSError, TimeoutError, ValueError) as exc:
                 raise InputError(f"--scheduler {scheduler!r}: cannot connect: {exc}") from None
             try:
                 yield client

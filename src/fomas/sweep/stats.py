@@ -129,6 +129,8 @@ def stats(ds: xr.Dataset) -> xr.Dataset:
         vals = da.astype(float)
         if done is not None:
             vals = vals.where(done)
+        if np.issubdtype(da.dtype, np.integer):
+            vals = vals.where(da != -1)  # -1: a count padded in (a follower this point lacks)
         vals = vals.transpose(..., "realization")
         block = _stat_block(vals.values)
         out[name] = (("stat", *vals.dims[:-1]), block)
