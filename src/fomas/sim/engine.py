@@ -443,6 +443,8 @@ class _Loop:
         self.dist = sw.disturbance
         self.lref = sw.leaders.reference
         self.BL = sw.leaders.B
+        # C B_L: the leaders' known input in the sliding-mode equivalent control
+        self.CBL = self.C @ self.BL if self.lref is not None else None
 
     # -- links -----------------------------------------------------------------------
     def _setup_links(self, seeds):
@@ -924,7 +926,7 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
                 nu = -_lin(L.K, s) - ctrl.eta * ctrl.sgn(s) - _lin(L.CA, vm)
                 nu = nu + (_lin(L.CAL, yh) if L.CAL is not None else 0.0)
                 if L.lref is not None:  # the leaders' known input moves the target too
-                    nu = nu + _lin(L.C @ L.BL, np.broadcast_to(L.lref(t), (R, N, L.BL.shape[-1])))
+                    nu = nu + _lin(L.CBL, np.broadcast_to(L.lref(t), (R, N, L.BL.shape[-1])))
                 if ctrl.H > 0 and L.delay is not None:
                     L.sbuf.push(t, s)
                     nu = nu - ctrl.H * L.sbuf.get(t, _tau(L, t))
