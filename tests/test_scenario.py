@@ -139,7 +139,7 @@ def test_explicit_weights_and_edges():
         (['trigger={ kind = "periodic", period = 0.1 }'], None),
         (["trigger=3"], r"a whole table takes an inline table"),
         (["saturation.limit=2.0"], r"give either `limit` or `u_min`/`u_max`"),
-        (["simulation.seed=-1"], r"`simulation.seed` = -1: must be >= 0"),
+        (["simulation.seed=-1"], r"`simulation.seed` = -1: must be in \[0, 2\*\*63 - 1"),
         (["simulation.t_end=0.205"], r"must be a whole number of steps h = 0.01"),
         (["gps_spoofing.0.agents=[1.7]"], r"must be a list of integer indices"),
         (["links.packet_los=0.1"], r"unknown key `links.packet_los`; did you mean `packet_loss`"),

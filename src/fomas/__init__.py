@@ -10,13 +10,22 @@ testing
 
 from importlib.metadata import PackageNotFoundError, version
 
-from fomas import errors, fractional
+from fomas import errors
 from fomas.errors import ConfigError, DivergenceError, FomasError, InputError, SolverError
 
 try:
     __version__ = version("fomas")
 except PackageNotFoundError:  # pragma: no cover - running from a source tree
     __version__ = "0+unknown"
+
+
+def __getattr__(name: str):
+    # subpackages load on first use: `import fomas` (and the command's start) stays light
+    if name == "fractional":
+        import importlib
+
+        return importlib.import_module("fomas.fractional")
+    raise AttributeError(f"module 'fomas' has no attribute {name!r}")
 
 __all__ = [
     "ConfigError",

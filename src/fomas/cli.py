@@ -9,62 +9,75 @@ interrupted run never leaves a complete-looking result.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import re
-import shutil
 import sys
-import tempfile
 import warnings
+from dataclasses import replace
 from pathlib import Path
+
+from fomas.errors import ConfigError, FomasError
 
 __all__ = ["main"]
 
 
-def _progress(quiet: bool):
-    if quiet:
-        return None
-    state = {"shown": False}
+class _Progress:
+    """``[####    ]  12.3 %  step n/N`` on stderr; remembers whether a line is open."""
 
-    def show(done: int, total: int) -> None:
+    open_line = False  # a bar is drawn and its line not ended (class-wide: one at a time)
+
+    def __call__(self, done: int, total: int) -> None:
         frac = done / max(total, 1)
         bar = "#" * int(30 * frac)
         sys.stderr.write(f"\r  [{bar:<30}] {100 * frac:5.1f} %  step {done}/{total}")
-        state["shown"] = True
+        _Progress.open_line = done < total
         if done >= total:
             sys.stderr.write("\n")
 
-    return show
+
+def _progress(quiet: bool):
+    return None if quiet else _Progress()
 
 
-def _print_warnings(caught) -> None:
-    for msg in dict.fromkeys(str(w.message) for w in caught):
-        print(f"warning: {msg}", file=sys.stderr)
+@contextlib.contextmanager
+def _live_warnings():
+    """Print each distinct warning as ``warning: ...`` on stderr when it is raised."""
+    seen: set[str] = set()
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = str(message)
+        if text not in seen:
+            seen.add(text)
+            end = "\n" if _Progress.open_line else ""
+            print(f"{end}warning: {text}", file=sys.stderr)
+            _Progress.open_line = False
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = show
+        yield
 
 
-def _prepare_out(out: Path, force: bool) -> None:
-    from fomas.errors import ConfigError
-
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out} is a file, not a directory")
-    if out.is_dir() and (out / "sweep.json").exists():
-        raise ConfigError(
-            f"--out {out} holds a sweep's store; give another --out (not even --force "
-            "replaces a store from here: use fomas sweep --force)"
+def _refuse_store(out: Path) -> str | None:
+    if (out / "sweep.json").exists():
+        return (
+            "holds a sweep's store; give another --out (not even --force replaces a store "
+            "from here: use fomas sweep --force)"
         )
-    if out.exists() and any(out.iterdir()) and not force:
-        raise ConfigError(f"--out {out} exists and is not empty (use --force to replace it)")
+    return None
 
 
 def _run_seeds(seed: int, realization: int, grid_point: int | None):
     """The seed of one realization: ``SeedSequence(seed, spawn_key=(g, r))`` in a sweep's
     grid point ``g`` (``--grid-point``), ``spawn_key=(r,)`` otherwise (as ``simulate``)."""
     from fomas.errors import ConfigError
+    from fomas.scenario.schema import MAX_SEED
     from fomas.sim import realization_seeds
 
-    if realization < 0:
-        raise ConfigError(f"--realization must be >= 0, got {realization}")
-    if grid_point is not None and grid_point < 0:
-        raise ConfigError(f"--grid-point must be >= 0, got {grid_point}")
+    for flag, v in (("--realization", realization), ("--grid-point", grid_point)):
+        if v is not None and not 0 <= v <= MAX_SEED:
+            raise ConfigError(f"{flag} must be in [0, 2**63 - 1], got {v}")
     key = () if grid_point is None else (grid_point,)
     return realization_seeds(seed, 1, start=realization, key=key)
 
@@ -79,27 +92,24 @@ def _scenario(args):
     return sc.with_overrides(sets) if sets else sc
 
 
-def _simulate(sc, seeds, progress, extra_attrs=None):
-    """Run one scenario: (its dataset, its summary, the SimResult)."""
+def _simulate(sc, sw, seeds, progress, extra_attrs=None):
+    """Run one scenario on its built swarm: (its dataset, its summary, the SimResult)."""
     from fomas.analysis import summary
     from fomas.sim import simulate
     from fomas.sim.dataset import to_dataset
 
     sim = sc.data["simulation"]
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        sw = sc.swarm()
-        res = simulate(
-            sw,
-            float(sim["t_end"]),
-            float(sim["h"]),
-            seeds=seeds,
-            method=sim["method"],
-            history=sim["history"],
-            save_every=int(sim["save_every"]),
-            progress=progress,
-        )
-    _print_warnings(caught)
+    res = simulate(
+        sw,
+        float(sim["t_end"]),
+        float(sim["h"]),
+        seeds=seeds,
+        method=sim["method"],
+        history=sim["history"],
+        save_every=int(sim["save_every"]),
+        progress=progress,
+        check_memory=False,  # Scenario.swarm() did, before the graph was built
+    )
     attrs = {
         "scenario": sc.text,
         "scenario_name": sc.name,
@@ -113,46 +123,45 @@ def _simulate(sc, seeds, progress, extra_attrs=None):
     return ds, summary(ds), res
 
 
-def _write_atomically(out: Path, write) -> None:
-    """``write(tmp_dir)``, then move ``tmp_dir`` to ``out`` (never a half-written ``out``)."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".fomas-", dir=out.parent))
-    try:
-        write(tmp)
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-
-
 def _json(obj) -> str:
     return json.dumps(obj, indent=2, allow_nan=False)
 
 
+def _interrupt_note(args, text: str) -> None:
+    """What ``fomas`` says was kept if the command is interrupted from now on."""
+    args.interrupt_note = text
+
+
 def cmd_run(args) -> int:
     from fomas.analysis import format_table, make_figures
+    from fomas.files import OutputDir, write_netcdf
 
     sc = _scenario(args)
     sim = sc.data["simulation"]
     out = Path(args.out or f"results/{sc.name}")
-    _prepare_out(out, args.force)
     seeds = _run_seeds(int(sim["seed"]), args.realization, args.grid_point)
     extra = {"realization": args.realization}
     if args.grid_point is not None:
         extra["grid_point"] = args.grid_point
-    ds, summ, res = _simulate(sc, seeds, _progress(args.quiet), extra)
-    if not args.quiet:
-        print(format_table(summ))
-        print(f"wall time {res.wall_time:.2f} s for {res.n_steps} steps")
-
-    def write(tmp: Path) -> None:
-        ds.to_netcdf(tmp / "results.nc", engine="scipy")
-        (tmp / "summary.json").write_text(_json(summ))
-        make_figures(ds, tmp / "figures")
-
-    _write_atomically(out, write)
+    with _live_warnings():
+        sw = sc.swarm()  # every part checked, the memory estimated: before any work
+        need = sc.footprint().dataset
+        with OutputDir(
+            out, command="run", force=args.force, need_bytes=need, refuse=_refuse_store
+        ) as stage:
+            _interrupt_note(args, f"nothing was written and {out} is as it was")
+            ds, summ, res = _simulate(sc, sw, seeds, _progress(args.quiet), extra)
+            if not args.quiet:
+                print(format_table(summ))
+                print(f"wall time {res.wall_time:.2f} s for {res.n_steps} steps")
+            stage.write_all(
+                [
+                    ("results.nc", lambda p: write_netcdf(ds, p)),
+                    ("summary.json", lambda p: p.write_text(_json(summ))),
+                    ("figures", lambda p: make_figures(ds, p)),
+                ],
+                required=2,
+            )
     if not args.quiet:
         print(f"wrote {out}/results.nc, {out}/summary.json, {out}/figures/")
     if res.status != "ok":
@@ -168,81 +177,142 @@ def _slug(name: str) -> str:
 def cmd_compare(args) -> int:
     from fomas.analysis import compare_table, to_csv, to_latex, to_markdown
     from fomas.analysis.figures import compare_errors
+    from fomas.files import OutputDir, write_netcdf
     from fomas.scenario.baselines import baseline_overrides, table1_claims
+    from fomas.sim.footprint import check
 
     sc = _scenario(args)
     sim = sc.data["simulation"]
     out = Path(args.out or f"results/{sc.name}-compare")
-    _prepare_out(out, args.force)
     rows = baseline_overrides(sc)
-    variants = {name: sc.with_overrides(sets) for name, sets in rows.items()}  # all checked
     seeds = _run_seeds(int(sim["seed"]), 0, None)
-    results, summaries = {}, {}
-    for k, (name, var) in enumerate(variants.items()):
-        if not args.quiet:
-            print(f"[{k + 1}/{len(variants)}] {name}", file=sys.stderr)
-        ds, summ, _ = _simulate(var, seeds, _progress(args.quiet), {"baseline": name})
-        results[name], summaries[name] = ds, summ
-    table = compare_table(summaries)
-    claims = table1_claims(table, summaries)
-    for row in table:
-        row["status"] = summaries[row["controller"]]["status"]
-    shown = [  # a diverged row says so in the printed tables
-        {**r, "controller": r["controller"] + (" (diverged)" if r["status"] != "ok" else "")}
-        for r in table
-    ]
-    md = to_markdown(shown)
-    if not args.quiet:
-        print(
-            f"scenario {sc.name}, seed {sim['seed']}, q = {sim['q']:g}, t_end = {sim['t_end']:g} s"
-        )
-        print(md)
-        for c in claims:
-            mark = "holds" if c["holds"] else "FAILS"
-            print(f"[{mark}] {c['claim']} ({c['source']}): {c['measured']}")
+    with _live_warnings():
+        # every row built and checked before the first one runs
+        variants = {name: sc.with_overrides(sets) for name, sets in rows.items()}
+        swarms = {name: var.swarm() for name, var in variants.items()}
+        fps = [var.footprint() for var in variants.values()]
+        # one row runs at a time; the datasets of all rows are held until the end
+        peak = max(fps, key=lambda f: f.certain)
+        held = sum(f.dataset for f in fps)
+        try:
+            check(replace(peak, series=peak.series + held), what=f"{sc.name}'s {len(rows)} rows")
+        except FomasError as exc:
+            raise ConfigError(f"{sc.source}: {exc}") from None
+        with OutputDir(
+            out, command="compare", force=args.force, need_bytes=held, refuse=_refuse_store
+        ) as stage:
+            _interrupt_note(args, f"nothing was written and {out} is as it was")
+            results, summaries = {}, {}
+            for k, (name, var) in enumerate(variants.items()):
+                if not args.quiet:
+                    print(f"[{k + 1}/{len(variants)}] {name}", file=sys.stderr)
+                ds, summ, _ = _simulate(
+                    var, swarms[name], seeds, _progress(args.quiet), {"baseline": name}
+                )
+                results[name], summaries[name] = ds, summ
+            table = compare_table(summaries)
+            claims = table1_claims(table, summaries)
+            for row in table:
+                row["status"] = summaries[row["controller"]]["status"]
+            shown = [  # a diverged row says so in the printed tables
+                {
+                    **r,
+                    "controller": r["controller"] + (" (diverged)" if r["status"] != "ok" else ""),
+                }
+                for r in table
+            ]
+            md = to_markdown(shown)
+            if not args.quiet:
+                print(
+                    f"scenario {sc.name}, seed {sim['seed']}, q = {sim['q']:g}, "
+                    f"t_end = {sim['t_end']:g} s"
+                )
+                print(md)
+                for c in claims:
+                    mark = "holds" if c["holds"] else "FAILS"
+                    print(f"[{mark}] {c['claim']} ({c['source']}): {c['measured']}")
+            doc = {
+                "scenario": sc.name,
+                "seed": int(sim["seed"]),
+                "q": float(sim["q"]),
+                "t_end": float(sim["t_end"]),
+                "h": float(sim["h"]),
+                "rows": [
+                    {**row, "overrides": rows[row["controller"]], "dir": _slug(row["controller"])}
+                    for row in table
+                ],
+                "claims": claims,
+            }
 
-    def write(tmp: Path) -> None:
-        to_csv(table, tmp / "compare.csv")
-        (tmp / "compare.md").write_text(md + "\n")
-        (tmp / "compare.tex").write_text(to_latex(shown) + "\n")
-        doc = {
-            "scenario": sc.name,
-            "seed": int(sim["seed"]),
-            "q": float(sim["q"]),
-            "t_end": float(sim["t_end"]),
-            "h": float(sim["h"]),
-            "rows": [
-                {**row, "overrides": rows[row["controller"]], "dir": _slug(row["controller"])}
-                for row in table
-            ],
-            "claims": claims,
-        }
-        (tmp / "compare.json").write_text(_json(doc))
-        for name, ds in results.items():
-            d = tmp / _slug(name)
-            d.mkdir()
-            ds.to_netcdf(d / "results.nc", engine="scipy")
-            (d / "summary.json").write_text(_json(summaries[name]))
-        compare_errors(results, tmp / "figures")
+            def row_dir(name):
+                def write(d: Path) -> None:
+                    d.mkdir()
+                    write_netcdf(results[name], d / "results.nc")
+                    (d / "summary.json").write_text(_json(summaries[name]))
 
-    _write_atomically(out, write)
+                return write
+
+            steps = [
+                ("compare.csv", lambda p: to_csv(table, p)),
+                ("compare.md", lambda p: p.write_text(md + "\n")),
+                ("compare.tex", lambda p: p.write_text(to_latex(shown) + "\n")),
+                ("compare.json", lambda p: p.write_text(_json(doc))),
+                *((_slug(name), row_dir(name)) for name in results),
+            ]
+            stage.write_all(
+                [*steps, ("figures", lambda p: compare_errors(results, p))], required=len(steps)
+            )
     if not args.quiet:
         print(f"wrote {out}/compare.csv, compare.md, compare.tex, compare.json, figures/")
     return 0
 
 
-def cmd_plot(args) -> int:
+#: What a results.nc of ``fomas run`` holds at least (the contract of fomas.sim.dataset).
+_RESULTS_VARS = ("x", "xL", "e", "u_sat", "event_time", "event_follower")
+
+
+def open_results(path: Path):
+    """A ``results.nc`` written by fomas, loaded; :class:`ConfigError` for anything else
+    (missing, a directory, truncated, not NetCDF, NetCDF but not fomas's)."""
     import xarray as xr
 
+    if not path.exists():
+        raise ConfigError(f"{path}: no such file")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory; give the results.nc file in it")
+    try:
+        with xr.open_dataset(path, engine="scipy") as ds:
+            ds = ds.load()
+    except Exception as exc:  # scipy and xarray raise many kinds for a bad file
+        raise ConfigError(
+            f"{path}: not a NetCDF file fomas can read ({type(exc).__name__}: {exc}); "
+            "give a results.nc that fomas run or fomas compare wrote"
+        ) from None
+    missing = [v for v in _RESULTS_VARS if v not in ds.variables]
+    if missing or "scenario" not in ds.attrs:
+        what = f"no {', '.join(missing)}" if missing else "no embedded scenario"
+        raise ConfigError(
+            f"{path}: a NetCDF file, but not the results of a fomas run ({what}); give a "
+            "results.nc that fomas run or fomas compare wrote"
+        )
+    return ds
+
+
+def cmd_plot(args) -> int:
     from fomas.analysis import make_figures
+    from fomas.errors import OutputError
+    from fomas.files import adopt, check_out
 
     path = Path(args.results)
-    if not path.exists():
-        raise SystemExit(f"fomas: {path}: no such file")
-    with xr.open_dataset(path, engine="scipy") as ds:
-        ds = ds.load()
+    ds = open_results(path)
     out = Path(args.out) if args.out else path.parent / "figures"
-    for p in make_figures(ds, out):
+    check_out(out)
+    try:
+        paths = make_figures(ds, out)
+    except OSError as exc:
+        raise OutputError(f"could not write the figures to {out}: {exc}") from None
+    adopt(out.parent, paths)  # figures remade inside a fomas output stay fomas's own
+    for p in paths:
         print(p)
     return 0
 
@@ -266,10 +336,8 @@ def cmd_validate(args) -> int:
     from fomas.scenario import load
 
     sc = load(args.file)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        sc.swarm()
-    _print_warnings(caught)
+    with _live_warnings():
+        sc.swarm().check_horizon(float(sc.data["simulation"]["t_end"]))
     print(f"{args.file}: ok ({sc.name})")
     return 0
 
@@ -326,15 +394,47 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from fomas.errors import FomasError
-
-    args = build_parser().parse_args(argv)
+    """The ``fomas`` command; returns its exit status (see the README's guarantees):
+    0 done, 2 refused before any work (bad input, unwritable --out), 3 the run diverged
+    (its results are written), 4 output could not be written after the work (the
+    message says what was kept), 5 a sweep lost its Dask cluster, 130 interrupted."""
+    args = argparse.Namespace(interrupt_note="nothing was written")
     try:
+        args = build_parser().parse_args(argv, namespace=args)
         return int(args.func(args) or 0)
     except FomasError as exc:
+        _end_line()
         print(f"fomas: error: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        _end_line()
+        print(f"fomas: interrupted; {args.interrupt_note}", file=sys.stderr)
+        return 130
+    except MemoryError:
+        _end_line()
+        print(
+            "fomas: error: out of memory; shrink the run with simulation.save_every, "
+            f"simulation.t_end or network.followers ({args.interrupt_note})",
+            file=sys.stderr,
+        )
         return 2
 
 
+def _end_line() -> None:
+    if _Progress.open_line:
+        sys.stderr.write("\n")
+        _Progress.open_line = False
+
+
+def entry() -> int:
+    """The console script: :func:`main`, then an interpreter exit that a late Ctrl-C
+    cannot turn into a traceback (the command's work and message are done by then)."""
+    import signal
+
+    rc = main()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return rc
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(entry())

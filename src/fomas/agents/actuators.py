@@ -101,14 +101,23 @@ class Saturation:
             raise InputError(
                 f"`u_min` must be <= `u_max`, got u_min = {self.u_min!r}, u_max = {self.u_max!r}"
             )
+        if np.any(lo == hi):
+            raise InputError(
+                f"`u_min` must be < `u_max`: equal bounds leave the input no room (it is the "
+                f"constant bound whatever the controller asks), got u_min = {self.u_min!r}, "
+                f"u_max = {self.u_max!r}"
+            )
         object.__setattr__(self, "u_min", lo)
         object.__setattr__(self, "u_max", hi)
 
     @classmethod
     def symmetric(cls, limit: Any) -> Saturation:
         lim = finite_array("limit", limit)
-        if np.any(lim < 0):
-            raise InputError(f"`limit` must be >= 0, got {limit!r}")
+        if np.any(lim <= 0):
+            raise InputError(
+                f"`limit` must be > 0 (a limit of 0 makes the input identically zero), "
+                f"got {limit!r}"
+            )
         return cls(-lim, lim)
 
     @property

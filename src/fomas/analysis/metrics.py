@@ -45,7 +45,6 @@ import csv
 import io
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -983,15 +982,10 @@ def to_latex(rows: Any, *, booktabs: bool = True) -> str:
 
 
 def _atomic_write_text(path: Path, text: str) -> None:
+    from fomas.files import atomic_write
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda p: p.write_text(text, encoding="utf-8", newline=""))
 
 
 def to_csv(rows: Any, path: str | os.PathLike[str]) -> Path:

@@ -42,7 +42,7 @@ HistoryName = Literal["auto", "direct", "soe"]
 StartName = Literal["auto", "lubich", "none"]
 BackendName = Literal["auto", "numba", "numpy"]
 RHS = Callable[[float, np.ndarray], Any]
-JAC = Callable[[float, np.ndarray], Any]
+JAC = Callable[[float, np.ndarray], Any] | np.ndarray  # or a constant Jacobian
 
 AUTO_DIRECT_MAX_STEPS = 512  # "auto" history: the direct sum up to this many steps
 NOISE_BLOCK_STEPS = 64  # noise-history sums computed ahead per compiled call (see _noise_sum)
@@ -309,6 +309,10 @@ class Stepper:
         y0 = finite_array("y0", y0)
         if y0.ndim == 0:
             y0 = y0.reshape(1)
+        if y0.size == 0:
+            raise InputError(
+                f"`y0` must hold at least one value, got an empty array of shape {y0.shape}"
+            )
         self.shape = y0.shape
         self.t0 = float(finite_array("t0", t0))
         q = np.ascontiguousarray(
@@ -323,7 +327,7 @@ class Stepper:
             raise InputError(
                 f"`sigma` > 0 needs q > 1/2 (the stochastic convolution has infinite "
                 f"variance for q <= 1/2), got q = {q[i]:g} with sigma = {sigma[i]:g} at "
-                f"state index {np.unravel_index(i, self.shape)}"
+                f"state index {tuple(int(j) for j in np.unravel_index(i, self.shape))}"
             )
         self.q = q
         self.groups = Groups.from_orders(q)
@@ -399,9 +403,15 @@ class Stepper:
     def _eval(self, rhs: RHS, t: float, yflat: np.ndarray, n: int) -> np.ndarray:
         self.n_rhs += 1
         out = rhs(t, yflat.reshape(self.shape))
+        try:
+            out = np.asarray(out, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise SolverError(
+                f"`f` returned {type(out).__name__} {_short(out)} at step {n} (t = {t:.6g}), "
+                f"not an array of numbers of the state's shape {self.shape} ({exc})"
+            ) from None
         if not self.check:
-            return np.asarray(out, dtype=float).reshape(-1)
-        out = np.asarray(out, dtype=float)
+            return out.reshape(-1)
         if out.shape != self.shape:
             raise SolverError(
                 f"`f` returned an array of shape {out.shape} at step {n} (t = {t:.6g}); "
@@ -412,7 +422,7 @@ class Stepper:
             i = int(np.flatnonzero(~np.isfinite(out))[0])
             raise DivergenceError(
                 f"`f` returned a non-finite value ({out[i]}) at step {n} (t = {t:.6g}), "
-                f"state index {np.unravel_index(i, self.shape)}"
+                f"state index {tuple(int(j) for j in np.unravel_index(i, self.shape))}"
             )
         return out
 
@@ -442,8 +452,8 @@ class Stepper:
         """Advance from ``t_n`` to ``t_{n+1}``; return ``y_{n+1}`` (state shape).
 
         ``fn`` may pass ``rhs(t_n, y_n)`` when the caller has already evaluated it.
-        ``jac(t, y)``, used by the implicit method ``"trap"`` only, returns
-        ``∂rhs/∂y``: a ``(D, D)`` array over the flattened state (``D = y.size``),
+        ``jac(t, y)`` (or a constant array), used by the implicit method ``"trap"``
+        only, returns ``∂rhs/∂y``: a ``(D, D)`` array over the flattened state (``D = y.size``),
         blocks of shape ``(*y.shape, y.shape[-1])`` when only the entries along the last
         axis are coupled (agents or realizations along the leading axes), or an array
         shaped like ``y`` when every entry is uncoupled (a diagonal Jacobian).
@@ -575,7 +585,8 @@ class Stepper:
         from fomas.fractional._drivers import newton_blocks
 
         D = y.size
-        J = np.asarray(jac(t1, y.reshape(self.shape)), dtype=float)
+        # a callable, or a constant Jacobian (an array), as scipy's solve_ivp takes
+        J = np.asarray(jac(t1, y.reshape(self.shape)) if callable(jac) else jac, dtype=float)
         b = self.shape[-1]
         if J.shape == (D, D):
             b = D
@@ -764,6 +775,11 @@ class Stepper:
         raise DivergenceError(f"`f` returned a non-finite value at step {n} (t = {t:.6g})")
 
 
+def _short(x: Any) -> str:
+    text = repr(x)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
 GROUPED_MIN_STATES = 256  # from this many states, interleaved orders are regrouped
 
 
@@ -858,6 +874,14 @@ def solve(
         ``t`` of shape ``(M,)`` and ``y`` of shape ``(M, *y0.shape)``; ``M = N + 1``
         with ``save_every = 1``.
 
+    Raises
+    ------
+    DivergenceError
+        When ``f`` returns a non-finite value; its ``solution`` holds the saved steps
+        before the blow-up.
+    SolverError
+        When ``f`` returns something that is not an array of numbers of ``y0``'s shape.
+
     Examples
     --------
     >>> import numpy as np
@@ -899,25 +923,35 @@ def solve(
         compiled = compiled and (jac is None or _is_numba_function(jac))
     else:  # the explicit whole-run loops do not carry the start correction yet
         compiled = compiled and st.corr is None
-    if compiled:
-        k = 1
-        m = st.method
-        substeps = isinstance(m, Trap) and m.start_substeps > 1
-        if substeps and st.corr is not None and not st.has_noise:
-            st.step(f, jac=jac)  # the substepped first step runs in Python
-            if save_every == 1 or n_steps == 1:
-                out[k] = st.yflat
-                k += 1
-        if st.n < n_steps:
-            k = st._run_compiled(f, n_steps - st.n, save_every, out, k, jac=jac)
-        assert k == idx.size
-    else:
-        k = 1
-        for n in range(n_steps):
-            st.step(f, jac=jac)
-            if (n + 1) % save_every == 0 or n + 1 == n_steps:
-                out[k] = st.yflat
-                k += 1
+    k = 1
+    try:
+        if compiled:
+            m = st.method
+            substeps = isinstance(m, Trap) and m.start_substeps > 1
+            if substeps and st.corr is not None and not st.has_noise:
+                st.step(f, jac=jac)  # the substepped first step runs in Python
+                if save_every == 1 or n_steps == 1:
+                    out[k] = st.yflat
+                    k += 1
+            if st.n < n_steps:
+                k = st._run_compiled(f, n_steps - st.n, save_every, out, k, jac=jac)
+            assert k == idx.size
+        else:
+            for n in range(n_steps):
+                st.step(f, jac=jac)
+                if (n + 1) % save_every == 0 or n + 1 == n_steps:
+                    out[k] = st.yflat
+                    k += 1
+    except DivergenceError as exc:
+        # keep the saved steps before the blow-up: the Python loop has written k rows,
+        # the compiled loop every saved step before the one that failed
+        kept = max(1, int(np.searchsorted(idx, st.n, side="left"))) if compiled else k
+        exc.solution = Solution(
+            t=st.t0 + idx[:kept] * h_used,
+            y=out[:kept].reshape((kept, *st.shape)).copy(),
+            stats={"n_steps": n_steps, "h": h_used, "diverged_at_step": int(st.n)},
+        )
+        raise
     stats = {
         "method": st.method.name,
         "order": st.method.order,

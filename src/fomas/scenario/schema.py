@@ -32,6 +32,7 @@ from __future__ import annotations
 import copy
 import difflib
 import math
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -275,6 +276,11 @@ KIND_KEYS: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
     "disturbance": ("kind", {"none": ("kind", "channel"), **_SIG}),
 }
 
+#: The largest seed: SeedSequence takes any integer >= 0, and every file keeps it whole.
+MAX_SEED = 2**63 - 1
+#: A scenario name names a directory: a safe slug, never a path.
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,99}")
+
 REQUIRED = {
     "simulation": ("q", "t_end", "h", "seed"),
     "network": ("followers", "leaders"),
@@ -322,7 +328,12 @@ class Scenario:
 
     @property
     def name(self) -> str:
-        return self.data["scenario"].get("name", Path(self.source).stem)
+        """The scenario's ``[scenario] name``, else a safe slug of its file's name."""
+        name = self.data["scenario"].get("name")
+        if name is None:
+            stem = Path(self.source.removesuffix(" (with --set)")).stem
+            name = re.sub(r"[^A-Za-z0-9._-]+", "-", stem).lstrip(".-")[:100] or "scenario"
+        return name
 
     @property
     def kind(self) -> str:
@@ -367,8 +378,18 @@ class Scenario:
                 "saturation.limit", sat["limit"], "give either `limit` or `u_min`/`u_max`, not both"
             )
         sim = out["simulation"]
-        if sim["seed"] < 0:
-            raise self.err("simulation.seed", sim["seed"], "must be >= 0")
+        if not 0 <= sim["seed"] <= MAX_SEED:
+            raise self.err(
+                "simulation.seed", sim["seed"], f"must be in [0, 2**63 - 1 = {MAX_SEED}]"
+            )
+        name = out["scenario"].get("name")
+        if name is not None and not _NAME.fullmatch(name):
+            raise self.err(
+                "scenario.name",
+                name,
+                "must be a plain name of letters, digits, '.', '_' or '-' (at most 100, not "
+                "starting with '.' or '-'): it names the output directory results/NAME",
+            )
         if sim["h"] > 0 and sim["t_end"] > 0:
             ratio = sim["t_end"] / sim["h"]
             if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
@@ -585,8 +606,53 @@ class Scenario:
         """The followers' model (without building the rest)."""
         return self._part("agents", lambda: self._agents(self.data["agents"]))
 
+    def footprint(self, R: int = 1):
+        """The estimated peak memory of a run of ``R`` realizations, from the sizes alone
+        (nothing built): see :mod:`fomas.sim.footprint`."""
+        from fomas.sim.footprint import estimate, steps
+
+        d = self.data
+        sim, net, c = d["simulation"], d["network"], d["controller"]
+        ag = self.agents()
+        trig = d["trigger"]
+        return estimate(
+            N=net["followers"],
+            M=net["leaders"],
+            n=ag.n,
+            m=ag.m,
+            n_steps=steps(sim["t_end"], sim["h"]),
+            R=R,
+            save_every=sim["save_every"],
+            adaptive=c["law"] == "smc" and c.get("adaptive", True),
+            distributed=d["reference"]["kind"] == "estimator",
+            history=sim["history"],
+            noisy=bool(np.any(np.asarray(d["noise"]["sigma"], dtype=float) > 0)),
+            events_per_step=(
+                net["followers"]
+                if trig["kind"] == "periodic" and trig.get("period", 0.0) == 0
+                else None
+            ),
+        )
+
+    def check_memory(self, R: int = 1) -> None:
+        """Refuse, before anything is built, a run whose memory estimate exceeds what is
+        available (:func:`fomas.sim.footprint.check`)."""
+        from fomas.sim.footprint import check
+
+        if self.data["simulation"]["t_end"] <= 0 or self.data["simulation"]["h"] <= 0:
+            return  # refused with its own message when the swarm is run
+        try:
+            check(self.footprint(R), what=f"{self.name} ({R} realization{'s' * (R != 1)})")
+        except InputError as exc:
+            raise ConfigError(f"{self.source}: {exc}") from None
+
     def swarm(self) -> Swarm:
-        """Build the :class:`~fomas.sim.Swarm` (all parts validated, before any stepping)."""
+        """Build the :class:`~fomas.sim.Swarm` (all parts validated, before any stepping).
+
+        The run's memory is estimated first (:meth:`check_memory`), so a swarm too large
+        for this machine is refused before its graph is built.
+        """
+        self.check_memory()
         sw = self._swarm(self.data)
         self._part("swarm", sw.validate)
         return sw
@@ -791,7 +857,17 @@ def load(name_or_path: str) -> Scenario:
         p = shipped_path(name_or_path)
     if not p.exists():
         raise ConfigError(f"{name_or_path}: no such file")
-    text = p.read_text()
+    if p.is_dir():
+        raise ConfigError(f"{name_or_path}: is a directory, not a scenario file (.toml)")
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{name_or_path}: not a UTF-8 text file (byte {exc.start}: {exc.reason}); a scenario "
+            "is a TOML file"
+        ) from None
+    except OSError as exc:
+        raise ConfigError(f"{name_or_path}: cannot be read ({exc.strerror})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

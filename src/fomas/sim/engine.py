@@ -221,6 +221,76 @@ class Swarm:
             for fd in self.links.false_data:
                 _fits("false_data.value", fd.value, (n,), f"one value or one per state (n = {n})")
 
+    def check_horizon(self, t_end: float) -> None:
+        """Warn (:class:`~fomas.errors.FomasWarning`) about what never acts in ``[0, t_end]``:
+        an input delay at least ``t_end`` (no control input ever arrives: the followers
+        run open loop) and link delays at least ``t_end`` (no message arrives)."""
+        import warnings
+
+        from fomas.errors import FomasWarning
+
+        t_end = float(t_end)
+        if self.delay is not None:
+            if isinstance(self.delay, ConstantDelay):
+                tau = np.broadcast_to(
+                    np.asarray(self.delay.tau, dtype=float).reshape(-1), (self.N,)
+                )
+            else:  # t - tau(t) grows (tau' <= theta < 1): the last instant is the latest
+                tau = np.broadcast_to(
+                    np.asarray(self.delay(t_end), dtype=float).reshape(-1), (self.N,)
+                )
+            never = np.flatnonzero(tau >= t_end)
+            if never.size:
+                who = "every follower" if never.size == self.N else f"followers {never.tolist()}"
+                warnings.warn(
+                    f"the input delay ({float(tau[never[0]]):g} s) is not shorter than "
+                    f"t_end = {t_end:g} s: no control input arrives during the run, so "
+                    f"{who} runs open loop",
+                    FomasWarning,
+                    stacklevel=3,
+                )
+        if self.links is not None:
+            d = np.broadcast_to(
+                np.asarray(self.links.delay, dtype=float), (len(self.topology.edges),)
+            )
+            if d.size and np.all(d >= t_end):
+                warnings.warn(
+                    f"every link delay ({float(d.min()):g} s and more) is not shorter than "
+                    f"t_end = {t_end:g} s: no message arrives during the run",
+                    FomasWarning,
+                    stacklevel=3,
+                )
+
+    def footprint(
+        self,
+        n_steps: int,
+        *,
+        R: int = 1,
+        save_every: int = 1,
+        history: str = "auto",
+        graph: bool = False,
+    ):
+        """The estimated peak memory of a run (:func:`fomas.sim.footprint.estimate`)."""
+        from fomas.sim.footprint import estimate
+
+        c, tr = self.controller, self.trigger
+        periodic = isinstance(tr, Periodic)  # every step: the events are known exactly
+        return estimate(
+            N=self.N,
+            M=self.M,
+            n=self.agents.n,
+            m=self.agents.m,
+            n_steps=n_steps,
+            R=R,
+            save_every=save_every,
+            adaptive=isinstance(c, SlidingModeLaw) and c.adaptive,
+            distributed=isinstance(self.reference, ReferenceEstimator),
+            history=history,
+            noisy=bool(np.any(np.asarray(self.sigma) > 0)),
+            events_per_step=self.N if periodic and tr.period == 0 else None,
+            graph=graph,
+        )
+
 
 def _fits(name: str, value: Any, shape: tuple[int, ...], allowed: str) -> None:
     """Refuse ``value`` unless it broadcasts to ``shape``."""
@@ -629,6 +699,7 @@ def simulate(
     history: str = "auto",
     save_every: int = 1,
     progress: Any = None,
+    check_memory: bool = True,
 ) -> SimResult:
     """Run the closed loop on ``[0, t_end]`` with step ``h``.
 
@@ -643,6 +714,9 @@ def simulate(
         Record every ``save_every``-th step (and the last); events are always exact.
     progress
         Called as ``progress(done_steps, n_steps)`` now and then.
+    check_memory
+        Refuse (:class:`~fomas.errors.InputError`, before anything is allocated) a run
+        whose estimated peak memory (:meth:`Swarm.footprint`) exceeds what is available.
 
     Returns
     -------
@@ -664,8 +738,16 @@ def simulate(
         ):
             raise InputError(f"`n_realizations` must be an integer >= 1, got {n_realizations!r}")
         seeds = realization_seeds(seed, n_realizations)
+    seeds = list(seeds)
+    swarm.validate()
+    swarm.check_horizon(t_end)
+    if check_memory:
+        from fomas.sim.footprint import check
+
+        fp = swarm.footprint(n_steps, R=len(seeds), save_every=save_every, history=history)
+        check(fp, shrink="save_every, t_end, fewer realizations or fewer followers")
     t_wall = _time.perf_counter()
-    L = _Loop(swarm, h, n_steps, list(seeds), method, history)
+    L = _Loop(swarm, h, n_steps, seeds, method, history)
     return _run(L, save_every, progress, t_wall)
 
 
@@ -936,7 +1018,7 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
                     nu = nu - _lin(L.CB, est[:, :, 1]) - est[:, :, 2]
                 u_new = _lin(L.CBinv, nu)
                 if est is not None:
-                    u_new = u_new / np.maximum(est[:, :, 0], ctrl.rho_min)
+                    u_new = u_new / _project_rho(est[:, :, 0], ctrl.rho_min)
             L.u_held = np.where(fire[..., None], u_new, L.u_held)
             # 6. delay, saturation, faults
             if L.lag is not None:
@@ -987,6 +1069,7 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
             rec["u_sat"][k_rec] = u_sat
             if rec_est is not None:
                 rec_est[k_rec] = y[:, sl["est"]].reshape(R, N, 3, m)
+                rec_est[k_rec, :, :, 0] = _project_rho(rec_est[k_rec, :, :, 0], ctrl.rho_min)
             k_rec += 1
         if nstep == n_steps:
             break
@@ -1029,6 +1112,16 @@ def _run(L: _Loop, save_every: int, progress, t_wall: float) -> SimResult:
         wall_time=_time.perf_counter() - t_wall,
         info={"state_size": L.D, "n_realizations": R},
     )
+
+
+def _project_rho(z: np.ndarray, rho_min: float) -> np.ndarray:
+    """The effectiveness estimate in force: its state ``z`` projected onto ``[rho_min, 1]``.
+
+    The adaptive rate is zeroed at the bounds (SPEC §4), but a discrete step can still
+    carry the state past one; the estimate the law divides by and the one recorded is
+    the projection, so it never leaves the interval.
+    """
+    return np.minimum(np.maximum(z, rho_min), 1.0)
 
 
 def _unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):
@@ -1269,7 +1362,8 @@ def _fast_control(
                         for j in range(1, m):
                             acc = acc + nu[j] * CBinv[k, j]
                         if adaptive:
-                            acc = acc / _mx(y[r, est_off + i * 3 * m + k], rho_min)
+                            # the estimate in force: projected onto [rho_min, 1]
+                            acc = acc / _mn(_mx(y[r, est_off + i * 3 * m + k], rho_min), 1.0)
                         u_held[r, i, k] = acc
                 else:
                     for k in range(m):

@@ -31,8 +31,21 @@ Examples
 (4, 0)
 """
 
-from fomas.sweep.grid import Grid
-from fomas.sweep.runner import SweepResult, default_workers, sweep
-from fomas.sweep.store import Store
+import importlib
 
 __all__ = ["Grid", "Store", "SweepResult", "default_workers", "sweep"]
+
+_WHERE = {
+    "Grid": "fomas.sweep.grid",
+    "Store": "fomas.sweep.store",
+    "SweepResult": "fomas.sweep.runner",
+    "default_workers": "fomas.sweep.runner",
+    "sweep": "fomas.sweep.runner",
+}
+
+
+def __getattr__(name: str):
+    # loaded on first use, so that `fomas --help` and the command's parser stay light
+    if name in _WHERE:
+        return getattr(importlib.import_module(_WHERE[name]), name)
+    raise AttributeError(f"module 'fomas.sweep' has no attribute {name!r}")

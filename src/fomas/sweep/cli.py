@@ -11,6 +11,7 @@ no committed batch holds are computed.
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
 __all__ = ["add_parser", "cmd_sweep"]
@@ -22,14 +23,36 @@ SeedSequence(simulation.seed, spawn_key=(g, r)), so it is the same as
 `fomas run NAME --set ... --set KEY=VALUE ... --grid-point g --realization r`.
 The store DIR holds sweep.json, batches/ (one file per committed batch), metrics.nc
 (dims: grid keys, realization[, follower]), stats.nc, summary.csv, summary.md, figures/.
+Exit status: 0 done, 2 refused before any work, 4 a file could not be written (the
+committed batches are kept), 5 the Dask scheduler was lost mid-sweep, 130 interrupted;
+after 4, 5 or 130 the same command resumes.
 """
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from fomas.sweep import sweep
+    from fomas.sweep.interrupts import Interrupted
+    from fomas.sweep.runner import security
     from fomas.sweep.stats import format_summary
 
     quiet = args.quiet
+    for name in ("distributed", "dask", "tornado", "asyncio"):
+        # this command reports what happens in the cluster in its own words; Dask's log
+        # lines (a client reconnecting as it closes, ...) would only repeat it
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    sec = security(args.tls_ca_file, args.tls_cert, args.tls_key)
+    if sec is not None and args.scheduler is None:
+        from fomas.errors import InputError
+
+        raise InputError("--tls-ca-file, --tls-cert and --tls-key are for --scheduler tls://...")
+    from pathlib import Path
+
+    args.interrupt_note = (
+        f"committed batches are kept in {args.out}: run the same command again to compute "
+        "only what is missing"
+        if (Path(args.out) / "sweep.json").exists()
+        else f"nothing was written to {args.out}"
+    )
     try:
         res = sweep(
             args.scenario,
@@ -44,14 +67,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             force=args.force,
             figures=not args.no_figures,
             progress=not quiet,
+            security=sec,
         )
-    except KeyboardInterrupt:
-        print(
-            f"fomas: sweep interrupted; committed batches are kept in {args.out}: "
-            "run the same command again to compute only what is missing",
-            file=sys.stderr,
-        )
+    except Interrupted as exc:
+        print(f"\nfomas: interrupted; {exc}", file=sys.stderr)
         return 130
+    args.interrupt_note = f"the sweep is complete in {args.out}"
     for w in res.warnings:
         print(f"warning: {w}", file=sys.stderr)
     if not quiet:
@@ -106,8 +127,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         "0: run in this process without Dask)",
     )
     where.add_argument(
-        "--scheduler", metavar="ADDRESS", help="use the Dask scheduler at ADDRESS instead"
+        "--scheduler",
+        metavar="ADDRESS",
+        help="use the Dask scheduler at ADDRESS instead (tcp://host:port, or tls://host:port "
+        "with --tls-ca-file, --tls-cert, --tls-key)",
     )
+    p.add_argument("--tls-ca-file", metavar="PEM", help="CA certificate of a tls:// scheduler")
+    p.add_argument("--tls-cert", metavar="PEM", help="this client's certificate (tls://)")
+    p.add_argument("--tls-key", metavar="PEM", help="this client's private key (tls://)")
     p.add_argument(
         "--batch",
         type=int,
@@ -116,7 +143,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     )
     p.add_argument("--out", required=True, help="the store's directory (resumed if it exists)")
     p.add_argument("--save-series", action="store_true", help="also store every full time series")
-    p.add_argument("--force", action="store_true", help="replace whatever is at --out")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace the store at --out (only a store fomas wrote, holding nothing else)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar or table")
     p.set_defaults(func=cmd_sweep)

@@ -1,10 +1,11 @@
 """The sweep driver: cut the missing realizations into batches, run them, commit them.
 
 Batches run on Dask distributed: an embedded :class:`distributed.LocalCluster` on
-loopback by default (127.0.0.1, one single-threaded worker process per core, the
-scheduler's status page on a free loopback port, Dask's logs at ERROR), or an existing
-cluster at ``scheduler`` (its workers must import the same fomas); ``workers=0`` runs
-them one after another in the calling process, without Dask.
+loopback by default (127.0.0.1, one single-threaded worker process per core, TLS with
+temporary credentials made for the sweep so that no other process can use its
+workers, no status page, Dask's own logs silenced), or an existing cluster at
+``scheduler`` (``tcp://`` or ``tls://``; its workers must import the same fomas);
+``workers=0`` runs them one after another in the calling process, without Dask.
 Each finished batch is committed to the store as it lands (see
 :mod:`fomas.sweep.store`). A worker process that dies mid-batch loses its task, and the
 scheduler reruns it on another worker (up to ``distributed.scheduler.allowed-failures``
@@ -31,10 +32,12 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from fomas.errors import FomasError, InputError
+from fomas.errors import ClusterError, FomasError, InputError, OutputError
+from fomas.files import write_marker, write_netcdf
 from fomas.sweep.batch import Batch, BatchResult, run_batch
 from fomas.sweep.grid import Grid
-from fomas.sweep.store import FORMAT, Store, write_netcdf, write_text
+from fomas.sweep.interrupts import Interrupts
+from fomas.sweep.store import FORMAT, Store, write_text
 
 __all__ = [
     "BATCH_BYTES",
@@ -150,9 +153,11 @@ def _manifest(sc: Any, sets: list[str], grid: Grid, runs: int, save_series: bool
 
 
 @contextlib.contextmanager
-def _quiet_dask(level: int = logging.ERROR) -> Iterator[None]:
-    """Dask's loggers at ``level`` for the duration (restored after)."""
-    names = ("distributed", "dask", "tornado")
+def _quiet_dask(level: int = logging.CRITICAL) -> Iterator[None]:
+    """Dask's loggers (and asyncio's, which Dask's event loop logs to) at ``level`` for
+    the duration, restored after: what goes wrong in the cluster reaches the user as
+    fomas's own message (a failed batch, a lost scheduler), not as Dask's log lines."""
+    names = ("distributed", "dask", "tornado", "asyncio")
     old = {n: logging.getLogger(n).level for n in names}
     try:
         for n in names:
@@ -163,10 +168,41 @@ def _quiet_dask(level: int = logging.ERROR) -> Iterator[None]:
             logging.getLogger(n).setLevel(lv)
 
 
+def security(ca_file: str | None = None, cert: str | None = None, key: str | None = None) -> Any:
+    """A :class:`distributed.security.Security` for a TLS scheduler (``tls://``), from
+    the CA certificate and this client's certificate and key files (PEM); None when
+    none is given (Dask's configuration then applies, ``distributed.comm.tls``)."""
+    if not (ca_file or cert or key):
+        return None
+    for flag, path in (("--tls-ca-file", ca_file), ("--tls-cert", cert), ("--tls-key", key)):
+        if path is None:
+            raise InputError(
+                f"{flag} is missing: a TLS connection needs all of --tls-ca-file, "
+                "--tls-cert and --tls-key"
+            )
+        if not Path(path).is_file():
+            raise InputError(f"{flag} {path}: no such file")
+    from distributed.security import Security
+
+    return Security(
+        tls_ca_file=ca_file, tls_client_cert=cert, tls_client_key=key, require_encryption=True
+    )
+
+
 @contextlib.contextmanager
-def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
+def _client(workers: int | None, scheduler: str | None, sec: Any = None) -> Iterator[Any]:
+    """A Dask client: of the scheduler at ``scheduler``, or of an embedded local cluster.
+
+    The embedded cluster speaks TLS with temporary credentials made for this sweep
+    (``Security.temporary()``), on loopback: no other process can submit work to its
+    workers. The client is not made Dask's default, so nothing else in the process
+    (xarray's file locks among them) goes through the scheduler.
+    """
     import dask
     from distributed import Client, LocalCluster
+    from distributed.security import Security
+
+    from fomas.sweep._worker import IgnoreInterrupts
 
     # keep Dask's one-thread limits for BLAS/OpenMP in the workers, but not its
     # MALLOC_TRIM_THRESHOLD_: it turns glibc's adaptive mmap threshold off, and the
@@ -175,28 +211,54 @@ def _client(workers: int | None, scheduler: str | None) -> Iterator[Any]:
     with _quiet_dask(), dask.config.set(no_trim if scheduler is None else {}):
         if scheduler is not None:
             try:
-                client = Client(scheduler, timeout="20s")
-            except (OSError, TimeoutError, ValueError) as exc:
-                raise InputError(f"--scheduler {scheduler!r}: cannot connect: {exc}") from None
+                client = Client(scheduler, timeout="20s", security=sec, set_as_default=False)
+            except (OSError, TimeoutError, ValueError, TypeError, AssertionError) as exc:
+                hint = (
+                    " (a tls:// scheduler needs --tls-ca-file, --tls-cert and --tls-key, or "
+                    "Dask's distributed.comm.tls configuration)"
+                    if scheduler.startswith("tls://")
+                    else ""
+                )
+                raise InputError(
+                    f"--scheduler {scheduler!r}: cannot connect: {type(exc).__name__}: {exc}{hint}"
+                ) from None
             try:
                 yield client
             finally:
-                client.close()
+                with contextlib.suppress(Exception):
+                    client.close(timeout=5)
             return
         env = os.environ.copy()  # the nanny sets OMP_NUM_THREADS & co. here, for its workers
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",  # loopback, any free port
-            silence_logs=logging.ERROR,
-        )
+        sec = Security.temporary()
         try:
-            with Client(cluster) as client:
-                yield client
+            try:
+                cluster = LocalCluster(
+                    n_workers=workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    protocol="tls://",
+                    security=sec,
+                    dashboard_address=None,
+                    silence_logs=logging.CRITICAL,
+                    plugins={IgnoreInterrupts()},
+                )
+            except Exception as exc:  # e.g. a worker process that failed to start
+                raise ClusterError(
+                    f"could not start the local Dask cluster ({type(exc).__name__}: {exc}); "
+                    "try --workers 0 to run in this process"
+                ) from None
+            try:
+                client = Client(cluster, security=sec, set_as_default=False)
+                try:
+                    yield client
+                finally:
+                    with contextlib.suppress(Exception):
+                        client.close(timeout=5)
+            finally:
+                with contextlib.suppress(Exception):
+                    cluster.close(timeout=5)
         finally:
-            cluster.close()
             os.environ.clear()
             os.environ.update(env)
 
@@ -206,21 +268,11 @@ def _n_workers(client: Any) -> int:
 
 
 def realization_bytes(sc: Any) -> int:
-    """A rough upper estimate of the memory one realization of ``sc`` takes in a batch.
-
-    The recorded signals (``x``, ``ref``, ``yhat``, ``e``, leaders, ``s``, ``u_raw``,
-    ``u_sat``, hull distances) at every saved sample, times 4 for the engine's and the
-    dataset's copies (measured: about 17 MB for example2, T = 20 s, h = 1e-3, every 10th
-    step saved).
-    """
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # reported once by the grid check
-        sw = sc.swarm()
-    sim = sc.data["simulation"]
-    N, M, n, m = sw.N, sw.M, sw.agents.n, sw.agents.m
-    steps = max(1, math.ceil(float(sim["t_end"]) / float(sim["h"]) - 1e-9))
-    saved = steps // int(sim["save_every"]) + 2
-    return 4 * 8 * saved * (4 * N * n + M * n + 4 * N * m + N)
+    """A rough upper estimate of the memory one realization of ``sc`` takes in a batch:
+    its recorded series, history and (worst-case) events, as
+    :meth:`fomas.scenario.Scenario.footprint` estimates them."""
+    fp = sc.footprint(R=1)
+    return fp.series + fp.history + fp.events
 
 
 def _auto_batch(n_missing: int, runs: int, workers: int, points: Sequence[Any]) -> int:
@@ -233,37 +285,119 @@ def _auto_batch(n_missing: int, runs: int, workers: int, points: Sequence[Any]) 
     return max(1, min(cap, math.ceil(n_missing / (2 * workers))))
 
 
-def _dask_results(client: Any, tasks: list[Batch]) -> Iterator[BatchResult]:
+def _lost(client: Any) -> bool:
+    return getattr(client, "status", "running") not in ("running", "connecting", "newly-created")
+
+
+def _dask_results(
+    client: Any, tasks: list[Batch], stop: Callable[[], None], where: str
+) -> Iterator[BatchResult]:
+    """Submit ``tasks``, yield their results as they finish.
+
+    The futures are polled (every 0.1 s) rather than waited on, and ``stop()`` is called
+    between polls: an interrupt never lands inside Dask's client. A lost scheduler (or
+    cluster) raises :class:`~fomas.errors.ClusterError`.
+    """
     from distributed import as_completed
 
     token = uuid.uuid4().hex[:12]
     futs = [client.submit(run_batch, b, key=f"fomas-sweep-{token}-{b.name}") for b in tasks]
     errors: list[BaseException] = []
+    ac = as_completed(futs, loop=client.loop)
+    left = len(futs)
     try:
-        for fut in as_completed(futs):
-            try:
-                res = fut.result()
-            except Exception as exc:  # a failed task: commit the others, raise at the end
-                if type(exc).__name__ == "KilledWorker":
-                    exc = FomasError(
-                        f"batch {fut.key} was running on every worker that died ({exc}); "
-                        "out of memory? Try a smaller --batch. Committed batches are kept: "
-                        "re-run the same command to resume"
-                    )
-                errors.append(exc)
+        while left:
+            stop()
+            ready = ac.next_batch(block=False) if ac.has_ready() else []
+            if not ready:
+                if _lost(client):
+                    raise ClusterError(f"the Dask scheduler {where} was lost mid-sweep")
+                time.sleep(0.1)
                 continue
-            finally:
-                fut.release()
-            yield res
+            for fut in ready:
+                left -= 1
+                try:
+                    res = fut.result()
+                except Exception as exc:  # a failed task: commit the others, raise at the end
+                    name = type(exc).__name__
+                    if name == "KilledWorker":
+                        exc = FomasError(
+                            f"batch {fut.key} was running on every worker that died ({exc}); "
+                            "out of memory? Try a smaller --batch"
+                        )
+                    elif name in ("CancelledError", "FutureCancelledError") or _lost(client):
+                        raise ClusterError(
+                            f"the Dask scheduler {where} was lost mid-sweep ({name})"
+                        ) from None
+                    errors.append(exc)
+                    continue
+                finally:
+                    fut.release()
+                yield res
+                stop()
     finally:
-        client.cancel([f for f in futs if not f.done()])
+        with contextlib.suppress(Exception):
+            client.cancel([f for f in futs if not f.done()], force=True)
     if errors:
         raise errors[0]
 
 
 def _serial_results(tasks: list[Batch]) -> Iterator[BatchResult]:
+    """The batches in this process (SIGINT raises there, as outside any zone)."""
     for b in tasks:
         yield run_batch(b)
+
+
+def _commit(store: Store, res: BatchResult, done: int, total: int) -> None:
+    try:
+        store.commit(res)
+    except OSError as exc:
+        raise OutputError(
+            f"could not commit batch {res.batch.name} to {store.root / 'batches'} ({exc}); "
+            f"the batches committed so far are kept ({done} of {total} realizations): free "
+            "space and run the same command again to resume"
+        ) from None
+
+
+def _finish(store, sc, sets, g_spec, runs, manifest, figures):
+    """Consolidate the store and write metrics.nc, stats.nc, the summary and figures."""
+    from fomas.sweep.stats import figures as _figures
+    from fomas.sweep.stats import stats as _stats
+    from fomas.sweep.stats import to_csv, to_markdown
+
+    metrics = store.consolidate(g_spec.coords())
+    metrics.attrs.update(
+        {
+            "scenario_name": sc.name,
+            "scenario": sc.text,
+            "sets": " ".join(sets),
+            "grid": " ".join(
+                f"{k}={','.join(v)}" for k, v in zip(g_spec.keys, g_spec.values, strict=True)
+            ),
+            "runs": runs,
+            "seeds": manifest["seeds"],
+        }
+    )
+    if not bool(metrics["done"].all()):  # pragma: no cover - every batch was committed
+        raise FomasError(f"{store.root}: some realizations are missing after the sweep")
+    st = _stats(metrics)
+    root = store.root
+    files = [root / "metrics.nc", root / "stats.nc", root / "summary.csv", root / "summary.md"]
+    try:
+        write_netcdf(metrics, files[0])
+        write_netcdf(st, files[1])
+        write_text(files[2], to_csv(st))
+        write_text(files[3], to_markdown(st))
+        if figures:
+            files += _figures(metrics, st, root / "figures")
+        write_marker(root, "sweep")
+    except OSError as exc:
+        raise OutputError(
+            f"could not write the sweep's results in {root} ({exc}); every batch is committed "
+            "in its batches/: free space and run the same command again (nothing is "
+            "recomputed)"
+        ) from None
+    return metrics, st, files
 
 
 def sweep(
@@ -283,6 +417,7 @@ def sweep(
     band: float = 0.02,
     hull_tol: float = 1e-6,
     on_commit: Callable[[Batch, int, int], None] | None = None,
+    security: Any = None,
 ) -> SweepResult:
     """Run ``runs`` realizations at every grid point into the store ``out``; resume it.
 
@@ -303,7 +438,8 @@ def sweep(
         Worker processes of the embedded local cluster (default: the number of cores);
         0 runs the batches in this process, without Dask.
     scheduler
-        Address of an existing Dask scheduler to use instead (``tcp://host:port``).
+        Address of an existing Dask scheduler to use instead (``tcp://host:port``, or
+        ``tls://host:port`` with ``security``).
     batch
         Realizations per batch (one engine call); default: enough batches for two per
         worker, at most :data:`DEFAULT_MAX_BATCH` and about :data:`BATCH_BYTES` of
@@ -320,15 +456,19 @@ def sweep(
         As in :func:`fomas.analysis.summary`.
     on_commit
         Called as ``on_commit(batch, done, total)`` after each batch is committed.
+    security
+        A :class:`distributed.security.Security` for ``scheduler`` (see
+        :func:`security`); the embedded cluster makes its own temporary credentials.
+
+    Interrupts: SIGINT stops the sweep within a few seconds (see
+    :mod:`fomas.sweep.interrupts`) with :class:`~fomas.sweep.interrupts.Interrupted`,
+    every committed batch intact; calling ``sweep`` again resumes.
 
     Returns
     -------
     SweepResult
     """
     from fomas.scenario import Scenario, load
-    from fomas.sweep.stats import figures as _figures
-    from fomas.sweep.stats import stats as _stats
-    from fomas.sweep.stats import to_csv, to_markdown
 
     t0 = time.perf_counter()
     runs = _check_int("runs", runs, 1)
@@ -345,71 +485,85 @@ def sweep(
         points = g_spec.check(sc, sets)
     caught.update(str(w.message) for w in rec)
     manifest = _manifest(sc, sets, g_spec, runs, save_series, band, hull_tol)
-    store = Store.open_or_create(out, manifest, force=force)
-    computed = n_batches = 0
-    used_batch: int | None = None
-    n_work = 0
-    try:
-        total = g_spec.size * runs
-        ranges = store.missing()
-        n_missing = sum(r1 - r0 for _, r0, r1 in ranges)
-        if n_missing:
-            local = scheduler is None and workers == 0
-            ctx = (
-                contextlib.nullcontext(None)
-                if local
-                else _client(workers or default_workers(), scheduler)
-            )
-            with ctx as client:
-                n_work = 0 if client is None else _n_workers(client)
-                used_batch = batch or _auto_batch(n_missing, runs, n_work, points)
-                tasks = [
-                    Batch(g, r0, r1, points[g], save_series, band, hull_tol)
-                    for g, r0, r1 in store.missing(used_batch)
-                ]
-                done = total - n_missing
-                bar = _Progress(done, total) if progress else None
-                results = _serial_results(tasks) if client is None else _dask_results(client, tasks)
-                try:
-                    for res in results:
-                        store.commit(res)
-                        caught.update(res.warnings)
-                        computed += res.batch.n
-                        n_batches += 1
-                        done += res.batch.n
-                        if bar is not None:
-                            bar.update(res.batch.n)
-                        if on_commit is not None:
-                            on_commit(res.batch, done, total)
-                finally:
-                    if bar is not None:
-                        bar.close()
-        metrics = store.consolidate(g_spec.coords())
-        metrics.attrs.update(
-            {
-                "scenario_name": sc.name,
-                "scenario": sc.text,
-                "sets": " ".join(sets),
-                "grid": " ".join(
-                    f"{k}={','.join(v)}" for k, v in zip(g_spec.keys, g_spec.values, strict=True)
-                ),
-                "runs": runs,
-                "seeds": manifest["seeds"],
-            }
+    total = g_spec.size * runs
+    state = {"store": None, "done": 0}
+
+    def note() -> str:
+        st = state["store"]
+        if st is None:
+            return f"nothing was written to {out}"
+        return (
+            f"committed batches are kept in {out} ({state['done']} of {total} realizations): "
+            "run the same command again to compute only what is missing"
         )
-        if not bool(metrics["done"].all()):  # pragma: no cover - every batch was committed
-            raise FomasError(f"{store.root}: some realizations are missing after the sweep")
-        st = _stats(metrics)
-        root = store.root
-        files = [root / "metrics.nc", root / "stats.nc", root / "summary.csv", root / "summary.md"]
-        write_netcdf(metrics, files[0])
-        write_netcdf(st, files[1])
-        write_text(files[2], to_csv(st))
-        write_text(files[3], to_markdown(st))
-        if figures:
-            files += _figures(metrics, st, root / "figures")
-    finally:
-        store.close()
+
+    with Interrupts(note) as intr:
+        # an existing store of this sweep is opened first (and checked); a new one is
+        # created only once the cluster is reached, so a refused --scheduler leaves nothing
+        resume = not force and (Path(out) / "sweep.json").exists()
+        store = Store.open_or_create(out, manifest) if resume else None
+        state["store"] = store
+        computed = n_batches = 0
+        used_batch: int | None = None
+        n_work = 0
+        try:
+            if store is None:
+                Store.check_target(out, force)  # before the cluster starts
+            ranges = (
+                store.missing() if store is not None else [(g, 0, runs) for g in range(g_spec.size)]
+            )
+            n_missing = sum(r1 - r0 for _, r0, r1 in ranges)
+            state["done"] = total - n_missing
+            if n_missing:
+                local = scheduler is None and workers == 0
+                where = f"at {scheduler}" if scheduler else "of the local cluster"
+                # while Dask is in play, SIGINT is recorded and the loop stops at its next
+                # turn (see fomas.sweep.interrupts); in this process it raises at once
+                with intr.zone("dask") if not local else contextlib.nullcontext():
+                    ctx = (
+                        contextlib.nullcontext(None)
+                        if local
+                        else _client(workers or default_workers(), scheduler, security)
+                    )
+                    with ctx as client:
+                        intr.check()
+                        if store is None:
+                            store = Store.open_or_create(out, manifest, force=force)
+                            state["store"] = store
+                        n_work = 0 if client is None else _n_workers(client)
+                        used_batch = batch or _auto_batch(n_missing, runs, n_work, points)
+                        tasks = [
+                            Batch(g, r0, r1, points[g], save_series, band, hull_tol)
+                            for g, r0, r1 in store.missing(used_batch)
+                        ]
+                        bar = _Progress(state["done"], total) if progress else None
+                        if client is None:
+                            results = _serial_results(tasks)
+                        else:
+                            results = _dask_results(client, tasks, intr.check, where)
+                        try:
+                            for res in results:
+                                with intr.zone("commit"):
+                                    _commit(store, res, state["done"], total)
+                                caught.update(res.warnings)
+                                computed += res.batch.n
+                                n_batches += 1
+                                state["done"] += res.batch.n
+                                if bar is not None:
+                                    bar.update(res.batch.n)
+                                if on_commit is not None:
+                                    on_commit(res.batch, state["done"], total)
+                        finally:
+                            if bar is not None:
+                                bar.close()
+            elif store is None:  # nothing to compute: only with runs * grid = 0
+                store = Store.open_or_create(out, manifest, force=force)  # pragma: no cover
+            metrics, st, files = _finish(store, sc, sets, g_spec, runs, manifest, figures)
+        except ClusterError as exc:
+            raise ClusterError(f"{exc}; {note()}") from None
+        finally:
+            if store is not None:
+                store.close()
     return SweepResult(
         store=Path(out),
         metrics=metrics,

@@ -255,7 +255,7 @@ def _label(name: str) -> str:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    from fomas.sweep.store import _atomic_write
+    from fomas.files import atomic_write as _atomic_write
 
     _atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=150))
     return path

@@ -32,7 +32,6 @@ Examples
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import re
@@ -45,8 +44,9 @@ import numpy as np
 import xarray as xr
 
 from fomas.errors import ConfigError, InputError
+from fomas.files import MARKER, atomic_write, check_out, foreign, write_netcdf
 
-__all__ = ["FORMAT", "IDENTITY", "Store", "consolidate"]
+__all__ = ["FORMAT", "IDENTITY", "Store", "consolidate", "store_foreign"]
 
 FORMAT = "fomas-sweep/1"
 #: Manifest fields that must match for a store to be resumed.
@@ -65,37 +65,42 @@ IDENTITY = (
 _BATCH = re.compile(r"^g(\d+)-r(\d+)-(\d+)\.nc$")
 
 
-def _fsync_dir(path: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
-def _atomic_write(path: Path, write) -> None:
-    """Write through ``write(tmp_path)``, flush to disk, rename into place."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)
-
-
-def write_netcdf(ds: xr.Dataset, path: Path) -> None:
-    """``ds`` as NetCDF (scipy engine), written atomically."""
-    _atomic_write(path, lambda p: ds.to_netcdf(p, engine="scipy"))
-
-
 def write_text(path: Path, text: str) -> None:
     """``text`` written atomically."""
-    _atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+    atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+
+
+_TMP = re.compile(r"^\..+\.tmp$")
+_SERIES = re.compile(r"^g(\d+)-r(\d+)-(\d+)-p\d+\.nc$")
+#: What the store's top level holds (figures/ is listed in the marker written at the end).
+_TOP = {
+    "sweep.json",
+    ".lock",
+    "batches",
+    "series",
+    "metrics.nc",
+    "stats.nc",
+    "summary.csv",
+    "summary.md",
+    MARKER,
+}
+
+
+def _store_file(rel: str) -> bool:
+    parts = rel.split("/")
+    if len(parts) == 1:
+        return parts[0] in _TOP or bool(_TMP.match(parts[0]))
+    if len(parts) == 2 and parts[0] == "batches":
+        return bool(_BATCH.match(parts[1]) or _TMP.match(parts[1]))
+    if len(parts) == 2 and parts[0] == "series":
+        return bool(_SERIES.match(parts[1]) or _TMP.match(parts[1]))
+    return False
+
+
+def store_foreign(root: Path) -> list[str]:
+    """Entries of the store ``root`` that fomas did not write there: not a batch, series,
+    manifest or result file, and not listed in its marker (the figures)."""
+    return foreign(root, _store_file)
 
 
 class Store:
@@ -167,13 +172,44 @@ class Store:
         return st
 
     @classmethod
+    def check_target(cls, root: str | os.PathLike[str], force: bool = False) -> None:
+        """Refuse, before any work, a ``root`` where this sweep's store cannot be made.
+
+        ``root`` must be a place fomas may write (:func:`fomas.files.check_out`) and
+        absent, empty, or (with ``force``) a store fomas wrote that holds nothing else
+        (see :func:`store_foreign`) and that no other sweep is using.
+        """
+        root = Path(root)
+        check_out(root)
+        if not root.exists() or not any(p.name != ".lock" for p in root.iterdir()):
+            return
+        if not (root / "sweep.json").exists():
+            if force:
+                raise ConfigError(
+                    f"--out {root} is not a sweep store (no sweep.json); --force replaces "
+                    "only a store fomas wrote: remove it yourself or choose another --out"
+                )
+            raise InputError(f"--out {root}: exists and is not empty")
+        if force:
+            cls.open(root).close()  # refuse to wipe a store in use
+            extra = store_foreign(root)
+            if extra:
+                more = f" and {len(extra) - 5} more" if len(extra) > 5 else ""
+                raise ConfigError(
+                    f"--out {root} holds files fomas did not write ({', '.join(extra[:5])}{more});"
+                    " --force replaces only fomas's own store: move them away or choose "
+                    "another --out"
+                )
+
+    @classmethod
     def open_or_create(
         cls, root: str | os.PathLike[str], manifest: dict[str, Any], force: bool = False
     ) -> Store:
+        """Resume the store at ``root``, or create it; ``force`` replaces a store first
+        (only one :meth:`check_target` accepts)."""
         root = Path(root)
-        if force and root.exists():
-            if (root / "sweep.json").exists():
-                cls.open(root).close()  # refuse to wipe a store in use
+        cls.check_target(root, force)
+        if force and (root / "sweep.json").exists():
             shutil.rmtree(root)
         if (root / "sweep.json").exists():
             return cls.open(root, manifest)

@@ -1,0 +1,503 @@
+"""Where fomas writes: output directories it owns, atomic files, NetCDF that round-trips.
+
+What fomas guarantees about files (the README's "What fomas guarantees" says the same):
+
+- Nothing outside the output directory it was pointed at is written or removed. A run
+  is staged in a hidden directory ``.fomas-XXXXXXXX`` beside ``--out`` (on the same
+  filesystem, so that it can be renamed into place) and moved to ``--out`` only when
+  complete; the staging directory is locked while in use, and one that a killed process
+  left behind (unlocked, older than :data:`STALE_AFTER_S`) is removed by the next run
+  in the same place.
+- Every directory fomas writes carries a marker, :data:`MARKER`, listing every file and
+  directory it wrote. ``--force`` replaces only such a directory, and only while it
+  holds nothing else: a file a user added there, a directory without the marker, the
+  current directory or one above it, the home directory or ``/`` are never removed.
+- The output location is probed (created and written) before any work starts, so a
+  location that cannot be written is refused before the run, not after it.
+- Directories get the modes of the user's umask.
+
+Examples
+--------
+>>> import tempfile, pathlib
+>>> with tempfile.TemporaryDirectory() as d:
+...     out = pathlib.Path(d) / "run"
+...     with OutputDir(out, command="demo") as stage:
+...         _ = (stage.path / "a.txt").write_text("1")
+...         _ = stage.commit()
+...     sorted(p.name for p in out.iterdir()), owned(out)
+(['.fomas-output', 'a.txt'], ['a.txt'])
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import json
+import os
+import re
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fomas.errors import ConfigError, OutputError
+
+__all__ = [
+    "MARKER",
+    "STALE_AFTER_S",
+    "OutputDir",
+    "atomic_write",
+    "check_out",
+    "clean_stale",
+    "netcdf_attrs",
+    "owned",
+    "read_marker",
+    "write_marker",
+    "write_netcdf",
+]
+
+#: The file that marks a directory as written by fomas (JSON: command, files, complete).
+MARKER = ".fomas-output"
+#: The lock file inside a staging directory, held while the staging is in use.
+STAGING_LOCK = ".fomas-staging"
+#: Where a replaced output waits inside the staging directory until it is removed.
+REPLACED = ".fomas-replaced"
+#: A staging directory left unlocked for longer than this (seconds) is stale.
+STALE_AFTER_S = 60.0
+_STAGING = re.compile(r"^\.fomas-[A-Za-z0-9_]{8}$")
+_INT32 = (-(2**31), 2**31 - 1)
+
+
+# -- the umask -------------------------------------------------------------------------
+def umask() -> int:
+    """This process's umask (read, not changed, where Linux says it)."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    old = os.umask(0o022)  # pragma: no cover - not Linux
+    os.umask(old)  # pragma: no cover
+    return old  # pragma: no cover
+
+
+def _dir_mode(path: Path) -> None:
+    """Give ``path`` (made by :func:`tempfile.mkdtemp`, mode 0700) the umask's mode."""
+    os.chmod(path, 0o777 & ~umask())
+
+
+# -- atomic files and NetCDF -----------------------------------------------------------
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def atomic_write(path: Path, write: Callable[[Path], Any]) -> None:
+    """Write ``path`` through ``write(tmp_path)``, flush it to disk, rename it into place.
+
+    The file is either complete or absent, never half-written; on any failure the
+    temporary file is removed and the exception propagates.
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    _fsync_dir(path.parent)
+
+
+def netcdf_attrs(attrs: dict[str, Any]) -> dict[str, Any]:
+    """``attrs`` as NetCDF-3 can hold them: integers beyond 32 bits as decimal strings.
+
+    Seeds go up to ``2**63 - 1`` (what :class:`numpy.random.SeedSequence` is given
+    here) but NetCDF-3 attributes hold 32-bit integers; such a value is written as its
+    decimal text, so ``int(ds.attrs["seed"])`` gives it back exactly. Booleans become
+    0/1.
+    """
+    out = {}
+    for k, v in attrs.items():
+        if isinstance(v, bool | np.bool_):
+            v = int(v)
+        if isinstance(v, int | np.integer) and not _INT32[0] <= int(v) <= _INT32[1]:
+            v = str(int(v))
+        out[k] = v
+    return out
+
+
+def write_netcdf(ds: Any, path: Path) -> None:
+    """``ds`` as a NetCDF-3 file (scipy engine), written atomically (see :func:`atomic_write`).
+
+    Attributes go through :func:`netcdf_attrs`, on a shallow copy: ``ds`` is unchanged.
+    """
+    ds = ds.copy(deep=False)
+    ds.attrs = netcdf_attrs(ds.attrs)
+    atomic_write(Path(path), lambda p: ds.to_netcdf(p, engine="scipy"))
+
+
+# -- the marker --------------------------------------------------------------------------
+def _tree(root: Path) -> list[str]:
+    """Every file and directory under ``root`` (relative, sorted), the marker excluded."""
+    out = []
+    for dirpath, dirnames, filenames in os.walk(root):
+        rel = Path(dirpath).relative_to(root)
+        for name in (*dirnames, *filenames):
+            p = (rel / name).as_posix()
+            if p not in (MARKER, STAGING_LOCK, REPLACED) and not p.startswith(REPLACED + "/"):
+                out.append(p)
+    return sorted(out)
+
+
+def write_marker(root: Path, command: str, *, complete: bool = True, **extra: Any) -> None:
+    """Mark ``root`` as written by fomas: :data:`MARKER` lists everything now in it."""
+    from fomas import __version__
+
+    doc = {
+        "fomas": __version__,
+        "command": command,
+        "complete": bool(complete),
+        **extra,
+        "files": _tree(root),
+    }
+    atomic_write(root / MARKER, lambda p: p.write_text(json.dumps(doc, indent=1) + "\n"))
+
+
+def read_marker(root: Path) -> dict[str, Any] | None:
+    """The marker of ``root``, or None when it has none (or an unreadable one)."""
+    try:
+        doc = json.loads((Path(root) / MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or not isinstance(doc.get("files"), list):
+        return None
+    return doc
+
+
+def adopt(root: Path, paths: Iterable[Path]) -> None:
+    """Add ``paths`` (written by fomas under ``root``) to ``root``'s marker, if it has one."""
+    doc = read_marker(root)
+    if doc is None:
+        return
+    root = Path(root).resolve()
+    have = set(doc["files"])
+    for p in paths:
+        try:
+            rel = Path(p).resolve().relative_to(root)
+        except ValueError:
+            continue
+        parts = rel.parts
+        have.update("/".join(parts[: k + 1]) for k in range(len(parts)))
+    doc["files"] = sorted(have)
+    atomic_write(root / MARKER, lambda p: p.write_text(json.dumps(doc, indent=1) + "\n"))
+
+
+def owned(root: Path) -> list[str] | None:
+    """What fomas wrote in ``root`` (relative paths), or None if ``root`` has no marker."""
+    doc = read_marker(root)
+    return None if doc is None else [str(p) for p in doc["files"]]
+
+
+def foreign(root: Path, allowed: Callable[[str], bool] | None = None) -> list[str]:
+    """Entries of ``root`` fomas did not write: not in its marker (nor ``allowed``)."""
+    have = owned(root)
+    listed = set(have or ())
+    return [p for p in _tree(root) if p not in listed and not (allowed is not None and allowed(p))]
+
+
+# -- where --out may be ------------------------------------------------------------------
+def _describe(path: Path) -> str:
+    if path.is_symlink():
+        target = os.readlink(path)
+        return (
+            f"a symbolic link (to {target}{', which does not exist' if not path.exists() else ''})"
+        )
+    if path.exists() and not path.is_dir():
+        return "a file, not a directory"
+    return "not a directory"
+
+
+def check_out(out: Path, *, flag: str = "--out") -> Path:
+    """Refuse an output location fomas must never replace; return it, resolved.
+
+    Refused: the current directory or one above it, the home directory or one above
+    it, a filesystem root, a mount point, a symbolic link (dangling or not), a path
+    under a file, and anything that is not a directory.
+    """
+    out = Path(out)
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise ConfigError(f"{flag} {out} is {_describe(out)}; give a directory path")
+    try:
+        real = out.resolve()
+    except (OSError, RuntimeError) as exc:
+        raise ConfigError(f"{flag} {out}: cannot be resolved ({exc})") from None
+    cwd, home = Path.cwd().resolve(), Path.home().resolve()
+    if real == cwd or real in cwd.parents:
+        raise ConfigError(
+            f"{flag} {out} is the current directory or one above it; fomas writes its output "
+            "into a directory of its own: give a new directory, e.g. --out results/NAME"
+        )
+    if real == home or real in home.parents or real == Path(real.anchor):
+        raise ConfigError(
+            f"{flag} {out} is the home directory, one above it, or /; give a new directory "
+            "for fomas's output"
+        )
+    for parent in real.parents:  # the nearest existing parent must be a directory
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(f"{flag} {out}: {parent} is a file, not a directory")
+            break
+    if real.is_dir() and os.path.ismount(real):
+        raise ConfigError(
+            f"{flag} {out} is a mount point; give a directory inside it for fomas's output"
+        )
+    return real
+
+
+def clean_stale(parent: Path, older_than: float = STALE_AFTER_S) -> list[Path]:
+    """Remove the staging directories a killed fomas left in ``parent``; return them.
+
+    Only a directory named ``.fomas-XXXXXXXX`` that holds fomas's staging lock file,
+    whose lock no process holds and that was last touched more than ``older_than``
+    seconds ago is removed.
+    """
+    import fcntl
+
+    removed = []
+    try:
+        entries = list(Path(parent).iterdir())
+    except OSError:
+        return removed
+    now = time.time()
+    for d in entries:
+        if not _STAGING.match(d.name) or d.is_symlink() or not d.is_dir():
+            continue
+        lock = d / STAGING_LOCK
+        try:
+            if now - lock.stat().st_mtime < older_than:
+                continue
+            fh = open(lock, "a")  # noqa: SIM115 - closed below
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()  # in use by a running fomas
+            continue
+        try:
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+        finally:
+            fh.close()
+    return removed
+
+
+def _os_reason(exc: OSError) -> str:
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return "no space left on the device"
+    if exc.errno == errno.EROFS:
+        return "read-only filesystem"
+    if exc.errno in (errno.EACCES, errno.EPERM):
+        return "permission denied"
+    return exc.strerror or str(exc)
+
+
+class OutputDir:
+    """The output directory of one command, staged beside it and moved into place.
+
+    ``OutputDir(out, command=..., force=...)`` checks ``out`` (:func:`check_out`; an
+    existing non-empty ``out`` needs ``force`` and must hold only what fomas wrote),
+    removes stale staging directories, creates the missing parents and the locked
+    staging directory and writes a probe file there: everything that can fail about
+    the location fails here, before any work. Then write into :attr:`path` (directly,
+    or through :meth:`write_all`) and :meth:`commit`. Used as a context manager, an
+    exception (an interrupt included) before the commit removes the staging directory
+    and the parents it created, leaving ``out`` as it was.
+
+    ``need_bytes``: refuse before any work when the filesystem has less free space.
+    ``refuse``: a check ``refuse(out)`` of an existing ``out`` that returns an error
+    message (e.g. "holds a sweep's store"), or None.
+    """
+
+    def __init__(
+        self,
+        out: Path | str,
+        *,
+        command: str,
+        force: bool = False,
+        need_bytes: int = 0,
+        flag: str = "--out",
+        refuse: Callable[[Path], str | None] | None = None,
+    ) -> None:
+        import fcntl
+
+        self.out = Path(out)
+        self.command, self.flag = command, flag
+        self.real = check_out(self.out, flag=flag)
+        self._lock: Any = None
+        self._made: list[Path] = []
+        self.committed = False
+        if self.real.exists():
+            why = refuse(self.real) if refuse is not None else None
+            if why:
+                raise ConfigError(f"{flag} {self.out} {why}")
+            if any(self.real.iterdir()):
+                if not force:
+                    raise ConfigError(
+                        f"{flag} {self.out} exists and is not empty (use --force to replace "
+                        "an output fomas wrote)"
+                    )
+                self._check_replaceable()
+        parent = self.real.parent
+        try:
+            missing = [p for p in (parent, *parent.parents) if not p.exists()]
+            for p in reversed(missing):
+                p.mkdir()
+                self._made.append(p)
+            clean_stale(parent)
+            self.path = Path(tempfile.mkdtemp(prefix=".fomas-", dir=parent))
+            self._made.append(self.path)
+            _dir_mode(self.path)
+            self._lock = open(self.path / STAGING_LOCK, "w")  # noqa: SIM115 - held until commit
+            fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            probe = self.path / ".fomas-probe"
+            with open(probe, "wb") as fh:
+                fh.write(b"fomas")
+                fh.flush()
+                os.fsync(fh.fileno())
+            probe.unlink()
+            free = shutil.disk_usage(self.path).free
+        except OSError as exc:
+            self.discard()
+            raise ConfigError(
+                f"{flag} {self.out}: cannot write there "
+                f"({_os_reason(exc)}: {exc.filename or parent})"
+            ) from None
+        if need_bytes > free:
+            self.discard()
+            raise ConfigError(
+                f"{flag} {self.out}: the output needs about {size_text(need_bytes)} but only "
+                f"{size_text(free)} is free on that filesystem; free space, choose another --out, "
+                "or shrink the output (simulation.save_every, simulation.t_end)"
+            )
+
+    # -- context ---------------------------------------------------------------------
+    def __enter__(self) -> OutputDir:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if not self.committed:
+            self.discard()
+
+    def _check_replaceable(self) -> None:
+        if owned(self.real) is None:
+            raise ConfigError(
+                f"{self.flag} {self.out} was not written by fomas (no {MARKER} marker in it); "
+                "--force replaces only fomas's own output: remove it yourself or choose "
+                "another --out"
+            )
+        extra = foreign(self.real)
+        if extra:
+            shown = ", ".join(extra[:5]) + (f" and {len(extra) - 5} more" if len(extra) > 5 else "")
+            raise ConfigError(
+                f"{self.flag} {self.out} holds files fomas did not write ({shown}); --force "
+                "replaces only fomas's own output: move them away or choose another --out"
+            )
+
+    # -- writing -----------------------------------------------------------------------
+    def write_all(
+        self, steps: Sequence[tuple[str, Callable[[Path], Any]]], *, required: int
+    ) -> None:
+        """Run ``steps`` (``(name, write(path))``, ``path = self.path / name``), then commit.
+
+        On an :class:`OSError` in a step, that step's partial output is removed. If the
+        first ``required`` steps completed, the complete ones are committed (marked
+        incomplete) and :class:`~fomas.errors.OutputError` says what is missing;
+        otherwise ``out`` is left as it was and the error says nothing was written.
+        """
+        done: list[str] = []
+        for k, (name, write) in enumerate(steps):
+            target = self.path / name
+            try:
+                write(target)
+            except OSError as exc:
+                if target.is_dir() and not target.is_symlink():
+                    shutil.rmtree(target, ignore_errors=True)
+                else:
+                    with contextlib.suppress(OSError):
+                        target.unlink()
+                where = f"{self.out / name}"
+                missing = [n for n, _ in steps[k:]]
+                if k >= required:
+                    try:
+                        self.commit(complete=False, missing=missing)
+                    except OSError as exc2:
+                        self.discard()
+                        raise OutputError(
+                            f"could not write {where} ({_os_reason(exc)}) nor keep the rest "
+                            f"({_os_reason(exc2)}); nothing was written and {self.out} is as it was"
+                        ) from None
+                    raise OutputError(
+                        f"could not write {where} ({_os_reason(exc)}); kept in {self.out}: "
+                        f"{', '.join(done)} (complete); missing: {', '.join(missing)}"
+                    ) from None
+                self.discard()
+                raise OutputError(
+                    f"could not write {where} ({_os_reason(exc)}); nothing was written and "
+                    f"{self.out} is as it was (the computed results are lost: free space or "
+                    "choose another --out, and run again)"
+                ) from None
+            done.append(name)
+        self.commit()
+
+    def commit(self, *, complete: bool = True, **extra: Any) -> Path:
+        """Mark the staging directory and move it to ``out`` (replacing a forced one)."""
+        write_marker(self.path, self.command, complete=complete, **extra)
+        if self.real.exists():
+            if any(self.real.iterdir()):
+                self._check_replaceable()  # nothing added by a user meanwhile
+            os.rename(self.real, self.path / REPLACED)
+        (self.path / STAGING_LOCK).unlink()
+        os.rename(self.path, self.real)
+        self.committed = True
+        self._release()
+        self._made.clear()
+        shutil.rmtree(self.real / REPLACED, ignore_errors=True)
+        _fsync_dir(self.real.parent)
+        return self.out
+
+    def discard(self) -> None:
+        """Remove the staging directory and the parents this created (if still empty)."""
+        self._release()
+        for p in reversed(self._made):
+            if p == getattr(self, "path", None):
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    p.rmdir()
+        self._made.clear()
+
+    def _release(self) -> None:
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
+
+
+def size_text(n: float) -> str:
+    """``n`` bytes as ``12.3 MiB``."""
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if abs(n) < 1024 or unit == "TiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+    return f"{n:.1f} TiB"  # pragma: no cover

@@ -1,0 +1,106 @@
+"""Ctrl-C during a sweep: stop soon, keep every committed batch, never hang.
+
+A ``KeyboardInterrupt`` raised inside Dask's client (while it waits on its event loop
+thread, or holds a lock through the scheduler) can leave that client waiting forever.
+So while a sweep holds Dask, SIGINT does not raise: :class:`Interrupts` records it, and
+the driver's loop, which polls its futures, stops at its next turn (within a fraction of
+a second), cancels what is left and closes the cluster. A commit in progress always
+completes first (a batch file is renamed into place whole, or not at all). Outside
+those zones SIGINT raises ``KeyboardInterrupt`` as usual.
+
+Two safety nets: if the orderly stop has not ended the process ``grace`` seconds after
+the first SIGINT, and at a second SIGINT, the process prints what was kept and exits
+with status 130 at once (``os._exit``; worker processes end with their parent). Either
+way the committed batches are intact, and the next run of the same command resumes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from typing import Any
+
+__all__ = ["Interrupted", "Interrupts"]
+
+#: Seconds after the first SIGINT at which the process exits, whatever it is doing.
+GRACE_S = 8.0
+
+
+class Interrupted(KeyboardInterrupt):
+    """A sweep stopped by SIGINT; ``str()`` says what was kept and how to resume."""
+
+
+class Interrupts:
+    """SIGINT handling for the duration of a sweep (a context manager).
+
+    ``note()`` returns the line to print (what was kept, how to resume). Use
+    :meth:`zone` around code where SIGINT must not raise: ``"dask"`` (the loop then
+    checks :attr:`requested`) and ``"commit"`` (deferred until the commit is done).
+    """
+
+    def __init__(self, note: Callable[[], str], grace: float = GRACE_S) -> None:
+        self.note = note
+        self.grace = float(grace)
+        self.requested = False
+        self._zones: list[str] = []
+        self._old: Any = None
+        self._timer: threading.Timer | None = None
+        self._installed = False
+
+    # -- installing ----------------------------------------------------------------------
+    def __enter__(self) -> Interrupts:
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handler)
+            self._installed = True
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._installed:
+            signal.signal(signal.SIGINT, self._old)
+            self._installed = False
+        if self._timer is not None:
+            self._timer.cancel()
+
+    # -- zones -------------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def zone(self, name: str) -> Iterator[None]:
+        """SIGINT inside does not raise (it is recorded); leaving the outermost zone with
+        a request pending raises :class:`Interrupted`, and so does an error raised in a
+        zone after SIGINT (a cluster whose workers the Ctrl-C reached as they started)."""
+        self._zones.append(name)
+        try:
+            yield
+        except Exception:
+            if self.requested:
+                raise Interrupted(self.note()) from None
+            raise
+        finally:
+            self._zones.pop()
+        if self.requested and not self._zones:
+            raise Interrupted(self.note())
+
+    def check(self) -> None:
+        """Raise :class:`Interrupted` if SIGINT came (call at a safe point of a loop)."""
+        if self.requested:
+            raise Interrupted(self.note())
+
+    # -- the handler -------------------------------------------------------------------------
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.requested:  # a second Ctrl-C: leave now
+            self._exit_now()
+        self.requested = True
+        self._timer = threading.Timer(self.grace, self._exit_now)
+        self._timer.daemon = True
+        self._timer.start()
+        if not self._zones:
+            raise Interrupted(self.note())
+
+    def _exit_now(self) -> None:
+        with contextlib.suppress(Exception):
+            sys.stderr.write(f"\nfomas: interrupted; {self.note()}\n")
+            sys.stderr.flush()
+        os._exit(130)
