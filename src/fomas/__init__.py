@@ -27,6 +27,7 @@ def __getattr__(name: str):
         return importlib.import_module("fomas.fractional")
     raise AttributeError(f"module 'fomas' has no attribute {name!r}")
 
+
 __all__ = [
     "ConfigError",
     "DivergenceError",

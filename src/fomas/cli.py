@@ -134,11 +134,12 @@ def _interrupt_note(args, text: str) -> None:
 
 def cmd_run(args) -> int:
     from fomas.analysis import format_table, make_figures
-    from fomas.files import OutputDir, write_netcdf
+    from fomas.files import OutputDir, check_out, write_netcdf
 
     sc = _scenario(args)
     sim = sc.data["simulation"]
     out = Path(args.out or f"results/{sc.name}")
+    check_out(out)
     seeds = _run_seeds(int(sim["seed"]), args.realization, args.grid_point)
     extra = {"realization": args.realization}
     if args.grid_point is not None:
@@ -177,13 +178,14 @@ def _slug(name: str) -> str:
 def cmd_compare(args) -> int:
     from fomas.analysis import compare_table, to_csv, to_latex, to_markdown
     from fomas.analysis.figures import compare_errors
-    from fomas.files import OutputDir, write_netcdf
+    from fomas.files import OutputDir, check_out, write_netcdf
     from fomas.scenario.baselines import baseline_overrides, table1_claims
     from fomas.sim.footprint import check
 
     sc = _scenario(args)
     sim = sc.data["simulation"]
     out = Path(args.out or f"results/{sc.name}-compare")
+    check_out(out)
     rows = baseline_overrides(sc)
     seeds = _run_seeds(int(sim["seed"]), 0, None)
     with _live_warnings():
@@ -284,8 +286,9 @@ def open_results(path: Path):
         with xr.open_dataset(path, engine="scipy") as ds:
             ds = ds.load()
     except Exception as exc:  # scipy and xarray raise many kinds for a bad file
+        why = " ".join(str(exc).split())
         raise ConfigError(
-            f"{path}: not a NetCDF file fomas can read ({type(exc).__name__}: {exc}); "
+            f"{path}: not a NetCDF file fomas can read ({type(exc).__name__}: {why}); "
             "give a results.nc that fomas run or fomas compare wrote"
         ) from None
     missing = [v for v in _RESULTS_VARS if v not in ds.variables]

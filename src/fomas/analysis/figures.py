@@ -23,7 +23,6 @@ Examples
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -716,15 +715,10 @@ _DRAW: dict[str, Callable[[_Data], Figure | None]] = {
 
 
 def _save(fig: Figure, path: Path, dpi: float) -> None:
-    """Write ``fig`` as PNG atomically (a temporary file renamed over ``path``)."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write ``fig`` as PNG atomically (:func:`fomas.files.atomic_write`)."""
+    from fomas.files import atomic_write
+
+    atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=dpi))
 
 
 def make_figures(

@@ -32,14 +32,14 @@ after 4, 5 or 130 the same command resumes.
 def cmd_sweep(args: argparse.Namespace) -> int:
     from fomas.sweep import sweep
     from fomas.sweep.interrupts import Interrupted
-    from fomas.sweep.runner import security
+    from fomas.sweep.runner import dask_loggers, security
     from fomas.sweep.stats import format_summary
 
     quiet = args.quiet
-    for name in ("distributed", "dask", "tornado", "asyncio"):
+    for lg in dask_loggers():
         # this command reports what happens in the cluster in its own words; Dask's log
         # lines (a client reconnecting as it closes, ...) would only repeat it
-        logging.getLogger(name).setLevel(logging.CRITICAL)
+        lg.setLevel(logging.CRITICAL)
     sec = security(args.tls_ca_file, args.tls_cert, args.tls_key)
     if sec is not None and args.scheduler is None:
         from fomas.errors import InputError

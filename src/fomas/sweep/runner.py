@@ -157,15 +157,25 @@ def _quiet_dask(level: int = logging.CRITICAL) -> Iterator[None]:
     """Dask's loggers (and asyncio's, which Dask's event loop logs to) at ``level`` for
     the duration, restored after: what goes wrong in the cluster reaches the user as
     fomas's own message (a failed batch, a lost scheduler), not as Dask's log lines."""
-    names = ("distributed", "dask", "tornado", "asyncio")
-    old = {n: logging.getLogger(n).level for n in names}
+    loggers = dask_loggers()
+    old = [lg.level for lg in loggers]
     try:
-        for n in names:
-            logging.getLogger(n).setLevel(level)
+        for lg in loggers:
+            lg.setLevel(level)
         yield
     finally:
-        for n, lv in old.items():
-            logging.getLogger(n).setLevel(lv)
+        for lg, lv in zip(loggers, old, strict=True):
+            lg.setLevel(lv)
+
+
+def dask_loggers() -> list[logging.Logger]:
+    """Every logger of Dask, distributed, tornado and asyncio (Dask's configuration gives
+    some children levels of their own, so setting the parents is not enough)."""
+    import distributed  # noqa: F401 - it configures its loggers when imported
+
+    roots = ("distributed", "dask", "tornado", "asyncio")
+    names = {n for n in logging.root.manager.loggerDict if n.split(".")[0] in roots}
+    return [logging.getLogger(n) for n in sorted({*roots, *names})]
 
 
 def security(ca_file: str | None = None, cert: str | None = None, key: str | None = None) -> Any:
