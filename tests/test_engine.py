@@ -493,7 +493,8 @@ def test_theorem1_term_without_delay_and_delays_longer_than_the_run():
     tau0 = simulate(replace(sw_h, delay=ConstantDelay(0.0)), 1.0, 1e-2)
     np.testing.assert_allclose(tau0.x, h2.x, rtol=0, atol=1e-12)
     # a delay longer than the run: the input never arrives, and the ring stays small
-    late = simulate(_smc_swarm(delay=ConstantDelay(1e3)), 0.05, 1e-2)
+    with pytest.warns(FomasWarning, match="no control input arrives during the run"):
+        late = simulate(_smc_swarm(delay=ConstantDelay(1e3)), 0.05, 1e-2)
     assert late.status == "ok"
     assert not late.u_sat.any()
 

@@ -763,20 +763,33 @@ def test_solve_accepts_a_constant_jacobian():
 
 # -- security -------------------------------------------------------------------------------
 def test_embedded_cluster_refuses_an_outside_client():
-    from distributed import Client
-    from distributed.security import Security
-
     from fomas.sweep.runner import _client
 
+    # the outsiders run in processes of their own: a refused Client left to the garbage
+    # collector in this process can deadlock Dask's event loop
+    outsider = (
+        "import sys\n"
+        "from distributed import Client\n"
+        "from distributed.security import Security\n"
+        "sec = Security.temporary() if sys.argv[2] == 'own' else None\n"
+        "try:\n"
+        "    c = Client(sys.argv[1], timeout='3s', security=sec)\n"
+        "    print(c.submit(sum, [1, 2]).result())\n"
+        "except Exception as exc:\n"
+        "    print('refused', type(exc).__name__)\n"
+    )
     with _client(1, None) as client:
         addr = client.scheduler.address
         assert addr.startswith("tls://127.0.0.1:")
         assert client.submit(int, "7").result() == 7
-        for sec in (None, Security.temporary()):
-            with pytest.raises(Exception):  # noqa: B017 - refused, however it says so
-                Client(addr, timeout="3s", security=sec, set_as_default=False)
-        with pytest.raises(Exception):  # noqa: B017
-            Client(addr.replace("tls://", "tcp://"), timeout="3s", set_as_default=False)
+        for target, creds in ((addr, "none"), (addr, "own"), (addr.replace("tls", "tcp"), "none")):
+            r = subprocess.run(
+                [sys.executable, "-c", outsider, target, creds],
+                capture_output=True,
+                text=True,
+                timeout=120,
+            )
+            assert r.stdout.startswith("refused"), (target, creds, r.stdout, r.stderr[-500:])
 
 
 def test_sweep_on_a_tls_scheduler_with_credential_files(tmp_path, capsys):
@@ -820,3 +833,26 @@ def test_sweep_on_a_tls_scheduler_with_credential_files(tmp_path, capsys):
         assert not (tmp_path / "s").exists()
         assert main([*args, *(a for kv in files.items() for a in kv)]) == 0
     assert (tmp_path / "s" / "metrics.nc").exists()
+
+
+@pytest.mark.parametrize("case", ["file", "link", "dangling"])
+def test_sweep_and_plot_out_that_is_a_file_or_a_link(case, tmp_path, capsys, no_sim):
+    target = tmp_path / "target"
+    if case == "file":
+        out = tmp_path / "f.txt"
+        out.write_text("x")
+    else:
+        if case == "link":
+            target.mkdir()
+        out = tmp_path / "link"
+        out.symlink_to(target)
+    for force in ([], ["--force"]):
+        rc = main(["sweep", "example1", "--runs", "1", "--workers", "0", "--out", str(out), *force])
+        assert rc == 2
+        assert "fomas: error: --out" in _err(capsys)
+    assert main(["plot", str(tmp_path / "none.nc"), "--out", str(out)]) == 2
+    assert "fomas: error: --out" in _err(capsys)
+    assert out.is_symlink() or out.read_text() == "x"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        {out.name} | ({"target"} if case == "link" else set())
+    )

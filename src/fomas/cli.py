@@ -307,9 +307,10 @@ def cmd_plot(args) -> int:
     from fomas.files import adopt, check_out
 
     path = Path(args.results)
-    ds = open_results(path)
     out = Path(args.out) if args.out else path.parent / "figures"
     check_out(out)
+    ds = open_results(path)
+    _interrupt_note(args, f"the figures in {out} are each complete (old or new)")
     try:
         paths = make_figures(ds, out)
     except OSError as exc:

@@ -221,6 +221,7 @@ def _client(workers: int | None, scheduler: str | None, sec: Any = None) -> Iter
     with _quiet_dask(), dask.config.set(no_trim if scheduler is None else {}):
         if scheduler is not None:
             try:
+                _probe(scheduler, sec)
                 client = Client(scheduler, timeout="20s", security=sec, set_as_default=False)
             except (OSError, TimeoutError, ValueError, TypeError, AssertionError) as exc:
                 hint = (
@@ -271,6 +272,24 @@ def _client(workers: int | None, scheduler: str | None, sec: Any = None) -> Iter
         finally:
             os.environ.clear()
             os.environ.update(env)
+
+
+def _probe(address: str, sec: Any, timeout: float = 10.0) -> None:
+    """Open (and close) one connection to the scheduler at ``address``, TLS handshake
+    included: a scheduler that cannot be reached is refused without a half-made
+    :class:`distributed.Client` (whose clean-up can stall Dask's event loop)."""
+    import asyncio
+
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    kwargs = (sec or Security()).get_connection_args("client")
+
+    async def once() -> None:
+        comm = await connect(address, timeout=timeout, **kwargs)
+        await comm.close()
+
+    asyncio.run(once())
 
 
 def _n_workers(client: Any) -> int:
