@@ -3,6 +3,7 @@
 import math
 import warnings
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,13 +25,14 @@ from fomas.control import (
     Periodic,
     PlainLaw,
     ReferenceEstimator,
+    SaturatedLinearLaw,
     SlidingModeLaw,
     Theorem3Trigger,
 )
 from fomas.control.estimator import IdealReference
 from fomas.errors import FomasWarning, InputError
 from fomas.fractional import ConstantDelay, Stepper, VaryingDelay
-from fomas.network import LinkModel, Topology, in_hull
+from fomas.network import FalseData, LinkModel, Topology, in_hull
 from fomas.sim import Disturbance, Swarm, simulate
 
 A2 = [[0.0, 1.0], [-2.0, -0.5]]
@@ -365,33 +367,109 @@ def _compiled_cases():
     }
 
 
-@pytest.mark.parametrize("case", list(_compiled_cases()))
-def test_compiled_step_same_bits_as_numpy_path_and_in_any_batch(case, monkeypatch):
-    """The compiled step of the common configuration equals the numpy path bit for bit,
-    and a realization has the same bits alone as inside a batch (600 steps: the
-    compressed history)."""
-    import fomas.sim.engine as engine
+def _more_cases():
+    """Configurations beyond the common one: links, a leader input, the linear laws, a
+    varying delay, Theorem 1's term, the state-dependent fault, an input-channel
+    disturbance, per-agent dynamics."""
+    base = _compiled_cases()["plain-eq4-delay-noise"]
+    smc = _compiled_cases()["smc-adaptive"]
+    e0 = base.topology.edges[0][:2]
+    links = LinkModel(
+        packet_loss=0.2, delay=0.01, false_data=(FalseData(links=(e0,), value=0.3, onset=0.1),)
+    )
+    A = np.stack([[[0.0, 1.0], [-2.0 - 0.1 * i, -0.6]] for i in range(7)])
+    return {
+        "links-loss-fdi-delay": replace(smc, links=links),
+        "leader-input": replace(
+            smc,
+            leaders=Leaders([[0.0, 1.0], [-1.2, -0.25]], [0.0, 1.0], Sinusoid(0.5, 1.0)),
+            reference=ReferenceEstimator(kappa=2.0, drift=True),
+        ),
+        "protocol": replace(
+            base, controller=LinearProtocol(K=[[1.0, 1.5]]), reference=IdealReference()
+        ),
+        "saturated-linear": replace(
+            base, controller=SaturatedLinearLaw(K=[[1.0, 1.0]], u_min=-0.8, u_max=0.9)
+        ),
+        "varying-delay": replace(smc, delay=VaryingDelay.sinusoid(0.05, 0.02, 3.0)),
+        "theorem1-H": replace(smc, controller=replace(smc.controller, H=1.5)),
+        "delta-fault": replace(
+            base, fault=ActuatorFault(rho=0.9, bias=0.05, Delta=[[0.1, -0.2]], Delta_onset=0.2)
+        ),
+        "input-disturbance": replace(
+            base, disturbance=Disturbance(Sinusoid(0.1, 2.0), channel="input")
+        ),
+        "per-agent-A": replace(base, agents=LinearAgents(A, [0.0, 1.0])),
+    }
+
+
+_REFERENCE = Path(__file__).parent / "data" / "engine_reference.npz"
+
+
+@pytest.mark.parametrize("case", [*_compiled_cases(), *_more_cases()])
+def test_same_results_as_recorded_and_in_any_batch(case):
+    """Every configuration against the results recorded before the engine became a
+    composition of parts (then a numpy path and a compiled one, equal to each other):
+    the composed step reproduced them bit for bit when it was written; here to 1e-12,
+    so that another numpy's last bits cannot fail the suite. A realization alone gives
+    the same bits as inside a batch (600 steps: the compressed history)."""
     from fomas.sim import realization_seeds
 
-    sw = _compiled_cases()[case]
+    sw = {**_compiled_cases(), **_more_cases()}[case]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FomasWarning)
-        monkeypatch.setattr(engine, "_COMPILED", False)
-        ref = simulate(sw, 0.6, 1e-3, seed=5, n_realizations=3)
-        monkeypatch.setattr(engine, "_COMPILED", True)
-        L = engine._Loop(sw, 1e-3, 600, realization_seeds(5, 1), "pece", "auto")
-        assert engine._Fast(L).ok
-        fast = simulate(sw, 0.6, 1e-3, seed=5, n_realizations=3)
+        res = simulate(sw, 0.6, 1e-3, seed=5, n_realizations=3)
         alone = simulate(sw, 0.6, 1e-3, seeds=realization_seeds(5, 1, start=2))
-    _bits(ref, fast)
-    assert ref.event_step.size > 0
-    sel = fast.event_realization == 2
+    ref = np.load(_REFERENCE)
+    for f, got in (("x", res.x), ("u_sat", res.u_sat), ("yhat", res.yhat), ("est", res.est)):
+        if got is None:
+            assert f"{case}/{f}" not in ref.files
+            continue
+        np.testing.assert_allclose(got[::50], ref[f"{case}/{f}"], rtol=1e-12, atol=1e-12)
+    assert np.array_equal(res.events_per_follower(), ref[f"{case}/events"])
+    assert res.event_step.sum() == ref[f"{case}/event_step_sum"][0]
+    assert res.event_step.size > 0
+    sel = res.event_realization == 2
     for f in _RESULT_FIELDS[:6]:
-        assert getattr(fast, f)[:, 2].tobytes() == getattr(alone, f)[:, 0].tobytes(), f
-    assert np.array_equal(fast.event_step[sel], alone.event_step)
-    assert np.array_equal(fast.event_follower[sel], alone.event_follower)
-    if fast.est is not None:
-        assert fast.est[:, 2].tobytes() == alone.est[:, 0].tobytes()
+        assert getattr(res, f)[:, 2].tobytes() == getattr(alone, f)[:, 0].tobytes(), f
+    assert np.array_equal(res.event_step[sel], alone.event_step)
+    assert np.array_equal(res.event_follower[sel], alone.event_follower)
+    if res.est is not None:
+        assert res.est[:, 2].tobytes() == alone.est[:, 0].tobytes()
+
+
+def test_readable_python_run_is_the_same_source():
+    """``NUMBA_DISABLE_JIT=1`` runs the same kernels as plain Python: same bits."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, warnings, numpy as np\n"
+        f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+        "from test_engine import _compiled_cases\n"
+        "from fomas.sim import simulate\n"
+        "warnings.simplefilter('ignore')\n"
+        "res = simulate(_compiled_cases()['smc-adaptive'], 0.02, 1e-3, seed=5, n_realizations=2)\n"
+        "parts = [res.x.ravel(), res.u_sat.ravel(), res.est.ravel()]\n"
+        "np.save(sys.argv[1], np.concatenate(parts))\n"
+    )
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        out = {}
+        for jit in ("0", "1"):
+            f = Path(d) / f"jit{jit}.npy"
+            env = {**__import__("os").environ, "NUMBA_DISABLE_JIT": jit}
+            r = subprocess.run(
+                [sys.executable, "-c", code, str(f)],
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=600,
+            )
+            assert r.returncode == 0, r.stderr[-2000:]
+            out[jit] = np.load(f)
+    assert out["0"].tobytes() == out["1"].tobytes()
 
 
 @pytest.mark.parametrize("method", ["pece", "trap"])
@@ -415,7 +493,7 @@ def test_history_layouts_same_bits(method, monkeypatch):
 
 
 def test_packed_events_unpack_in_logging_order():
-    from fomas.sim.engine import _unpack_events
+    from fomas.sim.loop import _unpack_events
 
     rng = np.random.default_rng(2)
     R, N = 3, 5
@@ -423,10 +501,7 @@ def test_packed_events_unpack_in_logging_order():
     flags = [rng.random((R, N)) < 0.4 for _ in steps]
     want = [np.nonzero(f) for f in flags]
     for chunk in (1, 2, 1024):
-        s_, r_, f_ = (
-            np.concatenate(a)
-            for a in _unpack_events(steps, [np.packbits(f) for f in flags], R, N, chunk=chunk)
-        )
+        s_, r_, f_ = _unpack_events(steps, [np.packbits(f) for f in flags], R, N, chunk=chunk)
         assert s_.dtype == r_.dtype == f_.dtype == np.int64
         assert np.array_equal(
             s_, np.concatenate([np.full(w[0].size, k) for k, w in zip(steps, want, strict=True)])

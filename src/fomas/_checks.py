@@ -80,3 +80,12 @@ def broadcast(
         raise InputError(
             f"`{name}` of shape {arr.shape} cannot be broadcast to {target} shape {shape}"
         ) from None
+
+
+def fits(name: str, value: Any, shape: tuple[int, ...], allowed: str) -> None:
+    """Refuse ``value`` unless it broadcasts to ``shape``; ``allowed`` says what does."""
+    arr = np.asarray(value)
+    try:
+        np.broadcast_to(arr, shape)
+    except ValueError:
+        raise InputError(f"`{name}` of shape {arr.shape} does not fit: {allowed}") from None

@@ -179,8 +179,8 @@ def cmd_compare(args) -> int:
     from fomas.analysis import compare_table, to_csv, to_latex, to_markdown
     from fomas.analysis.figures import compare_errors
     from fomas.files import OutputDir, check_out, write_netcdf
+    from fomas.footprint import check
     from fomas.scenario.baselines import baseline_overrides, table1_claims
-    from fomas.sim.footprint import check
 
     sc = _scenario(args)
     sim = sc.data["simulation"]

@@ -1,7 +1,9 @@
 """Actuator models that wrap the controller's command: faults and saturation (SPEC §2).
 
 What reaches follower ``i``'s plant is ``rho_i(t) * sat(u_i(t - tau_i)) + f_i(t)``
-(+ the state-dependent fault ``Delta_i v_i`` of Assumption 4 after its onset).
+(+ the state-dependent fault ``Delta_i v_i`` of Assumption 4 after its onset): the
+stages delay (:mod:`fomas.agents.delay`), :class:`Saturation` and
+:class:`ActuatorFault`, each a :class:`fomas.parts.Part` with its kernel, in this order.
 Each parameter may be a number, one value per follower (``(N, 1)``) or per follower
 and channel (``(N, m)``), or a :class:`~fomas.agents.signals.Dist` drawn per
 realization.
@@ -10,19 +12,67 @@ realization.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
-from fomas._checks import finite_array
+from fomas._checks import finite_array, fits
+from fomas._jit import kernel, mn, mx
 from fomas.agents.signals import Dist, Signal, draw
 from fomas.errors import InputError
+from fomas.parts import Context, Part
 
 __all__ = ["ActuatorFault", "Saturation"]
 
 
+class FaultParams(NamedTuple):
+    rho: np.ndarray  # (R, N, m), in force from rho_onset
+    rho_onset: float
+    bias: np.ndarray  # (R, N, m), from bias_onset
+    bias_onset: float
+    profile: np.ndarray  # (N or 1, m or 1): bias_signal(t), updated every step
+    has_profile: bool
+    Delta: np.ndarray  # (N or 1, m, n)
+    has_delta: bool
+    Delta_onset: float
+    Dv: np.ndarray  # (m,) scratch
+
+
+@kernel
+def fault_stage(p, t, r, i, u_in, out):
+    """``rho u + f`` (``rho = 1`` before its onset, ``f = 0`` before its own)."""
+    pi = i if p.profile.shape[0] > 1 else 0
+    for k in range(out.shape[0]):
+        rho = p.rho[r, i, k] if t >= p.rho_onset else 1.0
+        b = 0.0
+        if t >= p.bias_onset:
+            b = p.bias[r, i, k]
+            if p.has_profile:
+                b = b * p.profile[pi, k if p.profile.shape[1] > 1 else 0]
+        out[k] = rho * u_in[k] + b
+
+
+@kernel
+def fault_state(p, t, i, v, B, acc):
+    """``acc += B (Delta v)`` after ``Delta_onset`` (the state-dependent fault)."""
+    if not p.has_delta or t < p.Delta_onset:
+        return
+    D = p.Delta[i if p.Delta.shape[0] > 1 else 0]
+    Dv = p.Dv
+    for k in range(D.shape[0]):
+        a = v[0] * D[k, 0]
+        for j in range(1, v.shape[0]):
+            a = a + v[j] * D[k, j]
+        Dv[k] = a
+    for k in range(acc.shape[0]):
+        a = Dv[0] * B[k, 0]
+        for j in range(1, Dv.shape[0]):
+            a = a + Dv[j] * B[k, j]
+        acc[k] = acc[k] + a
+
+
 @dataclass(frozen=True)
-class ActuatorFault:
+class ActuatorFault(Part):
     """Partial loss of effectiveness, bias and a state-dependent fault, each with an onset.
 
     Parameters
@@ -49,6 +99,8 @@ class ActuatorFault:
     bias_signal: Signal | None = None
     Delta: Any = None
     Delta_onset: float = 0.0
+    slot: ClassVar[str] = "fault"
+    kernels: ClassVar = {"fault": fault_stage, "fault_state": fault_state}
 
     def __post_init__(self):
         if not isinstance(self.rho, Dist):
@@ -74,9 +126,74 @@ class ActuatorFault:
         bias = draw("bias", self.bias, rng, (N, m))
         return rho, bias
 
+    def check(self, ctx: Context) -> None:
+        m = ctx.m
+        for name, v in (("fault.rho", self.rho), ("fault.bias", self.bias)):
+            if not isinstance(v, Dist):
+                fits(name, v, (ctx.N, m), f"one value or one per input (m = {m})")
+        if self.bias_signal is not None:
+            fits(
+                "fault.bias_signal", self.bias_signal(0.0), (ctx.N, m), "one value or one per input"
+            )
+        if self.Delta is not None and self.Delta.shape[-2:] != (ctx.m, ctx.n):
+            raise InputError(
+                f"`Delta` must have shape (m, n) = ({ctx.m}, {ctx.n}), got {self.Delta.shape}"
+            )
+
+    def pack(self, ctx: Context) -> FaultParams:
+        f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+        R, N, m, n = ctx.R, ctx.N, ctx.m, ctx.n
+        prof = self._profile(0.0) if self.bias_signal is not None else np.ones((1, 1))
+        D = np.zeros((1, m, n)) if self.Delta is None else f64(self.Delta).reshape(-1, m, n)
+        return FaultParams(
+            rho=f64(np.broadcast_to(ctx.rho, (R, N, m))),
+            rho_onset=float(self.rho_onset),
+            bias=f64(np.broadcast_to(ctx.bias, (R, N, m))),
+            bias_onset=float(self.bias_onset),
+            profile=prof,
+            has_profile=self.bias_signal is not None,
+            Delta=D,
+            has_delta=self.Delta is not None,
+            Delta_onset=float(self.Delta_onset),
+            Dv=np.zeros(m),
+        )
+
+    def _profile(self, t: float) -> np.ndarray:
+        a = np.asarray(self.bias_signal(t), dtype=float)
+        return np.ascontiguousarray(a.reshape(1, -1) if a.ndim < 2 else a)
+
+    def hook(self, ctx: Context, p: FaultParams):
+        """With a ``bias_signal``: its value at every step's ``t``."""
+        if self.bias_signal is None:
+            return None
+
+        def at(t: float, nstep: int) -> None:
+            p.profile[...] = self._profile(t)
+
+        return at
+
+
+class SaturationParams(NamedTuple):
+    lo: np.ndarray  # (N, m)
+    hi: np.ndarray  # (N, m)
+    active: bool
+
+
+@kernel
+def saturation_stage(p, i, u_in, out, saturated):
+    """``min(max(u, u_min), u_max)``; ``saturated[k] = 1`` where ``u`` was beyond a bound."""
+    for k in range(out.shape[0]):
+        u = u_in[k]
+        if p.active:
+            out[k] = mn(mx(u, p.lo[i, k]), p.hi[i, k])
+            saturated[k] = 1.0 if (u > p.hi[i, k]) or (u < p.lo[i, k]) else 0.0
+        else:
+            out[k] = u
+            saturated[k] = 0.0
+
 
 @dataclass(frozen=True)
-class Saturation:
+class Saturation(Part):
     """Component-wise ``u_min <= u <= u_max`` (symmetric ``±limit`` by default).
 
     Examples
@@ -91,6 +208,8 @@ class Saturation:
 
     u_min: Any = -np.inf
     u_max: Any = np.inf
+    slot: ClassVar[str] = "saturation"
+    kernels: ClassVar = {"saturation": saturation_stage}
 
     def __post_init__(self):
         lo = np.asarray(self.u_min, dtype=float)
@@ -123,6 +242,14 @@ class Saturation:
     @property
     def active(self) -> bool:
         return bool(np.isfinite(self.u_min).any() or np.isfinite(self.u_max).any())
+
+    def check(self, ctx: Context) -> None:
+        for name, v in (("saturation.u_min", self.u_min), ("saturation.u_max", self.u_max)):
+            fits(name, v, (ctx.N, ctx.m), f"one value or one per input (m = {ctx.m})")
+
+    def pack(self, ctx: Context) -> SaturationParams:
+        f64 = lambda a: np.ascontiguousarray(np.broadcast_to(a, (ctx.N, ctx.m)), dtype=float)  # noqa: E731
+        return SaturationParams(f64(self.u_min), f64(self.u_max), self.active)
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
         return np.minimum(np.maximum(u, self.u_min), self.u_max)

@@ -18,7 +18,7 @@ from fomas._checks import finite_array
 from fomas.agents.signals import Signal
 from fomas.errors import InputError
 
-__all__ = ["Leaders", "LinearAgents", "double_integrator", "longitudinal_vehicle"]
+__all__ = ["Leaders", "LinearAgents", "double_integrator", "linear", "longitudinal_vehicle"]
 
 
 def _matrix(name: str, value: Any, rows: int | None = None, cols: int | None = None):
@@ -132,6 +132,18 @@ class Leaders:
     @property
     def n(self) -> int:
         return int(self.A.shape[-1])
+
+
+def linear(A: Any, B: Any, position_index: tuple[int, ...] = (0,)) -> LinearAgents:
+    """A linear model ``D^q v = A v + B u`` (``A`` (n, n), ``B`` (n, m), or one per agent);
+    ``position_index``: the states that are positions (the hull is taken on them).
+
+    Examples
+    --------
+    >>> linear([[0.0, 1.0], [-2.0, -0.5]], [0.0, 1.0]).n
+    2
+    """
+    return LinearAgents(A, B, tuple(int(i) for i in position_index))
 
 
 def double_integrator(dim: int = 3, damping: float = 0.0) -> LinearAgents:

@@ -18,13 +18,16 @@ Its fixed point is ``alpha v_L``. :class:`IdealReference` hands every follower
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
 from fomas._checks import finite_array
+from fomas._jit import kernel, sgn
 from fomas.errors import InputError
+from fomas.parts import Context, Part, StateSpec
 
-__all__ = ["IdealReference", "ReferenceEstimator", "smooth_sign"]
+__all__ = ["IdealReference", "Reference", "ReferenceEstimator", "smooth_sign"]
 
 
 def smooth_sign(z: np.ndarray, width: float) -> np.ndarray:
@@ -34,9 +37,66 @@ def smooth_sign(z: np.ndarray, width: float) -> np.ndarray:
     return np.sign(z)
 
 
+class Reference(Part):
+    """Base of the references: slot ``"reference"``. ``distributed``: the followers
+    estimate their targets from their neighbours' messages (they broadcast their
+    estimates, the disagreement ``z`` is formed, the estimates are states); otherwise
+    the engine hands every follower ``alpha v_L``."""
+
+    slot: ClassVar[str] = "reference"
+    distributed: ClassVar[bool] = False
+
+
+class EstimatorParams(NamedTuple):
+    kappa: float
+    width: float
+    drift: bool
+    AL: np.ndarray  # (n, n), with drift
+    BL: np.ndarray  # (n, k), with the leaders' known input
+    has_lin: bool
+
+
+@kernel
+def estimator_rate(p, z, out):
+    """``-kappa sign(z)`` (a boundary layer when ``width > 0``)."""
+    for k in range(out.shape[0]):
+        out[k] = -p.kappa * sgn(z[k], p.width)
+
+
+@kernel
+def estimator_rhs(p, yi, rate, lin, out):
+    """``D^q y_hat = rate (+ A_L y_hat + B_L r_L)``."""
+    n = out.shape[0]
+    for k in range(n):
+        v = rate[k]
+        if p.drift:
+            acc = yi[0] * p.AL[k, 0]
+            for j in range(1, n):
+                acc = acc + yi[j] * p.AL[k, j]
+            v = v + acc
+            if p.has_lin:
+                acc = lin[0] * p.BL[k, 0]
+                for j in range(1, lin.shape[0]):
+                    acc = acc + lin[j] * p.BL[k, j]
+                v = v + acc
+        out[k] = v
+
+
+@kernel
+def no_reference_rate(p, z, out):
+    """No estimator: nothing to compute."""
+
+
+@kernel
+def no_reference_rhs(p, yi, rate, lin, out):
+    """No estimator states."""
+
+
 @dataclass(frozen=True)
-class ReferenceEstimator:
-    """Distributed estimator of ``alpha v_L`` (see the module docstring).
+class ReferenceEstimator(Reference):
+    """Distributed estimator of ``alpha v_L`` (see the module docstring); ``kappa`` (its
+    gain, above the leaders' speed bound), ``boundary_layer``, ``drift`` (add the leader
+    model; the estimates are then of order q, else of order 1).
 
     Examples
     --------
@@ -47,6 +107,8 @@ class ReferenceEstimator:
     kappa: float = 1.0
     boundary_layer: float = 0.0
     drift: bool = False
+    kernels: ClassVar = {"rate": estimator_rate, "rhs": estimator_rhs}
+    distributed: ClassVar[bool] = True
 
     def __post_init__(self):
         k = float(finite_array("kappa", self.kappa))
@@ -59,11 +121,35 @@ class ReferenceEstimator:
         object.__setattr__(self, "boundary_layer", b)
         object.__setattr__(self, "drift", bool(self.drift))
 
-    def rate(self, z: np.ndarray) -> np.ndarray:
-        """The estimator's input ``-kappa sign(z)`` for the disagreement ``z``."""
-        return -self.kappa * smooth_sign(z, self.boundary_layer)
+    def check(self, ctx: Context) -> None:
+        if self.drift and ctx.AL.shape[0] != 1:
+            raise InputError("the estimator's drift needs one shared leader matrix `A_L`")
+
+    def states(self, ctx: Context) -> tuple[StateSpec, ...]:
+        """The estimates ``y_hat`` (n per follower), of order q with drift, else 1."""
+        return (StateSpec("yhat", ctx.n, None if self.drift else 1.0),)
+
+    def pack(self, ctx: Context) -> EstimatorParams:
+        f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
+        return EstimatorParams(
+            kappa=float(self.kappa),
+            width=float(self.boundary_layer),
+            drift=bool(self.drift),
+            AL=f64(ctx.AL[0]),
+            BL=f64(ctx.BL) if ctx.BL is not None else np.zeros((ctx.n, 0)),
+            has_lin=ctx.BL is not None,
+        )
+
+
+class NoParams(NamedTuple):
+    none: bool = False
 
 
 @dataclass(frozen=True)
-class IdealReference:
+class IdealReference(Reference):
     """Every follower is given ``alpha v_L`` exactly (no estimator states)."""
+
+    kernels: ClassVar = {"rate": no_reference_rate, "rhs": no_reference_rhs}
+
+    def pack(self, ctx: Context) -> NoParams:
+        return NoParams()

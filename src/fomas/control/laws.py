@@ -2,39 +2,31 @@ r"""Control laws (SPEC §4): what a follower commands from its measured error.
 
 Every law sees, per follower, the measured state ``v``, the reference estimate
 ``y_hat``, the error ``e = v - y_hat`` and the surface ``s = C e``, and returns the
-command ``u_i0`` (before delay, saturation and faults, which wrap it in the engine).
+command ``u_i0`` (before delay, saturation and faults, the actuator stages that wrap
+it). Each law is a :class:`fomas.parts.Part` of slot ``"law"``: its kernels compute
+one follower's command (see :mod:`fomas.parts` for the contract).
 
 * :class:`PlainLaw`: ``u = -K s`` (the paper's examples).
-* :class:`SlidingModeLaw`: the fault-tolerant law of eq. 9, made consistent:
-
-  .. math:: u = \hat\rho^{-1} (CB)^{-1} \bigl(-K s - \eta\,\mathrm{sgn}(s)
-            - C(A v - A_L \hat y) - CB \hat f - \hat d - H s(t - \tau)\bigr)
-
-  so that with exact estimates ``D^q s = -K s - eta sgn(s)`` (eq. 11's reaching law).
-  The adaptive laws follow from ``V = s^T s / 2 + sum of (estimation error)^2 / (2 gamma)``:
-  ``rho_hat' = gamma_rho diag(u_a) (CB)^T s`` projected onto ``[rho_min, 1]``,
-  ``f_hat' = gamma_f (CB)^T s`` and ``d_hat' = gamma_d s`` (``d`` is the matched
-  disturbance ``C zeta`` in surface coordinates, ``u_a`` the saturated delayed input).
-  Saturation handling (``anti_windup``): conditional integration — a channel's
-  estimates stop adapting while that channel is saturated (the paper's "inverse
-  saturation" is only conceptual; bounded control with anti-windup is its intent).
+* :class:`~fomas.control.sliding_mode.SlidingModeLaw`: the fault-tolerant law of eq. 9
+  with its adaptive estimates.
 * :class:`SaturatedLinearLaw`: Theorem 2's ``u = sat(-K e)`` (the bound is part of the law).
-* :class:`LinearProtocol`: the classical containment protocol
-  ``u = -K (sum_j a_ij (v_i - v_j) + sum_k b_ik (v_i - v_Lk))`` on received states.
+* :class:`~fomas.control.protocol.LinearProtocol`: the classical containment protocol
+  on received neighbour states.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
 from fomas._checks import finite_array
-from fomas.control.estimator import smooth_sign
+from fomas._jit import kernel, mn, mx
 from fomas.errors import InputError
+from fomas.parts import Context, Part
 
-__all__ = ["LinearProtocol", "PlainLaw", "SaturatedLinearLaw", "SlidingModeLaw", "surface_matrix"]
+__all__ = ["PlainLaw", "SaturatedLinearLaw", "gain_matrix", "surface_matrix"]
 
 
 def surface_matrix(C: Any, n: int, m: int) -> np.ndarray:
@@ -48,6 +40,8 @@ def surface_matrix(C: Any, n: int, m: int) -> np.ndarray:
 
 
 def gain_matrix(name: str, K: Any, m: int) -> np.ndarray:
+    """A gain as an ``(m, m)`` matrix: a number (times the identity), ``m`` numbers (a
+    diagonal) or the matrix itself, checked."""
     K = finite_array(name, K)
     if K.ndim == 0:
         return K * np.eye(m)
@@ -58,16 +52,63 @@ def gain_matrix(name: str, K: Any, m: int) -> np.ndarray:
     return K
 
 
-def _nonneg(name: str, v: Any) -> float:
-    x = float(finite_array(name, v))
-    if x < 0:
-        raise InputError(f"`{name}` must be >= 0, got {v!r}")
-    return x
+def state_gain(K: Any, n: int, m: int) -> np.ndarray:
+    """A gain on the state (or the disagreement) as an ``(m, n)`` matrix, checked."""
+    K = finite_array("K", K)
+    if K.shape != (m, n):
+        raise InputError(f"`K` must have shape (m, n) = ({m}, {n}), got {K.shape}")
+    return K
+
+
+@kernel
+def no_rates(p, x, est, out):
+    """A law without states of its own: nothing to integrate."""
+
+
+class Law(Part):
+    """Base of the laws: slot ``"law"``; :meth:`surface` is the ``C`` of ``s = C e``
+    (None: the position states); ``needs_z``: the law uses the disagreement with the
+    neighbours' messages; ``needs_delayed_s``: the surface ``tau`` ago."""
+
+    slot: ClassVar[str] = "law"
+    needs_z: ClassVar[bool] = False
+
+    @property
+    def needs_delayed_s(self) -> bool:
+        return False
+
+    def surface(self, n: int, m: int) -> np.ndarray | None:
+        return None
+
+    def initial(self, ctx: Context) -> np.ndarray:
+        """The law's own states at t = 0, per follower (zeros by default)."""
+        return np.zeros(sum(s.size for s in self.states(ctx)))
+
+    def estimates(self, states: np.ndarray) -> np.ndarray | None:
+        """The recorded states ``(T, R, N, n_states)`` as the results' ``rho_hat``,
+        ``f_hat``, ``d_hat`` ``(T, R, N, 3, m)``, or None (a law without estimates)."""
+        return None
+
+
+class PlainParams(NamedTuple):
+    K: np.ndarray  # (m, m)
+
+
+@kernel
+def plain_control(p, t, i, x, out):
+    """``u = -K s``."""
+    s = x[0]
+    K = p.K
+    for k in range(out.shape[0]):
+        acc = s[0] * K[k, 0]
+        for j in range(1, s.shape[0]):
+            acc = acc + s[j] * K[k, j]
+        out[k] = -acc
 
 
 @dataclass(frozen=True)
-class PlainLaw:
-    """``u = -K s``, ``s = C e``.
+class PlainLaw(Law):
+    """``u = -K s``, ``s = C e``; ``K`` a number, ``m`` numbers or ``(m, m)``; ``C`` ``(m, n)``.
 
     Examples
     --------
@@ -78,68 +119,69 @@ class PlainLaw:
     K: Any = 1.0
     C: Any = (1.0, 0.0)
     name: str = "plain"
+    kernels: ClassVar = {"control": plain_control, "rates": no_rates}
+
+    def surface(self, n: int, m: int) -> np.ndarray:
+        return surface_matrix(self.C, n, m)
+
+    def check(self, ctx: Context) -> None:
+        surface_matrix(self.C, ctx.n, ctx.m)
+        gain_matrix("K", self.K, ctx.m)
+
+    def pack(self, ctx: Context) -> PlainParams:
+        return PlainParams(np.ascontiguousarray(gain_matrix("K", self.K, ctx.m), dtype=float))
+
+
+class SaturatedLinearParams(NamedTuple):
+    K: np.ndarray  # (m, n)
+    lo: np.ndarray  # (N, m)
+    hi: np.ndarray  # (N, m)
+
+
+@kernel
+def saturated_linear_control(p, t, i, x, out):
+    """``u = min(max(-K e, u_min), u_max)``."""
+    e = x[1]
+    K = p.K
+    for k in range(out.shape[0]):
+        acc = e[0] * K[k, 0]
+        for j in range(1, e.shape[0]):
+            acc = acc + e[j] * K[k, j]
+        out[k] = mn(mx(-acc, p.lo[i, k]), p.hi[i, k])
 
 
 @dataclass(frozen=True)
-class SlidingModeLaw:
-    """Fault-tolerant sliding-mode law with adaptive estimates (module docstring).
-
-    ``adaptive``: estimate rho, the bias and the matched disturbance (off: rho_hat = 1,
-    f_hat = d_hat = 0, "no fault tolerance"). ``rho_hat0``: the initial effectiveness
-    estimate (1: no fault assumed). ``H``: Theorem 1's delay term ``-H s(t - tau)``.
-    ``boundary_layer``: width replacing ``sgn`` against chattering.
-
-    At a constant equilibrium only the combination ``rho_hat u + f_hat (+ d_hat)`` is
-    determined by ``s = 0``: rho, the bias and the disturbance are learned separately
-    only under persistent excitation (or when rho is known: ``gamma_rho = 0`` with
-    ``rho_hat0 = rho``, then a constant bias is learned exactly).
-    """
-
-    K: Any = 2.0
-    eta: float = 0.1
-    C: Any = (1.0, 1.0)
-    adaptive: bool = True
-    gamma_rho: float = 1.0
-    gamma_f: float = 2.0
-    gamma_d: float = 2.0
-    rho_min: float = 0.1
-    rho_hat0: float = 1.0
-    anti_windup: bool = True
-    H: float = 0.0
-    boundary_layer: float = 0.05
-    name: str = "smc"
-
-    def __post_init__(self):
-        for nm in ("eta", "gamma_rho", "gamma_f", "gamma_d", "H", "boundary_layer"):
-            object.__setattr__(self, nm, _nonneg(nm, getattr(self, nm)))
-        r = float(finite_array("rho_min", self.rho_min))
-        if not 0 < r <= 1:
-            raise InputError(f"`rho_min` must be in (0, 1], got {self.rho_min!r}")
-        object.__setattr__(self, "rho_min", r)
-        r0 = float(finite_array("rho_hat0", self.rho_hat0))
-        if not r <= r0 <= 1:
-            raise InputError(
-                f"`rho_hat0` must be in [rho_min, 1] = [{r:g}, 1], got {self.rho_hat0!r}"
-            )
-        object.__setattr__(self, "rho_hat0", r0)
-
-    def sgn(self, s: np.ndarray) -> np.ndarray:
-        return smooth_sign(s, self.boundary_layer)
-
-
-@dataclass(frozen=True)
-class SaturatedLinearLaw:
+class SaturatedLinearLaw(Law):
     """Theorem 2: ``u = sat(-K e)`` with ``K`` of shape ``(m, n)``, limits ``u_min, u_max``."""
 
     K: Any = ((1.0, 1.0),)
     u_min: Any = -1.0
     u_max: Any = 1.0
     name: str = "saturated-linear"
+    kernels: ClassVar = {"control": saturated_linear_control, "rates": no_rates}
+    #: Scenario keys: ``K`` (default all ones); the bounds are the [saturation] table's.
+    keys: ClassVar = {"K": "matrix"}
 
+    @classmethod
+    def from_table(cls, table: dict, env: dict) -> SaturatedLinearLaw:
+        sat = env.get("saturation", {})
+        lim = sat.get("limit")
+        return cls(
+            K=table.get("K", [[1.0] * env["n"]]),
+            u_min=sat.get("u_min", -np.asarray(lim) if lim is not None else -1.0),
+            u_max=sat.get("u_max", np.asarray(lim) if lim is not None else 1.0),
+        )
 
-@dataclass(frozen=True)
-class LinearProtocol:
-    """Classical containment protocol on received neighbour states; ``K`` is ``(m, n)``."""
+    def check(self, ctx: Context) -> None:
+        from fomas.agents.actuators import Saturation
 
-    K: Any = ((1.0, 1.0),)
-    name: str = "linear-protocol"
+        state_gain(self.K, ctx.n, ctx.m)
+        Saturation(np.asarray(self.u_min, float), np.asarray(self.u_max, float))
+
+    def pack(self, ctx: Context) -> SaturatedLinearParams:
+        f64 = lambda a: np.ascontiguousarray(np.broadcast_to(a, (ctx.N, ctx.m)), dtype=float)  # noqa: E731
+        return SaturatedLinearParams(
+            np.ascontiguousarray(state_gain(self.K, ctx.n, ctx.m), dtype=float),
+            f64(np.asarray(self.u_min, float)),
+            f64(np.asarray(self.u_max, float)),
+        )

@@ -4,17 +4,23 @@ A link carries the value its source last broadcast (followers broadcast at their
 events, leaders every step). A lost packet leaves the receiver with the last value it
 got; a false-data attack adds ``value`` to what chosen links deliver from ``onset``;
 a link delay of ``k`` steps delivers what was sent ``k`` steps earlier.
+
+:class:`LinkModel` is a :class:`fomas.parts.Part` of slot ``"links"``: its kernel
+computes what every edge delivers at a step, for one realization. Packet losses are
+drawn from each realization's own stream.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
-from fomas._checks import finite_array
+from fomas._checks import finite_array, fits
+from fomas._jit import kernel
 from fomas.errors import InputError
+from fomas.parts import Context, Part
 
 __all__ = ["FalseData", "LinkModel"]
 
@@ -39,8 +45,46 @@ class FalseData:
             raise InputError(f"`false_data.onset` must be >= 0, got {self.onset!r}")
 
 
+class LinkParams(NamedTuple):
+    src: np.ndarray  # (E,) source node of each edge (followers 0..N-1, then leaders)
+    lag: np.ndarray  # (E,) steps of link delay
+    ring: np.ndarray  # (H, R, N + M, n): what every node sent, the last H steps
+    onset: np.ndarray  # (F,) s, of each false-data attack
+    value: np.ndarray  # (F, E, n): what each attack adds to each edge
+    has_loss: bool
+    thr: np.ndarray  # (E,): a packet is lost where the step's draw is below
+    draws: np.ndarray  # (R, E): this step's standard normal draws
+    prev: np.ndarray  # (R, E, n): what each edge delivered last step
+
+
+@kernel
+def links_stage(p, r, nstep, t, sent, vl, recv):
+    """What every edge delivers: the delayed message, plus false data, or (lost) the last."""
+    H = p.ring.shape[0]
+    N = sent.shape[0]
+    slot = nstep % H
+    for j in range(N):
+        for k in range(sent.shape[1]):
+            p.ring[slot, r, j, k] = sent[j, k]
+    for j in range(vl.shape[0]):
+        for k in range(vl.shape[1]):
+            p.ring[slot, r, N + j, k] = vl[j, k]
+    for e in range(p.src.shape[0]):
+        kk = nstep - p.lag[e]
+        lost = p.has_loss and nstep > 0 and p.draws[r, e] < p.thr[e]
+        for k in range(recv.shape[1]):
+            v = p.ring[kk % H, r, p.src[e], k] if kk >= 0 else 0.0
+            for f in range(p.onset.shape[0]):
+                if t >= p.onset[f]:
+                    v = v + p.value[f, e, k]
+            if lost:
+                v = p.prev[r, e, k]
+            recv[e, k] = v
+            p.prev[r, e, k] = v
+
+
 @dataclass(frozen=True)
-class LinkModel:
+class LinkModel(Part):
     """Packet loss probability, false-data attacks and delay (in seconds) of the links.
 
     Examples
@@ -52,6 +96,8 @@ class LinkModel:
     packet_loss: Any = 0.0
     false_data: tuple[FalseData, ...] = field(default_factory=tuple)
     delay: Any = 0.0
+    slot: ClassVar[str] = "links"
+    kernels: ClassVar = {"links": links_stage}
 
     def __post_init__(self):
         p = finite_array("packet_loss", self.packet_loss)
@@ -69,3 +115,61 @@ class LinkModel:
     @property
     def active(self) -> bool:
         return bool(np.any(self.packet_loss > 0) or self.false_data or np.any(self.delay > 0))
+
+    def check(self, ctx: Context) -> None:
+        E, n = ctx.E, ctx.n
+        for name, v in (("links.packet_loss", self.packet_loss), ("links.delay", self.delay)):
+            fits(name, v, (E,), f"one value or one per edge ({E})")
+        for fd in self.false_data:
+            fits("false_data.value", fd.value, (n,), f"one value or one per state (n = {n})")
+        edges = {(int(a), int(b)) for a, b, _ in ctx.edges}
+        for fd in self.false_data:
+            bad = [lk for lk in fd.links if lk not in edges]
+            if bad:
+                raise InputError(f"`false_data.links` {bad} are not edges of the topology")
+
+    def pack(self, ctx: Context) -> LinkParams:
+        E, n, R = ctx.E, ctx.n, ctx.R
+        src = ctx.edges[:, 0].astype(np.int64)
+        d = np.broadcast_to(self.delay, (E,))
+        # as for the input delay: the newest message sent at or before t - d
+        lag = np.minimum(np.ceil(d / ctx.h - 1e-9), ctx.n_steps).astype(np.int64)
+        index = {(int(a), int(b)): k for k, (a, b, _) in enumerate(ctx.edges)}
+        value = np.zeros((len(self.false_data), E, n))
+        for f, fd in enumerate(self.false_data):
+            mask = np.zeros((E, 1))
+            for a, b in fd.links:
+                mask[index[(a, b)]] = 1.0
+            value[f] = mask * np.broadcast_to(fd.value, (n,))
+        p = np.broadcast_to(self.packet_loss, (E,))
+        with np.errstate(divide="ignore"):
+            from scipy.special import ndtri
+
+            thr = ndtri(p)  # P(xi < thr) = p for a standard normal xi
+        return LinkParams(
+            src=src,
+            lag=lag,
+            ring=np.zeros((int(lag.max(initial=0)) + 1, R, ctx.N + ctx.M, n)),
+            onset=np.array([float(fd.onset) for fd in self.false_data]),
+            value=value,
+            has_loss=bool(np.any(p > 0)),
+            thr=np.ascontiguousarray(thr, dtype=float),
+            draws=np.zeros((R, E)),
+            prev=np.zeros((R, E, n)),
+        )
+
+    def hook(self, ctx: Context, p: LinkParams):
+        """With packet loss: one standard normal draw per edge and step (after the
+        first), from each realization's stream 3."""
+        if not p.has_loss:
+            return None
+        from fomas.fractional.noise import BrownianIncrements
+        from fomas.seeds import stream
+
+        draw = BrownianIncrements([stream(ss, 3) for ss in ctx.seeds], (ctx.R, ctx.E))
+
+        def at(t: float, nstep: int) -> None:
+            if nstep > 0:
+                p.draws[...] = draw.next().reshape(ctx.R, ctx.E)
+
+        return at

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from fomas import registry
 from fomas.agents import (
     ActuatorFault,
     Constant,
@@ -54,21 +55,8 @@ from fomas.agents import (
     Step,
     Sum,
     Uniform,
-    double_integrator,
-    longitudinal_vehicle,
 )
 from fomas.agents.signals import draw
-from fomas.control import (
-    Eq4Trigger,
-    IdealReference,
-    LinearProtocol,
-    Periodic,
-    PlainLaw,
-    ReferenceEstimator,
-    SaturatedLinearLaw,
-    SlidingModeLaw,
-    Theorem3Trigger,
-)
 from fomas.errors import ConfigError, InputError
 from fomas.fractional import ConstantDelay, VaryingDelay
 from fomas.network import FalseData, LinkModel, Topology
@@ -124,45 +112,8 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "edges": EDGES,
         "alpha": MAT,
     },
-    "agents": {
-        "model": ("linear", "double-integrator", "vehicle"),
-        "A": MAT,
-        "B": MAT,
-        "position_index": LIST,
-        "dim": INT,
-        "damping": NUM,
-        "tau_engine": NUM,
-        "x0": DIST,
-    },
+    # agents, controller, reference, trigger: derived from the registry (below)
     "leaders": {"A": MAT, "B": MAT, "reference": SIGNAL, "x0": DIST},
-    "controller": {
-        "law": ("plain", "smc", "saturated-linear", "protocol"),
-        "K": MAT,
-        "C": MAT,
-        "eta": NUM,
-        "adaptive": BOOL,
-        "gamma_rho": NUM,
-        "gamma_f": NUM,
-        "gamma_d": NUM,
-        "rho_min": NUM,
-        "rho_hat0": NUM,
-        "anti_windup": BOOL,
-        "H": NUM,
-        "boundary_layer": NUM,
-    },
-    "reference": {
-        "kind": ("estimator", "ideal"),
-        "kappa": NUM,
-        "boundary_layer": NUM,
-        "drift": BOOL,
-    },
-    "trigger": {
-        "kind": ("eq4", "theorem3", "periodic"),
-        "delta": NUM,
-        "mu": NUM,
-        "period": NUM,
-        "dwell": NUM,
-    },
     "fault": {
         "rho": DIST,
         "bias": DIST,
@@ -214,7 +165,7 @@ DEFAULTS: dict[str, Any] = {
         "divergence_limit": 1e6,
     },
     "network": {"kind": "random", "p": 0.2, "weight": 1.0},
-    "agents": {"model": "linear", "position_index": [0], "x0": 0.0},
+    "agents": {"model": "linear", "x0": 0.0},
     "leaders": {"x0": 0.0},
     "controller": {"law": "plain"},
     "reference": {"kind": "ideal"},
@@ -243,38 +194,44 @@ KIND_KEYS: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
             "edges": (*_NET, "edges"),
         },
     ),
-    "agents": (
-        "model",
-        {
-            "linear": ("model", "A", "B", "position_index", "x0"),
-            "double-integrator": ("model", "dim", "damping", "x0"),
-            "vehicle": ("model", "tau_engine", "x0"),
-        },
-    ),
-    "controller": (
-        "law",
-        {
-            "plain": ("law", "K", "C"),
-            "smc": tuple(SCHEMA["controller"]),
-            "saturated-linear": ("law", "K"),
-            "protocol": ("law", "K"),
-        },
-    ),
-    "reference": ("kind", {"estimator": tuple(SCHEMA["reference"]), "ideal": ("kind",)}),
-    "trigger": (
-        "kind",
-        {
-            "eq4": ("kind", "delta", "dwell"),
-            "theorem3": ("kind", "mu", "delta", "dwell"),
-            "periodic": ("kind", "period", "dwell"),
-        },
-    ),
     "delay": (
         "kind",
         {"constant": ("kind", "tau"), "sinusoid": ("kind", "mean", "amplitude", "omega")},
     ),
     "disturbance": ("kind", {"none": ("kind", "channel"), **_SIG}),
 }
+
+#: The tables of the parts a scenario selects by name, from :mod:`fomas.registry`:
+#: ``table: (registry kind, selector key, keys every kind of the table takes)``.
+PART_TABLES = {
+    "agents": ("model", "model", {"x0": DIST}),
+    "controller": ("law", "law", {}),
+    "reference": ("reference", "kind", {}),
+    "trigger": ("trigger", "kind", {}),
+}
+#: Each part's own keys and type tags: ``table: {name: {key: tag}}``.
+KIND_TAGS: dict[str, dict[str, dict[str, Any]]] = {}
+
+
+def _derive() -> None:
+    """SCHEMA, KIND_KEYS and KIND_TAGS of the part tables, from the registry (built-in
+    parts and plug-ins alike)."""
+    for table, (kind, selector, extra) in PART_TABLES.items():
+        names = registry.names(kind)
+        union: dict[str, Any] = {selector: tuple(names)}
+        own: dict[str, tuple[str, ...]] = {}
+        KIND_TAGS[table] = {}
+        for name in names:
+            tags = {**registry.keys(kind, name), **extra}
+            KIND_TAGS[table][name] = tags
+            own[name] = (selector, *tags)
+            for key, tag in tags.items():
+                union[key] = tag if union.get(key, tag) == tag else MAT  # most permissive
+        SCHEMA[table] = union
+        KIND_KEYS[table] = (selector, own)
+
+
+_derive()
 
 #: The largest seed: SeedSequence takes any integer >= 0, and every file keeps it whole.
 MAX_SEED = 2**63 - 1
@@ -372,6 +329,16 @@ class Scenario:
                         f"{', '.join(kinds[kind])}); replace the whole table to switch kinds, "
                         f"e.g. --set '{table}={{ {selector} = ... }}'",
                     )
+                if table in KIND_TAGS and k != selector:
+                    self._check(f"{table}.{k}", KIND_TAGS[table][kind][k], v)
+        for table, (kind, selector, _) in PART_TABLES.items():
+            name = out[table][selector]
+            for k, d in registry.defaults(kind, name).items():
+                if d is registry.REQUIRED and k not in out[table]:
+                    raise ConfigError(
+                        f"{self.source}: missing key `{table}.{k}` "
+                        f"(needed by {selector} = {name!r})"
+                    )
         sat = data.get("saturation", {})
         if "limit" in sat and ("u_min" in sat or "u_max" in sat):
             raise self.err(
@@ -409,15 +376,8 @@ class Scenario:
                 isinstance(x, int) and not isinstance(x, bool) for x in v
             ):
                 raise self.err(path, v, "must be a list of integer indices")
-        ag = out["agents"]
-        if ag["model"] == "linear":
-            for k in ("A", "B"):
-                if k not in ag:
-                    raise ConfigError(
-                        f"{self.source}: missing key `agents.{k}` (needed by model = 'linear')"
-                    )
-            if "A" not in out["leaders"]:
-                raise ConfigError(f"{self.source}: missing key `leaders.A`")
+        if out["agents"]["model"] == "linear" and "A" not in out["leaders"]:
+            raise ConfigError(f"{self.source}: missing key `leaders.A`")
         return out
 
     def _check_body(self, prefix: str, schema: dict, body: Any) -> None:
@@ -608,36 +568,41 @@ class Scenario:
 
     def footprint(self, R: int = 1):
         """The estimated peak memory of a run of ``R`` realizations, from the sizes alone
-        (nothing built): see :mod:`fomas.sim.footprint`."""
-        from fomas.sim.footprint import estimate, steps
+        (no graph built): see :mod:`fomas.footprint`."""
+        from fomas.footprint import estimate, steps
+        from fomas.parts import Context
 
         d = self.data
-        sim, net, c = d["simulation"], d["network"], d["controller"]
+        sim, net = d["simulation"], d["network"]
         ag = self.agents()
+        N, M = net["followers"], net["leaders"]
+        ctx = Context.sizes(N, M, ag.n, ag.m)
+        law = self._part(
+            "controller", lambda: self._controller(d["controller"], d["saturation"], ag.n)
+        )
+        ref = self._part("reference", lambda: self._reference(d["reference"]))
         trig = d["trigger"]
         return estimate(
-            N=net["followers"],
-            M=net["leaders"],
+            N=N,
+            M=M,
             n=ag.n,
             m=ag.m,
             n_steps=steps(sim["t_end"], sim["h"]),
             R=R,
             save_every=sim["save_every"],
-            adaptive=c["law"] == "smc" and c.get("adaptive", True),
-            distributed=d["reference"]["kind"] == "estimator",
+            ref_states=sum(s.size for s in ref.states(ctx)),
+            law_states=sum(s.size for s in law.states(ctx)),
             history=sim["history"],
             noisy=bool(np.any(np.asarray(d["noise"]["sigma"], dtype=float) > 0)),
             events_per_step=(
-                net["followers"]
-                if trig["kind"] == "periodic" and trig.get("period", 0.0) == 0
-                else None
+                N if trig["kind"] == "periodic" and trig.get("period", 0.0) == 0 else None
             ),
         )
 
     def check_memory(self, R: int = 1) -> None:
         """Refuse, before anything is built, a run whose memory estimate exceeds what is
-        available (:func:`fomas.sim.footprint.check`)."""
-        from fomas.sim.footprint import check
+        available (:func:`fomas.footprint.check`)."""
+        from fomas.footprint import check
 
         if self.data["simulation"]["t_end"] <= 0 or self.data["simulation"]["h"] <= 0:
             return  # refused with its own message when the swarm is run
@@ -689,27 +654,20 @@ class Scenario:
         return Topology.from_edges(N, M, [tuple(e) for e in net["edges"]])
 
     def _agents(self, a: dict) -> LinearAgents:
-        if a["model"] == "double-integrator":
-            return double_integrator(a.get("dim", 3), a.get("damping", 0.0))
-        if a["model"] == "vehicle":
-            return longitudinal_vehicle(a.get("tau_engine", 0.5))
-        return LinearAgents(a["A"], a["B"], tuple(int(i) for i in a["position_index"]))
+        table = {k: v for k, v in a.items() if k not in ("model", "x0")}
+        return registry.build("model", a["model"], table, {})
 
     def _controller(self, c: dict, sat: dict, n: int):
-        law = c["law"]
-        kw = {k: v for k, v in c.items() if k != "law"}
-        if law == "plain":
-            return PlainLaw(**{k: kw[k] for k in ("K", "C") if k in kw})
-        if law == "smc":
-            return SlidingModeLaw(**kw)
-        if law == "saturated-linear":
-            lim = sat.get("limit")
-            return SaturatedLinearLaw(
-                K=kw.get("K", [[1.0] * n]),
-                u_min=sat.get("u_min", -np.asarray(lim) if lim is not None else -1.0),
-                u_max=sat.get("u_max", np.asarray(lim) if lim is not None else 1.0),
-            )
-        return LinearProtocol(K=kw.get("K", [[1.0] * n]))
+        table = {k: v for k, v in c.items() if k != "law"}
+        return registry.build("law", c["law"], table, {"n": n, "saturation": sat})
+
+    def _reference(self, r: dict):
+        return registry.build(
+            "reference", r["kind"], {k: v for k, v in r.items() if k != "kind"}, {}
+        )
+
+    def _trigger(self, t: dict):
+        return registry.build("trigger", t["kind"], {k: v for k, v in t.items() if k != "kind"}, {})
 
     def _delay(self, dl: dict):
         if dl["kind"] == "sinusoid":
@@ -733,27 +691,8 @@ class Scenario:
         ctrl = self._part(
             "controller", lambda: self._controller(d["controller"], d["saturation"], ag.n)
         )
-        r = d["reference"]
-        ref = self._part(
-            "reference",
-            lambda: (
-                ReferenceEstimator(
-                    r.get("kappa", 1.0), r.get("boundary_layer", 0.0), r.get("drift", False)
-                )
-                if r["kind"] == "estimator"
-                else IdealReference()
-            ),
-        )
-        t = d["trigger"]
-        dw = t.get("dwell", 0.0)
-        trig = self._part(
-            "trigger",
-            {
-                "eq4": lambda: Eq4Trigger(t.get("delta", 0.02), dw),
-                "theorem3": lambda: Theorem3Trigger(t.get("mu", 0.05), t.get("delta", 1e-4), dw),
-                "periodic": lambda: Periodic(t.get("period", 0.0), dw),
-            }[t["kind"]],
-        )
+        ref = self._part("reference", lambda: self._reference(d["reference"]))
+        trig = self._part("trigger", lambda: self._trigger(d["trigger"]))
         f = d["fault"]
         fault = self._part(
             "fault",

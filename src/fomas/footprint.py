@@ -86,8 +86,8 @@ def estimate(
     n_steps: int,
     R: int = 1,
     save_every: int = 1,
-    adaptive: bool = False,
-    distributed: bool = True,
+    ref_states: int = 0,
+    law_states: int = 0,
     history: str = "auto",
     noisy: bool = True,
     events_per_step: float | None = None,
@@ -97,17 +97,19 @@ def estimate(
 
     ``events_per_step``: followers firing per step and realization when known (a
     periodic trigger), else every follower every step is assumed for the worst case.
+    ``ref_states``, ``law_states``: the reference's and the law's own states per follower
+    (the estimates, the adaptive gains; the law's are recorded).
     ``graph``: count the dense graph matrices (False when they are already built).
     """
     N, M, n, m, R = int(N), int(M), int(n), int(m), int(R)
     n_steps, save_every = int(n_steps), max(1, int(save_every))
     g_bytes = 6 * 8 * (N + M) ** 2 if graph else 0
-    D = N * n + M * n + (N * n if distributed else 0) + (3 * N * m if adaptive else 0)
+    D = N * n + M * n + N * (int(ref_states) + int(law_states))
     direct = history == "direct" or (history == "auto" and n_steps <= _DIRECT_MAX)
     nodes = (n_steps + 1) if direct else _SOE_NODES
     hist = 8 * R * D * nodes * (2 if noisy else 1)
     T = n_steps // save_every + 2
-    per_sample = 4 * N * n + 3 * N * m + M * n + N + (3 * N * m if adaptive else 0)
+    per_sample = 4 * N * n + 3 * N * m + M * n + N + N * int(law_states)
     dataset = 8 * R * T * per_sample
     exact = events_per_step is not None
     fired = (events_per_step if exact else N) * R * (n_steps + 1)

@@ -1,0 +1,79 @@
+"""The one set of numba options, and the scalar kernels every part shares.
+
+Every compiled kernel of fomas is ``@kernel`` (numba ``njit`` with these options,
+cached on disk). The scalar helpers reproduce numpy's results bit for bit
+(``np.maximum``/``np.minimum`` with their NaN rule, ``np.sign`` and ``np.clip`` for the
+boundary layer, ``np.sum`` of fewer than 8 squares in order), so a kernel computes
+exactly what the vectorized formula in its docstring does. Under ``NUMBA_DISABLE_JIT=1``
+they are plain Python, the same source.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+__all__ = ["NJIT", "kernel", "mn", "mx", "sgn", "sumsq", "sumsq_diff"]
+
+#: Options of every compiled function: cached on disk, no GIL, numpy's float semantics.
+NJIT = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
+
+
+def kernel(fn):
+    """``numba.njit`` with :data:`NJIT` (a decorator)."""
+    return nb.njit(**NJIT)(fn)
+
+
+@kernel
+def mx(a, b):
+    """``np.maximum(a, b)`` of two floats (NaN wins)."""
+    if np.isnan(a) or np.isnan(b):
+        return a + b
+    return a if a > b else b
+
+
+@kernel
+def mn(a, b):
+    """``np.minimum(a, b)`` of two floats (NaN wins)."""
+    if np.isnan(a) or np.isnan(b):
+        return a + b
+    return a if a < b else b
+
+
+@kernel
+def sgn(z, width):
+    """``sign(z)``, or ``clip(z / width, -1, 1)`` when ``width > 0`` (a boundary layer)."""
+    if width > 0:
+        x = z / width
+        if x < -1.0:
+            return -1.0
+        if x > 1.0:
+            return 1.0
+        return x
+    if z > 0:
+        return 1.0
+    if z < 0:
+        return -1.0
+    if z == 0:
+        return 0.0
+    return z  # NaN
+
+
+@kernel
+def sumsq(x):
+    """``np.sum(x ** 2)`` of a short vector, in order (as numpy below 8 terms)."""
+    acc = x[0] * x[0]
+    for j in range(1, x.shape[0]):
+        acc += x[j] * x[j]
+    return acc
+
+
+@kernel
+def sumsq_diff(a, b):
+    """``np.sum((a - b) ** 2)`` of two short vectors, in order."""
+    d = a[0] - b[0]
+    acc = d * d
+    for j in range(1, a.shape[0]):
+        d = a[j] - b[j]
+        acc += d * d
+    return acc

@@ -1,0 +1,166 @@
+"""Named parts: the built-in laws, triggers, references and agent models, and plug-ins.
+
+A scenario file selects a part by name (``controller.law = "smc"``, ``trigger.kind =
+"eq4"``, ``reference.kind = "estimator"``, ``agents.model = "vehicle"``); this registry
+maps the name to the class (or, for models, the factory function) and derives the
+table's keys from it: a dataclass's fields (``name`` aside) or a function's parameters,
+typed by their annotations (``float`` a number, ``int`` an integer, ``bool`` true or
+false, ``str`` a string, a tuple of ints a list of indices, anything else a number or a
+nested list of numbers), with their defaults. A part may instead declare ``keys`` (name
+-> type tag) and build itself from its table with a ``from_table(table, env)``
+classmethod (``env``: ``n``, the number of states, and ``saturation``, that table).
+
+Plug-ins: a package registers its own parts under the entry-point groups
+``fomas.laws``, ``fomas.triggers``, ``fomas.references`` and ``fomas.models``
+(``name = "package.module:Class"`` in its ``pyproject.toml``); the name then works in a
+scenario file like a built-in one. A scenario file never names a module to import. See
+``examples/plugin-law`` in the repository for a complete plug-in.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import inspect
+import warnings
+from collections.abc import Callable
+from functools import cache
+from importlib.metadata import entry_points
+from typing import Any
+
+from fomas.errors import FomasWarning
+
+__all__ = ["GROUPS", "REQUIRED", "build", "defaults", "get", "keys", "names"]
+
+#: The default of a key that has none (the scenario must give it).
+REQUIRED = object()
+
+#: The entry-point group of each kind.
+GROUPS = {
+    "law": "fomas.laws",
+    "trigger": "fomas.triggers",
+    "reference": "fomas.references",
+    "model": "fomas.models",
+}
+_BUILTIN = {
+    "law": {
+        "plain": "fomas.control.laws:PlainLaw",
+        "smc": "fomas.control.sliding_mode:SlidingModeLaw",
+        "saturated-linear": "fomas.control.laws:SaturatedLinearLaw",
+        "protocol": "fomas.control.protocol:LinearProtocol",
+    },
+    "trigger": {
+        "eq4": "fomas.control.triggers:Eq4Trigger",
+        "theorem3": "fomas.control.triggers:Theorem3Trigger",
+        "periodic": "fomas.control.triggers:Periodic",
+    },
+    "reference": {
+        "estimator": "fomas.control.estimator:ReferenceEstimator",
+        "ideal": "fomas.control.estimator:IdealReference",
+    },
+    "model": {
+        "linear": "fomas.agents.models:linear",
+        "double-integrator": "fomas.agents.models:double_integrator",
+        "vehicle": "fomas.agents.models:longitudinal_vehicle",
+    },
+}
+#: Type tags (as :mod:`fomas.scenario.schema` checks them).
+NUM, INT, STR, BOOL, MAT, LIST = "number", "integer", "string", "boolean", "matrix", "list"
+_TAGS = {"float": NUM, "int": INT, "bool": BOOL, "str": STR}
+
+
+def _load(spec: str) -> Any:
+    mod, _, attr = spec.partition(":")
+    return getattr(importlib.import_module(mod), attr)
+
+
+@cache
+def _table(kind: str) -> dict[str, Callable[..., Any]]:
+    """Every part of ``kind``: the built-ins, then the plug-ins (a broken one is skipped
+    with a warning naming it; a plug-in cannot replace a built-in name)."""
+    out = {name: _load(spec) for name, spec in _BUILTIN[kind].items()}
+    for ep in entry_points(group=GROUPS[kind]):
+        if ep.name in out:
+            warnings.warn(
+                f"plug-in {ep.value!r} in {GROUPS[kind]} reuses the built-in name {ep.name!r}; "
+                "ignored",
+                FomasWarning,
+                stacklevel=2,
+            )
+            continue
+        try:
+            out[ep.name] = ep.load()
+        except Exception as exc:  # a user's package: say which, keep the rest working
+            warnings.warn(
+                f"plug-in {ep.name!r} ({ep.value}) of {GROUPS[kind]} could not be loaded: "
+                f"{type(exc).__name__}: {exc}",
+                FomasWarning,
+                stacklevel=2,
+            )
+    return out
+
+
+def names(kind: str) -> list[str]:
+    """The names of ``kind`` (``"law"``, ``"trigger"``, ``"reference"``, ``"model"``)."""
+    return list(_table(kind))
+
+
+def get(kind: str, name: str) -> Callable[..., Any]:
+    """The class (or factory) registered as ``name``."""
+    return _table(kind)[name]
+
+
+def _tag(annotation: Any) -> str:
+    text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", "")
+    if text.startswith(("tuple[int", "list[int")):
+        return LIST
+    return _TAGS.get(text, MAT)
+
+
+def _params(obj: Any) -> dict[str, tuple[str, Any]]:
+    """``name -> (tag, default)`` of a part's scenario keys."""
+    declared = getattr(obj, "keys", None)
+    if isinstance(declared, dict):
+        return {k: (tag, None) for k, tag in declared.items()}
+    if dataclasses.is_dataclass(obj):
+        out = {}
+        for f in dataclasses.fields(obj):
+            if f.name == "name" or not f.init:
+                continue
+            if f.default is not dataclasses.MISSING:
+                default = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                default = f.default_factory()
+            else:
+                default = REQUIRED
+            out[f.name] = (_tag(f.type), default)
+        return out
+    sig = inspect.signature(obj)
+    return {
+        p.name: (
+            _tag(p.annotation),
+            REQUIRED if p.default is inspect.Parameter.empty else p.default,
+        )
+        for p in sig.parameters.values()
+    }
+
+
+def keys(kind: str, name: str) -> dict[str, str]:
+    """The scenario keys of part ``name`` and their type tags."""
+    return {k: tag for k, (tag, _) in _params(get(kind, name)).items()}
+
+
+def defaults(kind: str, name: str) -> dict[str, Any]:
+    """The default of each key of part ``name`` (:data:`REQUIRED` where it has none)."""
+    return {k: d for k, (_, d) in _params(get(kind, name)).items()}
+
+
+def build(kind: str, name: str, table: dict[str, Any], env: dict[str, Any]) -> Any:
+    """Part ``name`` from its scenario table (the selector key dropped); ``env``: what
+    the scenario knows besides (``n``, the number of states; ``saturation``, its table)
+    for a part's own ``from_table(table, env)``."""
+    obj = get(kind, name)
+    own = getattr(obj, "from_table", None)
+    if own is not None:
+        return own(table, env)
+    return obj(**table)
