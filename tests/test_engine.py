@@ -493,7 +493,7 @@ def test_history_layouts_same_bits(method, monkeypatch):
 
 
 def test_packed_events_unpack_in_logging_order():
-    from fomas.sim.loop import _unpack_events
+    from fomas.results import unpack_events as _unpack_events
 
     rng = np.random.default_rng(2)
     R, N = 3, 5

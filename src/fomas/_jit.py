@@ -16,7 +16,17 @@ import numpy as np
 __all__ = ["NJIT", "kernel", "mn", "mx", "sgn", "sumsq", "sumsq_diff"]
 
 #: Options of every compiled function: cached on disk, no GIL, numpy's float semantics.
-NJIT = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
+NJIT = {
+    "cache": True,
+    "nogil": True,
+    "error_model": "numpy",
+    "boundscheck": False,
+    # no reference counting: the kernels allocate nothing, and the views they pass
+    # would otherwise cost atomic increments and decrements at every call
+    "_nrt": False,
+    # every kernel inlined where it is called: a composed step is one function
+    "inline": "always",
+}
 
 
 def kernel(fn):

@@ -68,18 +68,14 @@ def _refuse_store(out: Path) -> str | None:
     return None
 
 
-def _run_seeds(seed: int, realization: int, grid_point: int | None):
-    """The seed of one realization: ``SeedSequence(seed, spawn_key=(g, r))`` in a sweep's
-    grid point ``g`` (``--grid-point``), ``spawn_key=(r,)`` otherwise (as ``simulate``)."""
-    from fomas.errors import ConfigError
+def _check_indices(realization: int, grid_point: int | None) -> None:
+    """``--realization`` and ``--grid-point``: the seed ``SeedSequence(seed, spawn_key=(g,
+    r))`` of realization ``r`` of a sweep's grid point ``g`` (``(r,)`` without one)."""
     from fomas.scenario.schema import MAX_SEED
-    from fomas.sim import realization_seeds
 
     for flag, v in (("--realization", realization), ("--grid-point", grid_point)):
         if v is not None and not 0 <= v <= MAX_SEED:
             raise ConfigError(f"{flag} must be in [0, 2**63 - 1], got {v}")
-    key = () if grid_point is None else (grid_point,)
-    return realization_seeds(seed, 1, start=realization, key=key)
 
 
 def _scenario(args):
@@ -92,34 +88,12 @@ def _scenario(args):
     return sc.with_overrides(sets) if sets else sc
 
 
-def _simulate(sc, sw, seeds, progress, extra_attrs=None):
+def _simulate(sc, sw, progress, **kw):
     """Run one scenario on its built swarm: (its dataset, its summary, the SimResult)."""
     from fomas.analysis import summary
-    from fomas.sim import simulate
-    from fomas.sim.dataset import to_dataset
+    from fomas.scenario.run import run
 
-    sim = sc.data["simulation"]
-    res = simulate(
-        sw,
-        float(sim["t_end"]),
-        float(sim["h"]),
-        seeds=seeds,
-        method=sim["method"],
-        history=sim["history"],
-        save_every=int(sim["save_every"]),
-        progress=progress,
-        check_memory=False,  # Scenario.swarm() did, before the graph was built
-    )
-    attrs = {
-        "scenario": sc.text,
-        "scenario_name": sc.name,
-        "kind": sc.kind,
-        "seed": int(sim["seed"]),
-        "save_every": int(sim["save_every"]),
-        "overrides": json.dumps(sc.overrides),
-        **(extra_attrs or {}),
-    }
-    ds = to_dataset(res, sw, attrs)
+    ds, res = run(sc, swarm=sw, progress=progress, **kw)
     return ds, summary(ds), res
 
 
@@ -137,13 +111,9 @@ def cmd_run(args) -> int:
     from fomas.files import OutputDir, check_out, write_netcdf
 
     sc = _scenario(args)
-    sim = sc.data["simulation"]
     out = Path(args.out or f"results/{sc.name}")
     check_out(out)
-    seeds = _run_seeds(int(sim["seed"]), args.realization, args.grid_point)
-    extra = {"realization": args.realization}
-    if args.grid_point is not None:
-        extra["grid_point"] = args.grid_point
+    _check_indices(args.realization, args.grid_point)
     with _live_warnings():
         sw = sc.swarm()  # every part checked, the memory estimated: before any work
         need = sc.footprint().dataset
@@ -151,7 +121,10 @@ def cmd_run(args) -> int:
             out, command="run", force=args.force, need_bytes=need, refuse=_refuse_store
         ) as stage:
             _interrupt_note(args, f"nothing was written and {out} is as it was")
-            ds, summ, res = _simulate(sc, sw, seeds, _progress(args.quiet), extra)
+            ds, summ, res = _simulate(
+                sc, sw, _progress(args.quiet), realization=args.realization,
+                grid_point=args.grid_point,
+            )  # fmt: skip
             if not args.quiet:
                 print(format_table(summ))
                 print(f"wall time {res.wall_time:.2f} s for {res.n_steps} steps")
@@ -187,7 +160,6 @@ def cmd_compare(args) -> int:
     out = Path(args.out or f"results/{sc.name}-compare")
     check_out(out)
     rows = baseline_overrides(sc)
-    seeds = _run_seeds(int(sim["seed"]), 0, None)
     with _live_warnings():
         # every row built and checked before the first one runs
         variants = {name: sc.with_overrides(sets) for name, sets in rows.items()}
@@ -209,7 +181,7 @@ def cmd_compare(args) -> int:
                 if not args.quiet:
                     print(f"[{k + 1}/{len(variants)}] {name}", file=sys.stderr)
                 ds, summ, _ = _simulate(
-                    var, swarms[name], seeds, _progress(args.quiet), {"baseline": name}
+                    var, swarms[name], _progress(args.quiet), attrs={"baseline": name}
                 )
                 results[name], summaries[name] = ds, summ
             table = compare_table(summaries)

@@ -198,8 +198,8 @@ class Saturation(Part):
 
     Examples
     --------
-    >>> Saturation.symmetric(1.2)(np.array([2.0, -0.5, -3.0]))
-    array([ 1.2, -0.5, -1.2])
+    >>> Saturation.symmetric(1.2).u_max
+    array(1.2)
     >>> Saturation(1.0, -1.0)
     Traceback (most recent call last):
     ...
@@ -250,6 +250,3 @@ class Saturation(Part):
     def pack(self, ctx: Context) -> SaturationParams:
         f64 = lambda a: np.ascontiguousarray(np.broadcast_to(a, (ctx.N, ctx.m)), dtype=float)  # noqa: E731
         return SaturationParams(f64(self.u_min), f64(self.u_max), self.active)
-
-    def __call__(self, u: np.ndarray) -> np.ndarray:
-        return np.minimum(np.maximum(u, self.u_min), self.u_max)

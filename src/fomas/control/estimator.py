@@ -27,14 +27,7 @@ from fomas._jit import kernel, sgn
 from fomas.errors import InputError
 from fomas.parts import Context, Part, StateSpec
 
-__all__ = ["IdealReference", "Reference", "ReferenceEstimator", "smooth_sign"]
-
-
-def smooth_sign(z: np.ndarray, width: float) -> np.ndarray:
-    """``sign(z)``, or ``clip(z / width, -1, 1)`` when ``width > 0`` (a boundary layer)."""
-    if width > 0:
-        return np.clip(z / width, -1.0, 1.0)
-    return np.sign(z)
+__all__ = ["IdealReference", "Reference", "ReferenceEstimator"]
 
 
 class Reference(Part):

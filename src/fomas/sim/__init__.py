@@ -1,5 +1,8 @@
-"""The closed-loop engine: :class:`Swarm` (the assembly point) and :func:`simulate`."""
+"""The closed-loop engine: :func:`simulate` runs a :class:`~fomas.swarm.Swarm`."""
 
-from fomas.sim.engine import Disturbance, SimResult, Swarm, realization_seeds, simulate
+from fomas.results import SimResult
+from fomas.seeds import realization_seeds
+from fomas.sim.engine import simulate
+from fomas.swarm import Disturbance, Swarm
 
 __all__ = ["Disturbance", "SimResult", "Swarm", "realization_seeds", "simulate"]

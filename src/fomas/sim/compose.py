@@ -87,11 +87,12 @@ def _module(template: str, bindings: Mapping[str, Callable[..., Any]]) -> Module
     import numba
 
     from fomas import __version__
+    from fomas._jit import NJIT
     from fomas.sim import step
 
     body = inspect.getsource(getattr(getattr(step, template), "py_func", getattr(step, template)))
     lines = ["from fomas._jit import kernel", "from fomas.sim.step import *  # noqa: F403"]
-    digest = hashlib.sha256(f"{__version__} {numba.__version__}\n{body}".encode())
+    digest = hashlib.sha256(f"{__version__} {numba.__version__} {NJIT}\n{body}".encode())
     for name in sorted(bindings):
         mod, attr = _where(bindings[name])
         lines.append(f"from {mod} import {attr} as {name}")

@@ -24,6 +24,8 @@ from fomas.sim.compose import SLOTS, Bound, compose
 
 __all__ = ["Run"]
 
+_EMPTY = np.zeros(0)
+
 
 class _Parts(NamedTuple):
     law: tuple
@@ -184,7 +186,7 @@ class Run:
     def leader_input(self, t: float) -> np.ndarray:
         """The leaders' known input ``r_L(t)`` (k,), or an empty vector."""
         if self.lref is None:
-            return np.zeros(0)
+            return _EMPTY
         k = self.ro.BL.shape[1]
         return np.ascontiguousarray(np.broadcast_to(self.lref(t), (k,)), dtype=float)
 
@@ -206,7 +208,8 @@ class Run:
         return f
 
     def loop(self, save_every: int, progress, t_wall: float):
-        from fomas.sim.engine import SimResult, _any_beyond
+        from fomas.results import SimResult, unpack_events
+        from fomas.sim.engine import _any_beyond
 
         sw, R, N, M, n, m, h = self.sw, self.R, self.N, self.M, self.n, self.m, self.h
         n_steps, st, sl, io = self.n_steps, self.stepper, self.sl, self.io
@@ -260,7 +263,7 @@ class Run:
         if progress is not None:
             progress(n_steps if status == "ok" else nstep, n_steps)
         T_done = k_rec
-        ev = _unpack_events(fired_steps, fired_bits, R, N)
+        ev = unpack_events(fired_steps, fired_bits, R, N)
         xL = rec["x_leaders"][:T_done]
         est = None
         if rec_est is not None:
@@ -302,19 +305,3 @@ class Run:
             f"follower {i_} (realization {r_}) diverged at t = {t:.4g} s: state {j_} = "
             f"{v[r_, i_, j_]:.3g} (limit {lim:g})"
         )
-
-
-def _unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):
-    """Event lists (step, realization, follower) from packed per-step flags, in the order
-    by step, then realization, then follower."""
-    out_s, out_r, out_f = [], [], []
-    for k in range(0, len(steps), chunk):
-        flags = np.unpackbits(np.stack(bits[k : k + chunk]), axis=1, count=R * N)
-        j, rf = np.nonzero(flags.reshape(-1, R * N))
-        out_s.append(np.asarray(steps[k : k + chunk], dtype=np.int64)[j])
-        out_r.append((rf // N).astype(np.int64))
-        out_f.append((rf % N).astype(np.int64))
-    if not out_s:
-        z = np.zeros(0, dtype=np.int64)
-        return z, z.copy(), z.copy()
-    return np.concatenate(out_s), np.concatenate(out_r), np.concatenate(out_f)

@@ -69,16 +69,16 @@ def surfaces(io, r, vm, yh):
 def disagreement(io, r, i, own, vL, z):
     """``z = deg_i own - sum_e w_e recv_e`` over follower ``i``'s in-edges (CSR order)."""
     N = io.s.shape[1]
+    j0, j1 = io.indptr[i], io.indptr[i + 1]
     for k in range(z.shape[0]):
         acc = 0.0
-        for jj in range(io.indptr[i], io.indptr[i + 1]):
-            e = io.eidx[jj]
-            if io.links_on:
-                x = io.recv[e, k]
-            else:
-                sj = io.src[e]
-                x = io.broadcast[r, sj, k] if sj < N else vL[sj - N, k]
-            acc += io.data[jj] * x
+        if io.links_on:
+            for jj in range(j0, j1):
+                acc += io.data[jj] * io.recv[io.eidx[jj], k]
+        else:
+            for jj in range(j0, j1):
+                sj = io.src[io.eidx[jj]]
+                acc += io.data[jj] * (io.broadcast[r, sj, k] if sj < N else vL[sj - N, k])
         z[k] = io.deg[i] * own[k] - acc
 
 
@@ -95,8 +95,8 @@ def apply_B(io, r, i):
 
 
 @kernel
-def followers_rhs(ro, r, i, y, zeta):
-    """``A_i v_i + (B w)_i + zeta_i`` (or ``B_i zeta_i`` on the input) into ``ro.acc``."""
+def followers_rhs(ro, r, i, y, zeta, acc):
+    """``A_i v_i + (B w)_i + zeta_i`` (or ``B_i zeta_i`` on the input) into ``acc``."""
     n = ro.Bw.shape[2]
     b = ro.v_off + i * n
     A = ro.A[i if ro.A.shape[0] > 1 else 0]
@@ -114,7 +114,7 @@ def followers_rhs(ro, r, i, y, zeta):
             for j in range(1, B.shape[1]):
                 z2 = z2 + zeta[zi, j if zeta.shape[1] > 1 else 0] * B[k, j]
             a = a + z2
-        ro.acc[k] = a
+        acc[k] = a
 
 
 @kernel
@@ -205,10 +205,9 @@ def rhs_stage(ro, pf, pr, r, t, y, zeta, lin, out):
     N, n = ro.Bw.shape[1], ro.Bw.shape[2]
     for i in range(N):
         b = ro.v_off + i * n
-        followers_rhs(ro, r, i, y, zeta)
-        fault_state(pf, t, i, y[r, b : b + n], ro.B[i if ro.B.shape[0] > 1 else 0], ro.acc)
-        for k in range(n):
-            out[r, b + k] = ro.acc[k]
+        acc = out[r, b : b + n]
+        followers_rhs(ro, r, i, y, zeta, acc)
+        fault_state(pf, t, i, y[r, b : b + n], ro.B[i if ro.B.shape[0] > 1 else 0], acc)
     if ro.yh_off >= 0:
         for i in range(N):
             b = ro.yh_off + i * n

@@ -14,7 +14,6 @@ are measured on their full horizon, as they would be alone.
 
 from __future__ import annotations
 
-import json
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -61,31 +60,15 @@ class BatchResult:
 
 
 def _simulate(sc: Any, g: int, r0: int, n: int, caught: list[str]):
-    from fomas.sim import realization_seeds, simulate
-    from fomas.sim.dataset import to_dataset
+    from fomas.scenario.run import run
+    from fomas.seeds import realization_seeds
 
     sim = sc.data["simulation"]
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
-        sw = sc.swarm()
-        res = simulate(
-            sw,
-            float(sim["t_end"]),
-            float(sim["h"]),
-            seeds=realization_seeds(int(sim["seed"]), n, start=r0, key=(g,)),
-            method=sim["method"],
-            history=sim["history"],
-            save_every=int(sim["save_every"]),
-        )
+        ds, res = run(sc, realization_seeds(int(sim["seed"]), n, start=r0, key=(g,)))
     caught.extend(str(w.message) for w in rec)
-    attrs = {
-        "scenario": sc.text,
-        "scenario_name": sc.name,
-        "seed": int(sim["seed"]),
-        "save_every": int(sim["save_every"]),
-        "overrides": json.dumps(list(sc.overrides)),
-    }
-    return res.status, to_dataset(res, sw, attrs)
+    return res.status, ds
 
 
 def _pieces(b: Batch, r0: int, n: int, caught: list[str], splits: list[int]):
