@@ -18,7 +18,7 @@ import xarray as xr
 
 from fomas.network import hull_distance
 
-__all__ = ["ATTRIBUTES", "VARIABLES", "SimResult", "to_dataset", "unpack_events"]
+__all__ = ["ATTRIBUTES", "VARIABLES", "Recorder", "SimResult", "to_dataset", "unpack_events"]
 
 #: The dataset's variables and their dims (a single realization drops ``realization``).
 VARIABLES = {
@@ -101,6 +101,73 @@ class SimResult:
         out = np.zeros((R, N), dtype=np.int64)
         np.add.at(out, (self.event_realization, self.event_follower), 1)
         return out
+
+
+class Recorder:
+    """What a run records as it steps: every ``save_every``-th step (and the last) of
+    the series, and who fired at every step (packed flags, listed at the end).
+
+    ``sizes``: ``(R, N, M, n, m, n_est)``, realizations, followers, leaders, states,
+    inputs and the law's own states per follower.
+    """
+
+    def __init__(self, n_steps: int, save_every: int, sizes: tuple[int, ...]) -> None:
+        R, N, M, n, m, n_est = sizes
+        idx = np.arange(0, n_steps + 1, save_every)
+        self.idx = idx if idx[-1] == n_steps else np.append(idx, n_steps)
+        T = self.idx.size
+        self.n_steps, self.R, self.N, self.k = n_steps, R, N, 0
+        self.rec = {key: np.empty((T, R, N, n)) for key in ("x", "yhat")}
+        self.rec.update({key: np.empty((T, R, N, m)) for key in ("s", "u_raw", "u_sat")})
+        self.rec["x_leaders"] = np.empty((T, R, M, n))
+        self.est = np.empty((T, R, N, n_est)) if n_est else None
+        self.steps: list[int] = []
+        self.bits: list[np.ndarray] = []
+
+    def due(self, nstep: int) -> bool:
+        """Whether step ``nstep`` is recorded."""
+        return self.k < self.idx.size and self.idx[self.k] == nstep
+
+    def save(self, x, x_leaders, yhat, s, u_raw, u_sat, est) -> None:
+        """Record the current step's series (``est``: the law's states, or None)."""
+        k, r = self.k, self.rec
+        r["x"][k], r["x_leaders"][k], r["yhat"][k] = x, x_leaders, yhat
+        r["s"][k], r["u_raw"][k], r["u_sat"][k] = s, u_raw, u_sat
+        if self.est is not None:
+            self.est[k] = est
+        self.k += 1
+
+    def fired(self, nstep: int, fire: np.ndarray) -> None:
+        """Who fired at step ``nstep`` (``fire`` (R, N) bool)."""
+        self.steps.append(nstep)
+        self.bits.append(np.packbits(fire))
+
+    def result(self, *, h: float, alpha, rho, bias, estimates, **outcome) -> SimResult:
+        """The :class:`SimResult` of what was recorded (``estimates``: the law's map of
+        its states to ``rho_hat, f_hat, d_hat``; ``outcome``: status, message, ...)."""
+        T, r = self.k, self.rec
+        ev = unpack_events(self.steps, self.bits, self.R, self.N)
+        xL = r["x_leaders"][:T]
+        return SimResult(
+            t=self.idx[:T] * h,
+            x=r["x"][:T],
+            x_leaders=xL,
+            ref=np.einsum("ij,trjk->trik", alpha, xL),
+            yhat=r["yhat"][:T],
+            s=r["s"][:T],
+            u_raw=r["u_raw"][:T],
+            u_sat=r["u_sat"][:T],
+            est=None if self.est is None else estimates(self.est[:T]),
+            event_step=ev[0],
+            event_realization=ev[1],
+            event_follower=ev[2],
+            alpha=alpha,
+            rho=rho,
+            bias=bias,
+            h=h,
+            n_steps=self.n_steps,
+            **outcome,
+        )
 
 
 def to_dataset(

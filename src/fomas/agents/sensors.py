@@ -10,7 +10,7 @@ import numpy as np
 from fomas._checks import finite_array
 from fomas.errors import InputError
 
-__all__ = ["GPSSpoofing", "SensorNoise"]
+__all__ = ["GPSSpoofing", "Measurement", "SensorNoise"]
 
 
 @dataclass(frozen=True)
@@ -66,3 +66,37 @@ class SensorNoise:
         if np.any(s < 0):
             raise InputError(f"`sensor_noise.std` must be >= 0, got {self.std!r}")
         object.__setattr__(self, "std", s)
+
+
+class Measurement:
+    """What the followers measure of their states in a run: GPS spoofing on the
+    positions, then Gaussian sensor noise drawn from each realization's stream 2.
+
+    ``measurement(t, v)`` with ``v`` (R, N, n) the true states; ``v`` itself when
+    nothing corrupts the measurement.
+    """
+
+    def __init__(self, swarm: Any, seeds: list) -> None:
+        from fomas.fractional.noise import BrownianIncrements
+        from fomas.seeds import stream
+
+        self.spoofing = swarm.gps_spoofing
+        self.pos = np.asarray(swarm.agents.position_index)
+        self.shape = (len(seeds), swarm.N, swarm.agents.n)
+        sn = swarm.sensor_noise
+        self.std = None
+        if sn is not None and np.any(sn.std > 0):
+            self.std = np.broadcast_to(sn.std, self.shape[1:])
+            self.noise = BrownianIncrements([stream(ss, 2) for ss in seeds], self.shape)
+
+    def __call__(self, t: float, v: np.ndarray) -> np.ndarray:
+        if not self.spoofing and self.std is None:
+            return v
+        vm = v.copy()
+        for g in self.spoofing:
+            off = g.offset(t)
+            for a in g.agents:
+                vm[:, a, self.pos] += off
+        if self.std is not None:
+            vm = vm + self.std * self.noise.next().reshape(self.shape)
+        return vm

@@ -3,7 +3,7 @@
 :func:`simulate` checks a :class:`~fomas.swarm.Swarm` (each part checks itself against
 the swarm), lays out the state (followers, leaders, then every part's own states, with
 their orders), packs the parts' parameters, binds their kernels into the compiled step
-(:mod:`fomas.sim.step`, :mod:`fomas.sim.compose`) and steps (:mod:`fomas.sim.loop`):
+(:mod:`fomas.sim.step`, :mod:`fomas.compose`) and steps (:mod:`fomas.sim.loop`):
 per step, in Python, the measurement (GPS spoofing, sensor noise), the reference handed
 to ideal followers, the time signals and the parts' per-step hooks; then the compiled
 step for all realizations; then the fractional stepper
@@ -152,7 +152,6 @@ class RhsIO(NamedTuple):
     adapt: np.ndarray
     zeta_state: bool
     zeta_input: bool
-    acc: np.ndarray  # (n,) scratch
     v_off: int
     leaders_off: int
     yh_off: int

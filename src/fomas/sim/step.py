@@ -1,7 +1,7 @@
 """One step of the closed loop and the plant's right-hand side, over realizations.
 
 The functions named ``*_stage``, :func:`step` and :func:`rhs` are templates:
-:mod:`fomas.sim.compose` binds their free names (``law_control``, ``trig_fire``, ...,
+:mod:`fomas.compose` binds their free names (``law_control``, ``trig_fire``, ...,
 and the stages themselves) to the kernels of the chosen parts and compiles them,
 each stage cached on disk per combination of the kernels it calls. As a module, this
 file binds the built-in defaults, so it reads, imports and runs as plain Python; under
@@ -26,7 +26,7 @@ never depends on the batch it runs in.
 
 from fomas._jit import kernel
 
-# --- bindings: fomas.sim.compose binds these names in each composed stage ---
+# --- bindings: fomas.compose binds these names in each composed stage ---
 from fomas.agents.actuators import fault_stage as fault
 from fomas.agents.actuators import fault_state
 from fomas.agents.actuators import saturation_stage as saturation
