@@ -148,15 +148,70 @@ def _slug(name: str) -> str:
     return re.sub(r"[^0-9A-Za-z]+", "-", name).strip("-")
 
 
-def cmd_compare(args) -> int:
+def _compare_outputs(stage, sc, rows: dict, results: dict, summaries: dict, quiet: bool) -> None:
+    """Table 1 of the compared rows: printed, then written (tables, rows, figures)."""
     from fomas.analysis import compare_table, to_csv, to_latex, to_markdown
     from fomas.analysis.figures import compare_errors
-    from fomas.files import OutputDir, check_out, write_netcdf
+    from fomas.files import write_netcdf
+    from fomas.scenario.baselines import table1_claims
+
+    sim = sc.data["simulation"]
+    table = compare_table(summaries)
+    claims = table1_claims(table, summaries)
+    for row in table:
+        row["status"] = summaries[row["controller"]]["status"]
+    shown = [  # a diverged row says so in the printed tables
+        {**r, "controller": r["controller"] + (" (diverged)" if r["status"] != "ok" else "")}
+        for r in table
+    ]
+    md = to_markdown(shown)
+    if not quiet:
+        print(
+            f"scenario {sc.name}, seed {sim['seed']}, q = {sim['q']:g}, t_end = {sim['t_end']:g} s"
+        )
+        print(md)
+        for c in claims:
+            mark = "holds" if c["holds"] else "FAILS"
+            print(f"[{mark}] {c['claim']} ({c['source']}): {c['measured']}")
+    doc = {
+        "scenario": sc.name,
+        "seed": int(sim["seed"]),
+        "q": float(sim["q"]),
+        "t_end": float(sim["t_end"]),
+        "h": float(sim["h"]),
+        "rows": [
+            {**row, "overrides": rows[row["controller"]], "dir": _slug(row["controller"])}
+            for row in table
+        ],
+        "claims": claims,
+    }
+
+    def row_dir(name):
+        def write(d: Path) -> None:
+            d.mkdir()
+            write_netcdf(results[name], d / "results.nc")
+            (d / "summary.json").write_text(_json(summaries[name]))
+
+        return write
+
+    steps = [
+        ("compare.csv", lambda p: to_csv(table, p)),
+        ("compare.md", lambda p: p.write_text(md + "\n")),
+        ("compare.tex", lambda p: p.write_text(to_latex(shown) + "\n")),
+        ("compare.json", lambda p: p.write_text(_json(doc))),
+        *((_slug(name), row_dir(name)) for name in results),
+    ]
+    stage.write_all(
+        [*steps, ("figures", lambda p: compare_errors(results, p))], required=len(steps)
+    )
+
+
+def cmd_compare(args) -> int:
+    from fomas.files import OutputDir, check_out
     from fomas.footprint import check
-    from fomas.scenario.baselines import baseline_overrides, table1_claims
+    from fomas.scenario.baselines import baseline_overrides
 
     sc = _scenario(args)
-    sim = sc.data["simulation"]
     out = Path(args.out or f"results/{sc.name}-compare")
     check_out(out)
     rows = baseline_overrides(sc)
@@ -184,64 +239,13 @@ def cmd_compare(args) -> int:
                     var, swarms[name], _progress(args.quiet), attrs={"baseline": name}
                 )
                 results[name], summaries[name] = ds, summ
-            table = compare_table(summaries)
-            claims = table1_claims(table, summaries)
-            for row in table:
-                row["status"] = summaries[row["controller"]]["status"]
-            shown = [  # a diverged row says so in the printed tables
-                {
-                    **r,
-                    "controller": r["controller"] + (" (diverged)" if r["status"] != "ok" else ""),
-                }
-                for r in table
-            ]
-            md = to_markdown(shown)
-            if not args.quiet:
-                print(
-                    f"scenario {sc.name}, seed {sim['seed']}, q = {sim['q']:g}, "
-                    f"t_end = {sim['t_end']:g} s"
-                )
-                print(md)
-                for c in claims:
-                    mark = "holds" if c["holds"] else "FAILS"
-                    print(f"[{mark}] {c['claim']} ({c['source']}): {c['measured']}")
-            doc = {
-                "scenario": sc.name,
-                "seed": int(sim["seed"]),
-                "q": float(sim["q"]),
-                "t_end": float(sim["t_end"]),
-                "h": float(sim["h"]),
-                "rows": [
-                    {**row, "overrides": rows[row["controller"]], "dir": _slug(row["controller"])}
-                    for row in table
-                ],
-                "claims": claims,
-            }
-
-            def row_dir(name):
-                def write(d: Path) -> None:
-                    d.mkdir()
-                    write_netcdf(results[name], d / "results.nc")
-                    (d / "summary.json").write_text(_json(summaries[name]))
-
-                return write
-
-            steps = [
-                ("compare.csv", lambda p: to_csv(table, p)),
-                ("compare.md", lambda p: p.write_text(md + "\n")),
-                ("compare.tex", lambda p: p.write_text(to_latex(shown) + "\n")),
-                ("compare.json", lambda p: p.write_text(_json(doc))),
-                *((_slug(name), row_dir(name)) for name in results),
-            ]
-            stage.write_all(
-                [*steps, ("figures", lambda p: compare_errors(results, p))], required=len(steps)
-            )
+            _compare_outputs(stage, sc, rows, results, summaries, args.quiet)
     if not args.quiet:
         print(f"wrote {out}/compare.csv, compare.md, compare.tex, compare.json, figures/")
     return 0
 
 
-#: What a results.nc of ``fomas run`` holds at least (the contract of fomas.sim.dataset).
+#: What a results.nc of ``fomas run`` holds at least (the contract of fomas.results).
 _RESULTS_VARS = ("x", "xL", "e", "u_sat", "event_time", "event_follower")
 
 

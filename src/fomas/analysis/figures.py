@@ -440,6 +440,66 @@ def _control(d: _Data, n_show: int = 3) -> Figure | None:
     return fig
 
 
+def _graph_edges(ax, ff, lf, pf, pl, size_f: float, size_l: float) -> None:
+    """The follower links ``ff`` and pinning links ``lf`` (pairs ``(j, i)``: ``j -> i``)."""
+    if len(ff) + len(lf) > GRAPH_MAX_ARROWS:
+        # too many arrows to draw one by one: straight lines, direction omitted
+        for pairs, src, color in ((ff, pf, "0.35"), (lf, pl, "tab:orange")):
+            segs = [(src[j], pf[i]) for j, i in pairs]
+            ax.add_collection(LineCollection(segs, colors=color, lw=0.3, alpha=0.5, zorder=1))
+        ax.set_title(
+            f"{len(ff) + len(lf)} edges, directions omitted", fontsize=FS_LEGEND, color="0.3"
+        )
+        return
+    arrow = {"arrowstyle": "-|>", "mutation_scale": 6, "lw": 0.6, "zorder": 1}
+    for pairs, src, rad, shrink, color in (
+        (ff, pf, 0.15, size_f, "0.35"),
+        (lf, pl, 0.08, size_l, "tab:orange"),
+    ):
+        for j, i in pairs:  # edge j -> i
+            ax.add_patch(
+                FancyArrowPatch(
+                    src[j],
+                    pf[i],
+                    connectionstyle=f"arc3,rad={rad}",
+                    shrinkA=shrink / 2 + 0.5,
+                    shrinkB=size_f / 2 + 0.5,
+                    color=color,
+                    **arrow,
+                )
+            )
+
+
+def _graph_nodes(ax, pf, pl, size_f: float, size_l: float, f_ids, l_ids) -> None:
+    """Followers as circles, leaders as squares, labelled when there is room."""
+    style = {"ls": "none", "zorder": 2}
+    ax.plot(pf[:, 0], pf[:, 1], "o", ms=size_f, mfc="white", mec="tab:blue", mew=0.9, **style)
+    if len(pl):
+        ax.plot(
+            pl[:, 0], pl[:, 1], "s", ms=size_l, mfc="tab:orange", mec=LEADER_COLOR, mew=0.7,
+            **style,
+        )  # fmt: skip
+    if size_f >= 7:
+        fs = 5.5 if max(len(str(i)) for i in f_ids) > 1 else 6.5
+        for p, name in zip(pf, f_ids, strict=True):
+            ax.text(*p, str(name), ha="center", va="center", fontsize=fs, zorder=3)
+    if len(pl) and size_l >= 8:
+        for p, name in zip(pl, l_ids, strict=True):
+            ax.text(*p, f"L{name}", ha="center", va="center", fontsize=5.5, zorder=3)
+
+
+def _graph_legend(fig, leaders: bool) -> None:
+    handles = [
+        Line2D([], [], ls="none", marker="o", ms=6, mfc="white", mec="tab:blue", label="follower"),
+        Line2D([], [], color="0.35", lw=0.8, label=r"follower link $j\to i$"),
+    ]
+    if leaders:
+        leader = {"ls": "none", "marker": "s", "ms": 6, "mfc": "tab:orange", "mec": LEADER_COLOR}
+        handles[1:1] = [Line2D([], [], label="leader", **leader)]
+        handles.append(Line2D([], [], color="tab:orange", lw=0.8, label="pinning link"))
+    _legend_top(fig, handles, 2)
+
+
 def _graph(d: _Data) -> Figure | None:
     A = d.get("adjacency", ("follower", "follower_src"))
     if A is None:
@@ -466,85 +526,13 @@ def _graph(d: _Data) -> Figure | None:
     ax = fig.add_subplot()
     ff = [(j, i) for i in range(n_f) for j in range(n_f) if i != j and A[i, j] != 0]
     lf = [] if B is None else [(j, i) for i in range(n_f) for j in range(n_l) if B[i, j] != 0]
-    if len(ff) + len(lf) > GRAPH_MAX_ARROWS:
-        # too many arrows to draw one by one: straight lines, direction omitted
-        for pairs, src, color in ((ff, pf, "0.35"), (lf, pl, "tab:orange")):
-            segs = [(src[j], pf[i]) for j, i in pairs]
-            ax.add_collection(LineCollection(segs, colors=color, lw=0.3, alpha=0.5, zorder=1))
-        ax.set_title(
-            f"{len(ff) + len(lf)} edges, directions omitted", fontsize=FS_LEGEND, color="0.3"
-        )
-    else:
-        arrow = {"arrowstyle": "-|>", "mutation_scale": 6, "lw": 0.6, "zorder": 1}
-        for pairs, src, rad, shrink, color in (
-            (ff, pf, 0.15, size_f, "0.35"),
-            (lf, pl, 0.08, size_l, "tab:orange"),
-        ):
-            for j, i in pairs:  # edge j -> i
-                ax.add_patch(
-                    FancyArrowPatch(
-                        src[j],
-                        pf[i],
-                        connectionstyle=f"arc3,rad={rad}",
-                        shrinkA=shrink / 2 + 0.5,
-                        shrinkB=size_f / 2 + 0.5,
-                        color=color,
-                        **arrow,
-                    )
-                )
-    ax.plot(
-        pf[:, 0],
-        pf[:, 1],
-        "o",
-        ms=size_f,
-        mfc="white",
-        mec="tab:blue",
-        mew=0.9,
-        ls="none",
-        zorder=2,
-    )
-    if n_l:
-        ax.plot(
-            pl[:, 0],
-            pl[:, 1],
-            "s",
-            ms=size_l,
-            mfc="tab:orange",
-            mec=LEADER_COLOR,
-            mew=0.7,
-            ls="none",
-            zorder=2,
-        )
-    if size_f >= 7:
-        fs = 5.5 if max(len(str(i)) for i in f_ids) > 1 else 6.5
-        for p, name in zip(pf, f_ids, strict=True):
-            ax.text(*p, str(name), ha="center", va="center", fontsize=fs, zorder=3)
-    if n_l and size_l >= 8:
-        for p, name in zip(pl, l_ids, strict=True):
-            ax.text(*p, f"L{name}", ha="center", va="center", fontsize=5.5, zorder=3)
+    _graph_edges(ax, ff, lf, pf, pl, size_f, size_l)
+    _graph_nodes(ax, pf, pl, size_f, size_l, f_ids, l_ids)
     ax.set_xlim(-1.15, 1.15)
     ax.set_ylim(-1.15, 1.15)
     ax.set_aspect("equal")
     ax.axis("off")
-    handles = [
-        Line2D([], [], ls="none", marker="o", ms=6, mfc="white", mec="tab:blue", label="follower"),
-        Line2D([], [], color="0.35", lw=0.8, label=r"follower link $j\to i$"),
-    ]
-    if n_l:
-        handles[1:1] = [
-            Line2D(
-                [],
-                [],
-                ls="none",
-                marker="s",
-                ms=6,
-                mfc="tab:orange",
-                mec=LEADER_COLOR,
-                label="leader",
-            )
-        ]
-        handles.append(Line2D([], [], color="tab:orange", lw=0.8, label="pinning link"))
-    _legend_top(fig, handles, 2)
+    _graph_legend(fig, bool(n_l))
     return fig
 
 
@@ -597,7 +585,12 @@ def _events(d: _Data) -> Figure | None:
     if d.t.size > 1:
         top.set_xlim(t0, t1)
     gaps = np.concatenate([np.diff(p) for p in per]) if per else np.zeros(0)
-    gaps = gaps[gaps > 0]
+    _inter_event_histogram(bottom, gaps[gaps > 0], d.attrs.get("h"))
+    return fig
+
+
+def _inter_event_histogram(bottom, gaps: np.ndarray, h) -> None:
+    """The distribution of the inter-event times, the step ``h`` marked."""
     if gaps.size:
         if gaps.max() / gaps.min() > 100.0:
             bins = np.geomspace(gaps.min(), gaps.max(), 31)
@@ -605,7 +598,6 @@ def _events(d: _Data) -> Figure | None:
         else:
             bins = 30
         bottom.hist(gaps, bins=bins, color="tab:blue", alpha=0.8, edgecolor="white", linewidth=0.3)
-        h = d.attrs.get("h")
         if h is not None and np.isfinite(float(h)):
             bottom.axvline(float(h), color=BAND_COLOR, ls="--", lw=0.9)
             bottom.annotate(
@@ -629,7 +621,6 @@ def _events(d: _Data) -> Figure | None:
             fontsize=FS_LABEL,
         )
         bottom.set_axis_off()
-    return fig
 
 
 def _spacing(d: _Data) -> Figure | None:

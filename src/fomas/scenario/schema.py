@@ -676,110 +676,89 @@ class Scenario:
             )
         return ConstantDelay(dl["tau"]) if "tau" in dl else None
 
+    def _fault(self, f: dict) -> ActuatorFault:
+        return ActuatorFault(
+            rho=self._dist(f.get("rho", 1.0)),
+            rho_onset=f.get("rho_onset", 0.0),
+            bias=self._dist(f.get("bias", 0.0)),
+            bias_onset=f.get("bias_onset", 0.0),
+            bias_signal=_signal(f["bias_signal"]) if "bias_signal" in f else None,
+            Delta=f.get("Delta"),
+            Delta_onset=f.get("Delta_onset", 0.0),
+        )
+
+    def _saturation(self, s: dict) -> Saturation:
+        if "limit" in s:
+            return Saturation.symmetric(s["limit"])
+        return Saturation(s.get("u_min", -np.inf), s.get("u_max", np.inf))
+
+    def _disturbance(self, d: dict) -> Disturbance | None:
+        ds = {k: v for k, v in d.items() if k != "channel"}
+        return None if ds["kind"] == "none" else Disturbance(_signal(ds), d["channel"])
+
+    def _spoofing(self, items: list) -> tuple[GPSSpoofing, ...]:
+        return tuple(
+            GPSSpoofing(
+                agents=tuple(int(a) for a in g.get("agents", [])),
+                bias=g.get("bias", 0.0),
+                drift=g.get("drift", 0.0),
+                onset=g.get("onset", 0.0),
+            )
+            for g in items
+        )
+
+    def _links(self, lk: dict) -> LinkModel | None:
+        if not lk:
+            return None
+        attacks = tuple(
+            FalseData(
+                links=tuple((int(a), int(b)) for a, b in fd.get("links", [])),
+                value=fd.get("value", 0.0),
+                onset=fd.get("onset", 0.0),
+            )
+            for fd in lk.get("false_data", [])
+        )
+        return LinkModel(lk.get("packet_loss", 0.0), attacks, lk.get("delay", 0.0))
+
+    def _leaders(self, ld: dict, ag: LinearAgents) -> Leaders:
+        ref = _signal(ld["reference"]) if "reference" in ld else None
+        return Leaders(ld.get("A", ag.A), ld.get("B"), ref)
+
     def _swarm(self, d: dict) -> Swarm:
         ag = self._part("agents", lambda: self._agents(d["agents"]))
-        top = self._part("network", lambda: self._topology(d, ag))
-        ld = d["leaders"]
-        leaders = self._part(
-            "leaders",
-            lambda: Leaders(
-                ld.get("A", ag.A),
-                ld.get("B"),
-                _signal(ld["reference"]) if "reference" in ld else None,
+        nz, sim = d["noise"], d["simulation"]
+        parts = {
+            "topology": ("network", lambda: self._topology(d, ag)),
+            "leaders": ("leaders", lambda: self._leaders(d["leaders"], ag)),
+            "controller": (
+                "controller",
+                lambda: self._controller(d["controller"], d["saturation"], ag.n),
             ),
-        )
-        ctrl = self._part(
-            "controller", lambda: self._controller(d["controller"], d["saturation"], ag.n)
-        )
-        ref = self._part("reference", lambda: self._reference(d["reference"]))
-        trig = self._part("trigger", lambda: self._trigger(d["trigger"]))
-        f = d["fault"]
-        fault = self._part(
-            "fault",
-            lambda: ActuatorFault(
-                rho=self._dist(f.get("rho", 1.0)),
-                rho_onset=f.get("rho_onset", 0.0),
-                bias=self._dist(f.get("bias", 0.0)),
-                bias_onset=f.get("bias_onset", 0.0),
-                bias_signal=_signal(f["bias_signal"]) if "bias_signal" in f else None,
-                Delta=f.get("Delta"),
-                Delta_onset=f.get("Delta_onset", 0.0),
+            "reference": ("reference", lambda: self._reference(d["reference"])),
+            "trigger": ("trigger", lambda: self._trigger(d["trigger"])),
+            "fault": ("fault", lambda: self._fault(d["fault"])),
+            "saturation": ("saturation", lambda: self._saturation(d["saturation"])),
+            "delay": ("delay", lambda: self._delay(d["delay"])),
+            "disturbance": ("disturbance", lambda: self._disturbance(d["disturbance"])),
+            "sensor_noise": (
+                "noise",
+                lambda: SensorNoise(nz["sensor_std"]) if "sensor_std" in nz else None,
             ),
-        )
-        s = d["saturation"]
-        satur = self._part(
-            "saturation",
-            lambda: (
-                Saturation.symmetric(s["limit"])
-                if "limit" in s
-                else Saturation(s.get("u_min", -np.inf), s.get("u_max", np.inf))
-            ),
-        )
-        delay = self._part("delay", lambda: self._delay(d["delay"]))
-        ds = dict(d["disturbance"])
-        channel = ds.pop("channel")
-        dist = None
-        if ds["kind"] != "none":
-            dist = self._part("disturbance", lambda: Disturbance(_signal(ds), channel))
-        nz = d["noise"]
-        sensor = self._part(
-            "noise", lambda: SensorNoise(nz["sensor_std"]) if "sensor_std" in nz else None
-        )
-        gps = self._part(
-            "gps_spoofing",
-            lambda: tuple(
-                GPSSpoofing(
-                    agents=tuple(int(a) for a in g.get("agents", [])),
-                    bias=g.get("bias", 0.0),
-                    drift=g.get("drift", 0.0),
-                    onset=g.get("onset", 0.0),
-                )
-                for g in d["gps_spoofing"]
-            ),
-        )
-        lk = d["links"]
-        links = self._part(
-            "links",
-            lambda: (
-                LinkModel(
-                    packet_loss=lk.get("packet_loss", 0.0),
-                    delay=lk.get("delay", 0.0),
-                    false_data=tuple(
-                        FalseData(
-                            links=tuple((int(a), int(b)) for a, b in fd.get("links", [])),
-                            value=fd.get("value", 0.0),
-                            onset=fd.get("onset", 0.0),
-                        )
-                        for fd in lk.get("false_data", [])
-                    ),
-                )
-                if lk
-                else None
-            ),
-        )
-        net = d["network"]
+            "gps_spoofing": ("gps_spoofing", lambda: self._spoofing(d["gps_spoofing"])),
+            "links": ("links", lambda: self._links(d["links"])),
+        }
+        built = {field: self._part(table, make) for field, (table, make) in parts.items()}
         return self._part(
             "swarm",
             lambda: Swarm(
                 agents=ag,
-                leaders=leaders,
-                topology=top,
-                controller=ctrl,
-                q=d["simulation"]["q"],
-                reference=ref,
-                trigger=trig,
-                fault=fault,
-                saturation=satur,
-                delay=delay,
-                disturbance=dist,
+                q=sim["q"],
                 sigma=np.asarray(nz["sigma"], dtype=float),
-                sensor_noise=sensor,
-                gps_spoofing=gps,
-                links=links,
                 x0=self._dist(d["agents"]["x0"]),
                 x0_leaders=self._dist(d["leaders"]["x0"]),
-                alpha=net.get("alpha"),
-                divergence_limit=float(d["simulation"]["divergence_limit"]),
+                alpha=d["network"].get("alpha"),
+                divergence_limit=float(sim["divergence_limit"]),
+                **built,
             ),
         )
 

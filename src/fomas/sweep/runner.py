@@ -371,6 +371,84 @@ def _dask_results(
         raise errors[0]
 
 
+@dataclass
+class _State:
+    """Where a sweep stands: its store, what is done, and what this call computed."""
+
+    out: Any
+    total: int
+    caught: set[str]
+    store: Store | None = None
+    done: int = 0
+    computed: int = 0
+    batches: int = 0
+    batch_size: int | None = None
+    workers: int = 0
+
+    def note(self) -> str:
+        """What is kept and how to resume (the line an interrupt prints)."""
+        if self.store is None:
+            return f"nothing was written to {self.out}"
+        return (
+            f"committed batches are kept in {self.out} ({self.done} of {self.total} "
+            "realizations): run the same command again to compute only what is missing"
+        )
+
+
+def _compute(st: _State, intr: Interrupts, where: tuple, spec: tuple, progress, on_commit) -> None:
+    """Run the missing realizations on Dask (or here, ``workers = 0``), committing each
+    batch as it lands. ``where``: ``(workers, scheduler, security)``; ``spec``:
+    ``(manifest, force, batch, runs, points, save_series, band, hull_tol)``."""
+    workers, scheduler, security = where
+    manifest, force, batch, runs, points, save_series, band, hull_tol = spec
+    local = scheduler is None and workers == 0
+    name = f"at {scheduler}" if scheduler else "of the local cluster"
+    # while Dask is in play, SIGINT is recorded and the loop stops at its next turn (see
+    # fomas.sweep.interrupts); in this process it raises at once
+    with intr.zone("dask") if not local else contextlib.nullcontext():
+        ctx = (
+            contextlib.nullcontext(None)
+            if local
+            else _client(workers or default_workers(), scheduler, security)
+        )
+        with ctx as client:
+            intr.check()
+            if st.store is None:
+                st.store = Store.open_or_create(st.out, manifest, force=force)
+            st.workers = 0 if client is None else _n_workers(client)
+            n_missing = st.total - st.done
+            st.batch_size = batch or _auto_batch(n_missing, runs, st.workers, points)
+            tasks = [
+                Batch(g, r0, r1, points[g], save_series, band, hull_tol)
+                for g, r0, r1 in st.store.missing(st.batch_size)
+            ]
+            results = (
+                _serial_results(tasks)
+                if client is None
+                else _dask_results(client, tasks, intr.check, name)
+            )
+            _commit_all(st, intr, results, progress, on_commit)
+
+
+def _commit_all(st: _State, intr: Interrupts, results, progress, on_commit) -> None:
+    bar = _Progress(st.done, st.total) if progress else None
+    try:
+        for res in results:
+            with intr.zone("commit"):
+                _commit(st.store, res, st.done, st.total)
+            st.caught.update(res.warnings)
+            st.computed += res.batch.n
+            st.batches += 1
+            st.done += res.batch.n
+            if bar is not None:
+                bar.update(res.batch.n)
+            if on_commit is not None:
+                on_commit(res.batch, st.done, st.total)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
 def _serial_results(tasks: list[Batch]) -> Iterator[BatchResult]:
     """The batches in this process (SIGINT raises there, as outside any zone)."""
     for b in tasks:
@@ -514,95 +592,38 @@ def sweep(
         points = g_spec.check(sc, sets)
     caught.update(str(w.message) for w in rec)
     manifest = _manifest(sc, sets, g_spec, runs, save_series, band, hull_tol)
-    total = g_spec.size * runs
-    state = {"store": None, "done": 0}
-
-    def note() -> str:
-        st = state["store"]
-        if st is None:
-            return f"nothing was written to {out}"
-        return (
-            f"committed batches are kept in {out} ({state['done']} of {total} realizations): "
-            "run the same command again to compute only what is missing"
-        )
-
-    with Interrupts(note) as intr:
+    st = _State(out=out, total=g_spec.size * runs, caught=caught)
+    with Interrupts(st.note) as intr:
         # an existing store of this sweep is opened first (and checked); a new one is
         # created only once the cluster is reached, so a refused --scheduler leaves nothing
-        resume = not force and (Path(out) / "sweep.json").exists()
-        store = Store.open_or_create(out, manifest) if resume else None
-        state["store"] = store
-        computed = n_batches = 0
-        used_batch: int | None = None
-        n_work = 0
+        if not force and (Path(out) / "sweep.json").exists():
+            st.store = Store.open_or_create(out, manifest)
         try:
-            if store is None:
+            if st.store is None:
                 Store.check_target(out, force)  # before the cluster starts
-            ranges = (
-                store.missing() if store is not None else [(g, 0, runs) for g in range(g_spec.size)]
-            )
+            ranges = st.store.missing() if st.store else [(g, 0, runs) for g in range(g_spec.size)]
             n_missing = sum(r1 - r0 for _, r0, r1 in ranges)
-            state["done"] = total - n_missing
+            st.done = st.total - n_missing
             if n_missing:
-                local = scheduler is None and workers == 0
-                where = f"at {scheduler}" if scheduler else "of the local cluster"
-                # while Dask is in play, SIGINT is recorded and the loop stops at its next
-                # turn (see fomas.sweep.interrupts); in this process it raises at once
-                with intr.zone("dask") if not local else contextlib.nullcontext():
-                    ctx = (
-                        contextlib.nullcontext(None)
-                        if local
-                        else _client(workers or default_workers(), scheduler, security)
-                    )
-                    with ctx as client:
-                        intr.check()
-                        if store is None:
-                            store = Store.open_or_create(out, manifest, force=force)
-                            state["store"] = store
-                        n_work = 0 if client is None else _n_workers(client)
-                        used_batch = batch or _auto_batch(n_missing, runs, n_work, points)
-                        tasks = [
-                            Batch(g, r0, r1, points[g], save_series, band, hull_tol)
-                            for g, r0, r1 in store.missing(used_batch)
-                        ]
-                        bar = _Progress(state["done"], total) if progress else None
-                        if client is None:
-                            results = _serial_results(tasks)
-                        else:
-                            results = _dask_results(client, tasks, intr.check, where)
-                        try:
-                            for res in results:
-                                with intr.zone("commit"):
-                                    _commit(store, res, state["done"], total)
-                                caught.update(res.warnings)
-                                computed += res.batch.n
-                                n_batches += 1
-                                state["done"] += res.batch.n
-                                if bar is not None:
-                                    bar.update(res.batch.n)
-                                if on_commit is not None:
-                                    on_commit(res.batch, state["done"], total)
-                        finally:
-                            if bar is not None:
-                                bar.close()
-            elif store is None:  # nothing to compute: only with runs * grid = 0
-                store = Store.open_or_create(out, manifest, force=force)  # pragma: no cover
-            metrics, st, files = _finish(store, sc, sets, g_spec, runs, manifest, figures)
+                where = (workers, scheduler, security)
+                spec = (manifest, force, batch, runs, points, save_series, band, hull_tol)
+                _compute(st, intr, where, spec, progress, on_commit)
+            metrics, stats, files = _finish(st.store, sc, sets, g_spec, runs, manifest, figures)
         except ClusterError as exc:
-            raise ClusterError(f"{exc}; {note()}") from None
+            raise ClusterError(f"{exc}; {st.note()}") from None
         finally:
-            if store is not None:
-                store.close()
+            if st.store is not None:
+                st.store.close()
     return SweepResult(
         store=Path(out),
         metrics=metrics,
-        stats=st,
-        computed=computed,
-        batches=n_batches,
-        total=total,
+        stats=stats,
+        computed=st.computed,
+        batches=st.batches,
+        total=st.total,
         wall_time=time.perf_counter() - t0,
-        warnings=sorted(caught),
+        warnings=sorted(st.caught),
         files=files,
-        batch_size=used_batch,
-        workers=n_work,
+        batch_size=st.batch_size,
+        workers=st.workers,
     )
