@@ -153,7 +153,7 @@ def _compare_outputs(stage, sc, rows: dict, results: dict, summaries: dict, quie
     from fomas.analysis import compare_table, to_csv, to_latex, to_markdown
     from fomas.analysis.figures import compare_errors
     from fomas.files import write_netcdf
-    from fomas.scenario.baselines import table1_claims
+    from fomas.paper.baselines import table1_claims
 
     sim = sc.data["simulation"]
     table = compare_table(summaries)
@@ -209,7 +209,7 @@ def _compare_outputs(stage, sc, rows: dict, results: dict, summaries: dict, quie
 def cmd_compare(args) -> int:
     from fomas.files import OutputDir, check_out
     from fomas.footprint import check
-    from fomas.scenario.baselines import baseline_overrides
+    from fomas.paper.baselines import baseline_overrides
 
     sc = _scenario(args)
     out = Path(args.out or f"results/{sc.name}-compare")
@@ -409,10 +409,15 @@ def _end_line() -> None:
 def entry() -> int:
     """The console script: :func:`main`, then an interpreter exit that a late Ctrl-C
     cannot turn into a traceback (the command's work and message are done by then)."""
+    import os
     import signal
 
     rc = main()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if rc == 130:  # interrupted: said what was kept, cleaned up; no finalization to await
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
     return rc
 
 

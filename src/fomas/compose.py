@@ -10,7 +10,10 @@ stage and the two small drivers. The modules live in the kernel cache
 (``FOMAS_CACHE_DIR``, else ``$XDG_CACHE_HOME/fomas``, else ``~/.cache/fomas``), named by a
 hash of the template, of the bound kernels' module sources and of the versions of
 fomas and numba; numba caches its compiled code beside them. A new combination
-compiles once; every later process loads it from disk.
+compiles once; every later process loads it from disk. A compiled function is given
+only the parameters of the parts whose kernels its module binds, so that no cache
+entry depends on a part it does not name (a plug-in's types in a shared entry would
+break every process without the plug-in).
 
 :class:`Bound` calls a compiled function through its entry point once the first call
 has chosen the specialization, skipping numba's per-call type dispatch (the argument

@@ -1,29 +1,32 @@
 """What a run gives back, measured and drawn (SPEC §7).
 
-:mod:`~fomas.analysis.metrics` turns a run's dataset into per-follower and swarm
-metrics, checks the paper's claims, and builds the comparison table of several
-controllers (Markdown, LaTeX, CSV); :mod:`~fomas.analysis.figures` draws the
-paper-style figures as PNG files.
+:mod:`~fomas.analysis.data` reads a run's dataset; :mod:`~fomas.analysis.metrics`
+turns it into per-follower and swarm metrics (with the paper's claims, judged in
+:mod:`fomas.paper.claims`); :mod:`~fomas.analysis.tables` builds the comparison table
+of several controllers (Markdown, LaTeX, CSV) and the terminal table;
+:mod:`~fomas.analysis.figures` draws the paper-style figures as PNG files.
 """
 
+from fomas.analysis.data import select_realization
 from fomas.analysis.figures import FIGURES, make_figures
 from fomas.analysis.metrics import (
     FOLLOWER_METRICS,
     SWARM_METRICS,
-    TABLE_COLUMNS,
-    claims,
-    compare_table,
     follower_metrics,
-    format_table,
     per_realization_metrics,
-    select_realization,
     settling_time,
     summary,
     swarm_metrics,
+)
+from fomas.analysis.tables import (
+    TABLE_COLUMNS,
+    compare_table,
+    format_table,
     to_csv,
     to_latex,
     to_markdown,
 )
+from fomas.paper.claims import claims
 
 __all__ = [
     "FIGURES",

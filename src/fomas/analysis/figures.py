@@ -39,7 +39,7 @@ from matplotlib.ticker import MaxNLocator
 from scipy.spatial import ConvexHull
 
 from fomas._checks import positive_float
-from fomas.analysis.metrics import select_realization
+from fomas.analysis.data import select_realization
 from fomas.errors import InputError
 from fomas.network import hull_distance as _distance_to_hull
 

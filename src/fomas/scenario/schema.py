@@ -22,7 +22,7 @@ explicit weights ``alpha``), ``[agents]`` (``model = "linear"`` with A, B, or
 ``tau`` or ``kind = "sinusoid"``), ``[disturbance]``, ``[noise]`` (Brownian ``sigma``,
 ``sensor_std``), ``[[gps_spoofing]]``, ``[links]`` (packet_loss, delay, false data) and
 ``[compare]`` (the sliding-mode surface and gains of ``fomas compare``, see
-:mod:`fomas.scenario.baselines`). Random graphs (and the positions k-nearest uses)
+:mod:`fomas.paper.baselines`). Random graphs (and the positions k-nearest uses)
 are drawn from ``SeedSequence(seed, spawn_key=(2**31,))``, apart from the realizations'
 streams.
 """

@@ -184,7 +184,7 @@ class Run:
                 cache[0] = t
                 cache[1] = np.ascontiguousarray(dist.at(t)) if dist is not None else zero
                 cache[2] = self.leader_input(t)
-            rhs.call(y, out, t, cache[1], cache[2], ro, pk)
+            rhs.call(y, out, t, cache[1], cache[2], ro, pk.fault, pk.reference)
             return out
 
         return f

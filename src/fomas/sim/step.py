@@ -234,12 +234,13 @@ def step(y, vm, yh, lin, t, nstep, all_fire, io, pk):
 
 
 @kernel
-def rhs(y, out, t, zeta, lin, ro, pk):
+def rhs(y, out, t, zeta, lin, ro, pf, pr):
     """``D^q`` of the whole state at ``t`` into ``out`` (R, D) (module docstring).
 
     ``zeta`` (N or 1, n or m or 1) the disturbance at ``t``, ``lin`` (k,) the leaders'
-    known input at ``t``; ``ro`` the engine's arrays, ``pk`` the parts' parameters.
+    known input at ``t``; ``ro`` the engine's arrays, ``pf`` and ``pr`` the fault's and
+    the reference's parameters (only theirs: its compiled code depends on nothing else).
     """
     for r in range(y.shape[0]):
-        rhs_stage(ro, pk.fault, pk.reference, r, t, y, zeta, lin, out)
+        rhs_stage(ro, pf, pr, r, t, y, zeta, lin, out)
         leaders_rhs(ro, r, y, lin, out)
