@@ -371,6 +371,7 @@ def summary(
         "swarm": swarm,
     }
     from fomas.paper.claims import _claims  # the paper's room
+
     out["claims"] = _claims(run, out)
     return out
 
