@@ -13,7 +13,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["NJIT", "kernel", "mn", "mx", "sgn", "sumsq", "sumsq_diff"]
+__all__ = ["NJIT", "kernel", "mn", "mx", "row_dot", "sgn", "sumsq", "sumsq_diff"]
 
 #: Options of every compiled function: cached on disk, no GIL, numpy's float semantics.
 NJIT = {
@@ -67,6 +67,15 @@ def sgn(z, width):
     if z == 0:
         return 0.0
     return z  # NaN
+
+
+@kernel
+def row_dot(x, M, k):
+    """``(M x)[k]``, summed in order (as ``x[0] M[k, 0] + x[1] M[k, 1] + ...``)."""
+    acc = x[0] * M[k, 0]
+    for j in range(1, x.shape[0]):
+        acc = acc + x[j] * M[k, j]
+    return acc
 
 
 @kernel

@@ -17,7 +17,7 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 
 from fomas._checks import finite_array, fits
-from fomas._jit import kernel, mn, mx
+from fomas._jit import kernel, mn, mx, row_dot
 from fomas.agents.signals import Dist, Signal, draw
 from fomas.errors import InputError
 from fomas.parts import Context, Part
@@ -58,17 +58,10 @@ def fault_state(p, t, i, v, B, acc):
     if not p.has_delta or t < p.Delta_onset:
         return
     D = p.Delta[i if p.Delta.shape[0] > 1 else 0]
-    Dv = p.Dv
     for k in range(D.shape[0]):
-        a = v[0] * D[k, 0]
-        for j in range(1, v.shape[0]):
-            a = a + v[j] * D[k, j]
-        Dv[k] = a
+        p.Dv[k] = row_dot(v, D, k)
     for k in range(acc.shape[0]):
-        a = Dv[0] * B[k, 0]
-        for j in range(1, Dv.shape[0]):
-            a = a + Dv[j] * B[k, j]
-        acc[k] = acc[k] + a
+        acc[k] = acc[k] + row_dot(p.Dv, B, k)
 
 
 @dataclass(frozen=True)

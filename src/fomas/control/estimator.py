@@ -23,7 +23,7 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 
 from fomas._checks import finite_array
-from fomas._jit import kernel, sgn
+from fomas._jit import kernel, row_dot, sgn
 from fomas.errors import InputError
 from fomas.parts import Context, Part, StateSpec
 
@@ -59,19 +59,12 @@ def estimator_rate(p, z, out):
 @kernel
 def estimator_rhs(p, yi, rate, lin, out):
     """``D^q y_hat = rate (+ A_L y_hat + B_L r_L)``."""
-    n = out.shape[0]
-    for k in range(n):
+    for k in range(out.shape[0]):
         v = rate[k]
         if p.drift:
-            acc = yi[0] * p.AL[k, 0]
-            for j in range(1, n):
-                acc = acc + yi[j] * p.AL[k, j]
-            v = v + acc
+            v = v + row_dot(yi, p.AL, k)
             if p.has_lin:
-                acc = lin[0] * p.BL[k, 0]
-                for j in range(1, lin.shape[0]):
-                    acc = acc + lin[j] * p.BL[k, j]
-                v = v + acc
+                v = v + row_dot(lin, p.BL, k)
         out[k] = v
 
 

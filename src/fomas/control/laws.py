@@ -22,7 +22,7 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 
 from fomas._checks import finite_array
-from fomas._jit import kernel, mn, mx
+from fomas._jit import kernel, mn, mx, row_dot
 from fomas.errors import InputError
 from fomas.parts import Context, Part
 
@@ -97,13 +97,8 @@ class PlainParams(NamedTuple):
 @kernel
 def plain_control(p, t, i, x, out):
     """``u = -K s``."""
-    s = x[0]
-    K = p.K
     for k in range(out.shape[0]):
-        acc = s[0] * K[k, 0]
-        for j in range(1, s.shape[0]):
-            acc = acc + s[j] * K[k, j]
-        out[k] = -acc
+        out[k] = -row_dot(x[0], p.K, k)
 
 
 @dataclass(frozen=True)
@@ -141,13 +136,8 @@ class SaturatedLinearParams(NamedTuple):
 @kernel
 def saturated_linear_control(p, t, i, x, out):
     """``u = min(max(-K e, u_min), u_max)``."""
-    e = x[1]
-    K = p.K
     for k in range(out.shape[0]):
-        acc = e[0] * K[k, 0]
-        for j in range(1, e.shape[0]):
-            acc = acc + e[j] * K[k, j]
-        out[k] = mn(mx(-acc, p.lo[i, k]), p.hi[i, k])
+        out[k] = mn(mx(-row_dot(x[1], p.K, k), p.lo[i, k]), p.hi[i, k])
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
-from fomas._jit import kernel
+from fomas._jit import kernel, row_dot
 from fomas.control.laws import Law, no_rates, state_gain
 from fomas.parts import Context
 
@@ -26,12 +26,8 @@ class ProtocolParams(NamedTuple):
 @kernel
 def protocol_control(p, t, i, x, out):
     """``u = -K z``, ``z`` the weighted disagreement with the received states."""
-    z = x[4]
     for k in range(out.shape[0]):
-        acc = z[0] * p.K[k, 0]
-        for j in range(1, z.shape[0]):
-            acc = acc + z[j] * p.K[k, j]
-        out[k] = -acc
+        out[k] = -row_dot(x[4], p.K, k)
 
 
 @dataclass(frozen=True)

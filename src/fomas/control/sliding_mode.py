@@ -25,7 +25,7 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 
 from fomas._checks import finite_array
-from fomas._jit import kernel, mn, mx, sgn
+from fomas._jit import kernel, mn, mx, row_dot, sgn
 from fomas.control.laws import Law, gain_matrix, no_rates, surface_matrix
 from fomas.errors import InputError
 from fomas.parts import Context, StateSpec
@@ -62,34 +62,25 @@ class SMCParams(NamedTuple):
 
 
 @kernel
-def _lin_row(x, M, k):
-    """``(M x)[k]`` summed in order."""
-    acc = x[0] * M[k, 0]
-    for j in range(1, x.shape[0]):
-        acc = acc + x[j] * M[k, j]
-    return acc
-
-
-@kernel
 def smc_control(p, t, i, x, out):
     """The equivalent control of the module docstring, for one follower."""
     s, _, vm, yh, _, est, lin, sdel = x
     m = out.shape[0]
     nu = p.nu
     for k in range(m):
-        v = -_lin_row(s, p.K, k) - p.eta * sgn(s[k], p.width) - _lin_row(vm, p.CA, k)
-        v = v + (_lin_row(yh, p.CAL, k) if p.has_cal else 0.0)
+        v = -row_dot(s, p.K, k) - p.eta * sgn(s[k], p.width) - row_dot(vm, p.CA, k)
+        v = v + (row_dot(yh, p.CAL, k) if p.has_cal else 0.0)
         if p.has_lin:  # the leaders' known input moves the target too
-            v = v + _lin_row(lin, p.CBL, k)
+            v = v + row_dot(lin, p.CBL, k)
         if p.H > 0:  # Theorem 1's -H s(t - tau) (s(t) without a delay)
             v = v - p.H * sdel[k]
         nu[k] = v
     if p.adaptive:  # - C B f_hat - d_hat
         f_hat = est[m : 2 * m]
         for k in range(m):
-            nu[k] = nu[k] - _lin_row(f_hat, p.CB, k) - est[2 * m + k]
+            nu[k] = nu[k] - row_dot(f_hat, p.CB, k) - est[2 * m + k]
     for k in range(m):
-        u = _lin_row(nu, p.CBinv, k)
+        u = row_dot(nu, p.CBinv, k)
         if p.adaptive:  # the estimate in force: projected onto [rho_min, 1]
             u = u / mn(mx(est[k], p.rho_min), 1.0)
         out[k] = u

@@ -24,7 +24,7 @@ states. Every sum runs in a fixed order, entry by entry, so a realization's resu
 never depends on the batch it runs in.
 """
 
-from fomas._jit import kernel
+from fomas._jit import kernel, row_dot
 
 # --- bindings: fomas.compose binds these names in each composed stage ---
 from fomas.agents.actuators import fault_stage as fault
@@ -59,10 +59,7 @@ def surfaces(io, r, vm, yh):
         for k in range(n):
             e[k] = vm[r, i, k] - yh[r, i, k]
         for k in range(m):
-            acc = e[0] * io.C[k, 0]
-            for j in range(1, n):
-                acc = acc + e[j] * io.C[k, j]
-            io.s[r, i, k] = acc
+            io.s[r, i, k] = row_dot(e, io.C, k)
 
 
 @kernel
@@ -86,12 +83,8 @@ def disagreement(io, r, i, own, vL, z):
 def apply_B(io, r, i):
     """``(B w)_i`` of the input that reached follower ``i``."""
     B = io.B[i if io.B.shape[0] > 1 else 0]
-    m = io.w.shape[0]
     for k in range(B.shape[0]):
-        acc = io.w[0] * B[k, 0]
-        for j in range(1, m):
-            acc = acc + io.w[j] * B[k, j]
-        io.Bw[r, i, k] = acc
+        io.Bw[r, i, k] = row_dot(io.w, B, k)
 
 
 @kernel
@@ -102,11 +95,9 @@ def followers_rhs(ro, r, i, y, zeta, acc):
     A = ro.A[i if ro.A.shape[0] > 1 else 0]
     B = ro.B[i if ro.B.shape[0] > 1 else 0]
     zi = i if zeta.shape[0] > 1 else 0
+    v = y[r, b : b + n]
     for k in range(n):
-        a = y[r, b] * A[k, 0]
-        for j in range(1, n):
-            a = a + y[r, b + j] * A[k, j]
-        a = a + ro.Bw[r, i, k]
+        a = row_dot(v, A, k) + ro.Bw[r, i, k]
         if ro.zeta_state:
             a = a + zeta[zi, k if zeta.shape[1] > 1 else 0]
         elif ro.zeta_input:  # B zeta: the disturbance on the input channel
@@ -124,15 +115,11 @@ def leaders_rhs(ro, r, y, lin, out):
     for j in range(ro.M):
         b = ro.leaders_off + j * n
         AL = ro.AL[j if ro.AL.shape[0] > 1 else 0]
+        vL = y[r, b : b + n]
         for k in range(n):
-            a = y[r, b] * AL[k, 0]
-            for jj in range(1, n):
-                a = a + y[r, b + jj] * AL[k, jj]
+            a = row_dot(vL, AL, k)
             if ro.has_lin:
-                a2 = lin[0] * ro.BL[k, 0]
-                for jj in range(1, lin.shape[0]):
-                    a2 = a2 + lin[jj] * ro.BL[k, jj]
-                a = a + a2
+                a = a + row_dot(lin, ro.BL, k)
             out[r, b + k] = a
     for j in range(N * ro.n_est):
         out[r, ro.est_off + j] = ro.adapt[r, j]
