@@ -59,6 +59,7 @@ STAGES = {
 }
 _DRIVERS = {"step": ("trigger_stage", "communicate_stage", "actuate_stage"), "rhs": ("rhs_stage",)}
 _loaded: dict[str, ModuleType] = {}
+_memo: dict[tuple, ModuleType] = {}  # this process: (template, bound kernels) -> module
 
 
 def cache_dir() -> Path:
@@ -87,6 +88,13 @@ def _where(fn: Callable[..., Any]) -> tuple[str, str]:
 
 def _module(template: str, bindings: Mapping[str, Callable[..., Any]]) -> ModuleType:
     """The function ``template`` of :mod:`fomas.sim.step` with its names bound."""
+    memo = (template, tuple((name, id(fn)) for name, fn in sorted(bindings.items())))
+    if memo not in _memo:
+        _memo[memo] = _compose_module(template, bindings)
+    return _memo[memo]
+
+
+def _compose_module(template: str, bindings: Mapping[str, Callable[..., Any]]) -> ModuleType:
     import numba
 
     from fomas import __version__
@@ -137,13 +145,18 @@ class Bound:
         self.call = self._first
 
     def _first(self, *args: Any) -> Any:
-        out = self.fn(*args)
         sigs = getattr(self.fn, "signatures", None)
-        if sigs:  # compiled (not under NUMBA_DISABLE_JIT): one specialization per run
-            sig = tuple(self.fn.typeof_pyval(a) for a in args)
+        if sigs is None:  # under NUMBA_DISABLE_JIT: the Python function itself
+            self.call = self.fn
+            return self.fn(*args)
+        # one specialization per run: typed once here, not by numba at every call
+        sig = tuple(self.fn.typeof_pyval(a) for a in args)
+        ov = self.fn.overloads.get(sig)
+        if ov is None:
+            out = self.fn(*args)  # compiles (or loads from the cache)
             ov = self.fn.overloads.get(sig)
             if ov is not None:
                 self.call = ov.entry_point
-        else:
-            self.call = self.fn
-        return out
+            return out
+        self.call = ov.entry_point
+        return self.call(*args)

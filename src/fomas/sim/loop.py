@@ -43,8 +43,7 @@ class Run:
     """Everything one call of :func:`fomas.sim.simulate` holds (internal)."""
 
     def __init__(self, sw, h: float, n_steps: int, seeds: list, method: str, history: str):
-        sw.validate()
-        self.sw, self.h, self.n_steps = sw, h, n_steps
+        self.sw, self.h, self.n_steps = sw, h, n_steps  # sw: validated by simulate
         self.R, self.N, self.M = len(seeds), sw.N, sw.M
         self.n, self.m = sw.agents.n, sw.agents.m
         self.alpha = (
