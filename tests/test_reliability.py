@@ -32,6 +32,12 @@ from fomas.files import MARKER, STAGING_LOCK, clean_stale, owned
 SHORT = ["--set", "simulation.t_end=0.3", "--quiet"]
 
 
+def _sweep(out, *more: str, runs: int = 1) -> list[str]:
+    """A short in-process sweep of example1 into ``out``."""
+    return ["sweep", "example1", "--runs", str(runs), "--workers", "0", "--quiet",
+            "--set", "simulation.t_end=0.05", "--out", str(out), *more]  # fmt: skip
+
+
 def _tree(root: Path) -> list[str]:
     return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
 
@@ -323,24 +329,7 @@ def test_modes_follow_the_umask(mask, tmp_path):
     old = os.umask(mask)
     try:
         assert main(["run", "example1", "--out", str(tmp_path / "o"), *SHORT]) == 0
-        assert (
-            main(
-                [
-                    "sweep",
-                    "example1",
-                    "--runs",
-                    "1",
-                    "--workers",
-                    "0",
-                    "--quiet",
-                    "--set",
-                    "simulation.t_end=0.05",
-                    "--out",
-                    str(tmp_path / "s"),
-                ]
-            )
-            == 0
-        )
+        assert main(_sweep(tmp_path / "s")) == 0
     finally:
         os.umask(old)
     for root in (tmp_path / "o", tmp_path / "s"):
@@ -531,21 +520,7 @@ def test_disk_full_while_a_sweep_commits_a_batch(tmp_path, monkeypatch, capsys):
         return real(self, res)
 
     monkeypatch.setattr(Store, "commit", commit)
-    args = [
-        "sweep",
-        "example1",
-        "--runs",
-        "3",
-        "--batch",
-        "1",
-        "--workers",
-        "0",
-        "--quiet",
-        "--set",
-        "simulation.t_end=0.05",
-        "--out",
-        str(tmp_path / "s"),
-    ]
+    args = _sweep(tmp_path / "s", "--batch", "1", runs=3)
     assert main(args) == 4
     err = _err(capsys)
     assert "could not commit batch" in err

@@ -17,7 +17,6 @@ realization's result does not depend on which batch it ran in.
 
 from __future__ import annotations
 
-import math
 import time as _time
 from typing import Any, NamedTuple
 
@@ -27,6 +26,7 @@ import numpy as np
 from fomas._checks import positive_float
 from fomas._jit import NJIT
 from fomas.errors import InputError
+from fomas.footprint import check, steps
 from fomas.results import SimResult
 from fomas.seeds import realization_seeds
 from fomas.swarm import Swarm
@@ -75,7 +75,7 @@ def simulate(
     h = positive_float("h", h)
     if isinstance(save_every, bool) or not isinstance(save_every, int) or save_every < 1:
         raise InputError(f"`save_every` must be an integer >= 1, got {save_every!r}")
-    n_steps = max(1, math.ceil(t_end / h - 1e-9))
+    n_steps = steps(t_end, h)
     h = t_end / n_steps
     if seeds is None:
         if (
@@ -89,7 +89,6 @@ def simulate(
     swarm.validate()
     swarm.check_horizon(t_end)
     if check_memory:
-        from fomas.footprint import check
 
         fp = swarm.footprint(n_steps, R=len(seeds), save_every=save_every, history=history)
         check(fp, shrink="save_every, t_end, fewer realizations or fewer followers")
