@@ -32,15 +32,27 @@ def test_compiled_history_matches_numpy_reference(method, history):
     assert np.abs(ref.y - fast.y).max() <= (1e-13 if history == "direct" else 1e-11)
 
 
-@pytest.mark.parametrize("method", ["pece", "rect", "gl"])
-def test_compiled_loop_equals_python_loop(method):
-    """A numba f runs the whole loop compiled, with the same bits as the Python path."""
-    kw = {"t_end": 5.0, "h": 1e-3, "q": 0.9, "method": method, "sigma": 0.1}
+@pytest.mark.parametrize(
+    ("method", "start"), [("pece", "none"), ("rect", "none"), ("gl", "none"), ("pece", "lubich"),
+                          ("rect", "lubich")]
+)  # fmt: skip
+@pytest.mark.parametrize("history", ["direct", "soe"])
+def test_compiled_loop_equals_python_loop(method, start, history):
+    """A numba f runs the whole loop compiled, with the same bits as the Python path.
+
+    Both paths call the method's own kernels (``fomas.fractional.methods``); the start
+    correction runs compiled too. The compiled loop also evaluates ``f`` at the last
+    state, so it counts one evaluation more.
+    """
+    kw = {"t_end": 2.0, "h": 2e-3, "q": 0.6, "method": method, "sigma": 0.1, "start": start}
+    kw |= {"history": history, "window": 16}
     a = solve(f_numba, np.array([1.0, 0.0]), rng=np.random.default_rng(1), **kw)
     b = solve(f_py, np.array([1.0, 0.0]), rng=np.random.default_rng(1), **kw)
     assert a.stats["compiled_loop"]
     assert not b.stats["compiled_loop"]
+    assert a.stats["start"] == b.stats["start"] == start
     assert np.array_equal(a.y, b.y)
+    assert a.stats["n_rhs"] == b.stats["n_rhs"] + 1
 
 
 def test_stepper_closed_loop_equals_solve():
@@ -182,3 +194,61 @@ def test_bad_options(kw, match):
 def test_f_not_callable():
     with pytest.raises(InputError, match="`f` must be callable"):
         solve(3.0, np.ones(2), 1.0, 0.1, 0.7)
+
+
+def test_a_method_is_one_file():
+    """A method written outside fomas against ``fomas.fractional.methods.Method``.
+
+    Here the explicit rectangle rule once more, in a dozen lines: its history, its step in
+    Python and its compiled step share one kernel, and it runs through ``solve`` on both
+    paths with the bits of the built-in ``"rect"``.
+    """
+    from typing import NamedTuple
+
+    from fomas.fractional._drivers import LOOP_JIT
+    from fomas.fractional._kernels import SingleState, push_single
+    from fomas.fractional.history import SingleHistory
+    from fomas.fractional.methods import Method
+
+    @numba.njit
+    def value(y0, f, g, noisy, S, y):  # the arithmetic both paths share
+        for i in range(y.size):
+            y[i] = y0[i] + S[i]
+
+    class Work(NamedTuple):
+        H: SingleState
+        S: np.ndarray
+
+    @numba.njit(**LOOP_JIT)
+    def euler_advance(f, jac, L, W, n, y, fn, g):
+        push_single(fn, n, W.H, W.S)
+        value(L.y0, fn, g, False, W.S, y)
+        return 0
+
+    class Euler(Method):
+        name, order, rhs_per_step = "euler", "1", 1
+        advance = euler_advance
+
+        @staticmethod
+        def declared_order(q):
+            return 1.0
+
+        def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
+            return SingleHistory("rect", groups, h, n_steps, strategy=strategy, window=window)
+
+        def step(self, st, rhs, f, n, jac):
+            S = st.hist.push(f)
+            y = np.empty_like(S)
+            value(st.y0, f, f, False, S, y)
+            return y
+
+        def work(self, st, jac):
+            return Work(st.hist.state, np.empty(st.yflat.size))
+
+    kw = {"t_end": 2.0, "h": 1e-2, "q": 0.7, "history": "soe", "window": 16}
+    ref = solve(f_py, np.array([1.0, 0.0]), method="rect", **kw)
+    for f in (f_py, f_numba):
+        sol = solve(f, np.array([1.0, 0.0]), method=Euler(), **kw)
+        assert sol.stats["method"] == "euler"
+        assert sol.stats["compiled_loop"] == (f is f_numba)
+        assert np.array_equal(sol.y, ref.y)

@@ -178,6 +178,8 @@ def test_compiled_loop_equals_python_loop(start):
     assert a.stats["compiled_loop"]
     assert not b.stats["compiled_loop"]
     assert np.array_equal(a.y, b.y)
+    # every evaluation is counted, the Newton iterations' too (and one at the last state)
+    assert a.stats["n_rhs"] == b.stats["n_rhs"] + 1 > 2 * 3000
 
 
 def test_stepper_with_jacobian_in_a_closed_loop():

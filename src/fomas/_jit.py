@@ -10,10 +10,24 @@ they are plain Python, the same source.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numba as nb
 import numpy as np
 
-__all__ = ["NJIT", "kernel", "mn", "mx", "row_dot", "sgn", "sumsq", "sumsq_diff"]
+__all__ = [
+    "NJIT",
+    "NJIT_ALLOC",
+    "Bound",
+    "kernel",
+    "mn",
+    "mx",
+    "row_dot",
+    "sgn",
+    "sumsq",
+    "sumsq_diff",
+]
 
 #: Options of every compiled function: cached on disk, no GIL, numpy's float semantics.
 NJIT = {
@@ -27,6 +41,10 @@ NJIT = {
     # every kernel inlined where it is called: a composed step is one function
     "inline": "always",
 }
+
+
+#: Options of the compiled functions that allocate (the fractional histories' kernels).
+NJIT_ALLOC = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
 
 
 def kernel(fn):
@@ -96,3 +114,32 @@ def sumsq_diff(a, b):
         d = a[j] - b[j]
         acc += d * d
     return acc
+
+
+class Bound:
+    """``fn(*args)`` through the compiled entry point of the first call's specialization.
+
+    A dispatcher types every argument at every call; a caller whose argument types never
+    change (the engine's step, a history's push) skips that after the first call. The
+    caller guarantees the types: C-contiguous arrays of the first call's dtypes and ranks.
+    """
+
+    def __init__(self, fn: Callable[..., Any]) -> None:
+        self.fn = fn
+        self.call = self._first
+
+    def _first(self, *args: Any) -> Any:
+        sigs = getattr(self.fn, "signatures", None)
+        if sigs is None:  # under NUMBA_DISABLE_JIT: the Python function itself
+            self.call = self.fn
+            return self.fn(*args)
+        sig = tuple(self.fn.typeof_pyval(a) for a in args)
+        ov = self.fn.overloads.get(sig)
+        if ov is None:
+            out = self.fn(*args)  # compiles (or loads from the cache)
+            ov = self.fn.overloads.get(sig)
+            if ov is not None:
+                self.call = ov.entry_point
+            return out
+        self.call = ov.entry_point
+        return self.call(*args)

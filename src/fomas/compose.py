@@ -15,8 +15,7 @@ only the parameters of the parts whose kernels its module binds, so that no cach
 entry depends on a part it does not name (a plug-in's types in a shared entry would
 break every process without the plug-in).
 
-:class:`Bound` calls a compiled function through its entry point once the first call
-has chosen the specialization, skipping numba's per-call type dispatch (the argument
+The engine calls the composed functions through :class:`fomas._jit.Bound` (the argument
 types of a run never change).
 """
 
@@ -34,7 +33,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-__all__ = ["SLOTS", "Bound", "cache_dir", "compose"]
+__all__ = ["SLOTS", "cache_dir", "compose"]
 
 #: The templates' names, by slot and kernel (see :mod:`fomas.parts`).
 SLOTS = {
@@ -135,28 +134,3 @@ def compose(bindings: Mapping[str, Callable[..., Any]]) -> tuple[Callable, Calla
     return tuple(
         getattr(_module(d, {st: stages[st] for st in names}), d) for d, names in _DRIVERS.items()
     )
-
-
-class Bound:
-    """``fn(*args)`` through the compiled entry point of the first call's specialization."""
-
-    def __init__(self, fn: Callable[..., Any]) -> None:
-        self.fn = fn
-        self.call = self._first
-
-    def _first(self, *args: Any) -> Any:
-        sigs = getattr(self.fn, "signatures", None)
-        if sigs is None:  # under NUMBA_DISABLE_JIT: the Python function itself
-            self.call = self.fn
-            return self.fn(*args)
-        # one specialization per run: typed once here, not by numba at every call
-        sig = tuple(self.fn.typeof_pyval(a) for a in args)
-        ov = self.fn.overloads.get(sig)
-        if ov is None:
-            out = self.fn(*args)  # compiles (or loads from the cache)
-            ov = self.fn.overloads.get(sig)
-            if ov is not None:
-                self.call = ov.entry_point
-            return out
-        self.call = ov.entry_point
-        return self.call(*args)

@@ -18,11 +18,63 @@ the state loop.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba as nb
 import numpy as np
 
+from fomas._jit import NJIT_ALLOC as _JIT
+
 _SMALL = 8  # up to this many states, the mode loop runs innermost
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
+
+
+class SingleState(NamedTuple):
+    """A one-weight history (rectangle or Grünwald–Letnikov), as the kernels take it.
+
+    ``ring`` ``(R or 2R, d)`` node values; ``R`` ring rows (``K + 1``); ``wrap`` whether
+    nodes are written twice; ``K`` window; ``Lr`` ``(G, K)`` window weights reversed;
+    ``group`` ``(d,)`` group of each column; ``modes`` ``(P, d)``; ``dec``, ``c0``,
+    ``om`` ``(G, P)`` mode decay, input and output weights; ``nmodes`` ``(G,)``.
+    """
+
+    ring: np.ndarray
+    R: int
+    wrap: bool
+    K: int
+    Lr: np.ndarray
+    group: np.ndarray
+    modes: np.ndarray
+    dec: np.ndarray
+    c0: np.ndarray
+    om: np.ndarray
+    nmodes: np.ndarray
+
+
+class PeceState(NamedTuple):
+    """The shared rectangle/trapezoid history, as the kernels take it.
+
+    As :class:`SingleState`, plus ``Cr`` and ``A0`` ``(G, K)`` (trapezoid interior and
+    first-node weights) and two mode sets: ``modes_r`` with ``rc0``/``rom`` (rectangle),
+    ``modes_t`` with ``tc0``/``tc1``/``tom`` (trapezoid), sharing ``dec``.
+    """
+
+    ring: np.ndarray
+    R: int
+    wrap: bool
+    K: int
+    Lr: np.ndarray
+    Cr: np.ndarray
+    A0: np.ndarray
+    group: np.ndarray
+    modes_r: np.ndarray
+    dec: np.ndarray
+    rc0: np.ndarray
+    rom: np.ndarray
+    modes_t: np.ndarray
+    tc0: np.ndarray
+    tc1: np.ndarray
+    tom: np.ndarray
+    nmodes: np.ndarray
 
 
 @nb.njit(**_JIT)
@@ -62,6 +114,46 @@ def _runs(group):
 
 
 @nb.njit(**_JIT)
+def _window_cols(ring, base, k, w, s, o):
+    """``o[i] = Σ_{j<k} w[j] ring[base + j, s + i]``, sequential in ``j``, for ``i < o.size``."""
+    n = o.size
+    for i in range(n):
+        o[i] = 0.0
+    for j in range(k):
+        wj = w[j]
+        row = ring[base + j, s : s + n]
+        for i in range(n):
+            o[i] += wj * row[i]
+
+
+@nb.njit(**_JIT)
+def _modes_cols(modes, dec, c0, om, nm, g, xr, s, small, o):
+    """Advance the modes of columns ``s ..`` by the node ``xr`` leaving the window and add
+    their output: ``M <- dec M + c0 x``, ``o += Σ_m om_m M_m``, the modes in order.
+
+    ``small``: the mode loop innermost (few states); the per-state arithmetic is the same.
+    """
+    ln = o.size
+    if small:
+        for i in range(ln):
+            acc = o[i]
+            xi = xr[i]
+            for m in range(nm):
+                v = dec[g, m] * modes[m, s + i] + c0[g, m] * xi
+                modes[m, s + i] = v
+                acc += om[g, m] * v
+            o[i] = acc
+        return
+    for m in range(nm):
+        a, b, w = dec[g, m], c0[g, m], om[g, m]
+        mm = modes[m, s : s + ln]
+        for i in range(ln):
+            v = a * mm[i] + b * xr[i]
+            mm[i] = v
+            o[i] += w * v
+
+
+@nb.njit(**_JIT)
 def _window(ring, base, k, off, L, group, single, out):
     """out[i] = Σ_{j<k} L[g_i, off + j] * ring[base + j, i] (sequential in j).
 
@@ -73,24 +165,18 @@ def _window(ring, base, k, off, L, group, single, out):
     for r in range(st.size):
         s, e = st[r], en[r]
         g = 0 if single else gr[r]
-        o = out[s:e]
-        n = e - s
-        for i in range(n):
-            o[i] = 0.0
-        for j in range(k):
-            w = L[g, off + j]
-            row = ring[base + j, s:e]
-            for i in range(n):
-                o[i] += w * row[i]
+        _window_cols(ring, base, k, L[g, off : off + k], s, out[s:e])
 
 
 @nb.njit(**_JIT)
-def push_single(x, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmodes, out):
+def push_single(x, count, H, out):
     """Push node ``count``: ``out = Σ_m L[m] x_{n-m} (window) + Σ_l om_l M_l (older)``.
 
-    ``Lr`` holds the window weights reversed: ``Lr[g, K-1-m]`` multiplies ``x_{n-m}``.
-    Modes advance by ``M <- dec M + c0 x_{n-K}`` once node ``n - K`` leaves the window.
+    ``H`` is a :class:`SingleState`. ``Lr`` holds the window weights reversed:
+    ``Lr[g, K-1-m]`` multiplies ``x_{n-m}``. Modes advance by
+    ``M <- dec M + c0 x_{n-K}`` once node ``n - K`` leaves the window.
     """
+    ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmodes = H
     n = count
     e = _write(x, ring, n % R, R, wrap)
     k = min(n + 1, K)
@@ -99,60 +185,20 @@ def push_single(x, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmode
     if n >= K:
         d = x.size
         xo = e - K
-        if single and d <= _SMALL:
-            # few states: loop over modes innermost (same per-state arithmetic order)
-            nm = nmodes[0]
-            for i in range(d):
-                acc = out[i]
-                xi = ring[xo, i]
-                for m in range(nm):
-                    v = dec[0, m] * modes[m, i] + c0[0, m] * xi
-                    modes[m, i] = v
-                    acc += om[0, m] * v
-                out[i] = acc
+        if single and d <= _SMALL:  # few states: the mode loop innermost
+            _modes_cols(modes, dec, c0, om, nmodes[0], 0, ring[xo], 0, True, out)
             return
         # per run of equal order, the modes in order into each state's accumulator
         st, en, gr = _runs(group)
         for r in range(st.size):
             s, e2 = st[r], en[r]
             g = 0 if single else gr[r]
-            ln = e2 - s
-            o = out[s:e2]
-            xr = ring[xo, s:e2]
-            for m in range(nmodes[g]):
-                a, b, w = dec[g, m], c0[g, m], om[g, m]
-                mm = modes[m, s:e2]
-                for i in range(ln):
-                    v = a * mm[i] + b * xr[i]
-                    mm[i] = v
-                    o[i] += w * v
+            _modes_cols(modes, dec, c0, om, nmodes[g], g, ring[xo, s:e2], s, False, out[s:e2])
 
 
 @nb.njit(**_JIT)
-def push_pece(
-    x,
-    count,
-    ring,
-    R,
-    wrap,
-    K,
-    Lr,
-    Cr,
-    A0,
-    group,
-    modes_r,
-    dec,
-    rc0,
-    rom,
-    modes_t,
-    tc0,
-    tc1,
-    tom,
-    nmodes,
-    out_r,
-    out_t,
-):
-    """Push node ``count`` into a shared ring for the rectangle and trapezoid sums.
+def push_pece(x, count, H, out_r, out_t):
+    """Push node ``count`` of a :class:`PeceState` ``H``: rectangle and trapezoid sums.
 
     ``out_r`` is the rectangle (predictor) sum for ``y_{n+1}``; ``out_t`` the trapezoid
     (corrector) sum without the newest node, whose weight the caller adds.
@@ -160,6 +206,9 @@ def push_pece(
     ``A0[g, k-1]`` the first-node weight of a window of ``k`` intervals.
     One pass over the window rows feeds both sums; each state's sums keep their order.
     """
+    ring, R, wrap, K, Lr, Cr, A0, group = H.ring, H.R, H.wrap, H.K, H.Lr, H.Cr, H.A0, H.group
+    modes_r, dec, rc0, rom, modes_t = H.modes_r, H.dec, H.rc0, H.rom, H.modes_t
+    tc0, tc1, tom, nmodes = H.tc0, H.tc1, H.tom, H.nmodes
     n = count
     d = x.size
     e = _write(x, ring, n % R, R, wrap)
@@ -238,9 +287,7 @@ _CHUNK = 512  # states per chunk of a block push (their ring columns and modes s
 
 
 @nb.njit(**_JIT)
-def push_single_block(
-    X, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmodes, OUT, order, use_order
-):
+def push_single_block(X, count, H, OUT, order, use_order):
     """``OUT[b] = push_single(X[b])`` for nodes ``count .. count + B - 1``, in one call.
 
     For inputs known ahead (noise increments), chunk by chunk of states: each chunk's ring
@@ -248,6 +295,7 @@ def push_single_block(
     per-step arithmetic of :func:`push_single`, so the sums have the same bits.
     ``use_order``: internal column ``j`` holds state ``order[j]`` (see ``push_single_p``).
     """
+    ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmodes = H
     B = X.shape[0]
     d = X.shape[1]
     single = Lr.shape[0] == 1
@@ -274,32 +322,10 @@ def push_single_block(
                 k = min(n + 1, K)
                 off = K - k
                 base = e - k + 1
-                for i in range(ln):
-                    acc[i] = 0.0
-                for j in range(k):
-                    w = Lr[g, off + j]
-                    row = ring[base + j, c_s:c_e]
-                    for i in range(ln):
-                        acc[i] += w * row[i]
+                _window_cols(ring, base, k, Lr[g, off : off + k], c_s, acc)
                 if n >= K:
                     xr = ring[e - K, c_s:c_e]
-                    if small:
-                        for i in range(ln):
-                            a_i = acc[i]
-                            xi = xr[i]
-                            for m in range(nm):
-                                v = dec[0, m] * modes[m, c_s + i] + c0[0, m] * xi
-                                modes[m, c_s + i] = v
-                                a_i += om[0, m] * v
-                            acc[i] = a_i
-                    else:
-                        for m in range(nm):
-                            a, bb, w = dec[g, m], c0[g, m], om[g, m]
-                            mm = modes[m, c_s:c_e]
-                            for i in range(ln):
-                                v = a * mm[i] + bb * xr[i]
-                                mm[i] = v
-                                acc[i] += w * v
+                    _modes_cols(modes, dec, c0, om, nm, g, xr, c_s, small, acc)
                 orow = OUT[b]
                 for i in range(ln):
                     col = c_s + i
@@ -310,43 +336,20 @@ def push_single_block(
 
 
 @nb.njit(**_JIT)
-def push_single_p(order, x, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmodes, out):
+def push_single_p(order, x, count, H, out):
     """:func:`push_single` on a history that keeps state ``order[j]`` in column ``j``."""
     d = x.size
     xb = np.empty(d)
     ob = np.empty(d)
     for j in range(d):
         xb[j] = x[order[j]]
-    push_single(xb, count, ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmodes, ob)
+    push_single(xb, count, H, ob)
     for j in range(d):
         out[order[j]] = ob[j]
 
 
 @nb.njit(**_JIT)
-def push_pece_p(
-    order,
-    x,
-    count,
-    ring,
-    R,
-    wrap,
-    K,
-    Lr,
-    Cr,
-    A0,
-    group,
-    modes_r,
-    dec,
-    rc0,
-    rom,
-    modes_t,
-    tc0,
-    tc1,
-    tom,
-    nmodes,
-    out_r,
-    out_t,
-):
+def push_pece_p(order, x, count, H, out_r, out_t):
     """:func:`push_pece` on a history that keeps state ``order[j]`` in column ``j``."""
     d = x.size
     xb = np.empty(d)
@@ -354,52 +357,10 @@ def push_pece_p(
     tb = np.empty(d)
     for j in range(d):
         xb[j] = x[order[j]]
-    push_pece(
-        xb,
-        count,
-        ring,
-        R,
-        wrap,
-        K,
-        Lr,
-        Cr,
-        A0,
-        group,
-        modes_r,
-        dec,
-        rc0,
-        rom,
-        modes_t,
-        tc0,
-        tc1,
-        tom,
-        nmodes,
-        rb,
-        tb,
-    )
+    push_pece(xb, count, H, rb, tb)
     for j in range(d):
         out_r[order[j]] = rb[j]
         out_t[order[j]] = tb[j]
-
-
-@nb.njit(**_JIT)
-def pece_predict(y0, R, Nz, has_noise, out):
-    """``out = y0 + R (+ Nz)``: the PECE predictor, in numpy's order."""
-    for i in range(out.size):
-        v = y0[i] + R[i]
-        if has_noise:
-            v += Nz[i]
-        out[i] = v
-
-
-@nb.njit(**_JIT)
-def pece_correct(y0, T, newest, fp, Nz, has_noise, out):
-    """``out = y0 + T + newest * fp (+ Nz)``: the PECE corrector, in numpy's order."""
-    for i in range(out.size):
-        v = y0[i] + T[i] + newest[i] * fp[i]
-        if has_noise:
-            v += Nz[i]
-        out[i] = v
 
 
 @nb.njit(**_JIT)

@@ -25,7 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fomas._jit import Bound
 from fomas.fractional import _kernels as kernels
+from fomas.fractional._kernels import PeceState, SingleState
 from fomas.fractional.soe import gl_soe, power_law_soe
 from fomas.fractional.weights import (
     gl_weights,
@@ -34,7 +36,7 @@ from fomas.fractional.weights import (
     trap_weights,
 )
 
-__all__ = ["Groups", "PeceHistory", "SingleHistory"]
+__all__ = ["Groups", "PeceHistory", "PeceState", "SingleHistory", "SingleState"]
 
 
 def phi01(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -52,6 +54,12 @@ def phi01(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         acc += term / (k + 2)
         term = term * (-zs) / (k + 1)
     return phi0, np.where(big, phi1_big, acc)
+
+
+def rect_row(q: float, h: float, K: int) -> np.ndarray:
+    """The rectangle window weights of a :class:`SingleHistory`, reversed (its rounding)."""
+    Lw = rect_weights(q, K) * h**q / math.gamma(q + 1.0)  # Lw[m]: node n - m
+    return Lw[::-1].copy()
 
 
 @dataclass(frozen=True)
@@ -105,11 +113,28 @@ def _pad(rows: list[np.ndarray], width: int) -> np.ndarray:
     return out
 
 
+def _contiguous(x: np.ndarray) -> np.ndarray:
+    # the pushes go through a typed entry point: C-contiguous float64, as it was typed
+    if x.dtype != np.float64 or not x.flags.c_contiguous:
+        return np.ascontiguousarray(x, dtype=np.float64)
+    return x
+
+
 class _Base:
+    """What both history kinds share: the column order, the kernel state, the sizes.
+
+    ``state`` is the :class:`~fomas.fractional._kernels.SingleState` or
+    :class:`~fomas.fractional._kernels.PeceState` that the compiled kernels take; it is
+    rebuilt whenever its arrays are replaced (reset, a new column order).
+    """
+
     layout: _Layout
     count: int
     groups: Groups
     order: np.ndarray | None = None  # internal column j holds state order[j]
+
+    def _make_state(self):
+        raise NotImplementedError
 
     def _arrays(self) -> list[np.ndarray]:
         raise NotImplementedError
@@ -133,9 +158,10 @@ class _Base:
             raise ValueError("set_order before the first push")  # pragma: no cover
         if order is None:
             self.order = None
-            return
-        self.order = np.ascontiguousarray(order, dtype=np.int64)
-        self._igroup = np.ascontiguousarray(self.groups.group[self.order])
+        else:
+            self.order = np.ascontiguousarray(order, dtype=np.int64)
+            self._igroup = np.ascontiguousarray(self.groups.group[self.order])
+        self.state = self._make_state()
 
     def natural(self) -> None:
         """Put the internal columns back in state order (for the whole-run loops)."""
@@ -145,6 +171,7 @@ class _Base:
         for name in self._state_names():
             setattr(self, name, np.ascontiguousarray(getattr(self, name)[:, inv]))
         self.order = None
+        self.state = self._make_state()
 
     @property
     def nbytes(self) -> int:
@@ -202,8 +229,7 @@ class SingleHistory(_Base):
                 nm.append(0)
                 continue
             if kind == "rect":
-                Lw = rect_weights(q, Kw) * h**q / math.gamma(q + 1.0)  # Lw[m]: node n - m
-                rows_L.append(Lw[::-1].copy())
+                rows_L.append(rect_row(q, h, Kw))
             elif kind == "gl":
                 w = gl_weights(q, Kw + 1)
                 rows_L.append(w[1:][::-1].copy())  # node n - m gets w_{m+1}
@@ -246,6 +272,9 @@ class SingleHistory(_Base):
         self.ring = lay.ring()
         self.modes = np.zeros((max(int(self.n_modes.max(initial=0)), 1), lay.d))
         self.count = 0
+        self.state = self._make_state()
+        self._push = Bound(kernels.push_single)
+        self._push_p = Bound(kernels.push_single_p)
 
     def _arrays(self):
         return [self.ring, self.modes]
@@ -257,10 +286,11 @@ class SingleHistory(_Base):
         lay = self.layout
         if out is None:
             out = np.empty(lay.d)
+        x = _contiguous(x)
         if self.order is None:
-            kernels.push_single(x, self.count, *self.kernel_args(), out)
+            self._push.call(x, self.count, self.state, out)
         else:
-            kernels.push_single_p(self.order, x, self.count, *self.kernel_args(), out)
+            self._push_p.call(self.order, x, self.count, self.state, out)
         self.count += 1
         return out
 
@@ -270,15 +300,13 @@ class SingleHistory(_Base):
         if out is None:
             out = np.empty_like(X)
         order = self.order if self.order is not None else np.zeros(1, dtype=np.int64)
-        kernels.push_single_block(
-            X, self.count, *self.kernel_args(), out, order, self.order is not None
-        )
+        kernels.push_single_block(X, self.count, self.state, out, order, self.order is not None)
         self.count += X.shape[0]
         return out
 
-    def kernel_args(self):
+    def _make_state(self) -> SingleState:
         lay = self.layout
-        return (
+        return SingleState(
             self.ring,
             lay.R,
             lay.wrap,
@@ -291,6 +319,12 @@ class SingleHistory(_Base):
             self.om,
             self.n_modes,
         )
+
+    @staticmethod
+    def placeholder() -> SingleState:
+        """A typed state that is never read (an absent noise history)."""
+        z2, z1 = np.zeros((1, 1)), np.zeros(1, dtype=np.int64)
+        return SingleState(z2, 1, False, 1, z2, z1, z2, z2, z2, z2, z1)
 
 
 class PeceHistory(_Base):
@@ -366,6 +400,9 @@ class PeceHistory(_Base):
         self.modes_r = np.zeros((P, lay.d))
         self.modes_t = np.zeros((P, lay.d))
         self.count = 0
+        self.state = self._make_state()
+        self._push = Bound(kernels.push_pece)
+        self._push_p = Bound(kernels.push_pece_p)
 
     def _arrays(self):
         return [self.ring, self.modes_r, self.modes_t]
@@ -381,16 +418,17 @@ class PeceHistory(_Base):
             out_r = np.empty(lay.d)
         if out_t is None:
             out_t = np.empty(lay.d)
+        f = _contiguous(f)
         if self.order is None:
-            kernels.push_pece(f, self.count, *self.kernel_args(), out_r, out_t)
+            self._push.call(f, self.count, self.state, out_r, out_t)
         else:
-            kernels.push_pece_p(self.order, f, self.count, *self.kernel_args(), out_r, out_t)
+            self._push_p.call(self.order, f, self.count, self.state, out_r, out_t)
         self.count += 1
         return out_r, out_t
 
-    def kernel_args(self):
+    def _make_state(self) -> PeceState:
         lay = self.layout
-        return (
+        return PeceState(
             self.ring,
             lay.R,
             lay.wrap,

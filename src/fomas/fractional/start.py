@@ -25,18 +25,56 @@ input that jumps in the first steps) gain nothing from it; it uses only the firs
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
 
-from fomas.fractional.history import Groups, PeceHistory, SingleHistory
+from fomas._jit import NJIT_ALLOC as _JIT
+from fomas._jit import Bound
+from fomas.fractional._kernels import PeceState, push_pece
+from fomas.fractional.history import Groups, PeceHistory, _contiguous, _pad, rect_row
 
-__all__ = ["MAX_EXPONENTS", "StartCorrection", "start_exponents"]
+__all__ = [
+    "MAX_EXPONENTS",
+    "CorrState",
+    "StartCorrection",
+    "corr_add",
+    "corr_begin",
+    "start_exponents",
+]
 
 MAX_EXPONENTS = 4
 START_ITERATIONS = 2  # extra corrector iterations during the first s steps
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
+
+class CorrState(NamedTuple):
+    """The start correction as its kernels take it (``G`` orders, ``S`` nodes, ``p`` probes).
+
+    ``s`` ``(G,)`` conditions per order; ``probe`` ``(G, S)`` probe of each condition
+    (-1: none); ``gamma``, ``pexp``, ``c_int``, ``newest`` ``(p,)`` the probes' powers,
+    ``γ + q``, ``Γ(γ+1)/Γ(γ+q+1)`` and newest-node weight; ``Minv`` ``(G, S, S, S)``;
+    ``p_rect``, ``p_trap``, ``x`` ``(p,)`` the probes' sums and node; ``WR``, ``WT`` ``(G, S)`` the
+    weights of the step; ``group`` ``(d,)`` the stepper's groups; ``fstore`` ``(S, d)``
+    the first ``S`` right-hand sides; ``P`` the probes' history; ``h`` the step.
+    """
+
+    s: np.ndarray
+    probe: np.ndarray
+    gamma: np.ndarray
+    pexp: np.ndarray
+    c_int: np.ndarray
+    newest: np.ndarray
+    Minv: np.ndarray
+    p_rect: np.ndarray
+    p_trap: np.ndarray
+    WR: np.ndarray
+    WT: np.ndarray
+    x: np.ndarray
+    group: np.ndarray
+    fstore: np.ndarray
+    P: PeceState
+    h: float
 
 
 def start_exponents(q: float) -> np.ndarray:
@@ -102,14 +140,12 @@ class StartCorrection:
         )
         self.probe_exp = self.probe_gamma + self.probe_q
         pgroups = Groups.from_orders(self.probe_q)
-        if kind in ("pece", "trap"):
-            self.hist = PeceHistory(pgroups, h, n_steps, strategy=strategy, window=window, tol=tol)
-            self.newest = self.hist.newest
-        else:
-            self.hist = SingleHistory(
-                "rect", pgroups, h, n_steps, strategy=strategy, window=window, tol=tol
-            )
-            self.newest = np.zeros(len(pq))
+        self.hist = PeceHistory(pgroups, h, n_steps, strategy=strategy, window=window, tol=tol)
+        if kind == "rect":  # its rectangle sums as a rectangle history rounds them
+            K = self.hist.layout.window
+            self.hist.Lr = _pad([rect_row(float(q), h, K) for q in pgroups.q], K)
+            self.hist.state = self.hist._make_state()
+        self.newest = self.hist.newest if kind in ("pece", "trap") else np.zeros(len(pq))
         # Minv[g, m-1, :m, :m] inverts M[k, j] = t_j^{γ_k} (nodes j = 0..m-1, 0^0 = 1)
         self.Minv = np.zeros((G, S, S, S))
         for g, c in enumerate(conds):
@@ -119,23 +155,15 @@ class StartCorrection:
                     M = np.where(c[:m, None] == 0.0, 1.0, tj[None, :] ** c[:m, None])
                 self.Minv[g, m - 1, :m, :m] = np.linalg.inv(M)
         self.h = h
-        self.fstore = None  # set by the stepper: (S, d), row j = node j
+        self.fstore = np.zeros((S, groups.group.size))  # row j: the right-hand side of node j
         self.WR = np.zeros((G, S))
         self.WT = np.zeros((G, S))
         self.pR = np.zeros(len(pq))
         self.pT = np.zeros(len(pq))
         self.x = np.zeros(len(pq))
-
-    def weights(self, n: int) -> None:
-        """Push the probes' node ``n`` and set the weights ``WR``, ``WT`` of step ``n+1``."""
-        probe_nodes(n, self.h, self.probe_gamma, self.x)
-        if self.kind in ("pece", "trap"):
-            self.hist.push(self.x, self.pR, self.pT)
-        else:
-            self.hist.push(self.x, self.pR)
-        corr_weights(
-            n,
-            self.h,
+        self.group = groups.group
+        self._begin = Bound(corr_begin)
+        self.state = CorrState(
             self.s,
             self.probe,
             self.probe_gamma,
@@ -147,7 +175,28 @@ class StartCorrection:
             self.pT,
             self.WR,
             self.WT,
-        )
+            self.x,
+            self.group,
+            self.fstore,
+            self.hist.state,
+            self.h,
+        )  # the arrays are never replaced: built once
+
+    def begin(self, n: int, f: np.ndarray) -> None:
+        """Step ``n``'s start: keep ``F_n``, push the probes, set ``WR``, ``WT`` of step ``n+1``."""
+        self._begin.call(n, _contiguous(f), self.state)
+        self.hist.count = n + 1
+
+    @staticmethod
+    def placeholder(d: int) -> CorrState:
+        """A typed state that is never read (no start correction)."""
+        z0, z1, z2 = np.zeros(1), np.zeros(1, dtype=np.int64), np.zeros((1, 1))
+        P = PeceState(z2, 1, False, 1, z2, z2, z2, z1, z2, z2, z2, z2, z2, z2, z2, z2, z1)
+        i2 = np.zeros((1, 1), dtype=np.int64)
+        return CorrState(
+            z1, i2, z0, z0, z0, z0, np.zeros((1, 1, 1, 1)), z0, z0, z2, z2, z0, z1,
+            np.zeros((0, d)), P, 1.0,
+        )  # fmt: skip
 
 
 @nb.njit(**_JIT)
@@ -158,9 +207,30 @@ def probe_nodes(n, h, gamma, x):
 
 
 @nb.njit(**_JIT)
-def corr_weights(n, h, s, probe, pgam, pexp, cI, newest, Minv, pR, pT, WR, WT):
+def corr_begin(n, f, C):
+    """Step ``n``'s start (see :meth:`StartCorrection.begin`): one kernel for every path."""
+    if n < C.fstore.shape[0]:
+        for i in range(f.size):
+            C.fstore[n, i] = f[i]
+    probe_nodes(n, C.h, C.gamma, C.x)
+    push_pece(C.x, n, C.P, C.p_rect, C.p_trap)
+    corr_weights(n, C)
+
+
+@nb.njit(**_JIT)
+def corr_weights(n, C):
     """Weights of step n+1 from the probes' rectangle sums ``pR`` and trapezoid ``pT``."""
-    t1 = (n + 1) * h
+    s, probe, pgam, pexp, cI, newest, Minv = (
+        C.s,
+        C.probe,
+        C.gamma,
+        C.pexp,
+        C.c_int,
+        C.newest,
+        C.Minv,
+    )
+    pR, pT, WR, WT = C.p_rect, C.p_trap, C.WR, C.WT
+    t1 = (n + 1) * C.h
     G = s.size
     S = Minv.shape[1]
     rR = np.zeros(S)
@@ -196,8 +266,12 @@ def corr_weights(n, h, s, probe, pgam, pexp, cI, newest, Minv, pR, pT, WR, WT):
 
 
 @nb.njit(**_JIT)
-def corr_add(n, W, s, group, fstore, fnew, out):
-    """``out[i] += Σ_j W[g_i, j] F_j[i]`` over nodes ``j``; node ``n + 1`` is ``fnew``."""
+def corr_add(n, W, C, fnew, out):
+    """``out[i] += Σ_j W[g_i, j] F_j[i]`` over nodes ``j``; node ``n + 1`` is ``fnew``.
+
+    ``W`` is ``C.WR`` (the predictor's weights) or ``C.WT`` (the corrector's).
+    """
+    s, group, fstore = C.s, C.group, C.fstore
     d = out.size
     for i in range(d):
         g = group[i]

@@ -24,17 +24,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from fomas._checks import broadcast, finite_array, fractional_order, one_of, positive_float
 from fomas.errors import DivergenceError, InputError, SolverError
-from fomas.fractional._kernels import pece_correct, pece_predict
-from fomas.fractional.history import Groups, PeceHistory, SingleHistory
+from fomas.fractional.history import Groups, SingleHistory
+from fomas.fractional.methods import GL, METHODS, PECE, Method, Rect, Trap
 from fomas.fractional.noise import BrownianIncrements
-from fomas.fractional.reference import NumpyPeceHistory, NumpySingleHistory
-from fomas.fractional.start import START_ITERATIONS, StartCorrection, corr_add
+from fomas.fractional.reference import NumpySingleHistory
+from fomas.fractional.start import StartCorrection
 
 __all__ = ["GL", "METHODS", "PECE", "Rect", "Solution", "Stepper", "Trap", "solve"]
 
@@ -46,124 +46,6 @@ JAC = Callable[[float, np.ndarray], Any] | np.ndarray  # or a constant Jacobian
 
 AUTO_DIRECT_MAX_STEPS = 512  # "auto" history: the direct sum up to this many steps
 NOISE_BLOCK_STEPS = 64  # noise-history sums computed ahead per compiled call (see _noise_sum)
-
-
-class _Method:
-    """A time-stepping scheme. Concrete methods are final; wrap instead of subclassing."""
-
-    name: ClassVar[str]
-    order: ClassVar[str]  # description; see declared_order(q)
-    rhs_per_step: ClassVar[int]
-    strong_order: ClassVar[str] = "q - 1/2 (additive noise)"
-
-    @staticmethod
-    def declared_order(q: float) -> float:
-        raise NotImplementedError
-
-    def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
-        raise NotImplementedError
-
-
-class Rect(_Method):
-    """Product-integration explicit rectangle rule (fractional forward Euler), order 1."""
-
-    name = "rect"
-    order = "1"
-    rhs_per_step = 1
-
-    @staticmethod
-    def declared_order(q: float) -> float:
-        return 1.0
-
-    def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
-        cls = NumpySingleHistory if backend == "numpy" else SingleHistory
-        return cls("rect", groups, h, n_steps, strategy=strategy, window=window, tol=tol)
-
-
-class PECE(_Method):
-    """Adams–Bashforth–Moulton predictor–corrector of Diethelm, Ford and Freed.
-
-    Rectangle predictor, product-trapezoid corrector, one correction (PECE); order
-    ``min(2, 1 + q)`` when ``D^q y`` is smooth.
-    """
-
-    name = "pece"
-    order = "min(2, 1 + q)"
-    rhs_per_step = 2
-
-    @staticmethod
-    def declared_order(q: float) -> float:
-        return min(2.0, 1.0 + q)
-
-    def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
-        cls = NumpyPeceHistory if backend == "numpy" else PeceHistory
-        return cls(groups, h, n_steps, strategy=strategy, window=window, tol=tol)
-
-
-class GL(_Method):
-    """Explicit Grünwald–Letnikov scheme for ``D^q (y - y_0) = F(t, y)``, order 1.
-
-    ``y_{n+1} = y_0 + h^q F(t_n, y_n) - Σ_{j=1}^{n+1} w_j (y_{n+1-j} - y_0)``, with
-    ``w_j = (-1)^j binom(q, j)``. At ``q = 1`` it is the forward Euler method. Additive
-    noise enters as ``σ ΔW_n / h`` beside ``F(t_n, y_n)`` (Euler–Maruyama at ``q = 1``).
-    """
-
-    name = "gl"
-    order = "1"
-    rhs_per_step = 1
-
-    @staticmethod
-    def declared_order(q: float) -> float:
-        return 1.0
-
-    def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
-        cls = NumpySingleHistory if backend == "numpy" else SingleHistory
-        return cls("gl", groups, h, n_steps, strategy=strategy, window=window, tol=tol)
-
-
-class Trap(_Method):
-    r"""Implicit product-trapezoid rule (fractional Adams–Moulton), order 2 on smooth ``F``.
-
-    Step ``n + 1`` solves ``y = y_0 + T_n + c\,F(t_{n+1}, y)`` (``T_n``: the trapezoid
-    sum over the known nodes, ``c = h^q / Γ(q + 2)``) by Newton's method with the
-    Jacobian ``jac(t, y) = ∂F/∂y`` when the caller gives one, by fixed-point iteration
-    otherwise, starting from the rectangle predictor. Use it for stiff closed loops
-    (large gains), where the explicit methods need tiny steps to stay stable.
-
-    Parameters
-    ----------
-    tol
-        Stop when ``max |Δy| <= tol · (1 + max |y|)``.
-    max_iter
-        Iterations allowed per step before a :class:`~fomas.errors.SolverError`.
-    start_substeps
-        With the start correction on (and no noise), the first step is taken on this
-        many substeps of the same corrected rule, so that its error does not dominate
-        the run (see :meth:`Stepper._first_step_substeps`); 1 turns this off.
-    """
-
-    name = "trap"
-    order = "2"
-    rhs_per_step = 3  # about: the step's own F, the iterate and the converged check
-
-    def __init__(self, tol: float = 1e-12, max_iter: int = 50, start_substeps: int = 16):
-        self.tol = positive_float("tol", tol)
-        for name, v in (("max_iter", max_iter), ("start_substeps", start_substeps)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise InputError(f"`{name}` must be an integer >= 1, got {v!r}")
-        self.max_iter = int(max_iter)
-        self.start_substeps = int(start_substeps)
-
-    @staticmethod
-    def declared_order(q: float) -> float:
-        return 2.0
-
-    def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
-        cls = NumpyPeceHistory if backend == "numpy" else PeceHistory
-        return cls(groups, h, n_steps, strategy=strategy, window=window, tol=tol)
-
-
-METHODS: dict[str, type[_Method]] = {"pece": PECE, "rect": Rect, "gl": GL, "trap": Trap}
 
 
 @dataclass
@@ -179,10 +61,10 @@ class Solution:
     stats: dict[str, Any] = field(default_factory=dict)
 
 
-def _resolve_method(method: str | type[_Method] | _Method) -> _Method:
-    if isinstance(method, _Method):
+def _resolve_method(method: str | type[Method] | Method) -> Method:
+    if isinstance(method, Method):
         return method
-    if isinstance(method, type) and issubclass(method, _Method):
+    if isinstance(method, type) and issubclass(method, Method):
         return method()
     one_of("method", method, METHODS)
     return METHODS[method]()
@@ -225,8 +107,6 @@ class Stepper:
         :mod:`fomas.fractional.start`); ``"none"``: the plain schemes; ``"auto"``:
         ``"lubich"`` for ``trap``, where it pays at every order tried, ``"none"`` for the
         explicit methods (their predictor keeps the start error near ``h^{2q}`` anyway).
-        With ``"lubich"`` a numba ``f`` runs ``pece`` and ``rect`` through the per-step
-        loop.
     check
         Check every right-hand side for shape and finiteness.
 
@@ -242,7 +122,7 @@ class Stepper:
 
     def __init__(
         self,
-        method: str | type[_Method] | _Method = "pece",
+        method: str | type[Method] | Method = "pece",
         *,
         q: Any,
         h: float,
@@ -264,9 +144,10 @@ class Stepper:
         one_of("history", history, ("auto", "direct", "soe"))
         one_of("backend", backend, ("auto", "numba", "numpy"))
         one_of("start", start, ("auto", "lubich", "none"))
-        if start == "lubich" and self.method.name not in ("pece", "rect", "trap"):
+        if start == "lubich" and self.method.start_kind is None:
+            takes = [k for k, m in METHODS.items() if m.start_kind is not None]
             raise InputError(
-                f"`start` = 'lubich' is available for methods 'pece', 'rect' and 'trap', "
+                f"`start` = 'lubich' is available for methods {', '.join(map(repr, takes))}, "
                 f"not {self.method.name!r}"
             )
         if start == "auto":  # the implicit trapezoid gains at every q < 1 (measured)
@@ -357,7 +238,7 @@ class Stepper:
                 raise InputError("`rng` is required when `sigma` > 0: pass a numpy Generator")
             self.noise = BrownianIncrements(rng, self.shape)
             self.g_scale = sigma / math.sqrt(self.h)  # σ ΔW/h = σ ξ / sqrt(h)
-            if isinstance(m, PECE | Trap):
+            if m.noise_history:
                 kw = {"strategy": self.history_name, "window": self.window, "tol": self.tol}
                 if self.backend == "numpy":
                     self.noise_hist = NumpySingleHistory(
@@ -374,11 +255,13 @@ class Stepper:
         use = self.start_name == "lubich"
         if use:
             corr = StartCorrection(
-                m.name, self.groups, self.h, self.n_steps, self.hist.strategy, self.window, self.tol
-            )
+                m.start_kind, self.groups, self.h, self.n_steps, self.hist.strategy, self.window,
+                self.tol,
+            )  # fmt: skip
             if corr.active:
-                corr.fstore = np.zeros((corr.S, self.yflat.size))
                 self.corr = corr
+        d = self.yflat.size
+        self.corr_state = self.corr.state if self.corr else StartCorrection.placeholder(d)
         return self
 
     # -- state --------------------------------------------------------------------
@@ -470,304 +353,52 @@ class Stepper:
             f = np.asarray(fn, dtype=float).reshape(-1)
             if f.size != self.yflat.size:
                 raise SolverError(f"`fn` has {f.size} entries, the state has {self.yflat.size}")
-        m = self.method
-        corr = self.corr
-        if corr is not None:
-            if n < corr.S:
-                corr.fstore[n] = f
-            corr.weights(n)
-        if isinstance(m, PECE) and corr is None and isinstance(self.hist, PeceHistory):
-            # the plain scheme, with the arithmetic of the general branch below fused
-            R, T = self.hist.push(f)
-            Nz = self._noise_sum() if self.has_noise else R
-            yp = np.empty_like(R)
-            pece_predict(self.y0, R, Nz, self.has_noise, yp)
-            fp = self._eval(rhs, self.t0 + (n + 1) * self.h, yp, n + 1)
-            y = np.empty_like(R)
-            pece_correct(self.y0, T, self.hist.newest, fp, Nz, self.has_noise, y)
-        elif isinstance(m, PECE):
-            R, T = self.hist.push(f)
-            if corr is not None:
-                corr_add(n, corr.WR, corr.s, self.groups.group, corr.fstore, f, R)
-            yp = self.y0 + R
-            if self.has_noise:
-                Nz = self._noise_sum()
-                yp += Nz
-            t1 = self.t0 + (n + 1) * self.h
-            fp = self._eval(rhs, t1, yp, n + 1)
-            iters = 1 + (START_ITERATIONS if corr is not None and n + 1 <= corr.S else 0)
-            y = yp
-            for it in range(iters):
-                if it:  # start: iterate the corrector (the first s steps are implicit)
-                    fp = self._eval(rhs, t1, y, n + 1)
-                Tc = T
-                if corr is not None:
-                    Tc = T.copy()
-                    corr_add(n, corr.WT, corr.s, self.groups.group, corr.fstore, fp, Tc)
-                y = self.y0 + Tc + self.hist.newest * fp
-                if self.has_noise:
-                    y += Nz
-        elif isinstance(m, Trap):
-            R, T = self.hist.push(f)
-            c = self.hist.newest
-            base = self.y0 + T
-            if corr is not None:
-                g = self.groups.group
-                corr_add(n, corr.WR, corr.s, g, corr.fstore, f, R)
-                # the newest node's correction weight joins the implicit coefficient
-                corr_add(n, corr.WT, corr.s, g, corr.fstore, np.zeros_like(f), base)
-                if n + 1 < corr.S:
-                    w_new = np.where(n + 1 < corr.s, corr.WT[:, n + 1], 0.0)
-                    c = c + w_new[g]
-            y = self.y0 + R
-            if self.has_noise:
-                Nz = self._noise_sum()
-                base += Nz
-                y += Nz
-            if n == 0 and corr is not None and not self.has_noise and m.start_substeps > 1:
-                y = self._first_step_substeps(rhs, jac)
-            else:
-                y = self._implicit(rhs, jac, self.t0 + (n + 1) * self.h, y, base, c, n + 1)
-        elif isinstance(m, GL):
-            S = self.hist.push(self.yflat - self.y0)
-            drive = f + self._draw() if self.has_noise else f
-            y = self.y0 + self.hq * drive - S
-        else:
-            x = f + self._draw() if self.has_noise else f
-            R = self.hist.push(x)
-            if corr is not None:
-                corr_add(n, corr.WR, corr.s, self.groups.group, corr.fstore, f, R)
-            y = self.y0 + R
+        if self.corr is not None:
+            self.corr.begin(n, f)
+        y = self.method.step(self, rhs, f, n, jac)
         self.yflat = y
         self.n = n + 1
         return y.reshape(self.shape)
 
-    def _implicit(self, rhs, jac, t1, y, base, c, n1):
-        """Solve ``y = base + c F(t1, y)`` by Newton (with ``jac``) or fixed-point steps."""
-        m = self.method
-        for _ in range(m.max_iter):
-            F = self._eval(rhs, t1, y, n1)
-            r = y - base - c * F
-            dy = r if jac is None else self._newton(jac, t1, y, c, r)
-            y = y - dy
-            if np.max(np.abs(dy)) <= m.tol * (1.0 + np.max(np.abs(y))):
-                return y
-        how = "Newton" if jac is not None else "fixed-point (pass `jac` for Newton's method)"
-        raise SolverError(
-            f"the implicit step to t = {t1:.6g} (step {n1}) did not converge in "
-            f"{m.max_iter} {how} iterations; last correction {np.max(np.abs(dy)):.3g}"
-        )
-
-    def _first_step_substeps(self, rhs, jac):
-        """``y_1`` from ``start_substeps`` corrected substeps of the same implicit rule.
-
-        With two nodes the first corrected step can be exact for ``1`` and ``t^q`` only,
-        and its ``O(h^{1+q})`` error would dominate the whole run; on substeps it shrinks
-        by ``start_substeps^{1+q}``. ``rhs`` (this step's right-hand side) drives them all.
-        """
-        m = self.method
-        M = m.start_substeps
-        sub = Stepper(
-            Trap(tol=m.tol, max_iter=m.max_iter, start_substeps=1),
-            q=self.q.reshape(self.shape),
-            h=self.h / M,
-            n_steps=M,
-            history="direct",
-            start="lubich",
-            check=self.check,
-        ).init(self.y.copy(), t0=self.t0)
-        for _ in range(M):
-            sub.step(rhs, jac=jac)
-        self.n_rhs += sub.n_rhs
-        return sub.yflat.copy()
-
-    def _newton(self, jac, t1, y, c, r):
-        from fomas.fractional._drivers import newton_blocks
-
-        D = y.size
-        # a callable, or a constant Jacobian (an array), as scipy's solve_ivp takes
-        J = np.asarray(jac(t1, y.reshape(self.shape)) if callable(jac) else jac, dtype=float)
-        b = self.shape[-1]
-        if J.shape == (D, D):
-            b = D
-        elif J.shape == self.shape:
-            b = 1
-        elif J.shape != (*self.shape, b):
-            raise SolverError(
-                f"`jac` returned shape {J.shape}; expected {(D, D)} (flattened state), "
-                f"{(*self.shape, b)} (blocks over the last axis) or {self.shape} (diagonal)"
-            )
-        dy = np.empty(D)
-        if newton_blocks(np.ascontiguousarray(J).reshape(-1), c, r, b, dy):
-            raise SolverError(f"singular Newton matrix I - c ∂f/∂y at t = {t1:.6g}")
-        return dy
-
     # -- whole runs in compiled code ---------------------------------------------
-    def _drive_trap(self, f, jac, fn, y, n0, n1, g, save_every, n_final, out, k_out):
-        from fomas.fractional import _drivers
-
-        z2, z1 = np.zeros((1, 1)), np.zeros(1, dtype=np.int64)
-        if self.has_noise:
-            zargs = self.noise_hist.kernel_args()
-        else:  # typed placeholders, never read
-            zargs = (z2, 1, False, 1, z2, z1, z2, z2, z2, z2, z1)
-        corr = self.corr
-        if corr is not None:
-            pargs = corr.hist.kernel_args()
-            cargs = (
-                corr.s,
-                corr.probe,
-                corr.probe_gamma,
-                corr.probe_exp,
-                corr.cI,
-                corr.newest,
-                corr.Minv,
-                corr.pR,
-                corr.pT,
-                corr.WR,
-                corr.WT,
-                corr.x,
-                self.groups.group,
-            )
-            fstore = corr.fstore
-        else:
-            z0 = np.zeros(1)
-            pargs = (z2, 1, False, 1, z2, z2, z2, z1, z2, z2, z2, z2, z2, z2, z2, z2, z1)
-            z4 = np.zeros((1, 1, 1, 1))
-            cargs = (z1, z2.astype(np.int64), z0, z0, z0, z0, z4, z0, z0, z2, z2, z0, z1)
-            fstore = z2
-        m = self.method
-        st, n_at, k_out = _drivers.drive_trap(
-            f,
-            f if jac is None else jac,
-            jac is not None,
-            self.shape,
-            self.t0,
-            self.h,
-            n0,
-            n1,
-            self.y0,
-            y,
-            fn,
-            self.hist.kernel_args(),
-            self.hist.newest,
-            self.has_noise,
-            g,
-            zargs,
-            corr is not None,
-            pargs,
-            cargs,
-            fstore,
-            m.tol,
-            m.max_iter,
-            save_every,
-            n_final,
-            out,
-            k_out,
-        )
-        if corr is not None:
-            corr.hist.count = n_at
-        if st > 1:
-            self.yflat = y
-            self.n = n_at
-            what = {
-                2: f"did not converge in {m.max_iter} iterations (pass `jac`, or reduce `h`)",
-                3: "met a singular Newton matrix",
-                4: "got a `jac` of the wrong size",
-            }[st]
-            raise SolverError(f"the implicit step to t = {self.t:.6g} (step {n_at}) {what}")
-        self.n_rhs += n_at - n0  # at least; the iterations are not counted here
-        return st, n_at, k_out
-
     def _run_compiled(
         self, f, n_total: int, save_every: int, out: np.ndarray, k_out: int, jac=None
     ) -> int:
         """Advance ``n_total`` steps with a numba ``f`` entirely in compiled code."""
-        from fomas.fractional import _drivers
+        from fomas.fractional._drivers import Loop, drive, eval_rhs
 
-        self.hist.natural()  # the whole-run loops address the states in their own order
+        self.hist.natural()  # the whole-run loop addresses the states in their own order
         if self.noise_hist is not None:
             self.noise_hist.natural()
         if self._nz_pos < self._nz_block.shape[0]:  # pragma: no cover - solve() never mixes
             raise SolverError("a block of noise sums is pending: finish it with `step`")
-
-        shape = self.shape
-        fn = np.empty(self.yflat.size)
-        status = _drivers._eval(f, self.t, self.yflat.copy(), shape, fn)
-        self.n_rhs += 1
-        if status >= 0:
-            self._raise_nonfinite(self.n)
-        y = self.yflat.copy()
-        block = self.noise.block if self.has_noise else n_total
-        empty_g = np.zeros((1, y.size))
         m = self.method
         n_final = self.n + n_total
-        while self.n < n_final:
-            n0 = self.n
-            n1 = min(n_final, n0 + block)
-            g = self.g_scale * self.noise.take(n1 - n0) if self.has_noise else empty_g
-            if isinstance(m, Trap):
-                st, n_at, k_out = self._drive_trap(
-                    f, jac, fn, y, n0, n1, g, save_every, n_final, out, k_out
+        L = Loop(self.shape, self.t0, self.h, self.y0, save_every, n_final, out, np.zeros(1, int))
+        fn = np.empty(self.yflat.size)
+        y = self.yflat.copy()
+        if eval_rhs(f, self.t, y, L, fn) >= 0:
+            self.n_rhs += 1
+            self._raise_nonfinite(self.n)
+        W = m.work(self, jac)
+        block = self.noise.block if self.has_noise else n_total
+        no_noise = np.zeros((1, y.size))
+        try:
+            while self.n < n_final:
+                n0, n1 = self.n, min(n_final, self.n + block)
+                g = self.g_scale * self.noise.take(n1 - n0) if self.has_noise else no_noise
+                st, n_at, k_out = drive(
+                    f, f if jac is None else jac, m.advance, L, W, n0, n1, y, fn, g, k_out
                 )
-            elif isinstance(m, PECE):
-                if self.has_noise:
-                    zargs = self.noise_hist.kernel_args()
-                else:  # typed placeholders, never read
-                    z2, z1 = np.zeros((1, 1)), np.zeros(1, dtype=np.int64)
-                    zargs = (z2, 1, False, 1, z2, z1, z2, z2, z2, z2, z1)
-                st, n_at, k_out = _drivers.drive_pece(
-                    f,
-                    shape,
-                    self.t0,
-                    self.h,
-                    n0,
-                    n1,
-                    self.y0,
-                    y,
-                    fn,
-                    *self.hist.kernel_args(),
-                    self.hist.newest,
-                    self.has_noise,
-                    g,
-                    *zargs,
-                    save_every,
-                    n_final,
-                    out,
-                    k_out,
-                )
-                self.n_rhs += 2 * (n_at - n0)
-            else:
-                st, n_at, k_out = _drivers.drive_single(
-                    f,
-                    shape,
-                    self.t0,
-                    self.h,
-                    n0,
-                    n1,
-                    self.y0,
-                    y,
-                    fn,
-                    isinstance(m, GL),
-                    self.hq,
-                    *self.hist.kernel_args(),
-                    self.has_noise,
-                    g,
-                    save_every,
-                    n_final,
-                    out,
-                    k_out,
-                )
-                self.n_rhs += n_at - n0
-            if st != 0:
-                self.yflat = y
                 self.n = n_at
-                self._raise_nonfinite(n_at)
-            self.n = n1
-            self.hist.count = n1
-            if self.noise_hist is not None:
-                self.noise_hist.count = n1
-        self.yflat = y
+                for hist in (self.hist, self.noise_hist, self.corr and self.corr.hist):
+                    if hist is not None:
+                        hist.count = n_at
+                if st != 0:
+                    raise m.failure(st, self.t, n_at)
+        finally:
+            self.yflat = y
+            self.n_rhs += int(L.count[0])
         return k_out
 
     def _raise_nonfinite(self, n: int):
@@ -919,16 +550,11 @@ def solve(
     out = np.empty((idx.size, st.yflat.size))
     out[0] = st.y0
     compiled = _is_numba_function(f) and st.backend == "numba"
-    if isinstance(st.method, Trap):
-        compiled = compiled and (jac is None or _is_numba_function(jac))
-    else:  # the explicit whole-run loops do not carry the start correction yet
-        compiled = compiled and st.corr is None
+    compiled = compiled and (jac is None or _is_numba_function(jac))
     k = 1
     try:
         if compiled:
-            m = st.method
-            substeps = isinstance(m, Trap) and m.start_substeps > 1
-            if substeps and st.corr is not None and not st.has_noise:
+            if isinstance(st.method, Trap) and st.method.substeps_first(st):
                 st.step(f, jac=jac)  # the substepped first step runs in Python
                 if save_every == 1 or n_steps == 1:
                     out[k] = st.yflat

@@ -89,7 +89,6 @@ def simulate(
     swarm.validate()
     swarm.check_horizon(t_end)
     if check_memory:
-
         fp = swarm.footprint(n_steps, R=len(seeds), save_every=save_every, history=history)
         check(fp, shrink="save_every, t_end, fewer realizations or fewer followers")
     from fomas.sim.loop import Run

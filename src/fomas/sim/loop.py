@@ -14,9 +14,10 @@ from typing import Any, NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
+from fomas._jit import Bound
 from fomas.agents.sensors import Measurement
 from fomas.agents.signals import draw
-from fomas.compose import SLOTS, Bound, compose
+from fomas.compose import SLOTS, compose
 from fomas.errors import InputError
 from fomas.fractional import Stepper
 from fomas.network import check_weights

@@ -1,0 +1,77 @@
+"""Explicit Grünwald–Letnikov scheme for ``D^q (y - y_0) = F(t, y)``, order 1.
+
+``y_{n+1} = y_0 + h^q F(t_n, y_n) - Σ_{j=1}^{n+1} w_j (y_{n+1-j} - y_0)``, with
+``w_j = (-1)^j binom(q, j)``; the history holds the nodes ``y_j - y_0``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+
+from fomas._jit import NJIT_ALLOC
+from fomas.fractional._drivers import LOOP_JIT
+from fomas.fractional._kernels import SingleState, push_single
+from fomas.fractional.methods.base import Method
+
+__all__ = ["GL"]
+
+
+@nb.njit(**NJIT_ALLOC)
+def node(y, y0, x):
+    """The node value ``x = y - y0``."""
+    for i in range(x.size):
+        x[i] = y[i] - y0[i]
+
+
+@nb.njit(**NJIT_ALLOC)
+def value(y0, hq, f, g, has_noise, S, y):
+    """``y = y0 + h^q (f + g) - S`` (``g``: the noise term, read only ``has_noise``)."""
+    for i in range(y.size):
+        drive = f[i] + g[i] if has_noise else f[i]
+        y[i] = y0[i] + hq[i] * drive - S[i]
+
+
+class GLWork(NamedTuple):
+    H: SingleState
+    hq: np.ndarray
+    has_noise: bool
+    x: np.ndarray
+    S: np.ndarray
+
+
+@nb.njit(**LOOP_JIT)
+def advance(f, jac, L, W, n, y, fn, g):
+    node(y, L.y0, W.x)
+    push_single(W.x, n, W.H, W.S)
+    value(L.y0, W.hq, fn, g, W.has_noise, W.S, y)
+    return 0
+
+
+class GL(Method):
+    """Explicit Grünwald–Letnikov scheme for ``D^q (y - y_0) = F(t, y)``, order 1.
+
+    ``y_{n+1} = y_0 + h^q F(t_n, y_n) - Σ_{j=1}^{n+1} w_j (y_{n+1-j} - y_0)``, with
+    ``w_j = (-1)^j binom(q, j)``. At ``q = 1`` it is the forward Euler method. Additive
+    noise enters as ``σ ΔW_n / h`` beside ``F(t_n, y_n)`` (Euler–Maruyama at ``q = 1``).
+    """
+
+    name = "gl"
+    order = "1"
+    rhs_per_step = 1
+    history = "gl"
+    advance = advance
+
+    def step(self, st, rhs, f, n, jac):
+        x = np.empty_like(f)
+        node(st.yflat, st.y0, x)
+        S = st.hist.push(x)
+        y = np.empty_like(S)
+        value(st.y0, st.hq, f, st._draw() if st.has_noise else f, st.has_noise, S, y)
+        return y
+
+    def work(self, st, jac):
+        d = st.yflat.size
+        return GLWork(st.hist.state, st.hq, st.has_noise, np.empty(d), np.empty(d))

@@ -1,0 +1,171 @@
+"""Adams–Bashforth–Moulton predictor–corrector (PECE) of Diethelm, Ford and Freed.
+
+Predictor: ``y^P = y_0 + R_n`` (the rectangle sum of ``F_0..F_n``); corrector:
+``y_{n+1} = y_0 + T_n + c F(t_{n+1}, y^P)`` (``T_n`` the trapezoid sum over the known
+nodes, ``c = h^q/Γ(q+2)`` the newest node's weight). Additive noise adds the rectangle
+sum of its increments to both. With the start correction, the first ``s`` steps'
+corrector is iterated (their correction involves the newest node).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+
+from fomas._jit import NJIT_ALLOC
+from fomas.fractional._drivers import LOOP_JIT, eval_rhs
+from fomas.fractional._kernels import PeceState, SingleState, push_pece, push_single
+from fomas.fractional.history import SingleHistory
+from fomas.fractional.methods.base import Method
+from fomas.fractional.start import (
+    START_ITERATIONS,
+    CorrState,
+    corr_add,
+    corr_begin,
+)
+
+__all__ = ["PECE"]
+
+
+@nb.njit(**NJIT_ALLOC)
+def predict(y0, R, Nz, has_noise, out):
+    """``out = y0 + R (+ Nz)``: the predictor."""
+    for i in range(out.size):
+        v = y0[i] + R[i]
+        if has_noise:
+            v += Nz[i]
+        out[i] = v
+
+
+@nb.njit(**NJIT_ALLOC)
+def correct(y0, T, newest, fp, Nz, has_noise, out):
+    """``out = y0 + T + newest * fp (+ Nz)``: the corrector."""
+    for i in range(out.size):
+        v = y0[i] + T[i] + newest[i] * fp[i]
+        if has_noise:
+            v += Nz[i]
+        out[i] = v
+
+
+def iterations(corr, n: int) -> int:
+    """Corrector passes of step ``n + 1``: more while the start correction is implicit."""
+    return 1 + (START_ITERATIONS if corr is not None and n + 1 <= corr.S else 0)
+
+
+class Sums(NamedTuple):
+    """The sums of a corrector step, shared by :class:`PECE` and the implicit trapezoid.
+
+    ``H`` the history, ``Z`` the noise history, ``C`` the start correction (``corr_on``
+    whether it is on), ``newest`` ``(d,)`` the newest node's weight; ``R``, ``T``, ``Nz``
+    ``(d,)`` the rectangle, trapezoid and noise sums of the step.
+    """
+
+    H: PeceState
+    Z: SingleState
+    C: CorrState
+    corr_on: bool
+    has_noise: bool
+    newest: np.ndarray
+    R: np.ndarray
+    T: np.ndarray
+    Nz: np.ndarray
+
+
+def make_sums(st) -> Sums:
+    """The :class:`Sums` of stepper ``st`` (placeholders where noise or correction are off)."""
+    d = st.yflat.size
+    Z = st.noise_hist.state if st.has_noise else SingleHistory.placeholder()
+    on = st.corr is not None
+    R, T, Nz = np.empty(d), np.empty(d), np.zeros(d)
+    return Sums(st.hist.state, Z, st.corr_state, on, st.has_noise, st.hist.newest, R, T, Nz)
+
+
+@nb.njit(**LOOP_JIT)
+def corrector_sums(n, fn, g, S):
+    """Step ``n``'s start correction, then the sums ``S.R``, ``S.T`` and ``S.Nz``."""
+    if S.corr_on:
+        corr_begin(n, fn, S.C)
+    push_pece(fn, n, S.H, S.R, S.T)
+    if S.has_noise:
+        push_single(g, n, S.Z, S.Nz)
+
+
+class PeceWork(NamedTuple):
+    S: Sums
+    Tc: np.ndarray
+    yp: np.ndarray
+    fp: np.ndarray
+
+
+def python_sums(st, f):
+    """The per-step path's ``(R, T, Nz)`` (``Nz`` is ``R``, unread, without noise)."""
+    R, T = st.hist.push(f)
+    return R, T, (st._noise_sum() if st.has_noise else R)
+
+
+@nb.njit(**LOOP_JIT)
+def advance(f, jac, L, W, n, y, fn, g):
+    S = W.S
+    corrector_sums(n, fn, g, S)
+    if S.corr_on:
+        corr_add(n, S.C.WR, S.C, fn, S.R)
+    predict(L.y0, S.R, S.Nz, S.has_noise, W.yp)
+    t1 = L.t0 + (n + 1) * L.h
+    if eval_rhs(f, t1, W.yp, L, W.fp) >= 0:
+        return 1
+    passes = 1 + (START_ITERATIONS if S.corr_on and n + 1 <= S.C.fstore.shape[0] else 0)
+    for it in range(passes):
+        if it and eval_rhs(f, t1, y, L, W.fp) >= 0:
+            return 1
+        if S.corr_on:
+            W.Tc[:] = S.T
+            corr_add(n, S.C.WT, S.C, W.fp, W.Tc)
+            correct(L.y0, W.Tc, S.newest, W.fp, S.Nz, S.has_noise, y)
+        else:
+            correct(L.y0, S.T, S.newest, W.fp, S.Nz, S.has_noise, y)
+    return 0
+
+
+class PECE(Method):
+    """Adams–Bashforth–Moulton predictor–corrector of Diethelm, Ford and Freed.
+
+    Rectangle predictor, product-trapezoid corrector, one correction (PECE); order
+    ``min(2, 1 + q)`` when ``D^q y`` is smooth.
+    """
+
+    name = "pece"
+    order = "min(2, 1 + q)"
+    rhs_per_step = 2
+    noise_history = True
+    start_kind = "trap"
+    history = "pece"
+    advance = advance
+
+    def declared_order(self, q: float) -> float:
+        return min(2.0, 1.0 + q)
+
+    def step(self, st, rhs, f, n, jac):
+        corr = st.corr
+        R, T, Nz = python_sums(st, f)
+        if corr is not None:
+            corr_add(n, corr.WR, corr.state, f, R)
+        y = np.empty_like(R)
+        predict(st.y0, R, Nz, st.has_noise, y)
+        t1 = st.t0 + (n + 1) * st.h
+        fp = st._eval(rhs, t1, y, n + 1)
+        for it in range(iterations(corr, n)):
+            if it:
+                fp = st._eval(rhs, t1, y, n + 1)
+            Tc = T
+            if corr is not None:
+                Tc = T.copy()
+                corr_add(n, corr.WT, corr.state, fp, Tc)
+            y = np.empty_like(R)
+            correct(st.y0, Tc, st.hist.newest, fp, Nz, st.has_noise, y)
+        return y
+
+    def work(self, st, jac):
+        d = st.yflat.size
+        return PeceWork(make_sums(st), np.empty(d), np.empty(d), np.empty(d))

@@ -1,0 +1,82 @@
+"""Product-integration explicit rectangle rule (fractional forward Euler), order 1.
+
+``y_{n+1} = y_0 + h^q/Γ(q+1) Σ_{j<=n} b_{n-j} (F_j + σ ΔW_j / h)``: one rectangle sum of
+the right-hand sides, with the Brownian increments beside them.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+
+from fomas._jit import NJIT_ALLOC
+from fomas.fractional._drivers import LOOP_JIT
+from fomas.fractional._kernels import SingleState, push_single
+from fomas.fractional.methods.base import Method
+from fomas.fractional.start import CorrState, corr_add, corr_begin
+
+__all__ = ["Rect"]
+
+
+@nb.njit(**NJIT_ALLOC)
+def node(f, g, has_noise, x):
+    """The node value: ``x = f + g`` (with noise), ``x = f``."""
+    for i in range(x.size):
+        x[i] = f[i] + g[i] if has_noise else f[i]
+
+
+@nb.njit(**NJIT_ALLOC)
+def value(y0, S, y):
+    """``y = y0 + S``."""
+    for i in range(y.size):
+        y[i] = y0[i] + S[i]
+
+
+class RectWork(NamedTuple):
+    H: SingleState
+    C: CorrState
+    corr_on: bool
+    has_noise: bool
+    x: np.ndarray
+    S: np.ndarray
+
+
+@nb.njit(**LOOP_JIT)
+def advance(f, jac, L, W, n, y, fn, g):
+    if W.corr_on:
+        corr_begin(n, fn, W.C)
+    node(fn, g, W.has_noise, W.x)
+    push_single(W.x, n, W.H, W.S)
+    if W.corr_on:
+        corr_add(n, W.C.WR, W.C, fn, W.S)
+    value(L.y0, W.S, y)
+    return 0
+
+
+class Rect(Method):
+    """Product-integration explicit rectangle rule (fractional forward Euler), order 1."""
+
+    name = "rect"
+    order = "1"
+    rhs_per_step = 1
+    start_kind = "rect"
+    history = "rect"
+    advance = advance
+
+    def step(self, st, rhs, f, n, jac):
+        x = np.empty_like(f)
+        node(f, st._draw() if st.has_noise else f, st.has_noise, x)
+        S = st.hist.push(x)
+        if st.corr is not None:
+            corr_add(n, st.corr.WR, st.corr.state, f, S)
+        y = np.empty_like(S)
+        value(st.y0, S, y)
+        return y
+
+    def work(self, st, jac):
+        d = st.yflat.size
+        corr = st.corr
+        C = st.corr_state
+        return RectWork(st.hist.state, C, corr is not None, st.has_noise, np.empty(d), np.empty(d))

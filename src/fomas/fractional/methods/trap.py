@@ -1,0 +1,314 @@
+r"""Implicit product-trapezoid rule (fractional Adams–Moulton), order 2 on smooth ``F``.
+
+Step ``n + 1`` solves ``y = b + c F(t_{n+1}, y)`` with ``b = y_0 + T_n`` (the trapezoid
+sum over the known nodes, plus the noise sum) and ``c = h^q/Γ(q+2)``, by Newton's method
+with the caller's Jacobian or by fixed-point iteration, from the rectangle predictor.
+The Newton matrix ``I - c ∂F/∂y`` is solved block by block (:func:`newton_blocks`).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numba as nb
+import numpy as np
+
+from fomas._checks import positive_float
+from fomas._jit import NJIT_ALLOC
+from fomas.errors import InputError, SolverError
+from fomas.fractional._drivers import LOOP_JIT, eval_rhs
+from fomas.fractional.methods.base import Method
+from fomas.fractional.methods.pece import Sums, corrector_sums, make_sums, python_sums
+from fomas.fractional.start import corr_add
+
+__all__ = ["Trap"]
+
+
+@nb.njit(**NJIT_ALLOC)
+def prepare(n, y0, R, T, newest, Nz, has_noise, C, corr_on, base, c, y):
+    """The implicit equation of step ``n + 1`` (``base``, ``c``) and its predictor ``y``.
+
+    ``base = y0 + T (+ start correction) (+ Nz)``, ``c = newest (+ the newest node's
+    start weight)``, ``y = y0 + R (+ correction) (+ Nz)``; ``R`` gains its correction.
+    """
+    d = y.size
+    for i in range(d):
+        c[i] = newest[i]
+        base[i] = y0[i] + T[i]
+    if corr_on:
+        corr_add(n, C.WR, C, R, R)  # the predictor's weights stop at node n
+        # the newest node's weight joins the implicit coefficient, not the known part
+        corr_add(n, C.WT, C, np.zeros(d), base)
+        for i in range(d):
+            g = C.group[i]
+            if n + 1 < C.s[g]:
+                c[i] += C.WT[g, n + 1]
+    for i in range(d):
+        v = y0[i] + R[i]
+        if has_noise:
+            base[i] += Nz[i]
+            v += Nz[i]
+        y[i] = v
+
+
+@nb.njit(**NJIT_ALLOC)
+def residual(y, base, c, F, r):
+    """``r = y - base - c F``: the residual of the implicit equation."""
+    for i in range(y.size):
+        r[i] = y[i] - base[i] - c[i] * F[i]
+
+
+@nb.njit(**NJIT_ALLOC)
+def update(y, dy, tol, out):
+    """``out = y - dy`` (``out`` may be ``y``); converged: ``max|dy| <= tol (1 + max|out|)``."""
+    big_dy = 0.0
+    big_y = 0.0
+    for i in range(y.size):
+        v = y[i] - dy[i]
+        out[i] = v
+        if not abs(dy[i]) <= big_dy:  # also catches NaN
+            big_dy = abs(dy[i]) if np.isfinite(dy[i]) else np.inf
+        big_y = max(big_y, abs(v))
+    return big_dy <= tol * (1.0 + big_y)
+
+
+@nb.njit(**NJIT_ALLOC)
+def newton_blocks(J, c, r, b, dy):
+    """``dy = (I - diag(c) J)^{-1} r`` for ``J`` given as blocks of size ``b``, flattened.
+
+    ``J[(k b + i) b + j]`` is ``∂F_{kb+i}/∂y_{kb+j}``; a dense Jacobian is one block
+    (``b = r.size``). Gaussian elimination with partial pivoting; returns 1 when a
+    block is singular, else 0.
+    """
+    d = r.size
+    M = np.empty((b, b))
+    v = np.empty(b)
+    for k in range(d // b):
+        o = k * b
+        for i in range(b):
+            ci = c[o + i]
+            for j in range(b):
+                M[i, j] = (1.0 if i == j else 0.0) - ci * J[(o + i) * b + j]
+            v[i] = r[o + i]
+        for p in range(b):
+            piv = p
+            big = abs(M[p, p])
+            for i in range(p + 1, b):
+                if abs(M[i, p]) > big:
+                    big = abs(M[i, p])
+                    piv = i
+            if big == 0.0:
+                return 1
+            if piv != p:
+                for j in range(b):
+                    M[p, j], M[piv, j] = M[piv, j], M[p, j]
+                v[p], v[piv] = v[piv], v[p]
+            for i in range(p + 1, b):
+                m = M[i, p] / M[p, p]
+                if m != 0.0:
+                    for j in range(p, b):
+                        M[i, j] -= m * M[p, j]
+                    v[i] -= m * v[p]
+        for i in range(b - 1, -1, -1):
+            acc = v[i]
+            for j in range(i + 1, b):
+                acc -= M[i, j] * v[j]
+            v[i] = acc / M[i, i]
+        for i in range(b):
+            dy[o + i] = v[i]
+    return 0
+
+
+def block_size(J_shape: tuple, shape: tuple) -> int | None:
+    """The Newton block of a Jacobian of shape ``J_shape`` for a state of ``shape``."""
+    D = int(np.prod(shape))
+    if J_shape == (D, D):
+        return D
+    if J_shape == shape:
+        return 1
+    if J_shape == (*shape, shape[-1]):
+        return shape[-1]
+    return None
+
+
+class TrapWork(NamedTuple):
+    S: Sums
+    use_jac: bool
+    tol: float
+    max_iter: int
+    base: np.ndarray
+    c: np.ndarray
+    F: np.ndarray
+    r: np.ndarray
+    dy: np.ndarray
+
+
+@nb.njit(**LOOP_JIT)
+def _jac_flat(jac, t, y, shape):
+    return np.ascontiguousarray(jac(t, y.reshape(shape))).reshape(-1)
+
+
+@nb.njit(**LOOP_JIT)
+def implicit_solve(f, jac, L, W, t1, y):
+    """Solve ``y = base + c F(t1, y)`` in place: status 0 ok, 1 non-finite, 2 no
+    convergence, 3 singular Newton matrix, 4 Jacobian of the wrong size."""
+    d = y.size
+    shape = L.shape
+    for _ in range(W.max_iter):
+        if eval_rhs(f, t1, y, L, W.F) >= 0:
+            return 1
+        residual(y, W.base, W.c, W.F, W.r)
+        if W.use_jac:
+            J = _jac_flat(jac, t1, y, shape)
+            if J.size == d * d:
+                b = d
+            elif J.size == d * shape[-1]:
+                b = shape[-1]
+            elif J.size == d:
+                b = 1
+            else:
+                return 4
+            if newton_blocks(J, W.c, W.r, b, W.dy) != 0:
+                return 3
+        else:
+            W.dy[:] = W.r
+        if update(y, W.dy, W.tol, y):
+            return 0
+    return 2
+
+
+@nb.njit(**LOOP_JIT)
+def advance(f, jac, L, W, n, y, fn, g):
+    S = W.S
+    corrector_sums(n, fn, g, S)
+    prepare(n, L.y0, S.R, S.T, S.newest, S.Nz, S.has_noise, S.C, S.corr_on, W.base, W.c, y)
+    return implicit_solve(f, jac, L, W, L.t0 + (n + 1) * L.h, y)
+
+
+class Trap(Method):
+    r"""Implicit product-trapezoid rule (fractional Adams–Moulton), order 2 on smooth ``F``.
+
+    Step ``n + 1`` solves ``y = y_0 + T_n + c\,F(t_{n+1}, y)`` (``T_n``: the trapezoid
+    sum over the known nodes, ``c = h^q / Γ(q + 2)``) by Newton's method with the
+    Jacobian ``jac(t, y) = ∂F/∂y`` when the caller gives one, by fixed-point iteration
+    otherwise, starting from the rectangle predictor. Use it for stiff closed loops
+    (large gains), where the explicit methods need tiny steps to stay stable.
+
+    Parameters
+    ----------
+    tol
+        Stop when ``max |Δy| <= tol · (1 + max |y|)``.
+    max_iter
+        Iterations allowed per step before a :class:`~fomas.errors.SolverError`.
+    start_substeps
+        With the start correction on (and no noise), the first step is taken on this
+        many substeps of the same corrected rule, so that its error does not dominate
+        the run (see :meth:`Trap.first_step_substeps`); 1 turns this off.
+    """
+
+    name = "trap"
+    order = "2"
+    rhs_per_step = 3  # about: the step's own F, the iterate and the converged check
+    noise_history = True
+    start_kind = "trap"
+    history = "pece"
+    advance = advance
+
+    def __init__(self, tol: float = 1e-12, max_iter: int = 50, start_substeps: int = 16):
+        self.tol = positive_float("tol", tol)
+        for name, v in (("max_iter", max_iter), ("start_substeps", start_substeps)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise InputError(f"`{name}` must be an integer >= 1, got {v!r}")
+        self.max_iter = int(max_iter)
+        self.start_substeps = int(start_substeps)
+
+    def substeps_first(self, st) -> bool:
+        """Whether stepper ``st``'s first step is taken on substeps (see the class)."""
+        return st.corr is not None and not st.has_noise and self.start_substeps > 1
+
+    # -- the step in Python ------------------------------------------------------------
+    def step(self, st, rhs, f, n, jac):
+        R, T, Nz = python_sums(st, f)
+        d = R.size
+        corr = st.corr
+        C = st.corr_state
+        base, c, y = np.empty(d), np.empty(d), np.empty(d)
+        prepare(n, st.y0, R, T, st.hist.newest, Nz, st.has_noise, C, corr is not None, base, c, y)
+        if n == 0 and self.substeps_first(st):
+            return self.first_step_substeps(st, rhs, jac)
+        return self._implicit(st, rhs, jac, st.t0 + (n + 1) * st.h, y, base, c, n + 1)
+
+    def _implicit(self, st, rhs, jac, t1, y, base, c, n1):
+        """Solve ``y = base + c F(t1, y)`` by Newton (with ``jac``) or fixed-point steps."""
+        r = np.empty_like(y)
+        for _ in range(self.max_iter):
+            F = st._eval(rhs, t1, y, n1)
+            residual(y, base, c, F, r)
+            dy = r if jac is None else self._newton(st, jac, t1, y, c, r)
+            y_new = np.empty_like(y)
+            done = update(y, dy, self.tol, y_new)
+            y = y_new
+            if done:
+                return y
+        how = "Newton" if jac is not None else "fixed-point (pass `jac` for Newton's method)"
+        raise SolverError(
+            f"the implicit step to t = {t1:.6g} (step {n1}) did not converge in "
+            f"{self.max_iter} {how} iterations; last correction {np.max(np.abs(dy)):.3g}"
+        )
+
+    def first_step_substeps(self, st, rhs, jac):
+        """``y_1`` from ``start_substeps`` corrected substeps of the same implicit rule.
+
+        With two nodes the first corrected step can be exact for ``1`` and ``t^q`` only,
+        and its ``O(h^{1+q})`` error would dominate the whole run; on substeps it shrinks
+        by ``start_substeps^{1+q}``. ``rhs`` (this step's right-hand side) drives them all.
+        """
+        from fomas.fractional.stepper import Stepper
+
+        M = self.start_substeps
+        sub = Stepper(
+            Trap(tol=self.tol, max_iter=self.max_iter, start_substeps=1),
+            q=st.q.reshape(st.shape),
+            h=st.h / M,
+            n_steps=M,
+            history="direct",
+            start="lubich",
+            check=st.check,
+        ).init(st.y.copy(), t0=st.t0)
+        for _ in range(M):
+            sub.step(rhs, jac=jac)
+        st.n_rhs += sub.n_rhs
+        return sub.yflat.copy()
+
+    @staticmethod
+    def _newton(st, jac, t1, y, c, r):
+        # a callable, or a constant Jacobian (an array), as scipy's solve_ivp takes
+        J = np.asarray(jac(t1, y.reshape(st.shape)) if callable(jac) else jac, dtype=float)
+        b = block_size(J.shape, st.shape)
+        if b is None:
+            D = y.size
+            raise SolverError(
+                f"`jac` returned shape {J.shape}; expected {(D, D)} (flattened state), "
+                f"{(*st.shape, st.shape[-1])} (blocks over the last axis) or {st.shape} "
+                "(diagonal)"
+            )
+        dy = np.empty(y.size)
+        if newton_blocks(np.ascontiguousarray(J).reshape(-1), c, r, b, dy):
+            raise SolverError(f"singular Newton matrix I - c ∂f/∂y at t = {t1:.6g}")
+        return dy
+
+    # -- the step in compiled code -----------------------------------------------------
+    def work(self, st, jac):
+        d = st.yflat.size
+        base, c, F, r, dy = (np.empty(d) for _ in range(5))
+        return TrapWork(make_sums(st), jac is not None, self.tol, self.max_iter, base, c, F, r, dy)
+
+    def failure(self, status, t, n):
+        what = {
+            2: f"did not converge in {self.max_iter} iterations (pass `jac`, or reduce `h`)",
+            3: "met a singular Newton matrix",
+            4: "got a `jac` of the wrong size",
+        }.get(status)
+        if what is None:
+            return super().failure(status, t, n)
+        return SolverError(f"the implicit step to t = {t:.6g} (step {n}) {what}")
