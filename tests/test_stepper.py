@@ -229,10 +229,6 @@ def test_a_method_is_one_file():
         name, order, rhs_per_step = "euler", "1", 1
         advance = euler_advance
 
-        @staticmethod
-        def declared_order(q):
-            return 1.0
-
         def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
             return SingleHistory("rect", groups, h, n_steps, strategy=strategy, window=window)
 

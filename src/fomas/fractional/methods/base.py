@@ -51,9 +51,10 @@ class Method:
     #: the compiled step: ``advance(f, jac, L, W, n, y, fn, g) -> status``
     advance: ClassVar[Any]
 
-    def declared_order(self, q: float) -> float:
+    @classmethod
+    def declared_order(cls, q: float) -> float:
         """The convergence order on smooth problems at order ``q``."""
-        return float(self.order)
+        return float(cls.order)
 
     def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
         """The history whose ``push`` gives this method's sums (:attr:`history`)."""

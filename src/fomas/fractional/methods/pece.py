@@ -143,7 +143,8 @@ class PECE(Method):
     history = "pece"
     advance = advance
 
-    def declared_order(self, q: float) -> float:
+    @classmethod
+    def declared_order(cls, q: float) -> float:
         return min(2.0, 1.0 + q)
 
     def step(self, st, rhs, f, n, jac):
