@@ -152,6 +152,8 @@ def test_explicit_weights_and_edges():
         (["delay.amplitude=0.5"], r"\[delay\]: `amplitude` must be <= `mean`"),
         (["links.packet_loss=1.0"], r"\[links\]: `packet_loss` must be a probability"),
         (["simulation.q=0.4"], r"`sigma` > 0 needs q > 1/2"),
+        (["simulation.start='exact'"], r"`simulation.start` = 'exact'.*one of"),
+        (["simulation.method='gl'", "simulation.start='lubich'"], r"`simulation.start` = 'lubich'"),
     ],
 )
 def test_overrides_are_validated(sets, match):
@@ -206,3 +208,19 @@ def test_shipped_application_scenarios_build(name):
         assert sw.sensor_noise is not None
     if name == "large":
         assert sw.N >= 100
+
+
+@pytest.mark.parametrize(
+    ("method", "start", "ran"),
+    [("pece", "auto", "none"), ("pece", "lubich", "lubich"), ("trap", "auto", "lubich"),
+     ("rect", "none", "none")],
+)  # fmt: skip
+def test_the_stepper_is_chosen_in_the_file_and_recorded(method, start, ran):
+    """`simulation.method`, `history` and `start` reach the stepper; the dataset says what ran."""
+    from fomas.scenario.run import run
+
+    sc = _full().with_overrides(
+        [f"simulation.method='{method}'", f"simulation.start='{start}'", "simulation.t_end=0.1"]
+    )
+    ds, _ = run(sc)
+    assert (ds.attrs["method"], ds.attrs["start"], ds.attrs["history"]) == (method, ran, "direct")

@@ -48,6 +48,7 @@ def run(
         seeds=seeds,
         method=sim["method"],
         history=sim["history"],
+        start=sim["start"],
         save_every=int(sim["save_every"]),
         progress=progress,
     )

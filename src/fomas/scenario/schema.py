@@ -99,6 +99,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "method": ("pece", "rect", "gl", "trap"),
         "save_every": INT,
         "history": ("auto", "direct", "soe"),
+        "start": ("auto", "lubich", "none"),
         "divergence_limit": NUM,
     },
     "network": {
@@ -162,6 +163,7 @@ DEFAULTS: dict[str, Any] = {
         "method": "pece",
         "save_every": 1,
         "history": "auto",
+        "start": "auto",
         "divergence_limit": 1e6,
     },
     "network": {"kind": "random", "p": 0.2, "weight": 1.0},
@@ -357,14 +359,7 @@ class Scenario:
                 "must be a plain name of letters, digits, '.', '_' or '-' (at most 100, not "
                 "starting with '.' or '-'): it names the output directory results/NAME",
             )
-        if sim["h"] > 0 and sim["t_end"] > 0:
-            ratio = sim["t_end"] / sim["h"]
-            if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
-                raise self.err(
-                    "simulation.t_end",
-                    sim["t_end"],
-                    f"must be a whole number of steps h = {sim['h']:g} (t_end / h = {ratio:.6g})",
-                )
+        self._check_steps(sim)
         for path, v in (
             ("agents.position_index", out["agents"].get("position_index", [])),
             *(
@@ -379,6 +374,21 @@ class Scenario:
         if out["agents"]["model"] == "linear" and "A" not in out["leaders"]:
             raise ConfigError(f"{self.source}: missing key `leaders.A`")
         return out
+
+    def _check_steps(self, sim: dict) -> None:
+        """The stepper's keys together: a whole number of steps, a start the method takes."""
+        if sim["start"] == "lubich" and sim["method"] == "gl":
+            raise self.err(
+                "simulation.start", "lubich", "is for methods 'pece', 'rect' and 'trap', not 'gl'"
+            )
+        if sim["h"] > 0 and sim["t_end"] > 0:
+            ratio = sim["t_end"] / sim["h"]
+            if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+                raise self.err(
+                    "simulation.t_end",
+                    sim["t_end"],
+                    f"must be a whole number of steps h = {sim['h']:g} (t_end / h = {ratio:.6g})",
+                )
 
     def _check_body(self, prefix: str, schema: dict, body: Any) -> None:
         where = prefix.rstrip(".")

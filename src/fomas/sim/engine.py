@@ -44,6 +44,7 @@ def simulate(
     seeds: list | None = None,
     method: str = "pece",
     history: str = "auto",
+    start: str = "auto",
     save_every: int = 1,
     progress: Any = None,
     check_memory: bool = True,
@@ -55,8 +56,9 @@ def simulate(
     seed, n_realizations
         Realization ``r`` draws from ``SeedSequence(seed, spawn_key=(r,))``; or pass
         ``seeds`` (one :class:`numpy.random.SeedSequence` per realization).
-    method, history
-        Of the fractional stepper (:class:`fomas.fractional.Stepper`).
+    method, history, start
+        Of the fractional stepper (:class:`fomas.fractional.Stepper`): the scheme, the
+        memory strategy and the start correction.
     save_every
         Record every ``save_every``-th step (and the last); events are always exact.
     progress
@@ -94,7 +96,7 @@ def simulate(
     from fomas.sim.loop import Run
 
     t_wall = _time.perf_counter()
-    run = Run(swarm, h, n_steps, seeds, method, history)
+    run = Run(swarm, h, n_steps, seeds, (method, history, start))
     return run.loop(save_every, progress, t_wall)
 
 

@@ -43,7 +43,7 @@ class _Parts(NamedTuple):
 class Run:
     """Everything one call of :func:`fomas.sim.simulate` holds (internal)."""
 
-    def __init__(self, sw, h: float, n_steps: int, seeds: list, method: str, history: str):
+    def __init__(self, sw, h: float, n_steps: int, seeds: list, solver: tuple[str, str, str]):
         self.sw, self.h, self.n_steps = sw, h, n_steps  # sw: validated by simulate
         self.R, self.N, self.M = len(seeds), sw.N, sw.M
         self.n, self.m = sw.agents.n, sw.agents.m
@@ -58,7 +58,7 @@ class Run:
         parts["delay"].check(ctx)
         self.law, self.distributed = parts["law"], bool(parts["reference"].distributed)
         self._pack(ctx, parts)
-        self._layout(ctx, parts, x0, x0_leaders, seeds, method, history)
+        self._layout(ctx, parts, x0, x0_leaders, seeds, solver)
         self._arrays(ctx, parts)
         self.measure = Measurement(sw, seeds)
         self.dist, self.lref = sw.disturbance, sw.leaders.reference
@@ -100,7 +100,7 @@ class Run:
         step, rhs = compose(bind)
         self._step, self._rhs = Bound(step), Bound(rhs)
 
-    def _layout(self, ctx, parts, x0, x0_leaders, seeds, method, history) -> None:
+    def _layout(self, ctx, parts, x0, x0_leaders, seeds, solver) -> None:
         """The state: followers, leaders, then the parts' own states; the stepper over it."""
         sw, R, N, M = self.sw, self.R, self.N, self.M
         q = float(sw.q)
@@ -124,9 +124,10 @@ class Run:
             y0[:, self.sl["est"]] = np.tile(self.law.initial(ctx), (R, N))
         sigma = np.zeros(off)
         sigma[self.sl["v"]] = np.broadcast_to(np.asarray(sw.sigma, float), (N, self.n)).ravel()
+        method, history, start = solver
         self.stepper = Stepper(
             method, q=np.concatenate(qs), h=self.h, n_steps=self.n_steps, history=history,
-            sigma=sigma, check=False,
+            start=start, sigma=sigma, check=False,
         )  # fmt: skip
         noisy = bool(np.any(sigma > 0))
         self.stepper.init(y0, rng=[stream(ss, 1) for ss in seeds] if noisy else None)
@@ -233,7 +234,13 @@ class Run:
         return rec.result(
             h=h, alpha=self.alpha, rho=self.rho, bias=self.bias, estimates=self.law.estimates,
             status=status, message=message, wall_time=_time.perf_counter() - t_wall,
-            info={"state_size": st.yflat.size // R, "n_realizations": R},
+            info={
+                "state_size": st.yflat.size // R,
+                "n_realizations": R,
+                "method": st.method.name,
+                "history": st.hist.strategy,
+                "start": "lubich" if st.corr is not None else "none",
+            },
         )  # fmt: skip
 
     def _diverged(self, nstep: int, t: float, v: np.ndarray) -> tuple[str, str]:
