@@ -248,3 +248,41 @@ def test_a_method_is_one_file():
         assert sol.stats["method"] == "euler"
         assert sol.stats["compiled_loop"] == (f is f_numba)
         assert np.array_equal(sol.y, ref.y)
+
+
+_FRESH = """
+import numba, numpy as np
+from fomas.fractional import solve
+from fomas.fractional._drivers import drive
+from fomas.fractional.methods import pece
+
+@numba.njit
+def f(t, y):
+    out = np.empty_like(y)
+    out[0] = y[1]
+    out[1] = -2.0 * y[0] - 0.5 * y[1]
+    return out
+
+sol = solve(f, np.array([1.0, 0.0]), 1.0, 1e-3, 0.9)
+assert sol.stats["compiled_loop"]
+print(sum(drive.stats.cache_hits.values()), sum(drive.stats.cache_misses.values()),
+      sum(pece.advance.stats.cache_hits.values()))
+"""
+
+
+def test_the_compiled_loop_is_cached_across_processes(tmp_path):
+    """A numba ``f`` reaches the loop as a first-class function, so the loop and the
+    method's step are compiled once and loaded from disk by every later process: a new
+    process compiles only its own ``f``."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "fresh.py"
+    script.write_text(_FRESH)
+    runs = [
+        subprocess.run([sys.executable, str(script)], capture_output=True, text=True, check=True)
+        for _ in range(2)
+    ]
+    hits, misses, step_hits = map(int, runs[1].stdout.split())
+    assert (hits, misses) == (1, 0)
+    assert step_hits == 1

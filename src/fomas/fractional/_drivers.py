@@ -12,21 +12,52 @@ place, given ``fn = f(t_n, y_n)`` and ``g``, this step's noise row; ``L`` is the
 :class:`Loop`, ``W`` the method's own work tuple. Status codes: 0 ok; 1 a non-finite
 right-hand side; 2 and up the method's own failures (see ``Method.failure``); a failure
 is reported at step ``n + 1``.
+
+``f``, ``jac`` and ``advance`` reach the loop as first-class functions of one signature
+(:func:`first_class`), not as numba dispatchers: the loop's types are then structural,
+so the loop and every method's step are compiled once and cached on disk, and a new
+process compiles only the user's ``f``.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numba as nb
 import numpy as np
+from numba import types
+from numba.experimental.function_type import WrapperAddressProtocol, _get_wrapper_address
 
 from fomas.fractional._kernels import first_nonfinite
 
-__all__ = ["LOOP_JIT", "Loop", "drive", "eval_rhs"]
+__all__ = ["LOOP_JIT", "FirstClass", "Loop", "drive", "eval_rhs", "first_class"]
 
-#: Options of the loops that take ``f`` (a function argument: compiled per process).
-LOOP_JIT = {"nogil": True, "error_model": "numpy"}
+#: Options of the loops that take ``f`` as a first-class function (cached on disk).
+LOOP_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+
+class FirstClass(WrapperAddressProtocol):
+    """A numba function as a first-class function value of one signature ``sig``."""
+
+    def __init__(self, fn: Any, sig: Any) -> None:
+        self.fn, self.sig = fn, sig
+
+    def __wrapper_address__(self) -> int:
+        return _get_wrapper_address(self.fn, self.sig)
+
+    def signature(self) -> Any:
+        return self.sig
+
+
+def first_class(fn: Any, *args: Any) -> FirstClass:
+    """``fn`` compiled for the argument types ``args``, as a :class:`FirstClass` value."""
+    fn.compile(args)
+    return FirstClass(fn, fn.overloads[tuple(args)].signature)
+
+
+def rhs_types(f: Any, y: np.ndarray) -> FirstClass:
+    """The user's ``f(t, y)`` (``y`` of the state's shape) as a first-class function."""
+    return first_class(f, types.float64, nb.typeof(y))
 
 
 class Loop(NamedTuple):

@@ -26,7 +26,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import numba as nb
 import numpy as np
+from numba import types
 
 from fomas._checks import broadcast, finite_array, fractional_order, one_of, positive_float
 from fomas.errors import DivergenceError, InputError, SolverError
@@ -262,6 +264,7 @@ class Stepper:
                 self.corr = corr
         d = self.yflat.size
         self.corr_state = self.corr.state if self.corr else StartCorrection.placeholder(d)
+        self._kernel_checks = m.checks_finite(self)
         return self
 
     # -- state --------------------------------------------------------------------
@@ -283,7 +286,11 @@ class Stepper:
             total += self.noise_hist.nbytes
         return int(total)
 
-    def _eval(self, rhs: RHS, t: float, yflat: np.ndarray, n: int) -> np.ndarray:
+    def _eval(
+        self, rhs: RHS, t: float, yflat: np.ndarray, n: int, finite: bool = True
+    ) -> np.ndarray:
+        """``rhs(t, y)`` flattened, checked (with :attr:`check`) for type and shape, and for
+        finiteness unless ``finite`` is false (the caller's kernel checks it)."""
         self.n_rhs += 1
         out = rhs(t, yflat.reshape(self.shape))
         try:
@@ -301,13 +308,17 @@ class Stepper:
                 f"it must return the state's shape {self.shape}"
             )
         out = out.reshape(-1)
-        if not np.isfinite(out).all():
-            i = int(np.flatnonzero(~np.isfinite(out))[0])
-            raise DivergenceError(
-                f"`f` returned a non-finite value ({out[i]}) at step {n} (t = {t:.6g}), "
-                f"state index {tuple(int(j) for j in np.unravel_index(i, self.shape))}"
-            )
+        if finite and not np.isfinite(out).all():
+            raise self._nonfinite(out, int(np.flatnonzero(~np.isfinite(out))[0]), n)
         return out
+
+    def _nonfinite(self, out: np.ndarray, i: int, n: int) -> DivergenceError:
+        """The error for the non-finite entry ``i`` of a right-hand side at step ``n``."""
+        t = self.t0 + n * self.h
+        return DivergenceError(
+            f"`f` returned a non-finite value ({out[i]}) at step {n} (t = {t:.6g}), "
+            f"state index {tuple(int(j) for j in np.unravel_index(i, self.shape))}"
+        )
 
     def _draw(self) -> np.ndarray:
         return self.g_scale * self.noise.next()
@@ -348,7 +359,7 @@ class Stepper:
             raise SolverError(f"the stepper was sized for `n_steps` = {self.n_steps} steps")
         t = self.t
         if fn is None:
-            f = self._eval(rhs, t, self.yflat, n)
+            f = self._eval(rhs, t, self.yflat, n, finite=not self._kernel_checks)
         else:
             f = np.asarray(fn, dtype=float).reshape(-1)
             if f.size != self.yflat.size:
@@ -365,7 +376,7 @@ class Stepper:
         self, f, n_total: int, save_every: int, out: np.ndarray, k_out: int, jac=None
     ) -> int:
         """Advance ``n_total`` steps with a numba ``f`` entirely in compiled code."""
-        from fomas.fractional._drivers import Loop, drive, eval_rhs
+        from fomas.fractional._drivers import Loop, drive, eval_rhs, first_class, rhs_types
 
         self.hist.natural()  # the whole-run loop addresses the states in their own order
         if self.noise_hist is not None:
@@ -377,19 +388,23 @@ class Stepper:
         L = Loop(self.shape, self.t0, self.h, self.y0, save_every, n_final, out, np.zeros(1, int))
         fn = np.empty(self.yflat.size)
         y = self.yflat.copy()
-        if eval_rhs(f, self.t, y, L, fn) >= 0:
+        F = rhs_types(f, self.y)
+        J = F if jac is None else rhs_types(jac, self.y)
+        if eval_rhs(F, self.t, y, L, fn) >= 0:
             self.n_rhs += 1
             self._raise_nonfinite(self.n)
         W = m.work(self, jac)
         block = self.noise.block if self.has_noise else n_total
         no_noise = np.zeros((1, y.size))
+        ty = nb.typeof
+        A = first_class(
+            type(m).advance, ty(F), ty(J), ty(L), ty(W), types.int64, ty(y), ty(fn), ty(no_noise[0])
+        )
         try:
             while self.n < n_final:
                 n0, n1 = self.n, min(n_final, self.n + block)
                 g = self.g_scale * self.noise.take(n1 - n0) if self.has_noise else no_noise
-                st, n_at, k_out = drive(
-                    f, f if jac is None else jac, m.advance, L, W, n0, n1, y, fn, g, k_out
-                )
+                st, n_at, k_out = drive(F, J, A, L, W, n0, n1, y, fn, g, k_out)
                 self.n = n_at
                 for hist in (self.hist, self.noise_hist, self.corr and self.corr.hist):
                     if hist is not None:

@@ -69,6 +69,10 @@ class Method:
         """``y_{n+1}`` (flattened, a new array) of stepper ``st`` with ``f = rhs(t_n, y_n)``."""
         raise NotImplementedError
 
+    def checks_finite(self, st) -> bool:
+        """Whether :meth:`step` checks ``f(t_n, y_n)`` for finiteness itself (in a kernel)."""
+        return False
+
     def work(self, st, jac) -> tuple:
         """The typed tuple ``W`` that :attr:`advance` takes for stepper ``st``."""
         raise NotImplementedError

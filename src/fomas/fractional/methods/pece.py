@@ -14,10 +14,17 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from fomas._jit import NJIT_ALLOC
+from fomas._jit import NJIT_ALLOC, Bound
 from fomas.fractional._drivers import LOOP_JIT, eval_rhs
-from fomas.fractional._kernels import PeceState, SingleState, push_pece, push_single
-from fomas.fractional.history import SingleHistory
+from fomas.fractional._kernels import (
+    PeceState,
+    SingleState,
+    first_nonfinite,
+    push_pece,
+    push_pece_p,
+    push_single,
+)
+from fomas.fractional.history import PeceHistory, SingleHistory, _contiguous
 from fomas.fractional.methods.base import Method
 from fomas.fractional.start import (
     START_ITERATIONS,
@@ -47,6 +54,38 @@ def correct(y0, T, newest, fp, Nz, has_noise, out):
         if has_noise:
             v += Nz[i]
         out[i] = v
+
+
+@nb.njit(**NJIT_ALLOC)
+def predict_step(n, f, H, order, use_order, Nz, has_noise, y0, R, T, yp, check):
+    """The plain predictor in one call from Python: ``f`` checked (with ``check``: the
+    index of its first non-finite entry is returned, nothing pushed), pushed as node
+    ``n`` (``order``: the history's column order), ``yp = y0 + R (+ Nz)``; else -1."""
+    if check:
+        bad = first_nonfinite(f)
+        if bad >= 0:
+            return bad
+    if use_order:
+        push_pece_p(order, f, n, H, R, T)
+    else:
+        push_pece(f, n, H, R, T)
+    predict(y0, R, Nz, has_noise, yp)
+    return -1
+
+
+@nb.njit(**NJIT_ALLOC)
+def correct_step(fp, y0, T, newest, Nz, has_noise, y, check):
+    """The plain corrector in one call from Python: ``fp`` checked (as in
+    :func:`predict_step`), ``y = y0 + T + newest fp (+ Nz)``; -1 when done."""
+    if check:
+        bad = first_nonfinite(fp)
+        if bad >= 0:
+            return bad
+    correct(y0, T, newest, fp, Nz, has_noise, y)
+    return -1
+
+
+_PREDICT, _CORRECT = Bound(predict_step), Bound(correct_step)
 
 
 def iterations(corr, n: int) -> int:
@@ -147,7 +186,12 @@ class PECE(Method):
     def declared_order(cls, q: float) -> float:
         return min(2.0, 1.0 + q)
 
+    def checks_finite(self, st) -> bool:
+        return st.corr is None and isinstance(st.hist, PeceHistory)
+
     def step(self, st, rhs, f, n, jac):
+        if st._kernel_checks:
+            return self._plain_step(st, rhs, f, n)
         corr = st.corr
         R, T, Nz = python_sums(st, f)
         if corr is not None:
@@ -165,6 +209,32 @@ class PECE(Method):
                 corr_add(n, corr.WT, corr.state, fp, Tc)
             y = np.empty_like(R)
             correct(st.y0, Tc, st.hist.newest, fp, Nz, st.has_noise, y)
+        return y
+
+    @staticmethod
+    def _plain_step(st, rhs, f, n):
+        """:meth:`step` without the start correction, two compiled calls around ``f``.
+
+        The same kernels in the same order (push, predict; correct); the right-hand sides
+        are checked for finiteness inside them.
+        """
+        hist, d = st.hist, st.yflat.size
+        Nz = st._noise_sum() if st.has_noise else st.y0
+        R, T, yp, y = np.empty(d), np.empty(d), np.empty(d), np.empty(d)
+        order = hist.order
+        use = order is not None
+        f = _contiguous(f)
+        bad = _PREDICT.call(
+            n, f, hist.state, order if use else st.y0.view(np.int64), use, Nz, st.has_noise,
+            st.y0, R, T, yp, st.check,
+        )  # fmt: skip
+        if bad >= 0:
+            raise st._nonfinite(f, bad, n)
+        t1 = st.t0 + (n + 1) * st.h
+        fp = _contiguous(st._eval(rhs, t1, yp, n + 1, finite=False))
+        bad = _CORRECT.call(fp, st.y0, T, hist.newest, Nz, st.has_noise, y, st.check)
+        if bad >= 0:
+            raise st._nonfinite(fp, bad, n + 1)
         return y
 
     def work(self, st, jac):
