@@ -181,6 +181,59 @@ def start_section(args, reps, q=0.5):
         print(f"  max-norm order {lbl}, N = {ns[0]} -> 1e5: {order:.2f}")
 
 
+_FRESH = """
+import time
+t0 = time.perf_counter()
+import numba, numpy as np
+from fomas.fractional import solve
+
+@numba.njit
+def f(t, y):
+    out = np.empty_like(y)
+    out[0] = y[1]
+    out[1] = -2.0 * y[0] - 0.5 * y[1]
+    return out
+
+sol = solve(f, np.array([1.0, 0.0]), 10.0, 1e-3, {q}, start="{start}")
+assert sol.stats["compiled_loop"]
+print(time.perf_counter() - t0)
+"""
+
+
+def fresh_process(q: float, start: str, repeats: int) -> float:
+    """Median wall time of a new process that imports fomas, defines a numba f and solves
+    N = 1e4 steps (the compile of f, and the loading of the cached loop, included)."""
+    import subprocess
+    import sys
+
+    code = _FRESH.format(q=q, start=start)
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # disk cache
+    out = [
+        float(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                             text=True).stdout)
+        for _ in range(repeats)
+    ]  # fmt: skip
+    return statistics.median(out)
+
+
+def targets_section(q, reps, fomas_time, ref_time):
+    """The speed targets of the plain-Python and the fresh-process paths, measured."""
+    n = 10**4
+    calls = [min(_timed(lambda: [f_python(0.1, Y0) for _ in range(2 * n)]) for _ in range(3))]
+    t_py = fomas_time.get(("fomas pece soe (python f)", n))
+    print("\ntargets (measured; the issue's target in brackets):")
+    if t_py is not None:
+        over = 1e6 * (t_py - calls[0]) / n
+        print(f"  python f, pece, N = 1e4: {1e6 * t_py / n:.2f} us/step, of which two calls of f "
+              f"{1e6 * calls[0] / n:.2f} us: fomas overhead {over:.2f} us/step [<= 2]")  # fmt: skip
+        if ("PECE", n) in ref_time:
+            print(f"    {ref_time[('PECE', n)] / t_py:.0f}x pycaputo PECE [>= 120x]")
+    for start in ("none", "lubich"):
+        tf = fresh_process(q, start, reps)
+        print(f"  numba f in a new process, N = 1e4, start = {start!r}, compile included: "
+              f"{tf:.2f} s [<= 1.5 s], whole run compiled")  # fmt: skip
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--q", type=float, default=0.9)
@@ -308,6 +361,7 @@ def main():
         print(line, flush=True)
 
     start_section(args, reps)
+    targets_section(q, reps, {(r[0], r[1]): r[2] for r in rows}, ref_time)
 
     t_b, ma, P, K = batch_benchmark(q, reps)
     rate = machine_ma_rate()

@@ -205,7 +205,7 @@ def test_a_method_is_one_file():
     """
     from typing import NamedTuple
 
-    from fomas.fractional._drivers import LOOP_JIT
+    from fomas.fractional._drivers import LOOP_JIT, finish
     from fomas.fractional._kernels import SingleState, push_single
     from fomas.fractional.history import SingleHistory
     from fomas.fractional.methods import Method
@@ -220,14 +220,19 @@ def test_a_method_is_one_file():
         S: np.ndarray
 
     @numba.njit(**LOOP_JIT)
-    def euler_advance(f, jac, L, W, n, y, fn, g):
-        push_single(fn, n, W.H, W.S)
-        value(L.y0, fn, g, False, W.S, y)
-        return 0
+    def euler_run(f, jac, L, W, n0, n1, y, fn, g, k_out):
+        H, S = W.H, W.S
+        for n in range(n0, n1):
+            push_single(fn, n, H, S)
+            value(L.y0, fn, g, False, S, y)
+            st, k_out = finish(f, L, n, y, fn, k_out)
+            if st:
+                return st, n + 1, k_out
+        return 0, n1, k_out
 
     class Euler(Method):
         name, order, rhs_per_step = "euler", "1", 1
-        advance = euler_advance
+        run = euler_run
 
         def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
             return SingleHistory("rect", groups, h, n_steps, strategy=strategy, window=window)
@@ -253,7 +258,6 @@ def test_a_method_is_one_file():
 _FRESH = """
 import numba, numpy as np
 from fomas.fractional import solve
-from fomas.fractional._drivers import drive
 from fomas.fractional.methods import pece
 
 @numba.njit
@@ -265,15 +269,14 @@ def f(t, y):
 
 sol = solve(f, np.array([1.0, 0.0]), 1.0, 1e-3, 0.9)
 assert sol.stats["compiled_loop"]
-print(sum(drive.stats.cache_hits.values()), sum(drive.stats.cache_misses.values()),
-      sum(pece.advance.stats.cache_hits.values()))
+print(sum(pece.run.stats.cache_hits.values()), sum(pece.run.stats.cache_misses.values()))
 """
 
 
 def test_the_compiled_loop_is_cached_across_processes(tmp_path):
-    """A numba ``f`` reaches the loop as a first-class function, so the loop and the
-    method's step are compiled once and loaded from disk by every later process: a new
-    process compiles only its own ``f``."""
+    """A numba ``f`` reaches the method's compiled loop as a first-class function, so
+    the loop is compiled once and loaded from disk by every later process: a new process
+    compiles only its own ``f``."""
     import subprocess
     import sys
 
@@ -283,6 +286,5 @@ def test_the_compiled_loop_is_cached_across_processes(tmp_path):
         subprocess.run([sys.executable, str(script)], capture_output=True, text=True, check=True)
         for _ in range(2)
     ]
-    hits, misses, step_hits = map(int, runs[1].stdout.split())
+    hits, misses = map(int, runs[1].stdout.split())
     assert (hits, misses) == (1, 0)
-    assert step_hits == 1

@@ -2,21 +2,21 @@
 function: the right-hand side is then called from compiled code and a step costs about
 a microsecond.
 
-:func:`drive` is generic: each method (:mod:`fomas.fractional.methods`) hands in its
-``advance`` kernel, which takes one step from the history sums with the same kernels as
-the method's per-step path in Python (:meth:`~fomas.fractional.methods.Method.step`), so
-both perform the same arithmetic in the same order.
-
-``advance(f, jac, L, W, n, y, fn, g) -> status`` turns ``y = y_n`` into ``y_{n+1}`` in
-place, given ``fn = f(t_n, y_n)`` and ``g``, this step's noise row; ``L`` is the
-:class:`Loop`, ``W`` the method's own work tuple. Status codes: 0 ok; 1 a non-finite
+Each method (:mod:`fomas.fractional.methods`) has a ``run`` kernel,
+``run(f, jac, L, W, n0, n1, y, fn, g, k_out) -> (status, step reached, rows saved)``: it
+takes the fields of its work tuple ``W`` out once, then steps ``n0 .. n1 - 1`` with the
+same kernels as the method's per-step path in Python
+(:meth:`~fomas.fractional.methods.Method.step`), and ends each step with :func:`finish`
+(here). ``L`` is the :class:`Loop`; ``g`` the block's noise rows (one row of zeros
+without noise); ``fn`` is ``f(t_n0, y)`` on entry. Status codes: 0 ok; 1 a non-finite
 right-hand side; 2 and up the method's own failures (see ``Method.failure``); a failure
-is reported at step ``n + 1``.
+is reported at step ``n + 1``. (Taking the fields out once matters: a tuple of arrays
+passed or taken apart at every step costs microseconds of reference counting.)
 
-``f``, ``jac`` and ``advance`` reach the loop as first-class functions of one signature
+``f`` and ``jac`` reach the loop as first-class functions of one signature
 (:func:`first_class`), not as numba dispatchers: the loop's types are then structural,
-so the loop and every method's step are compiled once and cached on disk, and a new
-process compiles only the user's ``f``.
+so every method's loop is compiled once and cached on disk, and a new process compiles
+only the user's ``f``.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from numba.experimental.function_type import WrapperAddressProtocol, _get_wrappe
 
 from fomas.fractional._kernels import first_nonfinite
 
-__all__ = ["LOOP_JIT", "FirstClass", "Loop", "drive", "eval_rhs", "first_class"]
+__all__ = ["LOOP_JIT", "FirstClass", "Loop", "eval_rhs", "finish", "first_class"]
 
 #: Options of the loops that take ``f`` as a first-class function (cached on disk).
 LOOP_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
@@ -85,20 +85,11 @@ def eval_rhs(f, t, y, L, out):
 
 
 @nb.njit(**LOOP_JIT)
-def drive(f, jac, advance, L, W, n0, n1, y, fn, g, k_out):
-    """Steps ``n0 .. n1 - 1``: ``(status, step reached, rows saved)``.
-
-    ``g`` ``(n1 - n0, d)`` holds the noise rows of the block (one row of zeros without
-    noise); ``fn`` is ``f(t_n0, y)`` on entry and kept up to date.
-    """
-    last = g.shape[0] - 1
-    for n in range(n0, n1):
-        st = advance(f, jac, L, W, n, y, fn, g[min(n - n0, last)])
-        if st != 0:
-            return st, n + 1, k_out
-        if eval_rhs(f, L.t0 + (n + 1) * L.h, y, L, fn) >= 0:
-            return 1, n + 1, k_out
-        if (n + 1) % L.save_every == 0 or n + 1 == L.n_final:
-            L.out[k_out, :] = y
-            k_out += 1
-    return 0, n1, k_out
+def finish(f, L, n, y, fn, k_out):
+    """After step ``n``: ``fn = f(t_{n+1}, y)``, the row saved when due: ``(status, rows)``."""
+    if eval_rhs(f, L.t0 + (n + 1) * L.h, y, L, fn) >= 0:
+        return 1, k_out
+    if (n + 1) % L.save_every == 0 or n + 1 == L.n_final:
+        L.out[k_out, :] = y
+        k_out += 1
+    return 0, k_out

@@ -26,9 +26,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-import numba as nb
 import numpy as np
-from numba import types
 
 from fomas._checks import broadcast, finite_array, fractional_order, one_of, positive_float
 from fomas.errors import DivergenceError, InputError, SolverError
@@ -376,7 +374,7 @@ class Stepper:
         self, f, n_total: int, save_every: int, out: np.ndarray, k_out: int, jac=None
     ) -> int:
         """Advance ``n_total`` steps with a numba ``f`` entirely in compiled code."""
-        from fomas.fractional._drivers import Loop, drive, eval_rhs, first_class, rhs_types
+        from fomas.fractional._drivers import Loop, eval_rhs, rhs_types
 
         self.hist.natural()  # the whole-run loop addresses the states in their own order
         if self.noise_hist is not None:
@@ -396,15 +394,11 @@ class Stepper:
         W = m.work(self, jac)
         block = self.noise.block if self.has_noise else n_total
         no_noise = np.zeros((1, y.size))
-        ty = nb.typeof
-        A = first_class(
-            type(m).advance, ty(F), ty(J), ty(L), ty(W), types.int64, ty(y), ty(fn), ty(no_noise[0])
-        )
         try:
             while self.n < n_final:
                 n0, n1 = self.n, min(n_final, self.n + block)
                 g = self.g_scale * self.noise.take(n1 - n0) if self.has_noise else no_noise
-                st, n_at, k_out = drive(F, J, A, L, W, n0, n1, y, fn, g, k_out)
+                st, n_at, k_out = type(m).run(F, J, L, W, n0, n1, y, fn, g, k_out)
                 self.n = n_at
                 for hist in (self.hist, self.noise_hist, self.corr and self.corr.hist):
                     if hist is not None:

@@ -6,9 +6,9 @@ A method owns four things:
   (:mod:`fomas.fractional.history`);
 * its **step in Python** (:meth:`Method.step`): ``y_{n+1}`` from the sums, for a
   right-hand side that is a Python callable (closed loops, plain functions);
-* its **step in compiled code** (:attr:`Method.advance`, with :meth:`Method.work`): the
-  same step for the whole-run loop :func:`fomas.fractional._drivers.drive`, when ``f`` is
-  a numba function;
+* its **steps in compiled code** (:attr:`Method.run`, with :meth:`Method.work`): the
+  same step in a loop over a block of steps, ended by
+  :func:`fomas.fractional._drivers.finish`, when ``f`` is a numba function;
 * its **failures** (:meth:`Method.failure`) beyond a non-finite right-hand side.
 
 Both steps call the same compiled kernels, defined in the method's file, for every
@@ -48,8 +48,8 @@ class Method:
     strong_order: ClassVar[str] = "q - 1/2 (additive noise)"
     noise_history: ClassVar[bool] = False
     start_kind: ClassVar[str | None] = None
-    #: the compiled step: ``advance(f, jac, L, W, n, y, fn, g) -> status``
-    advance: ClassVar[Any]
+    #: the compiled loop: ``run(f, jac, L, W, n0, n1, y, fn, g, k_out)`` (see ``_drivers``)
+    run: ClassVar[Any]
 
     @classmethod
     def declared_order(cls, q: float) -> float:
@@ -74,7 +74,7 @@ class Method:
         return False
 
     def work(self, st, jac) -> tuple:
-        """The typed tuple ``W`` that :attr:`advance` takes for stepper ``st``."""
+        """The typed tuple ``W`` that :attr:`run` takes for stepper ``st``."""
         raise NotImplementedError
 
     def failure(self, status: int, t: float, n: int) -> Exception:

@@ -12,7 +12,7 @@ import numba as nb
 import numpy as np
 
 from fomas._jit import NJIT_ALLOC
-from fomas.fractional._drivers import LOOP_JIT
+from fomas.fractional._drivers import LOOP_JIT, finish
 from fomas.fractional._kernels import SingleState, push_single
 from fomas.fractional.methods.base import Method
 
@@ -43,11 +43,16 @@ class GLWork(NamedTuple):
 
 
 @nb.njit(**LOOP_JIT)
-def advance(f, jac, L, W, n, y, fn, g):
-    node(y, L.y0, W.x)
-    push_single(W.x, n, W.H, W.S)
-    value(L.y0, W.hq, fn, g, W.has_noise, W.S, y)
-    return 0
+def run(f, jac, L, W, n0, n1, y, fn, g, k_out):
+    H, hq, noisy, x, S, y0, last = W.H, W.hq, W.has_noise, W.x, W.S, L.y0, g.shape[0] - 1
+    for n in range(n0, n1):
+        node(y, y0, x)
+        push_single(x, n, H, S)
+        value(y0, hq, fn, g[min(n - n0, last)], noisy, S, y)
+        st, k_out = finish(f, L, n, y, fn, k_out)
+        if st != 0:
+            return st, n + 1, k_out
+    return 0, n1, k_out
 
 
 class GL(Method):
@@ -62,7 +67,7 @@ class GL(Method):
     order = "1"
     rhs_per_step = 1
     history = "gl"
-    advance = advance
+    run = run
 
     def step(self, st, rhs, f, n, jac):
         x = np.empty_like(f)

@@ -15,7 +15,7 @@ import numba as nb
 import numpy as np
 
 from fomas._jit import NJIT_ALLOC, Bound
-from fomas.fractional._drivers import LOOP_JIT, eval_rhs
+from fomas.fractional._drivers import LOOP_JIT, eval_rhs, finish
 from fomas.fractional._kernels import (
     PeceState,
     SingleState,
@@ -121,16 +121,6 @@ def make_sums(st) -> Sums:
     return Sums(st.hist.state, Z, st.corr_state, on, st.has_noise, st.hist.newest, R, T, Nz)
 
 
-@nb.njit(**LOOP_JIT)
-def corrector_sums(n, fn, g, S):
-    """Step ``n``'s start correction, then the sums ``S.R``, ``S.T`` and ``S.Nz``."""
-    if S.corr_on:
-        corr_begin(n, fn, S.C)
-    push_pece(fn, n, S.H, S.R, S.T)
-    if S.has_noise:
-        push_single(g, n, S.Z, S.Nz)
-
-
 class PeceWork(NamedTuple):
     S: Sums
     Tc: np.ndarray
@@ -145,26 +135,35 @@ def python_sums(st, f):
 
 
 @nb.njit(**LOOP_JIT)
-def advance(f, jac, L, W, n, y, fn, g):
-    S = W.S
-    corrector_sums(n, fn, g, S)
-    if S.corr_on:
-        corr_add(n, S.C.WR, S.C, fn, S.R)
-    predict(L.y0, S.R, S.Nz, S.has_noise, W.yp)
-    t1 = L.t0 + (n + 1) * L.h
-    if eval_rhs(f, t1, W.yp, L, W.fp) >= 0:
-        return 1
-    passes = 1 + (START_ITERATIONS if S.corr_on and n + 1 <= S.C.fstore.shape[0] else 0)
-    for it in range(passes):
-        if it and eval_rhs(f, t1, y, L, W.fp) >= 0:
-            return 1
-        if S.corr_on:
-            W.Tc[:] = S.T
-            corr_add(n, S.C.WT, S.C, W.fp, W.Tc)
-            correct(L.y0, W.Tc, S.newest, W.fp, S.Nz, S.has_noise, y)
-        else:
-            correct(L.y0, S.T, S.newest, W.fp, S.Nz, S.has_noise, y)
-    return 0
+def run(f, jac, L, W, n0, n1, y, fn, g, k_out):
+    H, Z, C, on, noisy, newest, R, T, Nz = W.S
+    Tc, yp, fp, y0, last = W.Tc, W.yp, W.fp, L.y0, g.shape[0] - 1
+    WR, WT, S = C.WR, C.WT, C.fstore.shape[0]
+    for n in range(n0, n1):
+        if on:
+            corr_begin(n, fn, C)
+        push_pece(fn, n, H, R, T)
+        if noisy:
+            push_single(g[min(n - n0, last)], n, Z, Nz)
+        if on:
+            corr_add(n, WR, C, fn, R)
+        predict(y0, R, Nz, noisy, yp)
+        t1 = L.t0 + (n + 1) * L.h
+        if eval_rhs(f, t1, yp, L, fp) >= 0:
+            return 1, n + 1, k_out
+        for it in range(1 + (START_ITERATIONS if on and n + 1 <= S else 0)):
+            if it and eval_rhs(f, t1, y, L, fp) >= 0:
+                return 1, n + 1, k_out
+            if on:
+                Tc[:] = T
+                corr_add(n, WT, C, fp, Tc)
+                correct(y0, Tc, newest, fp, Nz, noisy, y)
+            else:
+                correct(y0, T, newest, fp, Nz, noisy, y)
+        st, k_out = finish(f, L, n, y, fn, k_out)
+        if st != 0:
+            return st, n + 1, k_out
+    return 0, n1, k_out
 
 
 class PECE(Method):
@@ -180,7 +179,7 @@ class PECE(Method):
     noise_history = True
     start_kind = "trap"
     history = "pece"
-    advance = advance
+    run = run
 
     @classmethod
     def declared_order(cls, q: float) -> float:

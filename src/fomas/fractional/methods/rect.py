@@ -12,7 +12,7 @@ import numba as nb
 import numpy as np
 
 from fomas._jit import NJIT_ALLOC
-from fomas.fractional._drivers import LOOP_JIT
+from fomas.fractional._drivers import LOOP_JIT, finish
 from fomas.fractional._kernels import SingleState, push_single
 from fomas.fractional.methods.base import Method
 from fomas.fractional.start import CorrState, corr_add, corr_begin
@@ -44,15 +44,21 @@ class RectWork(NamedTuple):
 
 
 @nb.njit(**LOOP_JIT)
-def advance(f, jac, L, W, n, y, fn, g):
-    if W.corr_on:
-        corr_begin(n, fn, W.C)
-    node(fn, g, W.has_noise, W.x)
-    push_single(W.x, n, W.H, W.S)
-    if W.corr_on:
-        corr_add(n, W.C.WR, W.C, fn, W.S)
-    value(L.y0, W.S, y)
-    return 0
+def run(f, jac, L, W, n0, n1, y, fn, g, k_out):
+    H, C, on, noisy, x, S, y0 = W.H, W.C, W.corr_on, W.has_noise, W.x, W.S, L.y0
+    WR, last = C.WR, g.shape[0] - 1
+    for n in range(n0, n1):
+        if on:
+            corr_begin(n, fn, C)
+        node(fn, g[min(n - n0, last)], noisy, x)
+        push_single(x, n, H, S)
+        if on:
+            corr_add(n, WR, C, fn, S)
+        value(y0, S, y)
+        st, k_out = finish(f, L, n, y, fn, k_out)
+        if st != 0:
+            return st, n + 1, k_out
+    return 0, n1, k_out
 
 
 class Rect(Method):
@@ -63,7 +69,7 @@ class Rect(Method):
     rhs_per_step = 1
     start_kind = "rect"
     history = "rect"
-    advance = advance
+    run = run
 
     def step(self, st, rhs, f, n, jac):
         x = np.empty_like(f)

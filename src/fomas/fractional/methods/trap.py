@@ -16,10 +16,11 @@ import numpy as np
 from fomas._checks import positive_float
 from fomas._jit import NJIT_ALLOC
 from fomas.errors import InputError, SolverError
-from fomas.fractional._drivers import LOOP_JIT, eval_rhs
+from fomas.fractional._drivers import LOOP_JIT, eval_rhs, finish
+from fomas.fractional._kernels import push_pece, push_single
 from fomas.fractional.methods.base import Method
-from fomas.fractional.methods.pece import Sums, corrector_sums, make_sums, python_sums
-from fomas.fractional.start import corr_add
+from fomas.fractional.methods.pece import Sums, make_sums, python_sums
+from fomas.fractional.start import corr_add, corr_begin
 
 __all__ = ["Trap"]
 
@@ -149,16 +150,18 @@ def _jac_flat(jac, t, y, shape):
 
 
 @nb.njit(**LOOP_JIT)
-def implicit_solve(f, jac, L, W, t1, y):
-    """Solve ``y = base + c F(t1, y)`` in place: status 0 ok, 1 non-finite, 2 no
-    convergence, 3 singular Newton matrix, 4 Jacobian of the wrong size."""
+def implicit_solve(f, jac, L, use_jac, tol, max_iter, t1, y, B):
+    """Solve ``y = base + c F(t1, y)`` in place (``B = (base, c, F, r, dy)``): status 0
+    ok, 1 non-finite, 2 no convergence, 3 singular Newton matrix, 4 Jacobian of the
+    wrong size."""
+    base, c, F, r, dy = B
     d = y.size
     shape = L.shape
-    for _ in range(W.max_iter):
-        if eval_rhs(f, t1, y, L, W.F) >= 0:
+    for _ in range(max_iter):
+        if eval_rhs(f, t1, y, L, F) >= 0:
             return 1
-        residual(y, W.base, W.c, W.F, W.r)
-        if W.use_jac:
+        residual(y, base, c, F, r)
+        if use_jac:
             J = _jac_flat(jac, t1, y, shape)
             if J.size == d * d:
                 b = d
@@ -168,21 +171,34 @@ def implicit_solve(f, jac, L, W, t1, y):
                 b = 1
             else:
                 return 4
-            if newton_blocks(J, W.c, W.r, b, W.dy) != 0:
+            if newton_blocks(J, c, r, b, dy) != 0:
                 return 3
         else:
-            W.dy[:] = W.r
-        if update(y, W.dy, W.tol, y):
+            dy[:] = r
+        if update(y, dy, tol, y):
             return 0
     return 2
 
 
 @nb.njit(**LOOP_JIT)
-def advance(f, jac, L, W, n, y, fn, g):
-    S = W.S
-    corrector_sums(n, fn, g, S)
-    prepare(n, L.y0, S.R, S.T, S.newest, S.Nz, S.has_noise, S.C, S.corr_on, W.base, W.c, y)
-    return implicit_solve(f, jac, L, W, L.t0 + (n + 1) * L.h, y)
+def run(f, jac, L, W, n0, n1, y, fn, g, k_out):
+    H, Z, C, on, noisy, newest, R, T, Nz = W.S
+    use_jac, tol, max_iter, y0, last = W.use_jac, W.tol, W.max_iter, L.y0, g.shape[0] - 1
+    B = (W.base, W.c, W.F, W.r, W.dy)
+    base, c = W.base, W.c
+    for n in range(n0, n1):
+        if on:
+            corr_begin(n, fn, C)
+        push_pece(fn, n, H, R, T)
+        if noisy:
+            push_single(g[min(n - n0, last)], n, Z, Nz)
+        prepare(n, y0, R, T, newest, Nz, noisy, C, on, base, c, y)
+        st = implicit_solve(f, jac, L, use_jac, tol, max_iter, L.t0 + (n + 1) * L.h, y, B)
+        if st == 0:
+            st, k_out = finish(f, L, n, y, fn, k_out)
+        if st != 0:
+            return st, n + 1, k_out
+    return 0, n1, k_out
 
 
 class Trap(Method):
@@ -212,7 +228,7 @@ class Trap(Method):
     noise_history = True
     start_kind = "trap"
     history = "pece"
-    advance = advance
+    run = run
 
     def __init__(self, tol: float = 1e-12, max_iter: int = 50, start_substeps: int = 16):
         self.tol = positive_float("tol", tol)
