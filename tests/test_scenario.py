@@ -153,6 +153,7 @@ def test_explicit_weights_and_edges():
         (["links.packet_loss=1.0"], r"\[links\]: `packet_loss` must be a probability"),
         (["simulation.q=0.4"], r"`sigma` > 0 needs q > 1/2"),
         (["simulation.start='exact'"], r"`simulation.start` = 'exact'.*one of"),
+        (["simulation.history_tol=0.1"], r"`simulation.history_tol` = 0.1: must be in \[1e-15"),
         (["simulation.method='gl'", "simulation.start='lubich'"], r"`simulation.start` = 'lubich'"),
     ],
 )
@@ -224,3 +225,17 @@ def test_the_stepper_is_chosen_in_the_file_and_recorded(method, start, ran):
     )
     ds, _ = run(sc)
     assert (ds.attrs["method"], ds.attrs["start"], ds.attrs["history"]) == (method, ran, "direct")
+    assert ds.attrs["history_tol"] == 1e-12
+
+
+def test_history_tolerance_reaches_the_stepper():
+    """`simulation.history_tol` sets the compressed memory's tolerance: fewer modes, results
+    within about that tolerance of the default's."""
+    from fomas.scenario.run import run
+
+    sets = ["simulation.t_end=2", "simulation.history='soe'"]
+    a, _ = run(load("example2").with_overrides(sets))
+    b, _ = run(load("example2").with_overrides([*sets, "simulation.history_tol=1e-9"]))
+    assert b.attrs["history_tol"] == 1e-9
+    d = float(np.abs(a.x - b.x).max())
+    assert 0 < d < 1e-8

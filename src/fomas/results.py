@@ -47,7 +47,7 @@ VARIABLES = {
 #: what made it.
 ATTRIBUTES = (
     "q", "h", "t_end", "position_index", "u_min", "u_max", "status", "message",
-    "n_steps_periodic", "controller", "wall_time", "method", "history", "start",
+    "n_steps_periodic", "controller", "wall_time", "method", "history", "start", "history_tol",
     "scenario", "scenario_name", "kind", "seed", "save_every", "overrides", "realization",
 )  # fmt: skip
 
@@ -240,7 +240,11 @@ def to_dataset(
             "controller": getattr(swarm.controller, "name", type(swarm.controller).__name__),
             "wall_time": float(result.wall_time),
             # the stepper as it ran ("auto" resolved)
-            **{k: result.info[k] for k in ("method", "history", "start") if k in result.info},
+            **{
+                k: result.info[k]
+                for k in ("method", "history", "start", "history_tol")
+                if k in result.info
+            },
         }
     )
     if scenario is not None:

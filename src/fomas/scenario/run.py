@@ -49,6 +49,7 @@ def run(
         method=sim["method"],
         history=sim["history"],
         start=sim["start"],
+        history_tol=float(sim["history_tol"]),
         save_every=int(sim["save_every"]),
         progress=progress,
     )

@@ -100,6 +100,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "save_every": INT,
         "history": ("auto", "direct", "soe"),
         "start": ("auto", "lubich", "none"),
+        "history_tol": NUM,
         "divergence_limit": NUM,
     },
     "network": {
@@ -164,6 +165,7 @@ DEFAULTS: dict[str, Any] = {
         "save_every": 1,
         "history": "auto",
         "start": "auto",
+        "history_tol": 1e-12,
         "divergence_limit": 1e6,
     },
     "network": {"kind": "random", "p": 0.2, "weight": 1.0},
@@ -376,7 +378,10 @@ class Scenario:
         return out
 
     def _check_steps(self, sim: dict) -> None:
-        """The stepper's keys together: a whole number of steps, a start the method takes."""
+        """The stepper's keys: a whole number of steps, a start the method takes, a history
+        tolerance the kernel compression can reach."""
+        if not 1e-15 <= sim["history_tol"] < 1e-2:
+            raise self.err("simulation.history_tol", sim["history_tol"], "must be in [1e-15, 1e-2)")
         if sim["start"] == "lubich" and sim["method"] == "gl":
             raise self.err(
                 "simulation.start", "lubich", "is for methods 'pece', 'rect' and 'trap', not 'gl'"

@@ -45,6 +45,7 @@ def simulate(
     method: str = "pece",
     history: str = "auto",
     start: str = "auto",
+    history_tol: float = 1e-12,
     save_every: int = 1,
     progress: Any = None,
     check_memory: bool = True,
@@ -56,9 +57,12 @@ def simulate(
     seed, n_realizations
         Realization ``r`` draws from ``SeedSequence(seed, spawn_key=(r,))``; or pass
         ``seeds`` (one :class:`numpy.random.SeedSequence` per realization).
-    method, history, start
+    method, history, start, history_tol
         Of the fractional stepper (:class:`fomas.fractional.Stepper`): the scheme, the
-        memory strategy and the start correction.
+        memory strategy, the start correction and the relative tolerance of the
+        compressed memory (its ``tol``). On Example 2 (20 s, h = 1e-3), against the
+        direct memory: 1e-12 moves the states by 6e-14, 1e-10 by 2e-11, 1e-9 by 1.2e-9,
+        with the same events.
     save_every
         Record every ``save_every``-th step (and the last); events are always exact.
     progress
@@ -96,7 +100,7 @@ def simulate(
     from fomas.sim.loop import Run
 
     t_wall = _time.perf_counter()
-    run = Run(swarm, h, n_steps, seeds, (method, history, start))
+    run = Run(swarm, h, n_steps, seeds, (method, history, start, history_tol))
     return run.loop(save_every, progress, t_wall)
 
 

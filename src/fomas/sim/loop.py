@@ -43,7 +43,7 @@ class _Parts(NamedTuple):
 class Run:
     """Everything one call of :func:`fomas.sim.simulate` holds (internal)."""
 
-    def __init__(self, sw, h: float, n_steps: int, seeds: list, solver: tuple[str, str, str]):
+    def __init__(self, sw, h: float, n_steps: int, seeds: list, solver: tuple):
         self.sw, self.h, self.n_steps = sw, h, n_steps  # sw: validated by simulate
         self.R, self.N, self.M = len(seeds), sw.N, sw.M
         self.n, self.m = sw.agents.n, sw.agents.m
@@ -124,10 +124,10 @@ class Run:
             y0[:, self.sl["est"]] = np.tile(self.law.initial(ctx), (R, N))
         sigma = np.zeros(off)
         sigma[self.sl["v"]] = np.broadcast_to(np.asarray(sw.sigma, float), (N, self.n)).ravel()
-        method, history, start = solver
+        method, history, start, tol = solver
         self.stepper = Stepper(
             method, q=np.concatenate(qs), h=self.h, n_steps=self.n_steps, history=history,
-            start=start, sigma=sigma, check=False,
+            start=start, tol=tol, sigma=sigma, check=False,
         )  # fmt: skip
         noisy = bool(np.any(sigma > 0))
         self.stepper.init(y0, rng=[stream(ss, 1) for ss in seeds] if noisy else None)
@@ -240,6 +240,7 @@ class Run:
                 "method": st.method.name,
                 "history": st.hist.strategy,
                 "start": "lubich" if st.corr is not None else "none",
+                "history_tol": st.tol,
             },
         )  # fmt: skip
 
