@@ -231,11 +231,14 @@ def test_the_stepper_is_chosen_in_the_file_and_recorded(method, start, ran):
 def test_history_tolerance_reaches_the_stepper():
     """`simulation.history_tol` sets the compressed memory's tolerance: fewer modes, results
     within about that tolerance of the default's."""
+    from fomas.errors import FomasWarning
     from fomas.scenario.run import run
 
     sets = ["simulation.t_end=2", "simulation.history='soe'"]
-    a, _ = run(load("example2").with_overrides(sets))
-    b, _ = run(load("example2").with_overrides([*sets, "simulation.history_tol=1e-9"]))
+    with pytest.warns(FomasWarning, match="Lemma 5"):  # example2's C = [1 0]
+        a, _ = run(load("example2").with_overrides(sets))
+    with pytest.warns(FomasWarning, match="Lemma 5"):
+        b, _ = run(load("example2").with_overrides([*sets, "simulation.history_tol=1e-9"]))
     assert b.attrs["history_tol"] == 1e-9
     d = float(np.abs(a.x - b.x).max())
     assert 0 < d < 1e-8
