@@ -277,8 +277,8 @@ def unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):
         flags = np.unpackbits(np.stack(bits[k : k + chunk]), axis=1, count=R * N)
         j, rf = np.nonzero(flags.reshape(-1, R * N))
         out_s.append(np.asarray(steps[k : k + chunk], dtype=np.int64)[j])
-        out_r.append((rf // N).astype(np.int64))
-        out_f.append((rf % N).astype(np.int64))
+        out_r.append((rf // N).astype(np.int64, copy=False))
+        out_f.append((rf % N).astype(np.int64, copy=False))
     if not out_s:
         z = np.zeros(0, dtype=np.int64)
         return z, z.copy(), z.copy()
