@@ -390,7 +390,7 @@ class Stepper:
         J = F if jac is None else rhs_types(jac, self.y)
         if eval_rhs(F, self.t, y, L, fn) >= 0:
             self.n_rhs += 1
-            self._raise_nonfinite(self.n)
+            raise m.failure(1, self.t, self.n)
         W = m.work(self, jac)
         block = self.noise.block if self.has_noise else n_total
         no_noise = np.zeros((1, y.size))
@@ -409,10 +409,6 @@ class Stepper:
             self.yflat = y
             self.n_rhs += int(L.count[0])
         return k_out
-
-    def _raise_nonfinite(self, n: int):
-        t = self.t0 + n * self.h
-        raise DivergenceError(f"`f` returned a non-finite value at step {n} (t = {t:.6g})")
 
 
 def _short(x: Any) -> str:
