@@ -26,9 +26,13 @@ from typing import Any, NamedTuple
 import numba as nb
 import numpy as np
 from numba import types
-from numba.experimental.function_type import WrapperAddressProtocol, _get_wrapper_address
 
 from fomas.fractional._kernels import first_nonfinite
+
+try:  # numba's wrapper-address protocol (first-class functions)
+    from numba.experimental.function_type import WrapperAddressProtocol, _get_wrapper_address
+except ImportError:  # pragma: no cover - a numba without it: dispatchers, compiled per process
+    WrapperAddressProtocol, _get_wrapper_address = object, None
 
 __all__ = ["LOOP_JIT", "FirstClass", "Loop", "eval_rhs", "finish", "first_class"]
 
@@ -49,9 +53,12 @@ class FirstClass(WrapperAddressProtocol):
         return self.sig
 
 
-def first_class(fn: Any, *args: Any) -> FirstClass:
-    """``fn`` compiled for the argument types ``args``, as a :class:`FirstClass` value."""
+def first_class(fn: Any, *args: Any) -> Any:
+    """``fn`` compiled for the argument types ``args``, as a :class:`FirstClass` value
+    (``fn`` itself where numba lacks the protocol: the loops then compile per process)."""
     fn.compile(args)
+    if _get_wrapper_address is None:  # pragma: no cover
+        return fn
     return FirstClass(fn, fn.overloads[tuple(args)].signature)
 
 
