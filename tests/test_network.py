@@ -55,6 +55,26 @@ def test_edges_labels_and_matrices_round_trip():
         top.pinning = np.ones((3, 2))
 
 
+def test_networkx_round_trip_and_plain_graphs():
+    """Graphs come in from networkx and go out to it: the round trip is exact; a plain
+    graph names its leaders; an undirected edge counts both ways except into a leader."""
+    nx = pytest.importorskip("networkx")
+    for top in (_hand_graph(), Topology.ring(5, 2, weight=0.5), Topology.chain(4, 1)):
+        assert Topology.from_networkx(top.to_networkx()) == top
+    g = nx.Graph()
+    g.add_edge("a", "b", weight=2.0)
+    g.add_edge("lead", "a")
+    top = Topology.from_networkx(g, leaders=["lead"])
+    assert (top.n_followers, top.n_leaders) == (2, 1)
+    assert top.adjacency.tolist() == [[0.0, 2.0], [2.0, 0.0]]
+    assert top.pinning.tolist() == [[1.0], [0.0]]
+    d = nx.DiGraph([("a", "lead")])
+    with pytest.raises(InputError, match="goes into leader"):
+        Topology.from_networkx(d, leaders=["lead"])
+    with pytest.raises(InputError, match="lacks"):
+        Topology.from_networkx(d, leaders=["x"])
+
+
 def test_to_networkx():
     nx = pytest.importorskip("networkx")
     g = _hand_graph().to_networkx()

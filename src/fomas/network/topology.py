@@ -701,6 +701,7 @@ class Topology:
 
         Nodes are ``0..N+M-1`` with attributes ``role`` (``"follower"`` or ``"leader"``)
         and ``label`` (``"F0"``, ..., ``"L0"``, ...); edges carry ``weight``.
+        :meth:`from_networkx` reads it back.
         """
         try:
             import networkx as nx
@@ -712,6 +713,48 @@ class Topology:
             g.add_node(node, role="follower" if node < n else "leader", label=_label(node, n))
         g.add_weighted_edges_from(self.edges)
         return g
+
+    @classmethod
+    def from_networkx(
+        cls, graph: Any, *, leaders: Iterable[Any] | None = None, require_reach: bool = True
+    ) -> Topology:
+        """A topology from a ``networkx`` graph (the inverse of :meth:`to_networkx`).
+
+        Leaders are the nodes whose ``role`` attribute is ``"leader"``, or the nodes named
+        in ``leaders``; every other node is a follower. Followers, then leaders, are
+        numbered in the graph's node order. An edge ``u -> v`` means ``v`` listens to
+        ``u``, with its ``weight`` attribute (default 1). An undirected graph's edge
+        counts both ways, except into a leader (leaders listen to no one); a directed
+        edge into a leader is refused, as in :meth:`from_edges`.
+
+        Examples
+        --------
+        >>> top = Topology.chain(3, 2, weight=0.5)
+        >>> Topology.from_networkx(top.to_networkx()) == top
+        True
+        """
+        if not hasattr(graph, "nodes") or not hasattr(graph, "edges"):
+            raise InputError(f"`graph` must be a networkx graph, got {type(graph).__name__}")
+        nodes = list(graph.nodes)
+        if leaders is None:
+            lead = [v for v in nodes if graph.nodes[v].get("role") == "leader"]
+        else:
+            lead = list(leaders)
+            missing = [v for v in lead if v not in graph]
+            if missing:
+                raise InputError(f"`leaders` names nodes the graph lacks: {missing!r}")
+        is_lead = set(lead)
+        order = [v for v in nodes if v not in is_lead] + [v for v in nodes if v in is_lead]
+        index = {v: i for i, v in enumerate(order)}
+        directed = bool(graph.is_directed())
+        edges = []
+        for u, v, w in graph.edges(data="weight", default=1.0):
+            pairs = [(u, v)] if directed else [(u, v), (v, u)]
+            edges += [
+                (index[a], index[b], float(w)) for a, b in pairs if directed or b not in is_lead
+            ]
+        n = len(order) - len(lead)
+        return cls.from_edges(n, len(lead), edges, require_reach=require_reach)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Topology):
