@@ -86,6 +86,7 @@ def correct_step(fp, y0, T, newest, Nz, has_noise, y, check):
 
 
 _PREDICT, _CORRECT = Bound(predict_step), Bound(correct_step)
+_NO_ORDER = np.zeros(1, dtype=np.int64)  # typed placeholder for the column order, never read
 
 
 def iterations(corr, n: int) -> int:
@@ -224,7 +225,7 @@ class PECE(Method):
         use = order is not None
         f = _contiguous(f)
         bad = _PREDICT.call(
-            n, f, hist.state, order if use else st.y0.view(np.int64), use, Nz, st.has_noise,
+            n, f, hist.state, order if use else _NO_ORDER, use, Nz, st.has_noise,
             st.y0, R, T, yp, st.check,
         )  # fmt: skip
         if bad >= 0:
