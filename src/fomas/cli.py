@@ -1,5 +1,5 @@
-"""The ``fomas`` command: ``run``, ``compare``, ``plot``, ``list``, ``show``, ``validate``
-(and ``sweep``, from :mod:`fomas.sweep.cli`).
+"""The ``fomas`` command: ``run``, ``compare``, ``bound``, ``plot``, ``list``, ``show``,
+``validate`` (and ``sweep``, from :mod:`fomas.sweep.cli`).
 
 A thin layer over :mod:`fomas.scenario`, :mod:`fomas.sim` and :mod:`fomas.analysis`.
 Output goes to a temporary directory that is moved into place at the end, so an
@@ -125,6 +125,16 @@ def cmd_run(args) -> int:
                 sc, sw, _progress(args.quiet), realization=args.realization,
                 grid_point=args.grid_point,
             )  # fmt: skip
+            if args.bound and res.status == "ok":
+                from fomas.bound import annotate, bound_claims, reach
+
+                if not args.quiet:
+                    print(
+                        "computing what any controller can reach (fomas bound) ...", file=sys.stderr
+                    )
+                b = reach(sc, t0=5.0, realization=args.realization, grid_point=args.grid_point)
+                summ["claims"] = annotate(summ["claims"], bound_claims(b))
+                summ["bound"] = b.to_dict()
             if not args.quiet:
                 print(format_table(summ))
                 print(f"wall time {res.wall_time:.2f} s for {res.n_steps} steps")
@@ -277,6 +287,72 @@ def open_results(path: Path):
     return ds
 
 
+def _check_json_out(path: Path, force: bool) -> None:
+    """``--json FILE``: a new file in an existing directory, or (with ``--force``) one
+    that ``fomas bound`` wrote; anything else is refused before any work."""
+    if path.is_symlink() or path.is_dir():
+        raise ConfigError(f"--json {path} is a directory or a link; give a file path")
+    if not path.parent.is_dir():
+        raise ConfigError(f"--json {path}: the directory {path.parent} does not exist")
+    if path.exists():
+        try:
+            ours = json.loads(path.read_text()).get("written_by") == "fomas bound"
+        except (OSError, ValueError, AttributeError):
+            ours = False
+        if not ours:
+            raise ConfigError(
+                f"--json {path} exists and fomas bound did not write it; give a new file"
+            )
+        if not force:
+            raise ConfigError(f"--json {path} exists; add --force to replace it")
+
+
+def cmd_bound(args) -> int:
+    from fomas.bound import ASSUMPTIONS, bound_claims, reach
+    from fomas.files import atomic_write
+
+    sc = _scenario(args)
+    if args.json:
+        _check_json_out(Path(args.json), args.force)
+    _check_indices(args.realization, None)
+    with _live_warnings():
+        sc.swarm()  # every part checked before any work
+        b = reach(sc, t0=args.t0, grid_h=args.grid_h, realization=args.realization)
+    claims = bound_claims(b)
+    seed = int(sc.data["simulation"]["seed"])
+    doc = {"written_by": "fomas bound", "scenario": sc.name, "seed": seed,
+           "realization": args.realization, **b.to_dict(claims)}  # fmt: skip
+    if not args.quiet:
+        print(
+            f"scenario {sc.name}, seed {doc['seed']}, realization {args.realization}: the "
+            f"smallest max_t ||e_i(t)||_inf any controller reaches on [{b.t0:g}, {b.t_end:g}] s "
+            f"(input grid {b.grid_h:g} s)"
+        )
+        hull = b.hull_bounds
+        print(f"{'follower':>8}  {'bound':>8}  {'hull at t_end':>13}")
+        for k, (i, v) in enumerate(zip(b.ids, b.bounds, strict=True)):
+            print(f"{int(i):>8}  {v:8.4g}  {'' if hull is None else format(hull[k], '13.3g')}")
+        print(
+            f"followers: mean {b.bounds.mean():.4g}, from {b.bounds.min():.4g} to "
+            f"{b.bounds.max():.4g}"
+        )
+        if b.swarm_mean_bound is not None:
+            print(
+                f"swarm mean error (the abstract's metric): at least {b.swarm_mean_bound:.4g} "
+                f"for any controller (an input reaches {b.swarm_mean_reached:.4g})"
+            )
+        for c in claims:
+            mark = {False: "unreachable", True: "reachable", None: "undecided"}[c["reachable"]]
+            print(f"[{mark}] {c['claim']} ({c['source']}): {c['measured']}")
+        print("assumes: " + "; ".join(ASSUMPTIONS))
+        print(f"wall time {b.wall_time:.1f} s")
+    if args.json:
+        atomic_write(Path(args.json), lambda p: p.write_text(_json(doc) + "\n"))
+        if not args.quiet:
+            print(f"wrote {args.json}")
+    return 0
+
+
 def cmd_plot(args) -> int:
     from fomas.analysis import make_figures
     from fomas.errors import OutputError
@@ -346,6 +422,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--realization", type=int, default=0, help="which seeded realization to run (default 0)"
     )
     r.add_argument(
+        "--bound",
+        action="store_true",
+        help="also compute what any controller can reach (fomas bound) and say, for each "
+        "failed claim, whether it is the controller's failure or no controller's",
+    )
+    r.add_argument(
         "--grid-point",
         type=int,
         help="draw realization R as grid point G of a sweep does (seed keyed by (G, R))",
@@ -356,6 +438,27 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _scenario_arguments(c, "results/NAME-compare")
     c.set_defaults(func=cmd_compare)
+    b = sub.add_parser(
+        "bound",
+        help="what any controller can reach: per-follower and swarm lower bounds on the "
+        "error, and whether the paper's claims are reachable at all",
+    )
+    b.add_argument("scenario", help="a shipped scenario name (fomas list) or a .toml file")
+    b.add_argument(
+        "--from", dest="t0", type=float, default=5.0, metavar="T0",
+        help="the window [T0, t_end] of the max error (default 5 s, the abstract's)",
+    )  # fmt: skip
+    b.add_argument(
+        "--grid-h", type=float, metavar="H",
+        help="the input grid in seconds (default 0.05; halving it moves no bound by 2 %%)",
+    )  # fmt: skip
+    b.add_argument("--json", metavar="FILE", help="also write the bounds as JSON to FILE")
+    b.add_argument("--set", action="append", metavar="KEY.PATH=VALUE", help="override a key")
+    b.add_argument("--seed", type=int, help="override simulation.seed")
+    b.add_argument("--realization", type=int, default=0, help="which realization (default 0)")
+    b.add_argument("--force", action="store_true", help="replace a --json FILE fomas bound wrote")
+    b.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    b.set_defaults(func=cmd_bound)
     p = sub.add_parser("plot", help="remake every figure from a results.nc")
     p.add_argument("results")
     p.add_argument("--out")

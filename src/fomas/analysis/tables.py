@@ -286,5 +286,20 @@ def format_table(summary: Mapping[str, Any]) -> str:
         )
     for c in s.get("claims", []):
         mark = "holds" if c["holds"] else "FAILS"
-        lines.append(f"[{mark}] {c['claim']} ({c['source']}): {c['measured']}")
+        line = f"[{mark}] {c['claim']} ({c['source']}): {c['measured']}"
+        if "bound" in c:  # what any controller can reach (fomas bound), where computed
+            line += f"\n        {_bound_note(c)}"
+        lines.append(line)
     return "\n".join(lines)
+
+
+def _bound_note(c: Mapping[str, Any]) -> str:
+    """A claim's bound in words: whose failure it is, or whether it could hold."""
+    verdict, why = c["bound"]["verdict"], c["bound"]["measured"]
+    if c["holds"]:
+        return f"bound: {why}"
+    if verdict == "no controller's":
+        return f"no controller's failure: {why}"
+    if verdict == "the controller's":
+        return f"the controller's failure: {why}"
+    return f"the bound does not decide whose failure it is: {why}"

@@ -1,0 +1,520 @@
+r"""What any controller can reach: a lower bound on the containment error (SPEC §9).
+
+For a linear follower ``D^q v = A v + B (rho sat(u(t - tau)) + f) + zeta(t)`` the input
+reaches the plant only through ``w(t) = rho(t) sat(u(t - tau))``, and the containment
+error ``e = v - alpha v_L`` is affine in ``w``:
+
+    e(t) = e_free(t) + (G w)(t),
+
+where ``e_free`` is the error with ``w = 0`` (the initial states' Caputo memory, the
+bias, the disturbance, the leaders' motion, any state-dependent term of the scenario:
+all known once the scenario's draws are made) and ``G`` the input's response. With
+``w`` piecewise linear on a grid of ``grid_h`` seconds, every ``w`` a controller could
+deliver (``rho u_min <= w <= rho u_max``, ``w = 0`` before the delayed input arrives)
+is a point of a box, and
+
+    min over w of max over grid times t in [t0, t_end] of ||e(t)||_inf
+
+is a linear program. No causal controller with that input range does better, whatever
+it knows: this is a lower bound for every law (noise excluded: it is not part of the
+deterministic error). Joined by ``mean_i a_i(t) <= z``, ``a_i >= |e_ik|``, the
+followers' programs bound the abstract's metric, the swarm-average error.
+
+How it is computed (:func:`reach`):
+
+* ``e_free``: the scenario simulated by fomas's own engine, on the run's draws, with the
+  input held at zero (``K = 0``) and the plant noise off;
+* ``G``: the responses of ``D^q x = A x + B_c g(t)``, ``x(0) = 0``, to a unit step and a
+  unit ramp per input channel (:func:`fomas.fractional.solve`, the run's method and
+  step). Every grid hat is a sum of shifted ramps (the first a step minus ramps), and a
+  shift of the input shifts the response (the model is time-invariant), so two solves
+  per channel give every column of ``G`` exactly as the solver integrates them;
+* the programs: scipy's HiGHS (``linprog(method="highs")``), already a dependency and
+  the fastest open solver scipy ships; a follower's program has about one variable per
+  node and ``2 n`` rows per grid time, dense (the memory couples every node to every
+  later time). The swarm's is split by duality (see :func:`_swarm`).
+
+The grid default (0.05 s) is fine enough on the shipped scenarios that halving it changes
+no follower's bound by more than 2 % (a test shows it on Example 2).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from fomas.errors import InputError
+
+__all__ = ["DEFAULT_GRID_H", "Reach", "bound_claims", "reach"]
+
+#: Seconds between the nodes of the piecewise-linear input (and the sampled error).
+DEFAULT_GRID_H = 0.05
+
+#: What every bound assumes, printed with it.
+ASSUMPTIONS = (
+    "the controller knows every deterministic part of the scenario: its draws of the "
+    "initial states, rho and the bias, the disturbance, the leaders' motion and the delay",
+    "noise is excluded (plant and sensor noise, GPS spoofing, false data on links)",
+    "the delivered input w = rho sat(u(t - tau)) is piecewise linear on the grid and zero "
+    "before the delayed input arrives; the error is sampled on the grid",
+)
+
+
+@dataclass(frozen=True)
+class Reach:
+    """The bounds of one realization of a scenario (see the module docstring).
+
+    ``bounds[i]``: the smallest ``max_{t in [t0, t_end]} ||e_i(t)||_inf`` any controller
+    can reach for follower ``i`` (follower ids in ``ids``); ``swarm_mean_bound``: the
+    same for ``mean_i ||e_i(t)||_inf`` (a certified lower bound; ``swarm_mean_reached``:
+    what an input reaches, the bound's accuracy; None when not computed); ``hull_bounds[i]``: the
+    smallest distance (max-norm, on the positions) to the leaders' hull at ``t_end``.
+    """
+
+    t0: float
+    t_end: float
+    grid_h: float
+    ids: np.ndarray
+    bounds: np.ndarray
+    swarm_mean_bound: float | None
+    swarm_mean_reached: float | None
+    hull_bounds: np.ndarray | None
+    wall_time: float
+    problem: Any = field(default=None, repr=False, compare=False)
+
+    def to_dict(self, claims: list | None = None) -> dict[str, Any]:
+        """The JSON document of ``fomas bound``."""
+        doc = {
+            "t0": self.t0,
+            "t_end": self.t_end,
+            "grid_h": self.grid_h,
+            "norm": "inf",
+            "followers": [
+                {"id": int(i), "bound": float(b)}
+                for i, b in zip(self.ids, self.bounds, strict=True)
+            ],
+            "swarm_mean_bound": self.swarm_mean_bound,
+            "swarm_mean_reached": self.swarm_mean_reached,
+            "assumptions": list(ASSUMPTIONS),
+        }
+        if self.hull_bounds is not None:
+            for f, d in zip(doc["followers"], self.hull_bounds, strict=True):
+                f["final_hull_distance_bound"] = float(d)
+        doc["claims"] = list(claims or [])
+        return doc
+
+
+# ---------------------------------------------------------------------- the problem data
+
+
+@dataclass
+class _Problem:
+    """The affine map ``w -> e`` of every follower on the output grid."""
+
+    h: float
+    Hs: int  # grid spacing in steps
+    out_steps: np.ndarray  # (K,) the output grid (steps), t0 .. t_end
+    e_free: np.ndarray  # (K, N, n)
+    x_free_end: np.ndarray  # (N, n) the free state at t_end
+    leaders_end: np.ndarray  # (M, n)
+    position_index: tuple
+    gains: dict  # key -> G (K, n, J, m)
+    key: list  # per follower: its key in gains
+    lo: list  # per follower: (J, m) bounds of w at the nodes
+    hi: list
+    ids: np.ndarray
+
+    def G(self, i: int) -> np.ndarray:
+        """Follower ``i``'s response matrix ``(K, n, J m)``."""
+        g = self.gains[self.key[i]]
+        return g.reshape(g.shape[0], g.shape[1], -1)
+
+    def error(self, i: int, w: np.ndarray) -> np.ndarray:
+        """``e_i`` on the output grid ``(K, n)`` for the node values ``w`` (J m,)."""
+        return self.e_free[:, i] + self.G(i) @ w
+
+
+def _arrivals(sw, h: float, N: int) -> np.ndarray:
+    """The first step at which each follower's delayed input can be nonzero."""
+    from fomas.fractional import ConstantDelay
+
+    d = sw.delay
+    if d is None:
+        return np.zeros(N, dtype=np.int64)
+    if isinstance(d, ConstantDelay):  # the engine's lag: ceil(tau / h)
+        tau = np.broadcast_to(np.asarray(d(0.0), float).reshape(-1), (N,))
+        return np.ceil(tau / h - 1e-9).astype(np.int64)
+    out = np.full(N, -1, dtype=np.int64)
+    for k in range(math.ceil(d.tau_max / h) + 3):
+        tau = np.broadcast_to(np.asarray(d(k * h), float).reshape(-1), (N,))
+        out[(out < 0) & (k * h - tau + 1e-9 >= 0)] = k
+        if (out >= 0).all():
+            break
+    return np.where(out < 0, math.ceil(d.tau_max / h), out)
+
+
+def _free_swarm(sw):
+    """The swarm with its input held at zero, the plant noise off and nothing that only
+    the noise or the controller's information would change."""
+    from fomas.control.estimator import IdealReference
+    from fomas.control.laws import PlainLaw
+    from fomas.control.triggers import Periodic
+
+    n, m = sw.agents.n, sw.agents.m
+    return replace(
+        sw, controller=PlainLaw(K=0.0, C=np.zeros((m, n))), reference=IdealReference(),
+        trigger=Periodic(), sigma=0.0, sensor_noise=None, gps_spoofing=(), links=None,
+    )  # fmt: skip
+
+
+def _responses(A: np.ndarray, B: np.ndarray, q: float, h: float, n_steps: int, method: str):
+    """Step and ramp responses ``(n_steps + 1, n, m)`` of ``D^q x = A x + B_c g(t)``."""
+    from fomas.fractional import solve
+
+    n, m = B.shape
+    BT = np.ascontiguousarray(B.T)
+    g = np.zeros((2, 1, 1))
+
+    def f(t, y):  # y (2, m, n): [step, ramp] per channel
+        g[0, 0, 0], g[1, 0, 0] = 1.0, t
+        return y @ A.T + g * BT
+
+    sol = solve(f, np.zeros((2, m, n)), n_steps * h, h, q, method=method)
+    y = np.swapaxes(sol.y, 2, 3)  # (T, 2, n, m)
+    return y[:, 0], y[:, 1]
+
+
+def _gain(S: np.ndarray, R: np.ndarray, out_steps: np.ndarray, a: int, Hs: int, h: float):
+    """``G (K, n, J, m)``: the response at the output steps to each node's unit hat
+    (nodes ``a, a + Hs, ...`` before the last output step; the first a half hat), and
+    the nodes."""
+    last = int(out_steps[-1])
+    nodes = np.arange(a, last, Hs)
+    if nodes.size == 0:
+        return np.zeros((out_steps.size, S.shape[1], 0, S.shape[2])), nodes
+    H, Hsec = Hs, Hs * h
+
+    def at(resp, d):
+        out = np.zeros(d.shape + resp.shape[1:])
+        ok = d > 0
+        out[ok] = resp[np.minimum(d[ok], resp.shape[0] - 1)]
+        return out
+
+    d = out_steps[:, None] - nodes[None, :]  # (K, J)
+    full = at(R, d + H) - 2.0 * at(R, d) + at(R, d - H)
+    full[:, :1] = at(S, d[:, :1]) * Hsec - at(R, d[:, :1]) + at(R, d[:, :1] - H)
+    return np.moveaxis(full, 1, 2) / Hsec, nodes
+
+
+def _problem(sc, t0: float, grid_h: float, realization: int, grid_point: int | None) -> _Problem:
+    from fomas.seeds import realization_seeds
+    from fomas.sim import simulate
+
+    sim = sc.data["simulation"]
+    h, T = float(sim["h"]), float(sim["t_end"])
+    n_steps = round(T / h)
+    Hs = max(1, round(grid_h / h))
+    t0s = math.ceil(t0 / h - 1e-9)
+    if not 0 <= t0 < T:
+        raise InputError(f"`--from` must be in [0, t_end) = [0, {T:g}), got {t0:g}")
+    sw = sc.swarm()
+    if sw.fault.Delta is not None:
+        raise InputError(
+            "`fault.Delta` (the state-dependent fault) makes the input's response "
+            "time-varying; fomas bound handles time-invariant agents only"
+        )
+    N, n, m = sw.N, sw.agents.n, sw.agents.m
+    out_steps = np.arange(t0s, n_steps + 1, Hs)
+    if out_steps[-1] != n_steps:
+        out_steps = np.append(out_steps, n_steps)
+    save = math.gcd(Hs, t0s) if t0s else Hs
+    key = () if grid_point is None else (int(grid_point),)
+    seeds = realization_seeds(int(sim["seed"]), 1, start=realization, key=key)
+    res = simulate(
+        _free_swarm(sw), T, h, seeds=seeds, method=sim["method"], history=sim["history"],
+        start=sim["start"], history_tol=float(sim["history_tol"]), save_every=save,
+    )  # fmt: skip
+    if res.status != "ok":
+        raise InputError(f"the scenario's free response (input held at 0) diverges: {res.message}")
+    steps = np.round(res.t / h).astype(np.int64)
+    pick = np.searchsorted(steps, out_steps)
+    e_free = (res.x - res.ref)[pick, 0]
+    rho, lim_lo, lim_hi = res.rho[0], sw.saturation.u_min, sw.saturation.u_max
+    lo_all = np.broadcast_to(np.asarray(lim_lo, float), (N, m))
+    hi_all = np.broadcast_to(np.asarray(lim_hi, float), (N, m))
+    arrive = _arrivals(sw, h, N)
+    A = np.asarray(sw.agents.A, float).reshape(-1, n, n)
+    B = np.asarray(sw.agents.B, float).reshape(-1, n, m)
+    resp: dict[int, tuple] = {}
+    gains: dict[tuple, np.ndarray] = {}
+    keys, los, his = [], [], []
+    onset = float(sw.fault.rho_onset)
+    for i in range(N):
+        mi = i if A.shape[0] > 1 or B.shape[0] > 1 else 0
+        if mi not in resp:
+            resp[mi] = _responses(
+                A[min(mi, A.shape[0] - 1)], B[min(mi, B.shape[0] - 1)], float(sw.q), h,
+                n_steps + Hs, sim["method"],
+            )  # fmt: skip
+        key = (mi, int(arrive[i]))
+        if key not in gains:
+            G, nodes = _gain(*resp[mi], out_steps, int(arrive[i]), Hs, h)
+            gains[key] = G
+            gains[(key, "nodes")] = nodes
+        nodes = gains[(key, "nodes")]
+        r = np.where(nodes[:, None] * h >= onset - 1e-12, rho[i][None, :], 1.0)
+        with np.errstate(invalid="ignore"):  # 0 * inf: a dead channel delivers nothing
+            lo, hi = np.nan_to_num(r * lo_all[i], nan=0.0), np.nan_to_num(r * hi_all[i], nan=0.0)
+        keys.append(key)
+        los.append(np.where(r == 0, 0.0, lo))
+        his.append(np.where(r == 0, 0.0, hi))
+    return _Problem(
+        h=h, Hs=Hs, out_steps=out_steps, e_free=e_free, x_free_end=res.x[-1, 0],
+        leaders_end=res.x_leaders[-1, 0], position_index=tuple(sw.agents.position_index),
+        gains={k: v for k, v in gains.items() if not (isinstance(k, tuple) and k[-1] == "nodes")},
+        key=keys, lo=los, hi=his, ids=np.arange(N),
+    )  # fmt: skip
+
+
+# ---------------------------------------------------------------------- the programs
+
+
+def _bounds(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    b = np.stack([lo.ravel(), hi.ravel()], axis=1).astype(object)
+    b[~np.isfinite(b.astype(float))] = None
+    return b
+
+
+def _linprog(c, A_ub, b_ub, bounds, A_eq=None, b_eq=None):
+    from scipy.optimize import linprog
+
+    sol = linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
+    if sol.status != 0:
+        raise RuntimeError(f"the bound's linear program failed: {sol.message}")
+    return sol.x
+
+
+def _follower(P: _Problem, i: int) -> tuple[float, np.ndarray, np.ndarray]:
+    """``min_w max_k ||e_i(t_k)||_inf`` over the output grid: the value, the node values
+    ``w`` and the program's dual weights of the times (summing to 1)."""
+    from scipy.optimize import linprog
+
+    ef, G = P.e_free[:, i], P.G(i)
+    K, n, J = G.shape
+    if J == 0:
+        prof = np.abs(ef).max(axis=1)
+        lam = (prof == prof.max()).astype(float)
+        return float(prof.max()), np.zeros(0), lam / lam.sum()
+    Gs, es = G.reshape(-1, J), ef.ravel()
+    ones = -np.ones((Gs.shape[0], 1))
+    c = np.zeros(J + 1)
+    c[-1] = 1.0
+    sol = linprog(
+        c, A_ub=np.vstack([np.hstack([Gs, ones]), np.hstack([-Gs, ones])]),
+        b_ub=np.concatenate([-es, es]),
+        bounds=[*map(tuple, _bounds(P.lo[i], P.hi[i])), (0.0, None)], method="highs",
+    )  # fmt: skip
+    if sol.status != 0:
+        raise RuntimeError(f"the bound's linear program failed for follower {i}: {sol.message}")
+    lam = np.maximum(-sol.ineqlin.marginals, 0.0).reshape(2, K, n).sum(axis=(0, 2))
+    lam = lam / lam.sum() if lam.sum() > 0 else np.full(K, 1.0 / K)
+    return float(sol.x[-1]), sol.x[:-1], lam
+
+
+def _weighted(P: _Problem, i: int, lam: np.ndarray) -> tuple[float, np.ndarray]:
+    """``min_w sum_k lam_k ||e_i(t_k)||_inf`` (only the times with ``lam_k > 0`` enter):
+    the value and the error profile ``||e_i(t_k)||_inf`` (all ``k``) of its input."""
+    ef, G = P.e_free[:, i], P.G(i)
+    n, J = G.shape[1], G.shape[2]
+    if J == 0:
+        prof = np.abs(ef).max(axis=1)
+        return float(lam @ prof), prof
+    sup = np.flatnonzero(lam > 0)
+    Ks = sup.size
+    Gs, es = G[sup].reshape(-1, J), ef[sup].ravel()
+    sel = np.kron(np.eye(Ks), np.ones((n, 1)))
+    x = _linprog(
+        np.concatenate([np.zeros(J), lam[sup]]),
+        np.vstack([np.hstack([Gs, -sel]), np.hstack([-Gs, -sel])]),
+        np.concatenate([-es, es]),
+        [*map(tuple, _bounds(P.lo[i], P.hi[i])), *([(0.0, None)] * Ks)],
+    )  # fmt: skip
+    prof = np.abs(P.error(i, x[:J])).max(axis=1)
+    return float(x[J:] @ lam[sup]), prof
+
+
+def _swarm(P: _Problem, sols: list) -> tuple[float, float]:
+    """``min_w max_k mean_i ||e_i(t_k)||_inf``: a certified lower bound, and the value an
+    input reaches (the two agree to a fraction of a percent on the shipped scenarios).
+
+    The followers' programs are coupled only through the time-wise mean, so Lagrangian
+    duality splits them: for any time weights ``lam`` (``lam >= 0``, summing to 1),
+    ``max_k`` is at least the ``lam``-weighted mean over ``k``, and the weighted program
+    is one small program per follower; its value is a lower bound. The weights used are
+    the mean of the followers' own minimax duals (where each follower's error is pinned
+    at its bound). The inputs that solve the followers' programs give the reached value.
+    """
+    N = len(sols)
+    lam = np.mean([lam for _, _, lam in sols], axis=0)
+    lam[lam < 1e-12] = 0.0
+    lam /= lam.sum()
+    vals, profs = zip(*(_weighted(P, i, lam) for i in range(N)), strict=True)
+    own = np.mean([np.abs(P.error(i, w)).max(axis=1) for i, (_, w, _) in enumerate(sols)], axis=0)
+    reached = min(float(own.max()), float(np.mean(profs, axis=0).max()))
+    return max(0.0, float(np.mean(vals))), reached
+
+
+def _hull(P: _Problem, i: int) -> float:
+    """The smallest max-norm distance of follower ``i``'s position to the leaders' hull at
+    ``t_end`` any input reaches."""
+    pos = list(P.position_index)
+    G = P.G(i)[-1][pos]  # (p, J)
+    J = G.shape[1]
+    x0 = P.x_free_end[i, pos]
+    XL = P.leaders_end[:, pos].T  # (p, M)
+    M = XL.shape[1]
+    p = len(pos)
+    # variables: w (J), lambda (M), d; |x0 + G w - XL lambda| <= d
+    ones = -np.ones((p, 1))
+    A_ub = np.vstack([np.hstack([G, -XL, ones]), np.hstack([-G, XL, ones])])
+    b_ub = np.concatenate([-x0, x0])
+    A_eq = np.concatenate([np.zeros(J), np.ones(M), [0.0]])[None, :]
+    c = np.zeros(J + M + 1)
+    c[-1] = 1.0
+    bnds = [*map(tuple, _bounds(P.lo[i], P.hi[i])), *([(0.0, None)] * (M + 1))]
+    x = _linprog(c, A_ub, b_ub, bnds, A_eq=A_eq, b_eq=np.ones(1))
+    return max(0.0, float(x[-1]))
+
+
+def reach(
+    sc,
+    *,
+    t0: float = 5.0,
+    grid_h: float | None = None,
+    realization: int = 0,
+    grid_point: int | None = None,
+    swarm: bool = True,
+    hull: bool = True,
+) -> Reach:
+    """The bounds of realization ``realization`` (of sweep grid point ``grid_point``) of
+    the scenario ``sc`` on ``[t0, t_end]``, on the draws ``fomas run`` makes for it.
+
+    ``grid_h``: the input grid in seconds (default :data:`DEFAULT_GRID_H`, rounded to a
+    multiple of the run's step); ``swarm``: also the swarm-average bound (one program
+    over every follower); ``hull``: also each follower's smallest distance to the hull
+    at ``t_end``.
+    """
+    wall = time.perf_counter()
+    gh = DEFAULT_GRID_H if grid_h is None else float(grid_h)
+    h = float(sc.data["simulation"]["h"])
+    if not (math.isfinite(gh) and gh >= h):
+        raise InputError(f"`--grid-h` must be >= the run's step h = {h:g} s, got {grid_h!r}")
+    P = _problem(sc, float(t0), gh, realization, grid_point)
+    N = P.e_free.shape[1]
+    sols = [_follower(P, i) for i in range(N)]
+    bounds = np.array([max(0.0, s) for s, _, _ in sols])
+    zs, reached = _swarm(P, sols) if swarm else (None, None)
+    hb = np.array([_hull(P, i) for i in range(N)]) if hull else None
+    return Reach(
+        t0=float(P.out_steps[0] * h), t_end=float(P.out_steps[-1] * h), grid_h=P.Hs * h,
+        ids=P.ids, bounds=bounds, swarm_mean_bound=zs, swarm_mean_reached=reached,
+        hull_bounds=hb,
+        wall_time=time.perf_counter() - wall, problem=P,
+    )  # fmt: skip
+
+
+def _verdict(unreachable: bool, reached: bool | None) -> str:
+    if unreachable:
+        return "no controller's"
+    return "the controller's" if reached else "undecided"
+
+
+def bound_claims(
+    b: Reach, *, threshold: float = 0.02, within: float = 5.0, band: float = 0.02,
+    settle_by: float = 5.2, hull_tol: float = 1e-6,
+) -> list[dict[str, Any]]:  # fmt: skip
+    """Whether any controller could meet each of the paper's claims (:func:`fomas.analysis.claims`).
+
+    Each dict: ``claim``, ``source``, ``reachable`` (False: no controller can meet it;
+    True: an input path meets it, knowing the draws, noise aside; None: the bound does
+    not decide), ``verdict`` of a failure (``"no controller's"``, ``"the controller's"``
+    or ``"undecided"``) and ``measured`` (the bound in words). The claims use the
+    Euclidean norm of the error and the bounds its max-norm, which is never larger: a
+    bound above a threshold rules the claim out; a witness input decides the other way.
+    The windows are the claims' own: a claim's window must lie in ``[t0, t_end]``.
+    """
+    out = []
+    P = b.problem
+    t = P.out_steps * P.h
+
+    def window(t_from: float) -> np.ndarray:
+        return t >= t_from - 1e-9
+
+    # the abstract: the swarm-average error below threshold for t >= within
+    if b.swarm_mean_bound is not None and within >= b.t0 - 1e-9:
+        lo = b.swarm_mean_bound if abs(within - b.t0) < 1e-9 else None
+        text = f"average follower tracking error below {threshold:g} within {within:g} s"
+        if lo is not None:
+            no = lo > threshold
+            yes = b.swarm_mean_reached * math.sqrt(P.e_free.shape[2]) <= threshold
+            out.append({
+                "claim": text, "source": "abstract",
+                "reachable": False if no else (True if yes else None),
+                "verdict": _verdict(no, yes),
+                "measured": f"no controller keeps the mean max-norm error below {lo:.3g} on "
+                f"[{within:g}, {b.t_end:g}] s",
+            })  # fmt: skip
+    # table 2: every follower settles into the band by settle_by
+    if settle_by >= b.t0 - 1e-9:
+        keep = window(settle_by)
+        late = np.array([_window_bound(P, i, keep) for i in range(P.e_free.shape[1])])
+        k = int((late > band).sum())
+        N = late.size
+        out.append({
+            "claim": f"every follower settles into the {band:g} band by {settle_by:g} s",
+            "source": "table 2", "reachable": False if k else None,
+            "verdict": _verdict(k > 0, None),
+            "measured": f"infeasible for {k} of {N} followers (their bound on [{settle_by:g}, "
+            f"{b.t_end:g}] s is above {band:g}; from {late.min():.3g} to {late.max():.3g})",
+        })  # fmt: skip
+    if b.hull_bounds is not None:
+        k = int((b.hull_bounds > hull_tol).sum())
+        out.append({
+            "claim": "every follower ends inside the leaders' convex hull",
+            "source": "section 5", "reachable": k == 0,
+            "verdict": _verdict(k > 0, k == 0),
+            "measured": (
+                f"infeasible for {k} of {b.hull_bounds.size} followers" if k else
+                "an input path brings every follower into the hull at t_end"
+            ),
+        })  # fmt: skip
+    out.append({
+        "claim": "event triggering saves communication against periodic",
+        "source": "table 1", "reachable": True, "verdict": "the controller's",
+        "measured": "not a question of reach: how often a law communicates is its own choice",
+    })  # fmt: skip
+    return out
+
+
+def _window_bound(P: _Problem, i: int, keep: np.ndarray) -> float:
+    """Follower ``i``'s bound on the grid times ``keep`` of the output grid."""
+    sub = replace(P, out_steps=P.out_steps[keep], e_free=P.e_free[keep])
+    sub.gains = {k: g[keep] for k, g in P.gains.items()}
+    return max(0.0, _follower(sub, i)[0])
+
+
+def annotate(claims: list[dict], bounds: list[dict]) -> list[dict]:
+    """The run's ``claims`` (:func:`fomas.analysis.claims`) each with the bound's word on
+    it under ``"bound"`` (``reachable``, ``verdict``, ``measured``), matched by source."""
+    by = {b["source"]: b for b in bounds}
+    out = []
+    for c in claims:
+        b = by.get(c["source"])
+        out.append(
+            {**c, "bound": {k: b[k] for k in ("reachable", "verdict", "measured")}} if b else c
+        )
+    return out
