@@ -32,7 +32,9 @@ How it is computed (:func:`reach`):
 * the programs: scipy's HiGHS (``linprog(method="highs")``), already a dependency and
   the fastest open solver scipy ships; a follower's program has about one variable per
   node and ``2 n`` rows per grid time, dense (the memory couples every node to every
-  later time). The swarm's is split by duality (see :func:`_swarm`).
+  later time). The swarm's program is solved whole when it is small enough
+  (:data:`DIRECT_NNZ`), else split by duality into a certified lower bound and the value
+  an input reaches (see :func:`_swarm`; 0.4 % apart on Example 2).
 
 The grid default (0.05 s) is fine enough on the shipped scenarios that halving it changes
 no follower's bound by more than 2 % (a test shows it on Example 2).
@@ -49,7 +51,7 @@ import numpy as np
 
 from fomas.errors import InputError
 
-__all__ = ["DEFAULT_GRID_H", "Reach", "bound_claims", "reach"]
+__all__ = ["DEFAULT_GRID_H", "Reach", "annotate", "bound_claims", "reach"]
 
 #: Seconds between the nodes of the piecewise-linear input (and the sampled error).
 DEFAULT_GRID_H = 0.05
@@ -190,10 +192,11 @@ def _responses(A: np.ndarray, B: np.ndarray, q: float, h: float, n_steps: int, m
 
 def _gain(S: np.ndarray, R: np.ndarray, out_steps: np.ndarray, a: int, Hs: int, h: float):
     """``G (K, n, J, m)``: the response at the output steps to each node's unit hat
-    (nodes ``a, a + Hs, ...`` before the last output step; the first a half hat), and
+    (nodes ``a, a + Hs, ...`` up to the first at or after the last output step; the
+    first a half hat), and
     the nodes."""
     last = int(out_steps[-1])
-    nodes = np.arange(a, last, Hs)
+    nodes = np.arange(a, last + Hs, Hs)  # the last one at or after the last output
     if nodes.size == 0:
         return np.zeros((out_steps.size, S.shape[1], 0, S.shape[2])), nodes
     H, Hsec = Hs, Hs * h
@@ -268,10 +271,11 @@ def _problem(sc, t0: float, grid_h: float, realization: int, grid_point: int | N
         nodes = gains[(key, "nodes")]
         r = np.where(nodes[:, None] * h >= onset - 1e-12, rho[i][None, :], 1.0)
         with np.errstate(invalid="ignore"):  # 0 * inf: a dead channel delivers nothing
-            lo, hi = np.nan_to_num(r * lo_all[i], nan=0.0), np.nan_to_num(r * hi_all[i], nan=0.0)
+            lo = np.where(r == 0, 0.0, r * lo_all[i])
+            hi = np.where(r == 0, 0.0, r * hi_all[i])
         keys.append(key)
-        los.append(np.where(r == 0, 0.0, lo))
-        his.append(np.where(r == 0, 0.0, hi))
+        los.append(lo)
+        his.append(hi)
     return _Problem(
         h=h, Hs=Hs, out_steps=out_steps, e_free=e_free, x_free_end=res.x[-1, 0],
         leaders_end=res.x_leaders[-1, 0], position_index=tuple(sw.agents.position_index),
@@ -347,25 +351,114 @@ def _weighted(P: _Problem, i: int, lam: np.ndarray) -> tuple[float, np.ndarray]:
     return float(x[J:] @ lam[sup]), prof
 
 
-def _swarm(P: _Problem, sols: list) -> tuple[float, float]:
-    """``min_w max_k mean_i ||e_i(t_k)||_inf``: a certified lower bound, and the value an
-    input reaches (the two agree to a fraction of a percent on the shipped scenarios).
+def _master(cols: list[list[np.ndarray]]) -> tuple[float, np.ndarray]:
+    """The best mix of each follower's profiles: ``min z`` s.t. ``mean_i sum_c mu_ic
+    a_ic(k) <= z`` for all ``k``, ``sum_c mu_ic = 1``; its value and the times' duals."""
+    from scipy.optimize import linprog
+
+    N = len(cols)
+    C = [len(c) for c in cols]
+    nv = sum(C)
+    prof = np.concatenate([np.stack(c, axis=1) for c in cols], axis=1) / N  # (K, nv)
+    K = prof.shape[0]
+    A_eq = np.zeros((N, nv + 1))
+    o = np.concatenate([[0], np.cumsum(C)])
+    for i in range(N):
+        A_eq[i, o[i] : o[i + 1]] = 1.0
+    c = np.zeros(nv + 1)
+    c[-1] = 1.0
+    sol = linprog(
+        c, A_ub=np.hstack([prof, -np.ones((K, 1))]), b_ub=np.zeros(K), A_eq=A_eq,
+        b_eq=np.ones(N), bounds=[(0.0, None)] * (nv + 1), method="highs",
+    )  # fmt: skip
+    if sol.status != 0:
+        raise RuntimeError(f"the swarm bound's master program failed: {sol.message}")
+    lam = np.maximum(-sol.ineqlin.marginals, 0.0)
+    return float(sol.fun), lam / lam.sum() if lam.sum() > 0 else np.full(K, 1.0 / K)
+
+
+def _swarm(P: _Problem, sols: list, rtol: float = 0.005, max_iter: int = 8) -> tuple[float, float]:
+    """``min_w max_k mean_i ||e_i(t_k)||_inf``: a certified lower bound and the value an
+    input reaches, within ``rtol`` of each other unless ``max_iter`` rounds ran out.
 
     The followers' programs are coupled only through the time-wise mean, so Lagrangian
     duality splits them: for any time weights ``lam`` (``lam >= 0``, summing to 1),
     ``max_k`` is at least the ``lam``-weighted mean over ``k``, and the weighted program
-    is one small program per follower; its value is a lower bound. The weights used are
-    the mean of the followers' own minimax duals (where each follower's error is pinned
-    at its bound). The inputs that solve the followers' programs give the reached value.
+    is one small program per follower (only the weighted times enter); its value is a
+    lower bound. The first weights are the mean of the followers' own minimax duals
+    (where each follower's error is pinned at its bound), often tight at once; then
+    Dantzig-Wolfe rounds: a master program mixes each follower's error profiles found so
+    far (a mix of inputs does at least as well as the mix of their profiles, each being
+    convex in the input), which is what an input reaches, and its duals, smoothed
+    towards the best weights so far (Wentges), weight the next round's programs.
     """
     N = len(sols)
+    cols = [[np.abs(P.error(i, w)).max(axis=1)] for i, (_, w, _) in enumerate(sols)]
     lam = np.mean([lam for _, _, lam in sols], axis=0)
-    lam[lam < 1e-12] = 0.0
-    lam /= lam.sum()
-    vals, profs = zip(*(_weighted(P, i, lam) for i in range(N)), strict=True)
-    own = np.mean([np.abs(P.error(i, w)).max(axis=1) for i, (_, w, _) in enumerate(sols)], axis=0)
-    reached = min(float(own.max()), float(np.mean(profs, axis=0).max()))
-    return max(0.0, float(np.mean(vals))), reached
+    lower, best = 0.0, lam
+    upper = float(np.mean([c[0] for c in cols], axis=0).max())
+    for k in range(max_iter + 1):
+        if k:
+            upper, dual = _master(cols)
+            lam = 0.5 * dual + 0.5 * best
+        lam = np.where(lam < 1e-12, 0.0, lam)
+        lam /= lam.sum()
+        val = 0.0
+        for i in range(N):
+            v, prof = _weighted(P, i, lam)
+            val += v / N
+            cols[i].append(prof)
+        if val > lower:
+            lower, best = val, lam
+        if upper - lower <= rtol * max(upper, 1e-12):
+            break
+    return max(0.0, lower), upper
+
+
+#: The swarm's program is solved whole up to this many nonzeros (a few seconds with
+#: HiGHS), split by duality above it (the simplex's time grows much faster than the size).
+DIRECT_NNZ = 1_500_000
+
+
+def _swarm_direct(P: _Problem) -> float:
+    """``min_w max_k mean_i ||e_i(t_k)||_inf`` as one program over every follower."""
+    import scipy.sparse as sp
+
+    N, (K, n) = P.e_free.shape[1], (P.e_free.shape[0], P.e_free.shape[2])
+    Gs = [P.G(i).reshape(K * n, -1) for i in range(N)]
+    J = [g.shape[1] for g in Gs]
+    nw = sum(J)
+    sel = sp.kron(sp.eye(K), np.ones((n, 1)))
+    Wd = sp.block_diag([sp.csr_matrix(g) for g in Gs], format="csr") if nw else None
+    Ad = sp.block_diag([sel] * N, format="csr")
+    z = sp.csr_matrix((N * K * n, 1))
+    ef = P.e_free.transpose(1, 0, 2).ravel()  # (N K n), follower-major
+    rows = []
+    for sign in (1.0, -1.0):
+        rows.append(sp.hstack([*([sign * Wd] if nw else []), -Ad, z]))
+    mean = sp.hstack([sp.csr_matrix((K, nw)), sp.hstack([sp.eye(K) / N] * N), -np.ones((K, 1))])
+    A_ub = sp.vstack([*rows, mean]).tocsr()
+    b_ub = np.concatenate([-ef, ef, np.zeros(K)])
+    c = np.zeros(nw + N * K + 1)
+    c[-1] = 1.0
+    bnds = [tuple(b) for i in range(N) for b in _bounds(P.lo[i], P.hi[i])]
+    x = _linprog(c, A_ub, b_ub, [*bnds, *([(0.0, None)] * (N * K + 1))])
+    return max(0.0, float(x[-1]))
+
+
+def _swarm_bounds(P: _Problem, sols: list | None = None) -> tuple[float, float]:
+    """The swarm bound: exact when the program is small enough, else split by duality."""
+    if _swarm_nnz(P) <= DIRECT_NNZ:
+        z = _swarm_direct(P)
+        return z, z
+    if sols is None:
+        sols = [_follower(P, i) for i in range(P.e_free.shape[1])]
+    return _swarm(P, sols)
+
+
+def _swarm_nnz(P: _Problem) -> int:
+    K, N, n = P.e_free.shape
+    return 2 * n * K * sum(P.G(i).shape[2] for i in range(N)) + 2 * N * K * n + K * (N + 1)
 
 
 def _hull(P: _Problem, i: int) -> float:
@@ -417,7 +510,7 @@ def reach(
     N = P.e_free.shape[1]
     sols = [_follower(P, i) for i in range(N)]
     bounds = np.array([max(0.0, s) for s, _, _ in sols])
-    zs, reached = _swarm(P, sols) if swarm else (None, None)
+    zs, reached = _swarm_bounds(P, sols) if swarm else (None, None)
     hb = np.array([_hull(P, i) for i in range(N)]) if hull else None
     return Reach(
         t0=float(P.out_steps[0] * h), t_end=float(P.out_steps[-1] * h), grid_h=P.Hs * h,
@@ -456,28 +549,31 @@ def bound_claims(
 
     # the abstract: the swarm-average error below threshold for t >= within
     if b.swarm_mean_bound is not None and within >= b.t0 - 1e-9:
-        lo = b.swarm_mean_bound if abs(within - b.t0) < 1e-9 else None
-        text = f"average follower tracking error below {threshold:g} within {within:g} s"
-        if lo is not None:
-            no = lo > threshold
-            yes = b.swarm_mean_reached * math.sqrt(P.e_free.shape[2]) <= threshold
-            out.append({
-                "claim": text, "source": "abstract",
-                "reachable": False if no else (True if yes else None),
-                "verdict": _verdict(no, yes),
-                "measured": f"no controller keeps the mean max-norm error below {lo:.3g} on "
-                f"[{within:g}, {b.t_end:g}] s",
-            })  # fmt: skip
+        if abs(within - b.t0) < 1e-9:
+            lo, up = b.swarm_mean_bound, b.swarm_mean_reached
+        else:
+            lo, up = _swarm_bounds(_sub(P, window(within)))
+        no = lo > threshold
+        yes = up * math.sqrt(P.e_free.shape[2]) <= threshold
+        out.append({
+            "claim": f"average follower tracking error below {threshold:g} within {within:g} s",
+            "source": "abstract", "reachable": False if no else (True if yes else None),
+            "verdict": _verdict(no, yes),
+            "measured": f"the smallest max of the mean max-norm error any controller reaches on "
+            f"[{within:g}, {b.t_end:g}] s is {lo:.3g}"
+            + ("" if up <= lo * (1 + 1e-6) else f" to {up:.3g}"),
+        })  # fmt: skip
     # table 2: every follower settles into the band by settle_by
     if settle_by >= b.t0 - 1e-9:
         keep = window(settle_by)
         late = np.array([_window_bound(P, i, keep) for i in range(P.e_free.shape[1])])
         k = int((late > band).sum())
         N = late.size
+        yes = bool((late * math.sqrt(P.e_free.shape[2]) <= band).all())
         out.append({
             "claim": f"every follower settles into the {band:g} band by {settle_by:g} s",
-            "source": "table 2", "reachable": False if k else None,
-            "verdict": _verdict(k > 0, None),
+            "source": "table 2", "reachable": False if k else (True if yes else None),
+            "verdict": _verdict(k > 0, yes),
             "measured": f"infeasible for {k} of {N} followers (their bound on [{settle_by:g}, "
             f"{b.t_end:g}] s is above {band:g}; from {late.min():.3g} to {late.max():.3g})",
         })  # fmt: skip
@@ -500,11 +596,16 @@ def bound_claims(
     return out
 
 
-def _window_bound(P: _Problem, i: int, keep: np.ndarray) -> float:
-    """Follower ``i``'s bound on the grid times ``keep`` of the output grid."""
+def _sub(P: _Problem, keep: np.ndarray) -> _Problem:
+    """The problem on the output times ``keep`` (a later window)."""
     sub = replace(P, out_steps=P.out_steps[keep], e_free=P.e_free[keep])
     sub.gains = {k: g[keep] for k, g in P.gains.items()}
-    return max(0.0, _follower(sub, i)[0])
+    return sub
+
+
+def _window_bound(P: _Problem, i: int, keep: np.ndarray) -> float:
+    """Follower ``i``'s bound on the grid times ``keep`` of the output grid."""
+    return max(0.0, _follower(_sub(P, keep), i)[0])
 
 
 def annotate(claims: list[dict], bounds: list[dict]) -> list[dict]:

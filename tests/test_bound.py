@@ -1,0 +1,171 @@
+"""What any controller can reach (fomas.bound, SPEC §9): the LP lower bound."""
+
+import json
+
+import numpy as np
+import pytest
+
+import fomas.bound as fb
+from fomas.bound import bound_claims, reach
+from fomas.cli import main
+from fomas.paper.baselines import baseline_overrides
+from fomas.scenario import load
+from fomas.scenario.run import run
+
+pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+QUIET = ["delay.tau=0", "noise.sigma=0"]
+
+
+def _max_err(ds, t0):
+    """Each follower's ``max_{t >= t0} ||e_i(t)||_inf`` of a run."""
+    e = ds["e"].transpose("time", "follower", "state").values
+    keep = ds["time"].values >= t0 - 1e-9
+    return np.abs(e[keep]).max(axis=(0, 2))
+
+
+def test_example2_matches_the_independent_lp():
+    # the issue's LP (piecewise-linear input on 0.05 s, product trapezoid) on the same
+    # draws: every follower above 0.02, mean 0.069, from 0.055 to 0.088
+    b = reach(load("example2").with_overrides(QUIET), t0=5.0, swarm=False, hull=False)
+    assert b.bounds.shape == (18,)
+    assert (b.bounds > 0.02).all()
+    assert b.bounds.mean() == pytest.approx(0.069, rel=0.05)
+    assert b.bounds.min() == pytest.approx(0.055, rel=0.05)
+    assert b.bounds.max() == pytest.approx(0.088, rel=0.05)
+
+
+@pytest.fixture(scope="module")
+def short():
+    """Example 2 on [0, 8] s with the plant noise off, and its bounds from 4 s."""
+    sc = load("example2").with_overrides(["simulation.t_end=8", "noise.sigma=0"])
+    return sc, reach(sc, t0=4.0)
+
+
+def test_no_simulated_controller_beats_the_bound(short):
+    sc, b = short
+    rows = baseline_overrides(sc)
+    beaten = []
+    for name, sets in rows.items():
+        ds, res = run(sc.with_overrides(sets))
+        assert res.status == "ok", name
+        err = _max_err(ds, b.t0)
+        assert err.shape == b.bounds.shape
+        beaten += [(name, i) for i in np.flatnonzero(err < b.bounds * (1 - 1e-6))]
+        assert (err > 1.05 * b.bounds).any(), f"{name}: suspiciously close to the bound"
+    assert not beaten
+
+
+def test_the_swarm_bound_split_by_duality_brackets_the_whole_program(short):
+    _, b = short
+    P = b.problem
+    # small enough to be solved whole: the exact value
+    assert b.swarm_mean_bound == b.swarm_mean_reached
+    assert 0 < b.swarm_mean_bound <= b.bounds.mean() + 1e-9
+    assert b.swarm_mean_bound >= b.bounds.mean() / 2
+    # the split used for large swarms: a certified lower bound and a reached value
+    sols = [fb._follower(P, i) for i in range(b.bounds.size)]
+    lower, reached = fb._swarm(P, sols)
+    assert lower <= b.swarm_mean_bound * (1 + 1e-7)
+    assert reached >= b.swarm_mean_bound * (1 - 1e-7)
+    assert b.hull_bounds.shape == b.bounds.shape
+    assert (b.hull_bounds >= 0).all()
+
+
+def test_zero_where_the_target_is_reachable():
+    # q = 1, no saturation, no delay, no unmatched disturbance, leaders at constant speed
+    # (the followers' first row, so (A - A_L) x* is in the range of B): the input cancels
+    # the initial error before t0, then a ramp holds the follower on its target
+    sets = [
+        "simulation.q=1",
+        "simulation.t_end=6",
+        "saturation={}",
+        'disturbance={ kind = "none" }',
+    ]
+    rest = "leaders.A=[[0.0, 1.0], [0.0, 0.0]]"
+    sc = load("example2").with_overrides([*QUIET, *sets, rest])
+    assert reach(sc, t0=3.0, swarm=False, hull=False).bounds.max() < 1e-7
+    # at rest with a velocity (x* = (p, v), v != 0, p fixed): no follower can hold it
+    sc = load("example2").with_overrides([*QUIET, *sets, "leaders.A=[[0.0, 0.0], [0.0, 0.0]]"])
+    assert reach(sc, t0=3.0, swarm=False, hull=False).bounds.min() > 0.1
+    # the file's oscillating leaders: still reachable (on the grid times)
+    sc = load("example2").with_overrides([*QUIET, *sets])
+    assert reach(sc, t0=3.0, swarm=False, hull=False).bounds.max() < 1e-6
+
+
+def test_the_bound_grows_with_the_initial_error():
+    # leaders at rest at the origin, no bias or disturbance: the free error is the initial
+    # error's memory alone, so scaling x0 scales it (the same draws: x0 = half (2 U - 1))
+    base = ["simulation.t_end=8", 'disturbance={ kind = "none" }', "leaders.x0=0.0",
+            "fault.bias=0.0", *QUIET]  # fmt: skip
+    out = []
+    for half in (0.5, 1.5, 3.0):
+        sc = load("example2").with_overrides(
+            [*base, f"agents.x0={{ uniform = [{-half}, {half}] }}"]
+        )
+        out.append(reach(sc, t0=4.0, swarm=False, hull=False).bounds)
+    out = np.array(out)
+    assert (np.diff(out, axis=0) >= -1e-9).all()
+    assert out[-1].mean() > 2 * out[0].mean()
+
+
+def test_halving_the_default_grid_moves_no_bound_by_2_percent():
+    sc = load("example2").with_overrides([*QUIET, "simulation.t_end=10"])
+    a = reach(sc, t0=5.0, swarm=False, hull=False)
+    b = reach(sc, t0=5.0, grid_h=a.grid_h / 2, swarm=False, hull=False)
+    assert a.grid_h == pytest.approx(0.05)
+    assert np.abs(b.bounds / a.bounds - 1).max() <= 0.02
+
+
+def test_the_claims_say_whose_failure(short):
+    _, b = short
+    by = {c["source"]: c for c in bound_claims(b)}
+    # on [5, 8] s an input path keeps the mean error below 0.02 (the Euclidean norm too)
+    assert by["abstract"]["reachable"] is True
+    assert by["abstract"]["verdict"] == "the controller's"
+    # but 0.02 from 5.2 s on is out of reach for some followers: no controller's failure
+    t2 = by["table 2"]
+    k = int(t2["measured"].split("infeasible for ")[1].split(" of ")[0])
+    assert (k > 0) == (t2["reachable"] is False) == (t2["verdict"] == "no controller's")
+    assert by["section 5"]["reachable"] is True  # every follower can end in the hull
+    assert by["table 1"]["verdict"] == "the controller's"
+    # a threshold below the swarm bound: unreachable, no controller's
+    low = {c["source"]: c for c in bound_claims(b, threshold=b.swarm_mean_bound / 2, within=4.0)}
+    assert low["abstract"]["reachable"] is False
+    assert low["abstract"]["verdict"] == "no controller's"
+
+
+def test_cli_bound_json_and_its_guard(tmp_path, capsys):
+    out = tmp_path / "b.json"
+    args = ["bound", "example2", "--set", "simulation.t_end=6", "--from", "3", "--json", str(out)]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "the smallest max of the mean max-norm error any controller reaches" in text
+    doc = json.loads(out.read_text())
+    assert {"t0", "t_end", "norm", "followers", "swarm_mean_bound", "claims"} <= set(doc)
+    assert doc["norm"] == "inf"
+    assert doc["t0"] == 3.0
+    assert len(doc["followers"]) == 18
+    assert {"id", "bound"} <= set(doc["followers"][0])
+    assert main(args) == 2  # exists: --force needed
+    assert main([*args, "--force", "--quiet"]) == 0
+    foreign = tmp_path / "mine.json"
+    foreign.write_text('{"my": "data"}')
+    assert main([*args[:-1], str(foreign), "--force"]) == 2  # not fomas's: never replaced
+    assert foreign.read_text() == '{"my": "data"}'
+    assert main(["bound", "example2", "--from", "30"]) == 2  # beyond t_end, before any work
+
+
+def test_run_with_bound_names_whose_failure(tmp_path, capsys):
+    out = tmp_path / "r"
+    sets = ["--set", "simulation.t_end=6"]
+    assert main(["run", "example2", "--out", str(out), "--bound", *sets]) == 0
+    printed = capsys.readouterr().out
+    # on [5, 6] s an input path meets the abstract's 0.02; the run's law does not
+    assert "the controller's failure: the smallest max of the mean" in printed
+    summ = json.loads((out / "summary.json").read_text())
+    abstract = next(c for c in summ["claims"] if c["source"] == "abstract")
+    assert abstract["holds"] is False
+    assert abstract["bound"]["verdict"] == "the controller's"
+    assert all("bound" in c for c in summ["claims"])
+    assert summ["bound"]["norm"] == "inf"
