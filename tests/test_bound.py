@@ -169,3 +169,34 @@ def test_run_with_bound_names_whose_failure(tmp_path, capsys):
     assert abstract["bound"]["verdict"] == "the controller's"
     assert all("bound" in c for c in summ["claims"])
     assert summ["bound"]["norm"] == "inf"
+
+
+def test_compare_has_the_gap_to_bound_and_the_improvement(tmp_path, capsys):
+    import csv
+
+    out = tmp_path / "cmp"
+    sets = ["--set", "simulation.t_end=8", "--set", "noise.sigma=0", "--from", "4"]
+    assert main(["compare", "example2", "--out", str(out), "--quiet", *sets]) == 0
+    doc = json.loads((out / "compare.json").read_text())
+    assert doc["baseline"] == "scenario law"
+    assert doc["bound"]["t0"] == 4.0
+    bounds = np.array([f["bound"] for f in doc["bound"]["followers"]])
+    for row in doc["rows"]:
+        gaps = np.array(row["followers"]["gap"], dtype=float)
+        err = np.array(row["followers"]["max_error"], dtype=float)
+        assert np.allclose(gaps, err / bounds)
+        assert (gaps >= 1 - 1e-6).all(), row["controller"]  # nobody beats the bound
+        assert row["gap_to_bound"] == pytest.approx(gaps.mean())
+        assert row["window_max_error"] == pytest.approx(err.max())
+    by = {r["controller"]: r for r in doc["rows"]}
+    assert by["scenario law"]["improvement_pct"] == 0.0
+    base = np.mean(by["scenario law"]["followers"]["max_error"])
+    prop = by["proposed (event-triggered)"]
+    mine = np.mean(prop["followers"]["max_error"])
+    assert prop["improvement_pct"] == pytest.approx(100 * (1 - mine / base))
+    header = next(csv.reader((out / "compare.csv").open()))
+    assert header[-3:] == ["window_max_error", "gap_to_bound", "improvement_pct"]
+    assert "Gap to bound" in (out / "compare.md").read_text()
+    assert "Gap to bound" in (out / "compare.tex").read_text()
+    assert main(["compare", "example2", "--out", str(tmp_path / "x"), "--baseline", "nope"]) == 2
+    assert "--baseline 'nope' is not a row" in capsys.readouterr().err

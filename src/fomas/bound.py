@@ -377,9 +377,12 @@ def _master(cols: list[list[np.ndarray]]) -> tuple[float, np.ndarray]:
     return float(sol.fun), lam / lam.sum() if lam.sum() > 0 else np.full(K, 1.0 / K)
 
 
-def _swarm(P: _Problem, sols: list, rtol: float = 0.005, max_iter: int = 8) -> tuple[float, float]:
+def _swarm(
+    P: _Problem, sols: list, rtol: float = 0.005, max_iter: int = 8, time_limit: float = 20.0
+) -> tuple[float, float]:
     """``min_w max_k mean_i ||e_i(t_k)||_inf``: a certified lower bound and the value an
-    input reaches, within ``rtol`` of each other unless ``max_iter`` rounds ran out.
+    input reaches, within ``rtol`` of each other unless ``max_iter`` rounds or
+    ``time_limit`` seconds ran out (both are valid whenever the loop stops).
 
     The followers' programs are coupled only through the time-wise mean, so Lagrangian
     duality splits them: for any time weights ``lam`` (``lam >= 0``, summing to 1),
@@ -397,7 +400,10 @@ def _swarm(P: _Problem, sols: list, rtol: float = 0.005, max_iter: int = 8) -> t
     lam = np.mean([lam for _, _, lam in sols], axis=0)
     lower, best = 0.0, lam
     upper = float(np.mean([c[0] for c in cols], axis=0).max())
+    start = time.perf_counter()
     for k in range(max_iter + 1):
+        if k and time.perf_counter() - start > time_limit:
+            break
         if k:
             upper, dual = _master(cols)
             lam = 0.5 * dual + 0.5 * best
@@ -619,3 +625,42 @@ def annotate(claims: list[dict], bounds: list[dict]) -> list[dict]:
             {**c, "bound": {k: b[k] for k in ("reachable", "verdict", "measured")}} if b else c
         )
     return out
+
+
+def window_errors(ds, t0: float) -> np.ndarray:
+    """Each follower's ``max_{t >= t0} ||e_i(t)||_inf`` in a run's dataset (its saved
+    samples; NaN for a follower whose error is not finite there)."""
+    e = np.asarray(ds["e"].transpose("time", "follower", "state").values, dtype=float)
+    keep = np.asarray(ds["time"].values, dtype=float) >= t0 - 1e-9
+    with np.errstate(invalid="ignore"):
+        err = np.abs(e[keep]).max(axis=(0, 2)) if keep.any() else np.full(e.shape[1], np.nan)
+    return np.where(np.isfinite(err), err, np.nan)
+
+
+def gap_columns(table: list[dict], results: dict, b: Reach, baseline: str | None) -> dict[str, Any]:
+    """Add the bound's columns (:data:`fomas.analysis.tables.BOUND_COLUMNS`) to the rows
+    of a comparison ``table`` in place; ``results``: each row's dataset. The gap of a
+    follower is its max error on ``[t0, t_end]`` over its bound (1.0: optimal; none where
+    the bound is 0); the row's is the mean over followers. The improvement is ``100 (1 -
+    E / E_base)`` with ``E`` the mean over followers of the max error on the window.
+    Returns what the JSON keeps: the per-follower errors and gaps of every row."""
+    per: dict[str, Any] = {}
+    means = {}
+    for row in table:
+        name = row["controller"]
+        err = window_errors(results[name], b.t0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            gap = np.where(b.bounds > 0, err / b.bounds, np.nan)
+        ok = row.get("status", "ok") == "ok" and np.isfinite(err).all()
+        means[name] = float(err.mean()) if ok else None
+        row["window_max_error"] = float(err.max()) if ok else None
+        row["gap_to_bound"] = float(np.nanmean(gap)) if ok and np.isfinite(gap).any() else None
+        per[name] = {
+            "max_error": [None if not np.isfinite(v) else float(v) for v in err],
+            "gap": [None if not np.isfinite(v) else float(v) for v in gap],
+        }
+    base = means.get(baseline) if baseline is not None else None
+    for row in table:
+        e = means[row["controller"]]
+        row["improvement_pct"] = None if e is None or not base else float(100.0 * (1.0 - e / base))
+    return per

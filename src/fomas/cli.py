@@ -158,8 +158,13 @@ def _slug(name: str) -> str:
     return re.sub(r"[^0-9A-Za-z]+", "-", name).strip("-")
 
 
-def _compare_outputs(stage, sc, rows: dict, results: dict, summaries: dict, quiet: bool) -> None:
-    """Table 1 of the compared rows: printed, then written (tables, rows, figures)."""
+def _compare_outputs(
+    stage, sc, rows: dict, results: dict, summaries: dict, quiet: bool, bound=None,
+    baseline: str | None = None,
+) -> None:  # fmt: skip
+    """Table 1 of the compared rows: printed, then written (tables, rows, figures); with
+    a ``bound`` (:func:`fomas.bound.reach`), each row's gap to it and its improvement
+    against the ``baseline`` row."""
     from fomas.analysis import compare_table, to_csv, to_latex, to_markdown
     from fomas.analysis.figures import compare_errors
     from fomas.files import write_netcdf
@@ -170,6 +175,11 @@ def _compare_outputs(stage, sc, rows: dict, results: dict, summaries: dict, quie
     claims = table1_claims(table, summaries)
     for row in table:
         row["status"] = summaries[row["controller"]]["status"]
+    per = None
+    if bound is not None:
+        from fomas.bound import gap_columns
+
+        per = gap_columns(table, results, bound, baseline)
     shown = [  # a diverged row says so in the printed tables
         {**r, "controller": r["controller"] + (" (diverged)" if r["status"] != "ok" else "")}
         for r in table
@@ -180,6 +190,12 @@ def _compare_outputs(stage, sc, rows: dict, results: dict, summaries: dict, quie
             f"scenario {sc.name}, seed {sim['seed']}, q = {sim['q']:g}, t_end = {sim['t_end']:g} s"
         )
         print(md)
+        if bound is not None:
+            print(
+                f"gap to bound: each follower's max inf-norm error on [{bound.t0:g}, "
+                f"{bound.t_end:g}] s over the smallest any controller reaches (fomas bound; "
+                f"1.0 is optimal), mean over followers; improvement against {baseline!r}"
+            )
         for c in claims:
             mark = "holds" if c["holds"] else "FAILS"
             print(f"[{mark}] {c['claim']} ({c['source']}): {c['measured']}")
@@ -195,6 +211,11 @@ def _compare_outputs(stage, sc, rows: dict, results: dict, summaries: dict, quie
         ],
         "claims": claims,
     }
+    if bound is not None:
+        doc["bound"] = bound.to_dict()
+        doc["baseline"] = baseline
+        for r in doc["rows"]:
+            r["followers"] = per[r["controller"]]
 
     def row_dir(name):
         def write(d: Path) -> None:
@@ -225,6 +246,17 @@ def cmd_compare(args) -> int:
     out = Path(args.out or f"results/{sc.name}-compare")
     check_out(out)
     rows = baseline_overrides(sc)
+    baseline = args.baseline
+    if baseline is None:
+        baseline = "scenario law" if "scenario law" in rows else next(iter(rows))
+    if baseline not in rows:
+        raise ConfigError(
+            f"--baseline {baseline!r} is not a row; the rows are: " + ", ".join(map(repr, rows))
+        )
+    t_end = float(sc.data["simulation"]["t_end"])
+    t0 = args.t0 if args.t0 is not None else (5.0 if t_end > 5.0 else t_end / 2)
+    if not args.no_bound and not 0 <= t0 < t_end:
+        raise ConfigError(f"--from must be in [0, t_end) = [0, {t_end:g}), got {t0:g}")
     with _live_warnings():
         # every row built and checked before the first one runs
         variants = {name: sc.with_overrides(sets) for name, sets in rows.items()}
@@ -249,7 +281,16 @@ def cmd_compare(args) -> int:
                     var, swarms[name], _progress(args.quiet), attrs={"baseline": name}
                 )
                 results[name], summaries[name] = ds, summ
-            _compare_outputs(stage, sc, rows, results, summaries, args.quiet)
+            bound = None
+            if not args.no_bound:
+                from fomas.bound import reach
+
+                if not args.quiet:
+                    print("bound: what any controller can reach (fomas bound)", file=sys.stderr)
+                bound = reach(sc, t0=t0, swarm=False)
+            _compare_outputs(
+                stage, sc, rows, results, summaries, args.quiet, bound=bound, baseline=baseline
+            )
     if not args.quiet:
         print(f"wrote {out}/compare.csv, compare.md, compare.tex, compare.json, figures/")
     return 0
@@ -437,6 +478,17 @@ def build_parser() -> argparse.ArgumentParser:
         "compare", help="table 1: every baseline and the proposed scheme on one scenario"
     )
     _scenario_arguments(c, "results/NAME-compare")
+    c.add_argument(
+        "--from", dest="t0", type=float, metavar="T0",
+        help="the window [T0, t_end] of the gap to bound (default 5 s, or t_end / 2 when "
+        "the run is shorter)",
+    )  # fmt: skip
+    c.add_argument(
+        "--baseline", metavar="ROW",
+        help="the row the improvement is measured against (default: the scenario's own law "
+        "when it is a row, else the first row)",
+    )  # fmt: skip
+    c.add_argument("--no-bound", action="store_true", help="skip the bound and its columns")
     c.set_defaults(func=cmd_compare)
     b = sub.add_parser(
         "bound",

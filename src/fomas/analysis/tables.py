@@ -30,7 +30,19 @@ TABLE_COLUMNS = (
     ("communication_saving_pct", "Communication saving [%]"),
 )
 
+#: Columns added where a bound was computed (``fomas compare``): the max-norm error on
+#: the bound's window, its ratio to the bound (mean over followers; 1.0 is optimal) and
+#: the improvement of that error against the baseline row (table 2's last column).
+BOUND_COLUMNS = (
+    ("window_max_error", "Max inf-norm error, window"),
+    ("gap_to_bound", "Gap to bound"),
+    ("improvement_pct", "Improvement vs baseline [%]"),
+)
+
 _TABLE_FORMATS = {
+    "window_max_error": ".3g",
+    "gap_to_bound": ".2f",
+    "improvement_pct": ".1f",
     "max_error_norm": ".4g",
     "late_max_error": ".3g",
     "settling_time": ".2f",
@@ -109,6 +121,12 @@ def _table(rows: Any) -> list[dict[str, Any]]:
     )
 
 
+def _columns(table: list[dict[str, Any]]) -> tuple[tuple[str, str], ...]:
+    """:data:`TABLE_COLUMNS`, and :data:`BOUND_COLUMNS` where the rows carry them."""
+    extra = any("gap_to_bound" in r for r in table)
+    return TABLE_COLUMNS + BOUND_COLUMNS if extra else TABLE_COLUMNS
+
+
 def _cell(key: str, value: Any) -> str:
     if value is None:
         return _NULL
@@ -123,11 +141,12 @@ def to_markdown(rows: Any) -> str:
     ``rows`` is ``{controller name: summary}`` or the list from :func:`compare_table`.
     """
     table = _table(rows)
-    head = "| " + " | ".join(h for _, h in TABLE_COLUMNS) + " |"
-    align = "|:---|" + "---:|" * (len(TABLE_COLUMNS) - 1)
+    cols = _columns(table)
+    head = "| " + " | ".join(h for _, h in cols) + " |"
+    align = "|:---|" + "---:|" * (len(cols) - 1)
     lines = [head, align]
     for r in table:
-        cells = [_cell(k, r.get(k)).replace("|", r"\|") for k, _ in TABLE_COLUMNS]
+        cells = [_cell(k, r.get(k)).replace("|", r"\|") for k, _ in cols]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -169,12 +188,13 @@ def to_latex(rows: Any, *, booktabs: bool = True) -> str:
     \end{tabular}
     """  # noqa: E501
     table = _table(rows)
+    cols = _columns(table)
     top, mid, bottom = (r"\toprule", r"\midrule", r"\bottomrule") if booktabs else (r"\hline",) * 3
-    lines = [r"\begin{tabular}{l" + "r" * (len(TABLE_COLUMNS) - 1) + "}", top]
-    lines.append(" & ".join(_latex_escape(h) for _, h in TABLE_COLUMNS) + r" \\")
+    lines = [r"\begin{tabular}{l" + "r" * (len(cols) - 1) + "}", top]
+    lines.append(" & ".join(_latex_escape(h) for _, h in cols) + r" \\")
     lines.append(mid)
     for r in table:
-        cells = [_latex_escape(_cell(k, r.get(k))) for k, _ in TABLE_COLUMNS]
+        cells = [_latex_escape(_cell(k, r.get(k))) for k, _ in cols]
         lines.append(" & ".join(cells) + r" \\")
     lines += [bottom, r"\end{tabular}"]
     return "\n".join(lines)
@@ -196,7 +216,7 @@ def to_csv(rows: Any, path: str | os.PathLike[str]) -> Path:
     table = _table(rows)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    keys = [k for k, _ in TABLE_COLUMNS]
+    keys = [k for k, _ in _columns(table)]
     writer.writerow(keys)
     for r in table:
         writer.writerow(["" if r.get(k) is None else r[k] for k in keys])
