@@ -34,6 +34,17 @@ def _matrix(name: str, value: Any, rows: int | None = None, cols: int | None = N
     return arr
 
 
+def _control():
+    """python-control, an optional dependency (``pip install 'fomas[control]'``)."""
+    try:
+        import control
+    except ImportError:
+        raise InputError(
+            "python-control is not installed: `pip install 'fomas[control]'` (or `control`)"
+        ) from None
+    return control
+
+
 @dataclass(frozen=True)
 class LinearAgents:
     """Linear followers ``D^q v = A v + B w``; ``position_index`` lists the position states.
@@ -87,6 +98,63 @@ class LinearAgents:
     @property
     def m(self) -> int:
         return int(self.B.shape[-1])
+
+    @classmethod
+    def from_statespace(
+        cls, sys: Any, position_index: Any = None, name: str | None = None
+    ) -> LinearAgents:
+        """Agents ``D^q v = A v + B w`` from a python-control ``StateSpace`` ``(A, B, C, D)``.
+
+        ``A`` and ``B`` are taken as they are (the fractional order ``q`` is the
+        scenario's; at ``q = 1`` this is the same system). ``position_index``: the
+        position states; by default the states ``C`` reads, when every row of ``C`` is a
+        unit vector and ``D = 0`` (a system whose outputs are its positions).
+
+        Examples
+        --------
+        >>> import control
+        >>> ag = LinearAgents.from_statespace(control.ss([[0, 1], [-2, -0.5]], [[0], [1]],
+        ...                                              [[1, 0]], [[0]]))
+        >>> ag.n, ag.m, ag.position_index
+        (2, 1, (0,))
+        """
+        ctl = _control()
+        if not isinstance(sys, ctl.StateSpace):
+            raise InputError(f"`sys` must be a python-control StateSpace, got {type(sys).__name__}")
+        if sys.dt not in (0, None):
+            raise InputError(
+                f"`sys` must be a continuous-time system (dt = 0), got dt = {sys.dt!r}: "
+                "fomas's agents are continuous-time Caputo systems"
+            )
+        A, B, C, D = (np.asarray(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
+        if position_index is None:
+            unit = C.size and np.all(np.isin(C, (0.0, 1.0))) and np.all(C.sum(axis=1) == 1.0)
+            if not unit or np.any(D != 0):
+                raise InputError(
+                    "`position_index` is needed: the system's C does not read states one by "
+                    f"one with D = 0 (C = {C.tolist()}), so its outputs are not positions"
+                )
+            position_index = tuple(int(k) for k in np.argmax(C, axis=1))
+        return cls(A, B, tuple(np.atleast_1d(position_index)), name or "statespace")
+
+    def to_statespace(self, agent: int = 0) -> Any:
+        """Agent ``agent``'s model as a python-control ``StateSpace``: ``A``, ``B``, the
+        positions as outputs (``C`` the rows of the identity at ``position_index``),
+        ``D = 0``. It is the integer-order twin (python-control knows no ``q``).
+
+        Examples
+        --------
+        >>> sys = double_integrator(2).to_statespace()
+        >>> sys.nstates, sys.ninputs, sys.noutputs
+        (4, 2, 2)
+        """
+        ctl = _control()
+        pick = lambda M: M[agent] if M.ndim == 3 else M  # noqa: E731
+        for M in (self.A, self.B):
+            if M.ndim == 3 and not 0 <= agent < M.shape[0]:
+                raise InputError(f"`agent` must be in [0, {M.shape[0] - 1}], got {agent}")
+        C = np.eye(self.n)[list(self.position_index)]
+        return ctl.ss(pick(self.A), pick(self.B), C, np.zeros((C.shape[0], self.m)))
 
     def check_count(self, N: int, what: str = "followers") -> None:
         for name, M in (("A", self.A), ("B", self.B)):
