@@ -200,3 +200,31 @@ def test_run_one_realization_of_a_grid_point(tmp_path):
         assert ds.attrs["grid_point"] == 2
         assert ds.attrs["realization"] == 3
         assert (ds["x"].values == res.x[:, 0]).all()
+
+
+def test_progress_is_richs_bar_on_a_terminal_and_nothing_elsewhere():
+    import io
+
+    from fomas.progress import Bar, stop_all
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty, log = Tty(), io.StringIO()
+    bar = Bar(10, "steps", "run", stream=tty)
+    bar(4, 10)
+    assert bar.progress is not None
+    bar(10, 10)  # done: stops itself
+    assert bar.progress is None
+    import re
+
+    assert "10/10 steps" in re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", tty.getvalue())
+    quiet = Bar(10, "steps", "run", stream=log)
+    quiet(10, 10)
+    assert log.getvalue() == ""
+    assert Bar(3, "x", stream=tty, enabled=False).progress is None
+    left = Bar(5, "realizations", "sweep", stream=Tty(), done=2, extra="{task.fields[b]} b", b=0)
+    left.advance(1, b=1)
+    stop_all()  # what an error or an interrupt does before its message
+    assert left.progress is None

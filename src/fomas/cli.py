@@ -22,22 +22,21 @@ from fomas.errors import ConfigError, FomasError
 __all__ = ["main"]
 
 
-class _Progress:
-    """``[####    ]  12.3 %  step n/N`` on stderr; remembers whether a line is open."""
+def _progress(quiet: bool, label: str = "run"):
+    """The engine's progress callback: a rich bar of the steps (none with ``--quiet`` or
+    when stderr is not a terminal), made on the first call, when the total is known."""
+    if quiet:
+        return None
+    from fomas.progress import Bar
 
-    open_line = False  # a bar is drawn and its line not ended (class-wide: one at a time)
+    bar: list = []
 
-    def __call__(self, done: int, total: int) -> None:
-        frac = done / max(total, 1)
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r  [{bar:<30}] {100 * frac:5.1f} %  step {done}/{total}")
-        _Progress.open_line = done < total
-        if done >= total:
-            sys.stderr.write("\n")
+    def progress(done: int, total: int) -> None:
+        if not bar:
+            bar.append(Bar(total, "steps", label))
+        bar[0](done, total)
 
-
-def _progress(quiet: bool):
-    return None if quiet else _Progress()
+    return progress
 
 
 @contextlib.contextmanager
@@ -49,9 +48,7 @@ def _live_warnings():
         text = str(message)
         if text not in seen:
             seen.add(text)
-            end = "\n" if _Progress.open_line else ""
-            print(f"{end}warning: {text}", file=sys.stderr)
-            _Progress.open_line = False
+            print(f"warning: {text}", file=sys.stderr)  # above a live bar
 
     with warnings.catch_warnings():
         warnings.simplefilter("always")
@@ -275,10 +272,11 @@ def cmd_compare(args) -> int:
             _interrupt_note(args, f"nothing was written and {out} is as it was")
             results, summaries = {}, {}
             for k, (name, var) in enumerate(variants.items()):
-                if not args.quiet:
-                    print(f"[{k + 1}/{len(variants)}] {name}", file=sys.stderr)
+                label = f"[{k + 1}/{len(variants)}] {name}"
+                if not args.quiet and not sys.stderr.isatty():
+                    print(label, file=sys.stderr)  # a log gets the rows, a terminal the bars
                 ds, summ, _ = _simulate(
-                    var, swarms[name], _progress(args.quiet), attrs={"baseline": name}
+                    var, swarms[name], _progress(args.quiet, label), attrs={"baseline": name}
                 )
                 results[name], summaries[name] = ds, summ
             bound = None
@@ -556,9 +554,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _end_line() -> None:
-    if _Progress.open_line:
-        sys.stderr.write("\n")
-        _Progress.open_line = False
+    from fomas.progress import stop_all
+
+    stop_all()
 
 
 def entry() -> int:

@@ -20,7 +20,6 @@ import hashlib
 import logging
 import math
 import os
-import sys
 import time
 import uuid
 import warnings
@@ -85,40 +84,6 @@ class SweepResult:
     files: list[Path] = field(default_factory=list)
     batch_size: int | None = None
     workers: int = 0
-
-
-class _Progress:
-    """``[####    ]  done/total realizations  rate/s  ETA`` on stderr."""
-
-    def __init__(self, done: int, total: int, stream: Any = None) -> None:
-        self.start_done, self.done, self.total = done, done, total
-        self.t0 = time.perf_counter()
-        self.stream = stream or sys.stderr
-        self.show()
-
-    def show(self) -> None:
-        frac = self.done / max(self.total, 1)
-        new = self.done - self.start_done
-        dt = time.perf_counter() - self.t0
-        rate = new / dt if dt > 0 and new else 0.0
-        if rate > 0:
-            eta_s = round((self.total - self.done) / rate)
-            eta = f"ETA {eta_s // 3600:d}:{eta_s // 60 % 60:02d}:{eta_s % 60:02d}"
-        else:
-            eta = "ETA --:--:--"
-        bar = "#" * int(30 * frac)
-        self.stream.write(
-            f"\r  [{bar:<30}] {self.done}/{self.total} realizations  {rate:7.2f}/s  {eta}"
-        )
-        self.stream.flush()
-
-    def update(self, n: int) -> None:
-        self.done += n
-        self.show()
-
-    def close(self) -> None:
-        self.stream.write("\n")
-        self.stream.flush()
 
 
 def _check_int(name: str, value: Any, low: int, allow_none: bool = False) -> int | None:
@@ -431,7 +396,14 @@ def _compute(st: _State, intr: Interrupts, where: tuple, spec: tuple, progress, 
 
 
 def _commit_all(st: _State, intr: Interrupts, results, progress, on_commit) -> None:
-    bar = _Progress(st.done, st.total) if progress else None
+    bar = None
+    if progress:
+        from fomas.progress import Bar
+
+        bar = Bar(
+            st.total, "realizations", "sweep", done=st.done,
+            extra="{task.fields[batches]} batches", batches=0,
+        )  # fmt: skip
     try:
         for res in results:
             with intr.zone("commit"):
@@ -441,7 +413,7 @@ def _commit_all(st: _State, intr: Interrupts, results, progress, on_commit) -> N
             st.batches += 1
             st.done += res.batch.n
             if bar is not None:
-                bar.update(res.batch.n)
+                bar.advance(res.batch.n, batches=st.batches)
             if on_commit is not None:
                 on_commit(res.batch, st.done, st.total)
     finally:
