@@ -228,3 +228,28 @@ def test_progress_is_richs_bar_on_a_terminal_and_nothing_elsewhere():
     left.advance(1, b=1)
     stop_all()  # what an error or an interrupt does before its message
     assert left.progress is None
+
+
+def test_results_as_compressed_netcdf4(tmp_path):
+    import numpy as np
+    import xarray as xr
+
+    pytest.importorskip("h5netcdf")
+    seed = 2**40 + 3  # beyond NetCDF-3's 32-bit integer attributes
+    base = ["run", "example2", "--quiet", "--seed", str(seed), "--set", "simulation.t_end=1"]
+    assert main([*base, "--out", str(tmp_path / "n3")]) == 0
+    assert main([*base, "--out", str(tmp_path / "n4"), "--format", "netcdf4"]) == 0
+    n3, n4 = tmp_path / "n3" / "results.nc", tmp_path / "n4" / "results.nc"
+    assert n3.read_bytes()[:3] == b"CDF"
+    assert n4.read_bytes()[:4] == b"\x89HDF"
+    assert n4.stat().st_size < 0.8 * n3.stat().st_size  # compressed
+    with xr.open_dataset(n3, engine="scipy") as a, xr.open_dataset(n4, engine="h5netcdf") as b:
+        assert a.attrs["seed"] == str(seed)  # NetCDF-3 keeps it as text
+        assert b.attrs["seed"] == seed  # NetCDF-4 as the integer it is
+        for name in ("x", "xL", "e", "u_sat", "event_time"):
+            assert np.array_equal(a[name].values, b[name].values)
+    s3 = json.loads((tmp_path / "n3" / "summary.json").read_text())
+    s4 = json.loads((tmp_path / "n4" / "summary.json").read_text())
+    assert s3 == s4
+    assert main(["plot", str(n4), "--out", str(tmp_path / "figs")]) == 0  # read back
+    assert (tmp_path / "figs").is_dir()

@@ -105,11 +105,12 @@ def _interrupt_note(args, text: str) -> None:
 
 def cmd_run(args) -> int:
     from fomas.analysis import format_table, make_figures
-    from fomas.files import OutputDir, check_out, write_netcdf
+    from fomas.files import OutputDir, check_format, check_out, write_netcdf
 
     sc = _scenario(args)
     out = Path(args.out or f"results/{sc.name}")
     check_out(out)
+    fmt = check_format(args.format)
     _check_indices(args.realization, args.grid_point)
     with _live_warnings():
         sw = sc.swarm()  # every part checked, the memory estimated: before any work
@@ -137,7 +138,7 @@ def cmd_run(args) -> int:
                 print(f"wall time {res.wall_time:.2f} s for {res.n_steps} steps")
             stage.write_all(
                 [
-                    ("results.nc", lambda p: write_netcdf(ds, p)),
+                    ("results.nc", lambda p: write_netcdf(ds, p, fmt)),
                     ("summary.json", lambda p: p.write_text(_json(summ))),
                     ("figures", lambda p: make_figures(ds, p)),
                 ],
@@ -157,7 +158,7 @@ def _slug(name: str) -> str:
 
 def _compare_outputs(
     stage, sc, rows: dict, results: dict, summaries: dict, quiet: bool, bound=None,
-    baseline: str | None = None,
+    baseline: str | None = None, fmt: str = "netcdf3",
 ) -> None:  # fmt: skip
     """Table 1 of the compared rows: printed, then written (tables, rows, figures); with
     a ``bound`` (:func:`fomas.bound.reach`), each row's gap to it and its improvement
@@ -217,7 +218,7 @@ def _compare_outputs(
     def row_dir(name):
         def write(d: Path) -> None:
             d.mkdir()
-            write_netcdf(results[name], d / "results.nc")
+            write_netcdf(results[name], d / "results.nc", fmt)
             (d / "summary.json").write_text(_json(summaries[name]))
 
         return write
@@ -235,13 +236,14 @@ def _compare_outputs(
 
 
 def cmd_compare(args) -> int:
-    from fomas.files import OutputDir, check_out
+    from fomas.files import OutputDir, check_format, check_out
     from fomas.footprint import check
     from fomas.paper.baselines import baseline_overrides
 
     sc = _scenario(args)
     out = Path(args.out or f"results/{sc.name}-compare")
     check_out(out)
+    fmt = check_format(args.format)
     rows = baseline_overrides(sc)
     baseline = args.baseline
     if baseline is None:
@@ -287,8 +289,9 @@ def cmd_compare(args) -> int:
                     print("bound: what any controller can reach (fomas bound)", file=sys.stderr)
                 bound = reach(sc, t0=t0, swarm=False)
             _compare_outputs(
-                stage, sc, rows, results, summaries, args.quiet, bound=bound, baseline=baseline
-            )
+                stage, sc, rows, results, summaries, args.quiet, bound=bound, baseline=baseline,
+                fmt=fmt,
+            )  # fmt: skip
     if not args.quiet:
         print(f"wrote {out}/compare.csv, compare.md, compare.tex, compare.json, figures/")
     return 0
@@ -307,8 +310,10 @@ def open_results(path: Path):
         raise ConfigError(f"{path}: no such file")
     if path.is_dir():
         raise ConfigError(f"{path}: is a directory; give the results.nc file in it")
+    from fomas.files import netcdf_engine
+
     try:
-        with xr.open_dataset(path, engine="scipy") as ds:
+        with xr.open_dataset(path, engine=netcdf_engine(path)) as ds:
             ds = ds.load()
     except Exception as exc:  # scipy and xarray raise many kinds for a bad file
         why = " ".join(str(exc).split())
@@ -444,6 +449,11 @@ def _scenario_arguments(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--seed", type=int, help="override simulation.seed")
     p.add_argument("--force", action="store_true", help="replace a non-empty --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar or table")
+    p.add_argument(
+        "--format", choices=("netcdf3", "netcdf4"), default="netcdf3",
+        help="results.nc as NetCDF-3 (default, any tool reads it) or NetCDF-4/HDF5, "
+        "compressed (needs fomas[netcdf4])",
+    )  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -47,13 +47,16 @@ import numpy as np
 from fomas.errors import ConfigError, OutputError
 
 __all__ = [
+    "FORMATS",
     "MARKER",
     "STALE_AFTER_S",
     "OutputDir",
     "atomic_write",
+    "check_format",
     "check_out",
     "clean_stale",
     "netcdf_attrs",
+    "netcdf_engine",
     "owned",
     "read_marker",
     "write_marker",
@@ -137,14 +140,61 @@ def netcdf_attrs(attrs: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def write_netcdf(ds: Any, path: Path) -> None:
-    """``ds`` as a NetCDF-3 file (scipy engine), written atomically (see :func:`atomic_write`).
+#: The file formats fomas writes datasets in (``--format``).
+FORMATS = ("netcdf3", "netcdf4")
 
-    Attributes go through :func:`netcdf_attrs`, on a shallow copy: ``ds`` is unchanged.
+
+def _h5netcdf() -> None:
+    try:
+        import h5netcdf  # noqa: F401
+        import h5py  # noqa: F401
+    except ImportError:
+        raise ConfigError(
+            "--format netcdf4 needs h5netcdf and h5py: `pip install 'fomas[netcdf4]'`"
+        ) from None
+
+
+def check_format(fmt: str) -> str:
+    """``fmt`` checked against :data:`FORMATS` (and its library installed)."""
+    if fmt not in FORMATS:
+        raise ConfigError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    if fmt == "netcdf4":
+        _h5netcdf()
+    return fmt
+
+
+def write_netcdf(ds: Any, path: Path, format: str = "netcdf3") -> None:
+    """``ds`` as a NetCDF file, written atomically (see :func:`atomic_write`).
+
+    ``"netcdf3"`` (the default, readable by every tool, scipy's engine): attributes go
+    through :func:`netcdf_attrs`, on a shallow copy (``ds`` is unchanged).
+    ``"netcdf4"``: NetCDF-4/HDF5 through h5netcdf, every variable gzip-compressed
+    (level 4, byte-shuffled); 64-bit integer attributes are kept as they are.
     """
     ds = ds.copy(deep=False)
+    if format == "netcdf4":
+        _h5netcdf()
+        ds.attrs = {k: int(v) if isinstance(v, bool | np.bool_) else v for k, v in ds.attrs.items()}
+        enc = {
+            name: {"compression": "gzip", "compression_opts": 4, "shuffle": True}
+            for name, v in ds.variables.items()
+            if v.ndim > 0 and v.dtype.kind in "fiub"
+        }
+        atomic_write(Path(path), lambda p: ds.to_netcdf(p, engine="h5netcdf", encoding=enc))
+        return
     ds.attrs = netcdf_attrs(ds.attrs)
     atomic_write(Path(path), lambda p: ds.to_netcdf(p, engine="scipy"))
+
+
+def netcdf_engine(path: Path) -> str:
+    """The xarray engine that reads ``path``: scipy for NetCDF-3, h5netcdf for NetCDF-4
+    (told apart by the file's first bytes)."""
+    with open(path, "rb") as fh:
+        head = fh.read(8)
+    if head.startswith(b"\x89HDF"):
+        _h5netcdf()
+        return "h5netcdf"
+    return "scipy"
 
 
 # -- the marker --------------------------------------------------------------------------
