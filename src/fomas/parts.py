@@ -24,10 +24,11 @@ float64 arrays; shapes use ``n`` states, ``m`` inputs; times in seconds):
 
 ``law``
     ``control(p, t, i, x, out)``: the command ``u_i0`` into ``out`` (m,), for follower
-    ``i`` at an event; ``x = (s, e, v, y_hat, z, est, r_L, s_delayed)``: surface (m,),
+    ``i`` at an event; ``x = (s, e, v, y_hat, z, est, r_L, s_delayed, r)``: surface (m,),
     error ``v - y_hat`` (n,), measured state (n,), reference (n,), disagreement with the
     neighbours' messages (n,), the law's own states (``n_states``,), the leaders' known
-    input (k,), the surface ``tau`` ago (m,).
+    input (k,), the surface ``tau`` ago (m,), and the realization's index (for a law that
+    keeps a memory per realization in its parameters, as the mpc law does).
     ``rates(p, x, est, out)``: the rates of its states (``n_states``,), every step;
     ``x = (s, u_sat, saturated)``: surface, saturated input, 1.0 where a channel was
     saturated.
@@ -97,6 +98,7 @@ class Context:
     bias: np.ndarray
     edges: np.ndarray
     seeds: tuple[Any, ...] = ()
+    solver: tuple = ("pece", "auto", "auto", 1e-12)  # the stepper: method, history, start, tol
     law_surface: bool = True  # C is the law's own (False: the position states)
 
     @classmethod

@@ -48,6 +48,7 @@ _BUILTIN = {
         "smc": "fomas.control.sliding_mode:SlidingModeLaw",
         "saturated-linear": "fomas.control.laws:SaturatedLinearLaw",
         "protocol": "fomas.control.protocol:LinearProtocol",
+        "mpc": "fomas.control.mpc:MPCLaw",
     },
     "trigger": {
         "eq4": "fomas.control.triggers:Eq4Trigger",

@@ -90,7 +90,7 @@ class Swarm:
     def M(self) -> int:
         return self.topology.n_leaders
 
-    def context(self, R=1, h=1.0, n_steps=1, rho=None, bias=None, seeds=()) -> Context:
+    def context(self, R=1, h=1.0, n_steps=1, rho=None, bias=None, seeds=(), solver=None) -> Context:
         """The :class:`~fomas.parts.Context` the parts check and pack themselves against."""
         ag, N, M, n, m = self.agents, self.N, self.M, self.agents.n, self.agents.m
         law = self.controller
@@ -111,6 +111,7 @@ class Swarm:
             rho=zero + 1.0 if rho is None else rho, bias=zero if bias is None else bias,
             edges=np.array(self.topology.edges, dtype=float).reshape(-1, 3),
             seeds=tuple(seeds), law_surface=own,
+            solver=tuple(solver) if solver is not None else ("pece", "auto", "auto", 1e-12),
         )  # fmt: skip
 
     def parts(self) -> dict:

@@ -593,7 +593,8 @@ class Scenario:
         N, M = net["followers"], net["leaders"]
         ctx = Context.sizes(N, M, ag.n, ag.m)
         law = self._part(
-            "controller", lambda: self._controller(d["controller"], d["saturation"], ag.n)
+            "controller",
+            lambda: self._controller(d["controller"], d["saturation"], ag.n, d["delay"]),
         )
         ref = self._part("reference", lambda: self._reference(d["reference"]))
         trig = d["trigger"]
@@ -672,9 +673,10 @@ class Scenario:
         table = {k: v for k, v in a.items() if k not in ("model", "x0")}
         return registry.build("model", a["model"], table, {})
 
-    def _controller(self, c: dict, sat: dict, n: int):
+    def _controller(self, c: dict, sat: dict, n: int, delay: dict | None = None):
         table = {k: v for k, v in c.items() if k != "law"}
-        return registry.build("law", c["law"], table, {"n": n, "saturation": sat})
+        env = {"n": n, "saturation": sat, "delay": delay or {}}
+        return registry.build("law", c["law"], table, env)
 
     def _reference(self, r: dict):
         return registry.build(
@@ -747,7 +749,7 @@ class Scenario:
             "leaders": ("leaders", lambda: self._leaders(d["leaders"], ag)),
             "controller": (
                 "controller",
-                lambda: self._controller(d["controller"], d["saturation"], ag.n),
+                lambda: self._controller(d["controller"], d["saturation"], ag.n, d["delay"]),
             ),
             "reference": ("reference", lambda: self._reference(d["reference"])),
             "trigger": ("trigger", lambda: self._trigger(d["trigger"])),

@@ -53,7 +53,7 @@ class Run:
             else sw.topology.containment_weights()
         )
         x0, x0_leaders = self._draw(seeds)
-        ctx = sw.context(self.R, h, n_steps, self.rho, self.bias, seeds)
+        ctx = sw.context(self.R, h, n_steps, self.rho, self.bias, seeds, solver)
         parts = sw.parts()
         parts["delay"].check(ctx)
         self.law, self.distributed = parts["law"], bool(parts["reference"].distributed)

@@ -174,7 +174,7 @@ def actuate_stage(io, pa, r, t, nstep, y, vm, yh, lin):
         if io.fire[r, i]:
             for k in range(vm.shape[2]):
                 io.e[k] = vm[r, i, k] - yh[r, i, k]
-            x = (io.s[r, i], io.e, vm[r, i], yh[r, i], io.z[r, i], est, lin, io.sdel[r, i])
+            x = (io.s[r, i], io.e, vm[r, i], yh[r, i], io.z[r, i], est, lin, io.sdel[r, i], r)
             law_control(p_law, t, i, x, io.u_held[r, i])
         delay(p_delay, r, i, nstep, io.u_held[r, i], io.u_del)
         saturation(p_sat, i, io.u_del, io.u_sat[r, i], io.saturated)

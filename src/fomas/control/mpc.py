@@ -1,0 +1,511 @@
+r"""A memory-aware receding-horizon law (``controller.law = "mpc"``).
+
+The follower's model is linear and time-invariant, so its discrete trajectory (the
+fractional stepper's, with the same weights) is a superposition: the response to its
+initial state, ``Phi(t) v(0)``, plus a shifted step response ``S(t - t_j - tau) du_j`` for
+every change ``du_j`` of the law's own command (delivered ``tau`` later). The law keeps
+its command changes, so at an update it predicts, with the exact Caputo memory, where the
+follower goes if the command stays as it is:
+
+    v(t_k) = v_meas(t) + (Phi(t_k) - Phi(t)) v(0)
+             + sum_j (S(t_k - t_j - tau) - S(t - t_j - tau)) du_j,
+
+anchored on the measurement (offset-free: whatever the model lacks, the bias, slow
+disturbances, ``rho``, is held at its current effect). The target, the leaders'
+combination ``y = alpha x_L``, obeys ``D^q y = A_L y``; its initial state is fitted
+online by recursive least squares (with forgetting) to the reference the follower uses,
+so ``y(t_k) = y_hat(t) + (Phi_L(t_k) - Phi_L(t)) y0_hat``.
+
+The decision is the command on ``P`` blocks of the horizon; its effect on the predicted
+error is ``M x`` with ``M`` built once from the step response (the model is
+time-invariant), so the problem ``min |e + M x|^2 + lam |D x|^2`` subject to the
+saturation box is one condensed QP whose Hessian is built once. Its only constraints are
+bounds, so it is solved in the compiled loop by accelerated projected gradient (FISTA,
+warm-started from the previous plan, step ``1 / L`` with ``L`` the Hessian's largest
+eigenvalue): no solver call leaves the compiled step. The law runs at the events, like
+every law, and recomputes at most every ``every`` seconds (else it holds its command).
+
+The prediction is exact: with the plant's own ``rho`` and a constant input it equals the
+engine's trajectory to rounding (``tests/test_mpc.py``), for the engine's default start
+(a Lubich start correction is not shift-invariant, so with it the superposition is
+approximate). The law is not yet a good one: on Example 2 with noise and delay off its
+mean gap to the bound (``fomas bound``) is 2.1 on [5, 20] s and 2.4 on [15, 20] s, where
+the sliding-mode law's is 1.8 and 2.5; with the file's noise it is 4.6 (sliding mode
+3.5). Its quadratic cost and one-second horizon do not see what the bound's minimax over
+the whole run does, and the lumped-input fit is held constant over the horizon.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar, NamedTuple
+
+import numpy as np
+
+from fomas._checks import finite_array
+from fomas._jit import kernel
+from fomas.control.laws import Law, no_rates
+from fomas.errors import InputError
+from fomas.parts import Context
+
+__all__ = ["MPCLaw"]
+
+
+class MPCParams(NamedTuple):
+    h: float
+    every: int  # steps between updates, at least
+    P: int  # blocks of the horizon
+    Bs: int  # steps per block
+    lag: int  # input delay, steps
+    Phi: np.ndarray  # (T, n, n): v(t) = Phi(t) v(0) with no input
+    S0: np.ndarray  # (T, n, m): the response to a unit command set at step 0
+    S: np.ndarray  # (T, n, m): ... changed at a later step (d steps after the change)
+    Sd: np.ndarray  # (T, n, n): the response to a unit constant input on each state
+    PhiL: np.ndarray  # (T, n, n): the target's free response
+    M: np.ndarray  # (P n, P m): the blocks' effect on the error at the horizon points
+    MtQ: np.ndarray  # (P m, P n)
+    MQM: np.ndarray  # (P m, P m): M^T Q M
+    DtD: np.ndarray  # (P m, P m): the moves' penalty
+    lam: float
+    L1: float  # the largest eigenvalue of M^T Q M
+    lo: np.ndarray  # (N, m)
+    hi: np.ndarray  # (N, m)
+    iters: int
+    forget: float
+    t_fit: float
+    # per realization and follower
+    jt: np.ndarray  # (R, N, C) the steps of the command changes
+    ju: np.ndarray  # (R, N, C, m) the changes
+    nj: np.ndarray  # (R, N)
+    ucur: np.ndarray  # (R, N, m) the command in force
+    last: np.ndarray  # (R, N) the step of the last update
+    v0: np.ndarray  # (R, N, n)
+    FA: np.ndarray  # (R, N, n, n) the target fit's normal matrix
+    Fb: np.ndarray  # (R, N, n)
+    TA: np.ndarray  # (R, N, m + n, m + n) the fit of rho and the lumped input's
+    Tb: np.ndarray  # (R, N, m + n)
+    rho_lo: float  # the fit's rho is held in [rho_lo, 1]
+    prior: float  # weight of the prior rho = 1, delta = 0
+    plan: np.ndarray  # (R, N, P m) the last plan (warm start)
+    # scratch
+    base: np.ndarray  # (P n,)
+    g: np.ndarray  # (P m,)
+    xk: np.ndarray  # (P m,)
+    yk: np.ndarray  # (P m,)
+    xo: np.ndarray  # (P m,)
+    y0: np.ndarray  # (n,)
+    W: np.ndarray  # (m + n, m + n + 1)
+    th: np.ndarray  # (m + n,): rho, then delta
+    U: np.ndarray  # (n, m)
+    Hq: np.ndarray  # (P m, P m)
+
+
+@kernel
+def _at(T, k):
+    """Row ``k`` of a response table, clipped to its end (``k >= 0``)."""
+    return T[min(k, T.shape[0] - 1)]
+
+
+@kernel
+def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
+    """The predicted error ``(P n,)`` at the horizon points if the command stays, with
+    the effectiveness ``rho`` (m,) and the lumped input ``delta`` (n,); ``vm``, ``yh`` the
+    measured state and the reference at step ``k``."""
+    n, m = vm.shape[0], p.S.shape[2]
+    P, Bs, lag = p.P, p.Bs, p.lag
+    nj = p.nj[r, i]
+    fitted = p.FA[r, i, 0, 0] > 0.0
+    for kk in range(P):
+        tk = k + (kk + 1) * Bs
+        Pk, P0 = _at(p.Phi, tk), _at(p.Phi, k)
+        Lk, L0 = _at(p.PhiL, tk), _at(p.PhiL, k)
+        Dk, D0 = _at(p.Sd, tk), _at(p.Sd, k)
+        for a in range(n):
+            acc = vm[a] - yh[a]
+            for b in range(n):
+                acc += (Pk[a, b] - P0[a, b]) * p.v0[r, i, b]
+                acc += (Dk[a, b] - D0[a, b]) * delta[b]
+                if fitted:
+                    acc -= (Lk[a, b] - L0[a, b]) * p.y0[b]
+            for j in range(nj):
+                T = p.S0 if p.jt[r, i, j] + lag == 0 else p.S
+                d1 = tk - p.jt[r, i, j] - lag
+                d0 = k - p.jt[r, i, j] - lag
+                for c in range(m):
+                    s1 = _at(T, d1)[a, c] if d1 > 0 else 0.0
+                    s0 = _at(T, d0)[a, c] if d0 > 0 else 0.0
+                    acc += (s1 - s0) * p.ju[r, i, j, c] * rho[c]
+            out[kk * n + a] = acc
+
+
+@kernel
+def _solve(W, size, out):
+    """``out[:size]`` solving the system ``W[:size, :size] x = W[:size, size]`` (Gaussian
+    elimination with partial pivoting; ``size`` is small); False if singular."""
+    for c in range(size):
+        piv = c
+        for a in range(c + 1, size):
+            if abs(W[a, c]) > abs(W[piv, c]):
+                piv = a
+        if piv != c:
+            for b in range(size + 1):
+                W[c, b], W[piv, b] = W[piv, b], W[c, b]
+        if W[c, c] == 0.0:
+            return False
+        for a in range(c + 1, size):
+            f = W[a, c] / W[c, c]
+            for b in range(c, size + 1):
+                W[a, b] -= f * W[c, b]
+    for a in range(size - 1, -1, -1):
+        s = W[a, size]
+        for b in range(a + 1, size):
+            s -= W[a, b] * out[b]
+        out[a] = s / W[a, a]
+    return True
+
+
+@kernel
+def _fit_target(p, r, i, k, yh):
+    """One step of the target fit: ``y0_hat`` into ``p.y0`` (zeros until fitted)."""
+    n = yh.shape[0]
+    L = _at(p.PhiL, k)
+    f = p.forget
+    for a in range(n):
+        s = 0.0
+        for c in range(n):
+            s += L[c, a] * yh[c]
+        p.Fb[r, i, a] = f * p.Fb[r, i, a] + s
+        for b in range(n):
+            s = 0.0
+            for c in range(n):
+                s += L[c, a] * L[c, b]
+            p.FA[r, i, a, b] = f * p.FA[r, i, a, b] + s
+    W = p.W
+    for a in range(n):
+        for b in range(n):
+            W[a, b] = p.FA[r, i, a, b]
+        W[a, n] = p.Fb[r, i, a]
+    if not _solve(W, n, p.y0):
+        for a in range(n):
+            p.y0[a] = 0.0
+
+
+@kernel
+def _command_response(p, r, i, k, U):
+    """``U (n, m)``: the response at step ``k`` to the law's past command changes."""
+    n, m = U.shape
+    for a in range(n):
+        for c in range(m):
+            U[a, c] = 0.0
+    for j in range(p.nj[r, i]):
+        d = k - p.jt[r, i, j] - p.lag
+        if d > 0:
+            Sd = _at(p.S0 if p.jt[r, i, j] + p.lag == 0 else p.S, d)
+            for a in range(n):
+                for c in range(m):
+                    U[a, c] += Sd[a, c] * p.ju[r, i, j, c]
+
+
+@kernel
+def _fit_plant(p, r, i, k, vm):
+    """One step of the fit of ``rho`` (per channel) and a lumped constant input ``delta``
+    on the states (the bias, slow disturbances): ``v - Phi v0 = U rho + Sd delta``, by
+    least squares with forgetting and a prior ``rho = 1, delta = 0``; into ``p.th``."""
+    n, m = vm.shape[0], p.S.shape[2]
+    nt = n + m
+    U = p.U
+    _command_response(p, r, i, k, U)
+    Sk, P0 = _at(p.Sd, k), _at(p.Phi, k)
+    f = p.forget
+    TA, Tb = p.TA[r, i], p.Tb[r, i]
+    for a in range(nt):
+        Tb[a] *= f
+        for b in range(nt):
+            TA[a, b] *= f
+    for row in range(n):
+        y = vm[row]
+        for b in range(n):
+            y -= P0[row, b] * p.v0[r, i, b]
+        for a in range(nt):
+            xa = U[row, a] if a < m else Sk[row, a - m]
+            Tb[a] += xa * y
+            for b in range(nt):
+                xb = U[row, b] if b < m else Sk[row, b - m]
+                TA[a, b] += xa * xb
+    W = p.W
+    for a in range(nt):
+        for b in range(nt):
+            W[a, b] = TA[a, b] + (p.prior if a == b else 0.0)
+        W[a, nt] = Tb[a] + (p.prior if a < m else 0.0)
+    if not _solve(W, nt, p.th):
+        for a in range(nt):
+            p.th[a] = 1.0 if a < m else 0.0
+    for c in range(m):
+        p.th[c] = min(max(p.th[c], p.rho_lo), 1.0)
+
+
+@kernel
+def _qp(p, i, u, x):
+    """FISTA on ``min x^T Hq x + 2 g^T x`` over the box ``lo - u <= x <= hi - u`` (per
+    block and channel), from ``x`` (warm start) into ``x``."""
+    nx = x.shape[0]
+    m = u.shape[0]
+    rmax = 0.0
+    for c in range(m):
+        rmax = max(rmax, p.th[c])
+    step = 1.0 / (rmax * rmax * p.L1 + 4.0 * p.lam + 1e-300)  # >= the Hessian's eigenvalues
+    yk, xo = p.yk, p.xo
+    for a in range(nx):
+        yk[a] = x[a]
+        xo[a] = x[a]
+    tk = 1.0
+    for _ in range(p.iters):
+        for a in range(nx):
+            grad = p.g[a]
+            for b in range(nx):
+                grad += p.Hq[a, b] * yk[b]
+            c = a % m
+            v = yk[a] - step * grad
+            lo, hi = p.lo[i, c] - u[c], p.hi[i, c] - u[c]
+            x[a] = lo if v < lo else (hi if v > hi else v)
+        t1 = 0.5 * (1.0 + math.sqrt(1.0 + 4.0 * tk * tk))
+        beta = (tk - 1.0) / t1
+        for a in range(nx):
+            yk[a] = x[a] + beta * (x[a] - xo[a])
+            xo[a] = x[a]
+        tk = t1
+
+
+@kernel
+def mpc_control(p, t, i, x, out):
+    """At an update: predict, solve the QP, apply the first block; else hold."""
+    r = x[8]
+    vm, yh = x[2], x[3]
+    m = out.shape[0]
+    k = int(np.rint(t / p.h))
+    if k == 0 and p.nj[r, i] == 0:
+        for a in range(vm.shape[0]):
+            p.v0[r, i, a] = vm[a]
+    if p.last[r, i] >= 0 and k - p.last[r, i] < p.every:
+        for c in range(m):
+            out[c] = p.ucur[r, i, c]
+        return
+    p.last[r, i] = k
+    if t >= p.t_fit:
+        _fit_target(p, r, i, k, yh)
+    else:
+        for a in range(p.y0.shape[0]):
+            p.y0[a] = 0.0
+    _fit_plant(p, r, i, k, vm)
+    n = vm.shape[0]
+    rho, delta = p.th[:m], p.th[m : m + n]
+    mpc_predict(p, r, i, k, vm, yh, rho, delta, p.base)
+    nx = p.g.shape[0]
+    rmax = 0.0
+    for c in range(m):
+        rmax = max(rmax, rho[c])
+    for a in range(nx):
+        s = 0.0
+        for b in range(p.base.shape[0]):
+            s += p.MtQ[a, b] * p.base[b]
+        p.g[a] = s * rho[a % m]
+        for b in range(nx):
+            p.Hq[a, b] = rho[a % m] * p.MQM[a, b] * rho[b % m] + p.lam * p.DtD[a, b]
+    u = p.ucur[r, i]
+    plan = p.plan[r, i]
+    for a in range(nx):  # warm start: the last plan, one block on, against the command now
+        b = a + m if a + m < nx else a
+        p.xk[a] = plan[b]
+    _qp(p, i, u, p.xk)
+    changed = False
+    for c in range(m):
+        du = p.xk[c]
+        if du != 0.0:
+            changed = True
+    if changed and p.nj[r, i] < p.jt.shape[2]:
+        j = p.nj[r, i]
+        p.jt[r, i, j] = k
+        for c in range(m):
+            p.ju[r, i, j, c] = p.xk[c]
+        p.nj[r, i] = j + 1
+    for c in range(m):
+        u[c] = u[c] + p.xk[c]
+        out[c] = u[c]
+    for a in range(nx):  # the plan, relative to the new command
+        plan[a] = p.xk[a] - p.xk[a % m]
+
+
+def _tables(A, B, AL, q: float, h: float, steps: int, solver: tuple):
+    """``Phi``, ``S0``, ``S``, ``Phi_L`` and ``Sd`` on ``steps + 1`` points, by the
+    engine's own stepper (its method, history, start and tolerance), so that the
+    superposition is the engine's to rounding: ``S0`` the response to a command set at
+    step 0, ``S`` to one changed at a later step (set between two steps, as the engine
+    does; the first weights of a scheme differ from the rest, so the two differ)."""
+    from fomas.fractional import Stepper
+
+    n, m = B.shape
+    eye = np.eye(n)
+    blocks = 3 * n + 2 * m  # Phi, Phi_L, Sd, S0, S (each n columns of n rows: (., n))
+    on = [0.0]
+
+    def f(t, y):
+        Y = y.reshape(blocks, n)
+        out = np.empty_like(Y)
+        out[:n] = Y[:n] @ A.T
+        out[n : 2 * n] = Y[n : 2 * n] @ AL.T
+        out[2 * n : 3 * n] = Y[2 * n : 3 * n] @ A.T + eye
+        out[3 * n : 3 * n + m] = Y[3 * n : 3 * n + m] @ A.T + B.T
+        out[3 * n + m :] = Y[3 * n + m :] @ A.T + on[0] * B.T
+        return out.reshape(1, -1)
+
+    method, history, start, tol = solver
+    st = Stepper(
+        method, q=np.full(blocks * n, q), h=h, n_steps=steps + 1, history=history,
+        start=start, tol=tol, check=False,
+    )  # fmt: skip
+    y0 = np.concatenate([eye, eye, np.zeros((n + 2 * m, n))]).reshape(1, -1)
+    st.init(y0)
+    Y = np.empty((steps + 2, blocks, n))
+    Y[0] = y0.reshape(blocks, n)
+    for k in range(steps + 1):
+        on[0] = 1.0 if k >= 1 else 0.0  # the change at step 1, between steps 0 and 1
+        st.step(f)
+        Y[k + 1] = st.y.reshape(blocks, n)
+    T = lambda Z: np.ascontiguousarray(np.swapaxes(Z, 1, 2))  # noqa: E731
+    Phi, PhiL, Sd = T(Y[:-1, :n]), T(Y[:-1, n : 2 * n]), T(Y[:-1, 2 * n : 3 * n])
+    S0, S = T(Y[:-1, 3 * n : 3 * n + m]), T(Y[1:, 3 * n + m :])  # S[d]: d steps after
+    return Phi, S0, S, PhiL, Sd
+
+
+@dataclass(frozen=True)
+class MPCLaw(Law):
+    """Receding-horizon control with the exact Caputo memory (module docstring).
+
+    Parameters
+    ----------
+    horizon
+        Seconds ahead the error is predicted and weighed.
+    block
+        Seconds per decision block of the horizon (the horizon holds ``horizon / block``).
+    every
+        Seconds between two updates at least (between, the command is held).
+    lam
+        Weight of the command's block-to-block changes against the squared error.
+    Qv
+        Weight of the non-position states' error (positions weigh 1).
+    iters
+        FISTA iterations per update.
+    forget
+        Forgetting factor of the target fit, per update.
+    t_fit
+        The target fit starts here (s): before, the reference estimate settles.
+    rho_min, prior
+        The fitted effectiveness is held in ``[rho_min, 1]``; ``prior``: the weight of
+        ``rho = 1, delta = 0`` in the fit (what it believes before data).
+    u_min, u_max, tau
+        The saturation and the input delay (from the scenario's tables).
+    """
+
+    horizon: float = 1.0
+    block: float = 0.05
+    every: float = 0.05
+    lam: float = 0.01
+    Qv: float = 1.0
+    iters: int = 60
+    forget: float = 0.95
+    t_fit: float = 0.5
+    rho_min: float = 0.1
+    prior: float = 1e-3
+    u_min: Any = -np.inf
+    u_max: Any = np.inf
+    tau: float = 0.0
+    name: str = "mpc"
+    kernels: ClassVar = {"control": mpc_control, "rates": no_rates}
+    keys: ClassVar = {
+        "horizon": "number", "block": "number", "every": "number", "lam": "number",
+        "Qv": "number", "iters": "integer", "forget": "number", "t_fit": "number",
+        "rho_min": "number", "prior": "number",
+    }  # fmt: skip
+
+    @classmethod
+    def from_table(cls, table: dict, env: dict) -> MPCLaw:
+        sat = env.get("saturation", {})
+        lim = sat.get("limit")
+        lo = sat.get("u_min", -np.asarray(lim) if lim is not None else -np.inf)
+        hi = sat.get("u_max", np.asarray(lim) if lim is not None else np.inf)
+        dl = env.get("delay", {})
+        tau = float(np.max(dl.get("tau", dl.get("mean", 0.0))))
+        return cls(**table, u_min=lo, u_max=hi, tau=tau)
+
+    def __post_init__(self):
+        for nm in ("horizon", "block", "every"):
+            v = float(finite_array(nm, getattr(self, nm)))
+            if v <= 0:
+                raise InputError(f"`controller.{nm}` must be > 0 s, got {v!r}")
+        for nm in ("lam", "Qv", "tau", "t_fit"):
+            if float(finite_array(nm, getattr(self, nm))) < 0:
+                raise InputError(f"`controller.{nm}` must be >= 0, got {getattr(self, nm)!r}")
+        if not 0 < float(self.forget) <= 1:
+            raise InputError(f"`controller.forget` must be in (0, 1], got {self.forget!r}")
+        if int(self.iters) < 1:
+            raise InputError(f"`controller.iters` must be >= 1, got {self.iters!r}")
+        if self.block > self.horizon:
+            raise InputError(
+                f"`controller.block` ({self.block:g} s) must be <= `controller.horizon` "
+                f"({self.horizon:g} s)"
+            )
+
+    def check(self, ctx: Context) -> None:
+        if ctx.A.shape[0] != 1 or ctx.B.shape[0] != 1 or ctx.AL.shape[0] != 1:
+            raise InputError("the mpc law needs one shared follower model and leader model")
+        if ctx.BL is not None:
+            raise InputError(
+                "the mpc law predicts the target from the leaders' free motion; leaders "
+                "with a reference input (`leaders.reference`) are not supported"
+            )
+
+    def pack(self, ctx: Context) -> MPCParams:
+        h, n, m, R, N = ctx.h, ctx.n, ctx.m, ctx.R, ctx.N
+        Bs = max(1, round(self.block / h))
+        P = max(1, round(self.horizon / (Bs * h)))
+        lag = math.ceil(self.tau / h - 1e-9)
+        steps = ctx.n_steps + (P + 1) * Bs + lag + 2
+        A, B, AL = ctx.A[0], ctx.B[0], ctx.AL[0]
+        Phi, S0, S, PhiL, Sd = _tables(A, B, AL, ctx.q, h, steps, ctx.solver)
+        M = np.zeros((P * n, P * m))
+
+        def s_at(d):
+            return S[min(d, S.shape[0] - 1)] if d > 0 else np.zeros((n, m))
+
+        for kk in range(P):  # the error at (kk + 1) Bs steps ahead
+            tk = (kk + 1) * Bs
+            for pp in range(P):  # block pp holds x_pp from pp Bs (delivered lag later)
+                d = tk - pp * Bs - lag
+                end = s_at(d - Bs) if pp < P - 1 else np.zeros((n, m))
+                M[kk * n : (kk + 1) * n, pp * m : (pp + 1) * m] = s_at(d) - end
+        w = np.full(n, float(self.Qv))
+        w[list(ctx.position_index)] = 1.0
+        Q = np.diag(np.tile(w, P))
+        D = np.eye(P * m) - np.eye(P * m, k=-m)  # block-to-block changes (x_0 = 0)
+        MQM = M.T @ Q @ M
+        f64 = lambda a: np.ascontiguousarray(np.broadcast_to(a, (N, m)), dtype=float)  # noqa: E731
+        C = ctx.n_steps // max(1, round(self.every / h)) + 2  # at most one change per update
+        return MPCParams(
+            h=float(h), every=max(1, round(self.every / h)), P=P, Bs=Bs, lag=lag,
+            Phi=Phi, S0=S0, S=S, Sd=Sd, PhiL=PhiL, M=M, MtQ=np.ascontiguousarray(M.T @ Q),
+            MQM=np.ascontiguousarray(MQM), DtD=np.ascontiguousarray(D.T @ D),
+            lam=float(self.lam), L1=float(np.linalg.eigvalsh(MQM).max()),
+            lo=f64(np.asarray(self.u_min, float)), hi=f64(np.asarray(self.u_max, float)),
+            iters=int(self.iters), forget=float(self.forget), t_fit=float(self.t_fit),
+            jt=np.zeros((R, N, C), dtype=np.int64), ju=np.zeros((R, N, C, m)),
+            nj=np.zeros((R, N), dtype=np.int64), ucur=np.zeros((R, N, m)),
+            last=np.full((R, N), -1, dtype=np.int64), v0=np.zeros((R, N, n)),
+            FA=np.zeros((R, N, n, n)), Fb=np.zeros((R, N, n)),
+            TA=np.zeros((R, N, m + n, m + n)), Tb=np.zeros((R, N, m + n)),
+            rho_lo=float(self.rho_min), prior=float(self.prior), plan=np.zeros((R, N, P * m)),
+            base=np.zeros(P * n), g=np.zeros(P * m), xk=np.zeros(P * m), yk=np.zeros(P * m),
+            xo=np.zeros(P * m), y0=np.zeros(n), W=np.zeros((m + n, m + n + 1)),
+            th=np.concatenate([np.ones(m), np.zeros(n)]), U=np.zeros((n, m)),
+            Hq=np.zeros((P * m, P * m)),
+        )  # fmt: skip
