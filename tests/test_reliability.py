@@ -238,7 +238,7 @@ def test_disk_that_fills_up_keeps_the_complete_files(tmp_path, capsys):
 def test_write_failure_of_the_results_leaves_out_as_it_was(tmp_path, monkeypatch, capsys):
     import fomas.files
 
-    def full(ds, path):
+    def full(ds, path, fmt="netcdf3"):
         Path(path).write_bytes(b"partial")
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 

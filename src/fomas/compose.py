@@ -39,6 +39,7 @@ __all__ = ["SLOTS", "cache_dir", "compose"]
 SLOTS = {
     ("law", "control"): "law_control",
     ("law", "rates"): "law_rates",
+    ("law", "args"): "law_args",
     ("trigger", "fire"): "trig_fire",
     ("trigger", "gate"): "trig_gate",
     ("reference", "rate"): "ref_rate",
@@ -53,7 +54,7 @@ SLOTS = {
 STAGES = {
     "trigger_stage": ("trig_fire", "trig_gate"),
     "communicate_stage": ("links", "ref_rate"),
-    "actuate_stage": ("law_control", "law_rates", "delay", "saturation", "fault"),
+    "actuate_stage": ("law_control", "law_rates", "law_args", "delay", "saturation", "fault"),
     "rhs_stage": ("fault_state", "ref_rhs"),
 }
 _DRIVERS = {"step": ("trigger_stage", "communicate_stage", "actuate_stage"), "rhs": ("rhs_stage",)}

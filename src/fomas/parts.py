@@ -24,11 +24,13 @@ float64 arrays; shapes use ``n`` states, ``m`` inputs; times in seconds):
 
 ``law``
     ``control(p, t, i, x, out)``: the command ``u_i0`` into ``out`` (m,), for follower
-    ``i`` at an event; ``x = (s, e, v, y_hat, z, est, r_L, s_delayed, r)``: surface (m,),
+    ``i`` at an event; ``x = (s, e, v, y_hat, z, est, r_L, s_delayed)``: surface (m,),
     error ``v - y_hat`` (n,), measured state (n,), reference (n,), disagreement with the
     neighbours' messages (n,), the law's own states (``n_states``,), the leaders' known
-    input (k,), the surface ``tau`` ago (m,), and the realization's index (for a law that
-    keeps a memory per realization in its parameters, as the mpc law does).
+    input (k,), the surface ``tau`` ago (m,). Optional ``args(io, r, i, vm, yh, est,
+    r_L)``: builds ``x`` instead (:func:`fomas.control.laws.law_args` is the default);
+    the mpc law's appends the realization's index ``r``, to keep a memory per
+    realization in its parameters.
     ``rates(p, x, est, out)``: the rates of its states (``n_states``,), every step;
     ``x = (s, u_sat, saturated)``: surface, saturated input, 1.0 where a channel was
     saturated.

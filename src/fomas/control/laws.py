@@ -61,6 +61,14 @@ def state_gain(K: Any, n: int, m: int) -> np.ndarray:
 
 
 @kernel
+def law_args(io, r, i, vm, yh, est, lin):
+    """The law's ``x`` for follower ``i`` of realization ``r`` (after ``io.e`` is set):
+    ``(s, e, v, y_hat, z, est, r_L, s_delayed)`` (see :mod:`fomas.parts`). A law whose
+    kernels include ``"args"`` builds its own (the mpc law appends ``r``)."""
+    return (io.s[r, i], io.e, vm[r, i], yh[r, i], io.z[r, i], est, lin, io.sdel[r, i])
+
+
+@kernel
 def no_rates(p, x, est, out):
     """A law without states of its own: nothing to integrate."""
 

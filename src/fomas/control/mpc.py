@@ -278,6 +278,12 @@ def _qp(p, i, u, x):
 
 
 @kernel
+def mpc_args(io, r, i, vm, yh, est, lin):
+    """The law's ``x`` with the realization's index appended (its memory is per ``r``)."""
+    return (io.s[r, i], io.e, vm[r, i], yh[r, i], io.z[r, i], est, lin, io.sdel[r, i], r)
+
+
+@kernel
 def mpc_control(p, t, i, x, out):
     """At an update: predict, solve the QP, apply the first block; else hold."""
     r = x[8]
@@ -421,7 +427,7 @@ class MPCLaw(Law):
     u_max: Any = np.inf
     tau: float = 0.0
     name: str = "mpc"
-    kernels: ClassVar = {"control": mpc_control, "rates": no_rates}
+    kernels: ClassVar = {"control": mpc_control, "rates": no_rates, "args": mpc_args}
     keys: ClassVar = {
         "horizon": "number", "block": "number", "every": "number", "lam": "number",
         "Qv": "number", "iters": "integer", "forget": "number", "t_fit": "number",

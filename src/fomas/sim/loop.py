@@ -93,7 +93,11 @@ class Run:
         if delayed:
             hooks.append(parts["delay"].hook(ctx, pk["sdelay"]))
         self.hooks = [hk for hk in hooks if hk is not None]
-        bind = {SLOTS[("links", "links")]: LinkModel.kernels["links"]}
+        from fomas.control.laws import law_args
+
+        # the defaults of the optional kernels: the links' (never called without a link
+        # model) and the law's x (a law's "args" kernel replaces it)
+        bind = {SLOTS[("links", "links")]: LinkModel.kernels["links"], "law_args": law_args}
         for slot, p in parts.items():
             if p is not None:
                 bind.update({SLOTS[(slot, k)]: fn for k, fn in p.kernel_map().items()})

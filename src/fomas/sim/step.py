@@ -33,6 +33,7 @@ from fomas.agents.actuators import saturation_stage as saturation
 from fomas.agents.delay import delay_stage as delay
 from fomas.control.estimator import estimator_rate as ref_rate
 from fomas.control.estimator import estimator_rhs as ref_rhs
+from fomas.control.laws import law_args
 from fomas.control.laws import no_rates as law_rates
 from fomas.control.laws import plain_control as law_control
 from fomas.control.triggers import eq4_fire as trig_fire
@@ -174,7 +175,7 @@ def actuate_stage(io, pa, r, t, nstep, y, vm, yh, lin):
         if io.fire[r, i]:
             for k in range(vm.shape[2]):
                 io.e[k] = vm[r, i, k] - yh[r, i, k]
-            x = (io.s[r, i], io.e, vm[r, i], yh[r, i], io.z[r, i], est, lin, io.sdel[r, i], r)
+            x = law_args(io, r, i, vm, yh, est, lin)
             law_control(p_law, t, i, x, io.u_held[r, i])
         delay(p_delay, r, i, nstep, io.u_held[r, i], io.u_del)
         saturation(p_sat, i, io.u_del, io.u_sat[r, i], io.saturated)
