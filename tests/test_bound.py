@@ -137,14 +137,14 @@ def test_the_claims_say_whose_failure(short):
 
 def test_cli_bound_json_and_its_guard(tmp_path, capsys):
     out = tmp_path / "b.json"
-    args = ["bound", "example2", "--set", "simulation.t_end=6", "--from", "3", "--json", str(out)]
+    args = ["bound", "example2", "--set", "simulation.t_end=4", "--from", "2", "--json", str(out)]
     assert main(args) == 0
     text = capsys.readouterr().out
-    assert "the smallest max of the mean max-norm error any controller reaches" in text
+    assert "swarm mean error (the abstract's metric): at least" in text
     doc = json.loads(out.read_text())
     assert {"t0", "t_end", "norm", "followers", "swarm_mean_bound", "claims"} <= set(doc)
     assert doc["norm"] == "inf"
-    assert doc["t0"] == 3.0
+    assert doc["t0"] == 2.0
     assert len(doc["followers"]) == 18
     assert {"id", "bound"} <= set(doc["followers"][0])
     assert main(args) == 2  # exists: --force needed

@@ -544,7 +544,8 @@ def bound_claims(
     or ``"undecided"``) and ``measured`` (the bound in words). The claims use the
     Euclidean norm of the error and the bounds its max-norm, which is never larger: a
     bound above a threshold rules the claim out; a witness input decides the other way.
-    The windows are the claims' own: a claim's window must lie in ``[t0, t_end]``.
+    The windows are the claims' own: a claim whose window does not start in ``[t0,
+    t_end]`` is left out.
     """
     out = []
     P = b.problem
@@ -554,7 +555,7 @@ def bound_claims(
         return t >= t_from - 1e-9
 
     # the abstract: the swarm-average error below threshold for t >= within
-    if b.swarm_mean_bound is not None and within >= b.t0 - 1e-9:
+    if b.swarm_mean_bound is not None and b.t0 - 1e-9 <= within <= b.t_end:
         if abs(within - b.t0) < 1e-9:
             lo, up = b.swarm_mean_bound, b.swarm_mean_reached
         else:
@@ -570,7 +571,7 @@ def bound_claims(
             + ("" if up <= lo * (1 + 1e-6) else f" to {up:.3g}"),
         })  # fmt: skip
     # table 2: every follower settles into the band by settle_by
-    if settle_by >= b.t0 - 1e-9:
+    if b.t0 - 1e-9 <= settle_by <= b.t_end:
         keep = window(settle_by)
         late = np.array([_window_bound(P, i, keep) for i in range(P.e_free.shape[1])])
         k = int((late > band).sum())
