@@ -253,7 +253,8 @@ def _problem(sc, t0: float, grid_h: float, realization: int, grid_point: int | N
     A = np.asarray(sw.agents.A, float).reshape(-1, n, n)
     B = np.asarray(sw.agents.B, float).reshape(-1, n, m)
     resp: dict[int, tuple] = {}
-    gains: dict[tuple, np.ndarray] = {}
+    gains: dict[tuple, np.ndarray] = {}  # (model, arrival step) -> G
+    node_of: dict[tuple, np.ndarray] = {}  # (model, arrival step) -> its input nodes
     keys, los, his = [], [], []
     onset = float(sw.fault.rho_onset)
     for i in range(N):
@@ -265,10 +266,8 @@ def _problem(sc, t0: float, grid_h: float, realization: int, grid_point: int | N
             )  # fmt: skip
         key = (mi, int(arrive[i]))
         if key not in gains:
-            G, nodes = _gain(*resp[mi], out_steps, int(arrive[i]), Hs, h)
-            gains[key] = G
-            gains[(key, "nodes")] = nodes
-        nodes = gains[(key, "nodes")]
+            gains[key], node_of[key] = _gain(*resp[mi], out_steps, int(arrive[i]), Hs, h)
+        nodes = node_of[key]
         r = np.where(nodes[:, None] * h >= onset - 1e-12, rho[i][None, :], 1.0)
         with np.errstate(invalid="ignore"):  # 0 * inf: a dead channel delivers nothing
             lo = np.where(r == 0, 0.0, r * lo_all[i])
@@ -279,7 +278,7 @@ def _problem(sc, t0: float, grid_h: float, realization: int, grid_point: int | N
     return _Problem(
         h=h, Hs=Hs, out_steps=out_steps, e_free=e_free, x_free_end=res.x[-1, 0],
         leaders_end=res.x_leaders[-1, 0], position_index=tuple(sw.agents.position_index),
-        gains={k: v for k, v in gains.items() if not (isinstance(k, tuple) and k[-1] == "nodes")},
+        gains=gains,
         key=keys, lo=los, hi=his, ids=np.arange(N),
     )  # fmt: skip
 

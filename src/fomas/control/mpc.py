@@ -308,9 +308,6 @@ def mpc_control(p, t, i, x, out):
     rho, delta = p.th[:m], p.th[m : m + n]
     mpc_predict(p, r, i, k, vm, yh, rho, delta, p.base)
     nx = p.g.shape[0]
-    rmax = 0.0
-    for c in range(m):
-        rmax = max(rmax, rho[c])
     for a in range(nx):
         s = 0.0
         for b in range(p.base.shape[0]):
