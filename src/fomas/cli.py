@@ -146,6 +146,7 @@ def cmd_run(args) -> int:
             )
     if not args.quiet:
         print(f"wrote {out}/results.nc, {out}/summary.json, {out}/figures/")
+    _maybe_report(args, out)
     if res.status != "ok":
         print(f"fomas: run diverged: {res.message}", file=sys.stderr)
         return 3
@@ -294,6 +295,29 @@ def cmd_compare(args) -> int:
             )  # fmt: skip
     if not args.quiet:
         print(f"wrote {out}/compare.csv, compare.md, compare.tex, compare.json, figures/")
+    _maybe_report(args, out)
+    return 0
+
+
+def _maybe_report(args, out: Path) -> None:
+    """``--report``: ``out/report.html`` from what the command just wrote."""
+    if not getattr(args, "report", False):
+        return
+    from fomas.report import write_report
+
+    args.interrupt_note = f"the results in {out} are complete; report.html is complete or absent"
+    path = write_report(out)
+    if not getattr(args, "quiet", False):
+        print(f"wrote {path}")
+
+
+def cmd_report(args) -> int:
+    from fomas.report import write_report
+
+    root = Path(args.dir)
+    _interrupt_note(args, f"{root / 'report.html'} is as it was, or complete")
+    path = write_report(root)
+    print(path)
     return 0
 
 
@@ -450,6 +474,10 @@ def _scenario_arguments(p: argparse.ArgumentParser, default_out: str) -> None:
     p.add_argument("--force", action="store_true", help="replace a non-empty --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar or table")
     p.add_argument(
+        "--report", action="store_true",
+        help="also write report.html: interactive figures, self-contained (fomas report)",
+    )  # fmt: skip
+    p.add_argument(
         "--format", choices=("netcdf3", "netcdf4"), default="netcdf3",
         help="results.nc as NetCDF-3 (default, any tool reads it) or NetCDF-4/HDF5, "
         "compressed (needs fomas[netcdf4])",
@@ -519,6 +547,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--force", action="store_true", help="replace a --json FILE fomas bound wrote")
     b.add_argument("--quiet", action="store_true", help="print nothing but errors")
     b.set_defaults(func=cmd_bound)
+    rep = sub.add_parser(
+        "report",
+        help="write DIR/report.html: interactive figures of a run, compare or sweep, one "
+        "self-contained file that opens offline",
+    )
+    rep.add_argument("dir", metavar="DIR", help="what fomas run, compare or sweep wrote")
+    rep.set_defaults(func=cmd_report)
     p = sub.add_parser("plot", help="remake every figure from a results.nc")
     p.add_argument("results")
     p.add_argument("--out")

@@ -2,7 +2,7 @@
 
 ``fomas sweep NAME|FILE --runs R [--grid table.key=v1,v2,... ...] [--set table.key=value ...]
 [--workers N | --scheduler ADDRESS] [--batch B] --out DIR [--save-series] [--force]
-[--no-figures] [--quiet]``
+[--no-figures] [--report] [--quiet]``
 
 Re-running the same command after an interrupt resumes it: only the realizations that
 no committed batch holds are computed.
@@ -92,6 +92,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             f"wrote {args.out}/metrics.nc, stats.nc, summary.csv, summary.md"
             + ("" if args.no_figures else ", figures/")
         )
+    if args.report:
+        from fomas.report import write_report
+
+        path = write_report(args.out)
+        if not quiet:
+            print(f"wrote {path}")
     return 0
 
 
@@ -149,6 +155,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="replace the store at --out (only a store fomas wrote, holding nothing else)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument(
+        "--report", action="store_true",
+        help="also write DIR/report.html: the statistics and each metric's distribution, "
+        "interactive and self-contained (fomas report)",
+    )  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bar or table")
     p.set_defaults(func=cmd_sweep)
     return p
