@@ -33,10 +33,30 @@ def _nonneg(name: str, value: Any) -> np.ndarray:
 class ConstantDelay:
     """A constant delay, one value or one per agent/element (broadcast on queries).
 
+    Calling the delay at any time ``t`` returns ``tau`` (as a float array).
+
+    Parameters
+    ----------
+    tau : float or array_like of float
+        Delay(s) in seconds, each >= 0: a scalar, or one per agent (or per element of
+        the delayed signal), broadcast against the signal's shape on queries.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        If ``tau`` is negative or not finite.
+
+    See Also
+    --------
+    VaryingDelay, DelayBuffer
+
     Examples
     --------
     >>> ConstantDelay(0.2)(5.0)
     array(0.2)
+    >>> d = ConstantDelay([0.1, 0.3])  # one delay per agent
+    >>> d.tau_max, d(1.0)
+    (0.3, array([0.1, 0.3]))
     """
 
     tau: Any
@@ -46,13 +66,25 @@ class ConstantDelay:
 
     @property
     def tau_max(self) -> float:
+        """The largest delay, in seconds (0 when ``tau`` is empty)."""
         return float(np.max(self.tau)) if self.tau.size else 0.0
 
     def __call__(self, t: float) -> np.ndarray:
         return self.tau
 
     def check(self, t_end: float, h: float) -> None:
-        """Nothing to check for a constant delay beyond ``tau >= 0``."""
+        """Nothing to check for a constant delay beyond ``tau >= 0``.
+
+        The same interface as :meth:`VaryingDelay.check`; ``tau >= 0`` was checked on
+        construction.
+
+        Parameters
+        ----------
+        t_end : float
+            Length of the run in seconds (unused).
+        h : float
+            Step size in seconds (unused).
+        """
 
 
 @dataclass(frozen=True)
@@ -62,6 +94,25 @@ class VaryingDelay:
     ``func(t)`` returns the delay(s) at ``t``. :meth:`check` verifies Assumption 3 on a
     grid before any simulation starts. :meth:`sinusoid` builds the declarative form
     ``tau(t) = mean + amplitude * sin(omega t)`` used by scenario files.
+
+    Parameters
+    ----------
+    func : callable
+        ``func(t)`` returns the delay(s) in seconds at time ``t`` (seconds): a scalar, or
+        one per agent/element, always of the same shape.
+    tau_max : float
+        Upper bound of ``tau(t)`` in seconds, >= 0.
+    theta : float
+        Upper bound of the rate ``tau'(t)`` (dimensionless), < 1.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        If ``func`` is not callable, ``tau_max`` is negative or ``theta >= 1``.
+
+    See Also
+    --------
+    ConstantDelay, DelayBuffer
 
     Examples
     --------
@@ -88,6 +139,37 @@ class VaryingDelay:
 
     @classmethod
     def sinusoid(cls, mean: Any, amplitude: Any, omega: float) -> VaryingDelay:
+        """The delay ``tau(t) = mean + amplitude * sin(omega t)``.
+
+        Its bounds are ``tau_max = max(mean + amplitude)`` and
+        ``theta = max(amplitude) * omega``.
+
+        Parameters
+        ----------
+        mean : float or array_like of float
+            Mean delay(s) in seconds, >= 0 (a scalar or one per agent/element).
+        amplitude : float or array_like of float
+            Amplitude(s) in seconds, ``0 <= amplitude <= mean`` (so that ``tau >= 0``).
+        omega : float
+            Angular frequency in rad/s, >= 0.
+
+        Returns
+        -------
+        VaryingDelay
+            The delay, with its ``tau_max`` and ``theta``.
+
+        Raises
+        ------
+        fomas.errors.InputError
+            If an argument is negative or not finite, ``amplitude > mean``, or the
+            resulting ``theta`` is not below 1.
+
+        Examples
+        --------
+        >>> d = VaryingDelay.sinusoid([0.1, 0.2], 0.05, 2.0)
+        >>> d(0.0), d.tau_max, d.theta
+        (array([0.1, 0.2]), 0.25, 0.1)
+        """
         mean = _nonneg("mean", mean)
         amplitude = _nonneg("amplitude", amplitude)
         omega = float(_nonneg("omega", omega))
@@ -105,7 +187,25 @@ class VaryingDelay:
         return np.asarray(self.func(t), dtype=float)
 
     def check(self, t_end: float, h: float) -> None:
-        """Check ``0 <= tau(t) <= tau_max`` and ``tau'(t) <= theta`` on the run's grid."""
+        """Check ``0 <= tau(t) <= tau_max`` and ``tau'(t) <= theta`` on the run's grid.
+
+        ``tau`` is sampled at ``ceil(t_end / h) + 1`` evenly spaced times of
+        ``[0, t_end]`` (at least 2, at most 200001) and ``tau'`` by the differences
+        between neighbouring samples.
+
+        Parameters
+        ----------
+        t_end : float
+            Length of the run in seconds, > 0.
+        h : float
+            Step size in seconds, > 0.
+
+        Raises
+        ------
+        fomas.errors.InputError
+            If ``tau(t)`` is not finite, negative or above ``tau_max`` at a sample, or
+            its rate exceeds ``theta`` (Assumption 3) somewhere.
+        """
         t_end = positive_float("t_end", t_end)
         h = positive_float("h", h)
         n = min(max(2, math.ceil(t_end / h) + 1), 200_001)
@@ -136,16 +236,21 @@ class DelayBuffer:
 
     Parameters
     ----------
-    shape
+    shape : tuple of int
         Shape of one sample (for example ``(R, N, m)``: realizations, agents, inputs).
-    capacity
-        Number of samples kept. For samples pushed every ``h`` and delays up to
-        ``tau_max`` use :meth:`for_delay`, which sizes it ``ceil(tau_max / h) + 2``.
-    initial
+    capacity : int
+        Number of samples kept (a ring), >= 1. For samples pushed every ``h`` and delays
+        up to ``tau_max`` use :meth:`for_delay`, which sizes it ``ceil(tau_max / h) + 2``.
+    initial : float or array_like of float, optional
         Value returned before any sample is old enough (broadcast to ``shape``).
-    time_tol
-        Time stamps within this of ``t - tau`` count as old enough (absorbs round-off
-        of grid times).
+    time_tol : float, optional
+        Time stamps within this many seconds of ``t - tau`` count as old enough
+        (absorbs round-off of grid times).
+
+    Raises
+    ------
+    fomas.errors.InputError
+        If ``capacity`` is not an integer >= 1 or ``initial`` is not finite.
 
     Examples
     --------
@@ -175,12 +280,57 @@ class DelayBuffer:
 
     @classmethod
     def for_delay(cls, shape: tuple[int, ...], tau_max: float, h: float, **kw) -> DelayBuffer:
+        """A buffer just long enough for delays up to ``tau_max`` with samples every ``h``.
+
+        Its capacity is ``ceil(tau_max / h) + 2`` samples.
+
+        Parameters
+        ----------
+        shape : tuple of int
+            Shape of one sample.
+        tau_max : float
+            Largest delay that will be queried, in seconds, >= 0.
+        h : float
+            Time between pushed samples, in seconds, > 0.
+        **kw
+            ``initial`` and ``time_tol``, passed to :class:`DelayBuffer`.
+
+        Returns
+        -------
+        DelayBuffer
+            The empty buffer.
+
+        Raises
+        ------
+        fomas.errors.InputError
+            If ``tau_max`` is negative or ``h`` is not a positive number.
+
+        Examples
+        --------
+        >>> DelayBuffer.for_delay((2,), tau_max=0.2, h=0.1).capacity
+        4
+        """
         tau_max = float(_nonneg("tau_max", tau_max))
         h = positive_float("h", h)
         return cls(shape, math.ceil(tau_max / h - 1e-9) + 2, **kw)
 
     def push(self, t: float, sample: Any) -> None:
-        """Append ``sample`` with time stamp ``t`` (stamps must not decrease)."""
+        """Append ``sample`` with time stamp ``t`` (stamps must not decrease).
+
+        When the buffer is full, the oldest sample is overwritten.
+
+        Parameters
+        ----------
+        t : float
+            Time stamp in seconds, >= the previous one.
+        sample : array_like of float
+            The signal at ``t``, with ``prod(shape)`` entries (of shape ``shape``).
+
+        Raises
+        ------
+        fomas.errors.SolverError
+            If ``t`` is older than the previous time stamp.
+        """
         if self.count and t < self.stamps[(self.count - 1) % self.capacity]:
             raise SolverError(f"delay buffer: time stamp {t} is older than the previous one")
         k = self.count % self.capacity
@@ -189,7 +339,31 @@ class DelayBuffer:
         self.count += 1
 
     def get(self, t: float, tau: Any) -> np.ndarray:
-        """Latest sample with stamp ``<= t - tau`` for every element (``tau`` broadcast)."""
+        """Latest sample with stamp ``<= t - tau`` for every element (``tau`` broadcast).
+
+        Elements for which no sample is old enough get ``initial``.
+
+        Parameters
+        ----------
+        t : float
+            Query time in seconds.
+        tau : float or array_like of float
+            Delay(s) in seconds, >= 0: a scalar, or an array broadcastable to ``shape``
+            (one delay per element, for example per agent).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``shape``: the delayed signal (a new array).
+
+        Raises
+        ------
+        fomas.errors.InputError
+            If a delay is negative.
+        fomas.errors.SolverError
+            If a delay reaches back past the oldest kept sample after older ones were
+            overwritten (the buffer is too short: size it with :meth:`for_delay`).
+        """
         tau = np.asarray(tau, dtype=float)
         if np.any(tau < 0):
             raise InputError(f"`tau` must be >= 0 (a delay cannot be negative), got {tau}")

@@ -64,18 +64,46 @@ def rect_row(q: float, h: float, K: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Groups:
-    """States grouped by their order: ``q[group[i]]`` is the order of state ``i``."""
+    """States grouped by their order: ``q[group[i]]`` is the order of state ``i``.
+
+    Parameters
+    ----------
+    q : numpy.ndarray, shape (G,)
+        The distinct orders, each in (0, 1] (sorted when built by :meth:`from_orders`).
+    group : numpy.ndarray of int64, shape (d,)
+        Group of each of the ``d`` (flattened) states, in ``0 .. G-1``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> g = Groups.from_orders(np.array([0.5, 1.0, 0.5]))
+    >>> g.q.tolist(), g.group.tolist(), g.n_groups
+    ([0.5, 1.0], [0, 1, 0], 2)
+    """
 
     q: np.ndarray  # (G,)
     group: np.ndarray  # (d,) int64
 
     @classmethod
     def from_orders(cls, q_flat: np.ndarray) -> Groups:
+        """The groups of states whose orders are ``q_flat``.
+
+        Parameters
+        ----------
+        q_flat : array_like of float, shape (d,)
+            Order of each state (flattened).
+
+        Returns
+        -------
+        Groups
+            One group per distinct order, in increasing order of ``q``.
+        """
         qs, inv = np.unique(np.asarray(q_flat, dtype=float), return_inverse=True)
         return cls(qs, inv.astype(np.int64).ravel())
 
     @property
     def n_groups(self) -> int:
+        """Number of groups ``G`` (distinct orders)."""
         return int(self.q.size)
 
 
@@ -180,10 +208,12 @@ class _Base:
 
     @property
     def strategy(self) -> str:
+        """The strategy in use, ``"direct"`` or ``"soe"``."""
         return self.layout.strategy
 
     @property
     def window(self) -> int:
+        """Number of most recent nodes summed exactly (all of them for ``"direct"``)."""
         return self.layout.window
 
 
@@ -197,6 +227,54 @@ class SingleHistory(_Base):
 
     ``silent[g]`` marks groups whose node values are always zero (the noise-free states
     of a noise history): their sums are +0.0, computed without modes.
+
+    Parameters
+    ----------
+    kind : {"rect", "gl"}
+        The sum: product rectangle or Grünwald–Letnikov.
+    groups : Groups
+        The orders of the ``d`` states.
+    h : float
+        Step size in seconds, > 0.
+    n_steps : int
+        Number of steps of the run (sizes the ring and the kernel's interval).
+    strategy : {"soe", "direct"}, optional
+        ``"soe"``: the last ``window`` nodes exactly and older ones through
+        sum-of-exponentials modes; ``"direct"``: every node exactly. ``"soe"`` becomes
+        ``"direct"`` when ``n_steps <= window``.
+    window : int, optional
+        Number of most recent nodes summed exactly by ``"soe"``.
+    tol : float, optional
+        Relative accuracy of the ``"soe"`` kernel approximation.
+    silent : numpy.ndarray of bool, shape (G,), optional
+        Groups whose node values are always zero.
+
+    Attributes
+    ----------
+    count : int
+        Number of nodes pushed so far.
+    n_modes : numpy.ndarray of int64, shape (G,)
+        Number of exponential modes per group (zeros for ``"direct"``).
+    soe_error : float
+        Largest measured relative error of the kernels' approximations (0 for
+        ``"direct"``).
+    state : SingleState
+        The arrays as the compiled kernels take them.
+
+    See Also
+    --------
+    PeceHistory
+    fomas.fractional.reference.NumpySingleHistory : the readable reference.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> g = Groups.from_orders(np.array([0.5, 1.0]))
+    >>> hist = SingleHistory("rect", g, 0.1, 10, strategy="direct")
+    >>> for _ in range(3):
+    ...     S = hist.push(np.ones(2))
+    >>> np.round(S, 6)  # q = 1: h * (1 + 1 + 1)
+    array([0.618039, 0.3     ])
     """
 
     def __init__(
@@ -268,6 +346,7 @@ class SingleHistory(_Base):
         self.reset()
 
     def reset(self) -> None:
+        """Forget every node: zero ring and modes, ``count = 0``."""
         lay = self.layout
         self.ring = lay.ring()
         self.modes = np.zeros((max(int(self.n_modes.max(initial=0)), 1), lay.d))
@@ -283,6 +362,20 @@ class SingleHistory(_Base):
         return ("ring", "modes")
 
     def push(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Append node ``n = count`` and return the sum for step ``n + 1``.
+
+        Parameters
+        ----------
+        x : numpy.ndarray, shape (d,)
+            The node values ``x_n``, one per state.
+        out : numpy.ndarray, shape (d,), optional
+            Where to write the sum; a new array by default.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(d,)``: the sum (see the class), ``out`` when given.
+        """
         lay = self.layout
         if out is None:
             out = np.empty(lay.d)
@@ -295,7 +388,22 @@ class SingleHistory(_Base):
         return out
 
     def push_block(self, X: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """``push`` of each row of ``X`` (nodes known ahead), in one compiled call."""
+        """``push`` of each row of ``X`` (nodes known ahead), in one compiled call.
+
+        The same results, bit for bit, as one :meth:`push` per row.
+
+        Parameters
+        ----------
+        X : numpy.ndarray, shape (m, d)
+            The next ``m`` nodes, one per row.
+        out : numpy.ndarray, shape (m, d), optional
+            Where to write the sums; a new array by default.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(m, d)``: row ``k`` is the sum that the ``k``-th push would return.
+        """
         X = np.ascontiguousarray(X, dtype=float)
         if out is None:
             out = np.empty_like(X)
@@ -322,7 +430,13 @@ class SingleHistory(_Base):
 
     @staticmethod
     def placeholder() -> SingleState:
-        """A typed state that is never read (an absent noise history)."""
+        """A typed state that is never read (an absent noise history).
+
+        Returns
+        -------
+        SingleState
+            Arrays of size one, of the dtypes and ranks that the kernels expect.
+        """
         z2, z1 = np.zeros((1, 1)), np.zeros(1, dtype=np.int64)
         return SingleState(z2, 1, False, 1, z2, z1, z2, z2, z2, z2, z1)
 
@@ -333,7 +447,60 @@ class PeceHistory(_Base):
     ``push(f)`` returns ``(rect, trap)``: the predictor sum
     ``h^q/Γ(q+1) Σ_{j<=n} b_{n-j} f_j`` and the corrector sum of
     ``h^q/Γ(q+2) Σ_{j<=n} a_{j,n+1} f_j`` without the newest node; the caller adds
-    :attr:`newest` times ``f(t_{n+1}, ·)``.
+    ``newest`` times ``f(t_{n+1}, ·)``.
+
+    Parameters
+    ----------
+    groups : Groups
+        The orders of the ``d`` states.
+    h : float
+        Step size in seconds, > 0.
+    n_steps : int
+        Number of steps of the run (sizes the ring and the kernel's interval).
+    strategy : {"soe", "direct"}, optional
+        ``"soe"``: the last ``window`` nodes exactly and older ones through
+        sum-of-exponentials modes; ``"direct"``: every node exactly. ``"soe"`` becomes
+        ``"direct"`` when ``n_steps <= window``.
+    window : int, optional
+        Number of most recent nodes summed exactly by ``"soe"``.
+    tol : float, optional
+        Relative accuracy of the ``"soe"`` kernel approximation.
+
+    Attributes
+    ----------
+    newest : numpy.ndarray, shape (d,)
+        Weight ``h^q/Γ(q+2)`` of the newest node, per state.
+    count : int
+        Number of nodes pushed so far.
+    n_modes : numpy.ndarray of int64, shape (G,)
+        Number of exponential modes per group (zeros for ``"direct"``).
+    soe_error : float
+        Largest measured relative error of the kernel approximation (0 for
+        ``"direct"``).
+    state : PeceState
+        The arrays as the compiled kernels take them.
+
+    See Also
+    --------
+    SingleHistory
+    fomas.fractional.reference.NumpyPeceHistory : the readable reference.
+
+    Examples
+    --------
+    The compressed sums agree with the direct ones to about the kernel's tolerance:
+
+    >>> import numpy as np
+    >>> g = Groups.from_orders(np.array([0.5]))
+    >>> fast = PeceHistory(g, 0.01, 200, strategy="soe", window=16)
+    >>> exact = PeceHistory(g, 0.01, 200, strategy="direct")
+    >>> fast.strategy, exact.strategy, bool(fast.n_modes[0] > 0)
+    ('soe', 'direct', True)
+    >>> for n in range(100):
+    ...     f = np.array([np.cos(0.01 * n)])
+    ...     r1, t1 = fast.push(f)
+    ...     r2, t2 = exact.push(f)
+    >>> bool(np.allclose(r1, r2, rtol=1e-11) and np.allclose(t1, t2, rtol=1e-11))
+    True
     """
 
     def __init__(
@@ -394,6 +561,7 @@ class PeceHistory(_Base):
         self.reset()
 
     def reset(self) -> None:
+        """Forget every node: zero ring and modes, ``count = 0``."""
         lay = self.layout
         P = max(int(self.n_modes.max(initial=0)), 1)
         self.ring = lay.ring()
@@ -413,6 +581,24 @@ class PeceHistory(_Base):
     def push(
         self, f: np.ndarray, out_r: np.ndarray | None = None, out_t: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
+        """Append node ``n = count`` and return the predictor and corrector sums.
+
+        Parameters
+        ----------
+        f : numpy.ndarray, shape (d,)
+            The right-hand side ``F(t_n, y_n)``, one value per state.
+        out_r, out_t : numpy.ndarray, shape (d,), optional
+            Where to write the two sums; new arrays by default.
+
+        Returns
+        -------
+        rect : numpy.ndarray
+            Shape ``(d,)``: the rectangle (predictor) sum ``h^q/Γ(q+1) Σ_{j<=n} b_{n-j}
+            f_j``.
+        trap : numpy.ndarray
+            Shape ``(d,)``: the trapezoid (corrector) sum over nodes ``0..n``, without
+            the newest node ``n + 1``.
+        """
         lay = self.layout
         if out_r is None:
             out_r = np.empty(lay.d)

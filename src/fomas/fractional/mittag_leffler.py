@@ -15,13 +15,39 @@ __all__ = ["linear_solution", "mittag_leffler"]
 def mittag_leffler(z: Any, q: float, beta: float = 1.0) -> np.ndarray:
     """Two-parameter Mittag-Leffler function ``E_{q,beta}(z)`` (real or complex ``z``).
 
-    Computed by :mod:`pymittagleffler` (Garrappa's algorithm). Real input gives a real
-    result.
+    ``E_{q,beta}(z) = Σ_{k>=0} z^k / Γ(q k + beta)``, computed by the ``pymittagleffler``
+    package (Garrappa's algorithm), element by element. Real input gives a real result
+    (the real part of the complex evaluation). The solution of the scalar problem
+    ``D^q y = λ y``, ``y(0) = y0``, is ``y(t) = E_q(λ t^q) y0``.
+
+    Parameters
+    ----------
+    z : array_like of float or complex
+        Argument(s), any shape.
+    q : float
+        First parameter, the fractional order (in (0, 1] for the Caputo systems of this
+        package; not checked here).
+    beta : float, optional
+        Second parameter; ``beta = 1`` (the default) gives the one-parameter function
+        ``E_q``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``E_{q,beta}(z)``, of the shape of ``z``; real when ``z`` is real, complex
+        otherwise.
+
+    See Also
+    --------
+    linear_solution : the matrix version, for ``D^q y = A y``.
 
     Examples
     --------
     >>> float(mittag_leffler(1.0, 1.0))  # E_1(z) = exp(z)
     2.718281828459045
+    >>> import numpy as np
+    >>> np.round(mittag_leffler(np.array([-1.0, -2.0]), 0.5), 8)  # E_1/2(-x) = erfcx(x)
+    array([0.42758358, 0.25539568])
     """
     from pymittagleffler import mittag_leffler as _ml
 
@@ -37,9 +63,34 @@ def linear_solution(A: Any, y0: Any, t: Any, q: float) -> np.ndarray:
     """Exact solution ``y(t) = E_q(A t^q) y0`` of ``D^q y = A y``, ``y(0) = y0``.
 
     The matrix Mittag-Leffler function is evaluated through the eigen-decomposition of
-    ``A`` (refused when ``A`` is too far from diagonalizable for that to be accurate).
+    ``A`` (refused when ``A`` is too far from diagonalizable for that to be accurate:
+    condition number of the eigenvector matrix above ``1e8``).
 
-    Returns an array of shape ``(len(t), n)``.
+    Parameters
+    ----------
+    A : array_like of float, shape (n, n)
+        System matrix (rates in 1/s^q).
+    y0 : array_like of float, shape (n,)
+        Initial state ``y(0)``; flattened.
+    t : array_like of float, shape (T,)
+        Times in seconds, each >= 0; flattened.
+    q : float
+        Fractional order, in (0, 1].
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(T, n)``: row ``k`` is ``y(t[k])``.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        If an input is not finite, ``q`` is outside (0, 1], ``A`` is not square of the
+        size of ``y0``, a time is negative, or ``A`` is too close to defective.
+
+    See Also
+    --------
+    mittag_leffler
 
     Examples
     --------
@@ -47,6 +98,9 @@ def linear_solution(A: Any, y0: Any, t: Any, q: float) -> np.ndarray:
     >>> y = linear_solution([[0, 1], [-1, 0]], [1, 0], [np.pi / 2], 1.0)  # rotation
     >>> bool(np.allclose(y, [[0, -1]], atol=1e-12))
     True
+    >>> y = linear_solution([[-1.0]], [1.0], [0.0, 1.0], 0.5)  # E_1/2(-t^(1/2))
+    >>> y.shape, np.round(y[:, 0], 8)
+    ((2, 1), array([1.        , 0.42758358]))
     """
     A = finite_array("A", A)
     y0 = finite_array("y0", y0).ravel()

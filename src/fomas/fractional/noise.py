@@ -25,6 +25,18 @@ def spawn_generators(seed: int | np.random.SeedSequence, n: int) -> list[np.rand
     Realization ``r`` always gets child ``r``, so a result never depends on how the
     realizations were split across batches or processes.
 
+    Parameters
+    ----------
+    seed : int or numpy.random.SeedSequence
+        Root seed; a ``SeedSequence`` is spawned from directly.
+    n : int
+        Number of generators (realizations).
+
+    Returns
+    -------
+    list of numpy.random.Generator
+        ``n`` generators; entry ``r`` is built from child ``r`` of the seed sequence.
+
     Examples
     --------
     >>> a = spawn_generators(7, 3)[2].standard_normal()
@@ -39,15 +51,45 @@ def spawn_generators(seed: int | np.random.SeedSequence, n: int) -> list[np.rand
 class BrownianIncrements:
     """Standard normal draws ``ξ`` of shape ``shape`` per step, served block by block.
 
+    The draws of one step are standard normal, ``ξ = ΔW_n / sqrt(h)`` for a step ``h`` in
+    seconds (:class:`~fomas.fractional.stepper.Stepper` scales them by ``σ / sqrt(h)``, which gives
+    ``σ ΔW_n / h``). Blocks of steps are drawn at once; the draws do not depend on the
+    block size.
+
     Parameters
     ----------
-    rng
+    rng : numpy.random.Generator or sequence of numpy.random.Generator
         One ``Generator`` for the whole state, or a sequence of generators, one per
         index of the leading axis of ``shape`` (one per realization).
-    shape
-        Shape of the state.
-    block
-        Steps drawn at once (memory ``block * prod(shape) * 8`` bytes).
+    shape : tuple of int
+        Shape of the state, for example ``(n_realizations, n)``.
+    block : int, optional
+        Steps drawn at once (memory ``block * prod(shape) * 8`` bytes); capped so that
+        a block holds at most about ``2**21`` numbers.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        If ``rng`` is neither a ``Generator`` nor a non-empty sequence of them, or holds
+        a number of generators other than ``shape[0]``.
+
+    See Also
+    --------
+    spawn_generators : one generator per realization.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> noise = BrownianIncrements(np.random.default_rng(0), (2, 3), block=4)
+    >>> noise.next().shape, noise.take(5).shape
+    ((6,), (5, 6))
+
+    Realization ``r`` of a batch draws what a run of realization ``r`` alone draws:
+
+    >>> batch = BrownianIncrements(spawn_generators(1, 2), (2, 3)).take(3)
+    >>> alone = BrownianIncrements(spawn_generators(1, 2)[1], (3,)).take(3)
+    >>> bool(np.array_equal(batch[:, 3:], alone))
+    True
     """
 
     def __init__(
@@ -93,7 +135,13 @@ class BrownianIncrements:
         self._pos = 0
 
     def next(self) -> np.ndarray:
-        """The draws of the next step, flattened (valid until the next call)."""
+        """The draws of the next step, flattened (valid until the next call).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(prod(shape),)``: the state's draws in C order.
+        """
         if self._pos >= self._buf.shape[1]:
             self._refill()
         out = self._buf[:, self._pos].reshape(-1)
@@ -101,7 +149,20 @@ class BrownianIncrements:
         return out
 
     def take(self, m: int) -> np.ndarray:
-        """The draws of the next ``m`` steps, shape ``(m, size)``."""
+        """The draws of the next ``m`` steps, one row per step.
+
+        The same numbers as ``m`` calls of :meth:`next`.
+
+        Parameters
+        ----------
+        m : int
+            Number of steps, >= 1.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(m, prod(shape))``; row ``k`` holds the draws of the ``k``-th step.
+        """
         parts = []
         while m > 0:
             if self._pos >= self._buf.shape[1]:

@@ -41,7 +41,40 @@ __all__ = ["SOEKernel", "gl_soe", "power_law_soe"]
 
 @dataclass(frozen=True)
 class SOEKernel:
-    """``k(τ) ≈ Σ_l weights[l] exp(-rates[l] τ)`` on ``[tau_min, tau_max]``."""
+    """``k(τ) ≈ Σ_l weights[l] exp(-rates[l] τ)`` on ``[tau_min, tau_max]``.
+
+    Built by :func:`power_law_soe` (``τ`` a time in seconds) and :func:`gl_soe` (``τ`` an
+    integer lag, in steps); calling the kernel evaluates the sum. The arrays of a built
+    kernel are read-only.
+
+    Parameters
+    ----------
+    rates : numpy.ndarray, shape (P,)
+        Decay rates ``λ_l >= 0`` of the ``P`` modes, in the inverse unit of ``τ`` (1/s
+        for :func:`power_law_soe`, per step for :func:`gl_soe`).
+    weights : numpy.ndarray, shape (P,)
+        Weights ``w_l`` of the modes.
+    tau_min, tau_max : float
+        The interval of ``τ`` on which the approximation holds.
+    tol : float
+        Relative accuracy that was requested.
+    max_rel_error : float
+        Largest relative error measured on the fitting grid of ``[tau_min, tau_max]``.
+
+    See Also
+    --------
+    power_law_soe, gl_soe
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> k = power_law_soe(0.5, 0.01, 10.0, tol=1e-8)  # τ^(-1/2)/Γ(1/2) on [0.01 s, 10 s]
+    >>> k.n_modes > 0, k.max_rel_error <= k.tol
+    (True, True)
+    >>> tau = np.array([0.01, 1.0, 10.0])
+    >>> bool(np.allclose(k(tau), tau**-0.5 / np.sqrt(np.pi), rtol=1e-8, atol=0.0))
+    True
+    """
 
     rates: np.ndarray
     weights: np.ndarray
@@ -56,7 +89,7 @@ class SOEKernel:
         return int(self.rates.size)
 
     def __call__(self, tau: np.ndarray | float) -> np.ndarray:
-        """Evaluate the approximation at ``tau``."""
+        """Evaluate the approximation at ``tau`` (any shape; the result has its shape)."""
         tau = np.asarray(tau, dtype=float)
         return np.exp(-np.multiply.outer(tau, self.rates)) @ self.weights
 
@@ -128,6 +161,32 @@ def _log_grid(lo: float, hi: float, n: int = 2000) -> np.ndarray:
 def power_law_soe(q: float, tau_min: float, tau_max: float, tol: float = 1e-12) -> SOEKernel:
     """SOE approximation of ``τ^{q-1}/Γ(q)`` on ``[tau_min, tau_max]``.
 
+    The kernel of the product-integration schemes, with ``τ`` the time lag in seconds.
+    At ``q = 1`` the kernel is the constant 1: one mode of rate 0, exact. Results are
+    cached by the arguments.
+
+    Parameters
+    ----------
+    q : float
+        Fractional order, in (0, 1].
+    tau_min : float
+        Smallest lag in seconds, > 0 (the steppers use ``window * h``).
+    tau_max : float
+        Largest lag in seconds, > ``tau_min`` (the steppers use ``n_steps * h``).
+    tol : float, optional
+        Relative accuracy required on the whole interval.
+
+    Returns
+    -------
+    SOEKernel
+        Rates in 1/s and weights of the modes, with the measured error.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        If ``q`` is outside (0, 1], ``0 < tau_min < tau_max`` does not hold, or ``tol``
+        is below what the quadrature reaches.
+
     Examples
     --------
     >>> k = power_law_soe(0.5, 1e-3, 10.0)
@@ -166,6 +225,32 @@ def _gl_smooth(q: float):
 @lru_cache(maxsize=256)
 def gl_soe(q: float, j_min: int, j_max: int, tol: float = 1e-12) -> SOEKernel:
     """SOE approximation of the Grünwald–Letnikov weights ``w_j``, ``j_min <= j <= j_max``.
+
+    ``w_j = (-1)^j binom(q, j)`` as a function of the integer lag ``j`` (in steps), fitted
+    at every lag from ``j_min`` to ``j_min + 2000`` and on a logarithmic grid beyond.
+    Results are cached by the arguments.
+
+    Parameters
+    ----------
+    q : float
+        Fractional order, in (0, 1) (at ``q = 1`` the weights vanish beyond lag 1).
+    j_min : int
+        Smallest lag, >= 1 (the steppers use ``window + 1``).
+    j_max : int
+        Largest lag, > ``j_min`` (the steppers use ``n_steps + 1``).
+    tol : float, optional
+        Relative accuracy required at every lag.
+
+    Returns
+    -------
+    SOEKernel
+        Rates (per step) and weights of the modes, with the measured error.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        If ``q`` is outside (0, 1), ``1 <= j_min < j_max`` does not hold, or ``tol`` is
+        below what the quadrature reaches.
 
     Examples
     --------

@@ -51,12 +51,53 @@ START_ITERATIONS = 2  # extra corrector iterations during the first s steps
 class CorrState(NamedTuple):
     """The start correction as its kernels take it (``G`` orders, ``S`` nodes, ``p`` probes).
 
-    ``s`` ``(G,)`` conditions per order; ``probe`` ``(G, S)`` probe of each condition
-    (-1: none); ``gamma``, ``pexp``, ``c_int``, ``newest`` ``(p,)`` the probes' powers,
-    ``γ + q``, ``Γ(γ+1)/Γ(γ+q+1)`` and newest-node weight; ``Minv`` ``(G, S, S, S)``;
-    ``p_rect``, ``p_trap``, ``x`` ``(p,)`` the probes' sums and node; ``WR``, ``WT`` ``(G, S)`` the
-    weights of the step; ``group`` ``(d,)`` the stepper's groups; ``fstore`` ``(S, d)``
-    the first ``S`` right-hand sides; ``P`` the probes' history; ``h`` the step.
+    Built by :class:`StartCorrection` (its ``state``), or as a typed placeholder by
+    :meth:`StartCorrection.placeholder`. The kernels write ``p_rect``, ``p_trap``, ``x``,
+    ``WR``, ``WT`` and ``fstore`` in place; the other fields are fixed.
+
+    Parameters
+    ----------
+    s : numpy.ndarray of int64, shape (G,)
+        Number of exactness conditions (correction nodes) per order; 0 where the order
+        needs no correction (``q = 1``).
+    probe : numpy.ndarray of int64, shape (G, S)
+        Probe of each condition, -1 where the quadrature error is zero exactly
+        (``t^0`` and ``t^1``).
+    gamma : numpy.ndarray, shape (p,)
+        The probes' powers ``γ``.
+    pexp : numpy.ndarray, shape (p,)
+        ``γ + q``, the power of ``I^q[t^γ]``.
+    c_int : numpy.ndarray, shape (p,)
+        ``Γ(γ+1)/Γ(γ+q+1)``, so that ``I^q[t^γ](t) = c_int t^{γ+q}``.
+    newest : numpy.ndarray, shape (p,)
+        The newest node's weight in the probes' corrector (zeros for ``"rect"``).
+    Minv : numpy.ndarray, shape (G, S, S, S)
+        ``Minv[g, m-1, :m, :m]`` inverts ``M[k, j] = t_j^{γ_k}`` for the first ``m``
+        conditions and nodes ``j = 0..m-1``.
+    p_rect, p_trap : numpy.ndarray, shape (p,)
+        The probes' rectangle and trapezoid sums of the step.
+    WR, WT : numpy.ndarray, shape (G, S)
+        The correction weights of the step: predictor (rectangle) and corrector
+        (trapezoid).
+    x : numpy.ndarray, shape (p,)
+        The probes' node values ``(n h)^γ``.
+    group : numpy.ndarray of int64, shape (d,)
+        Group (order) of each of the stepper's ``d`` states.
+    fstore : numpy.ndarray, shape (S, d)
+        The first ``S`` right-hand sides ``F_0 .. F_{S-1}``.
+    P : PeceState
+        The probes' history (a :class:`fomas.fractional.history.PeceHistory`'s state).
+    h : float
+        Step size in seconds.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fomas.fractional.history import Groups
+    >>> groups = Groups.from_orders(np.array([0.5, 1.0]))
+    >>> C = StartCorrection("trap", groups, 0.1, 10, "direct", 32, 1e-12).state
+    >>> C.s.tolist(), C.gamma.tolist(), C.WT.shape, C.fstore.shape
+    ([3, 0], [0.5], (2, 3), (3, 2))
     """
 
     s: np.ndarray
@@ -78,7 +119,26 @@ class CorrState(NamedTuple):
 
 
 def start_exponents(q: float) -> np.ndarray:
-    """The corrected powers ``γ = k q < 1`` (non-integer), at most ``MAX_EXPONENTS``."""
+    """The corrected powers ``γ = k q < 1`` (non-integer), at most ``MAX_EXPONENTS``.
+
+    Parameters
+    ----------
+    q : float
+        Fractional order, in (0, 1].
+
+    Returns
+    -------
+    numpy.ndarray
+        The powers ``k q`` for ``k = 1 .. MAX_EXPONENTS`` that are below 1 and not
+        integers, increasing; empty at ``q = 1``.
+
+    Examples
+    --------
+    >>> start_exponents(0.3)
+    array([0.3, 0.6, 0.9])
+    >>> start_exponents(0.5), start_exponents(1.0)
+    (array([0.5]), array([], dtype=float64))
+    """
     if q >= 1.0:
         return np.zeros(0)
     k = np.arange(1, MAX_EXPONENTS + 1)
@@ -94,6 +154,55 @@ class StartCorrection:
     stay exact for constants), the powers ``γ_k = k q < 1``, and for the trapezoid
     ``t^1``. With ``m`` nodes available (nodes ``0 .. m-1``) the first ``m`` conditions
     are imposed, so the fractional powers are corrected from the first step on.
+
+    Parameters
+    ----------
+    kind : {"rect", "trap", "pece"}
+        The method's start kind (``Method.start_kind``): ``"rect"`` for the rectangle
+        rule; ``"trap"`` (or ``"pece"``) for the trapezoid corrector, which adds the
+        condition ``t^1`` and a corrector correction.
+    groups : fomas.fractional.history.Groups
+        The orders of the stepper's ``d`` states.
+    h : float
+        Step size in seconds, > 0.
+    n_steps : int
+        Number of steps of the run (sizes the probes' history).
+    strategy : {"direct", "soe"}
+        Strategy of the probes' history: that of the stepper's history.
+    window : int
+        Window of the probes' history.
+    tol : float
+        Relative accuracy of the probes' ``"soe"`` kernel.
+
+    Attributes
+    ----------
+    active : bool
+        Whether any order needs a correction (false when every ``q`` is 1); when false
+        the other arrays below are not built.
+    s : numpy.ndarray of int64, shape (G,)
+        Number of conditions per order.
+    S : int
+        Largest of ``s``: the correction involves the nodes ``0 .. S-1``.
+    state : CorrState
+        The arrays as the kernels take them.
+    WR, WT : numpy.ndarray, shape (G, S)
+        The predictor and corrector weights of the current step (set by
+        :meth:`begin`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fomas.fractional.history import Groups
+    >>> groups = Groups.from_orders(np.array([0.5]))
+    >>> corr = StartCorrection("trap", groups, 0.1, 10, "direct", 32, 1e-12)
+    >>> corr.active, corr.s.tolist()  # conditions t^0, t^(1/2), t^1
+    (True, [3])
+    >>> corr.begin(0, np.ones(1))  # step 0: weights of step 1
+    >>> np.round(corr.WT, 6)  # two nodes known to the corrector: t^0 and t^(1/2) imposed
+    array([[-0.042366,  0.042366,  0.      ]])
+    >>> StartCorrection("trap", Groups.from_orders(np.array([1.0])), 0.1, 10,
+    ...                 "direct", 32, 1e-12).active
+    False
     """
 
     def __init__(
@@ -183,13 +292,33 @@ class StartCorrection:
         )  # the arrays are never replaced: built once
 
     def begin(self, n: int, f: np.ndarray) -> None:
-        """Step ``n``'s start: keep ``F_n``, push the probes, set ``WR``, ``WT`` of step ``n+1``."""
+        """Step ``n``'s start: keep ``F_n``, push the probes, set ``WR``, ``WT`` of step ``n+1``.
+
+        Parameters
+        ----------
+        n : int
+            Index of the step that starts (from ``t_n`` to ``t_{n+1}``).
+        f : numpy.ndarray, shape (d,)
+            The right-hand side ``F_n = F(t_n, y_n)``, flattened; kept while ``n < S``.
+        """
         self._begin.call(n, _contiguous(f), self.state)
         self.hist.count = n + 1
 
     @staticmethod
     def placeholder(d: int) -> CorrState:
-        """A typed state that is never read (no start correction)."""
+        """A typed state that is never read (no start correction).
+
+        Parameters
+        ----------
+        d : int
+            Number of states (``fstore`` gets shape ``(0, d)``).
+
+        Returns
+        -------
+        CorrState
+            Arrays of the dtypes and ranks that the kernels expect, with ``S = 0``
+            nodes.
+        """
         z0, z1, z2 = np.zeros(1), np.zeros(1, dtype=np.int64), np.zeros((1, 1))
         P = PeceState(z2, 1, False, 1, z2, z2, z2, z1, z2, z2, z2, z2, z2, z2, z2, z2, z1)
         i2 = np.zeros((1, 1), dtype=np.int64)

@@ -54,6 +54,30 @@ class Solution:
 
     ``stats`` holds the method, its declared order, the history strategy, the number of
     steps and right-hand-side evaluations, the history's modes and memory.
+
+    Parameters
+    ----------
+    t : numpy.ndarray, shape (M,)
+        Times of the saved steps, in seconds (``t0`` first, ``t0 + t_end`` last).
+    y : numpy.ndarray
+        The state at those times, shape ``(M, *y0.shape)``; for a state of shape
+        ``(n,)`` this is ``(n_steps + 1, n)`` when every step is saved.
+    stats : dict, optional
+        Keys ``"method"``, ``"order"`` (the method's order, as a description),
+        ``"history"``, ``"window"``, ``"n_modes"``, ``"soe_max_rel_error"``,
+        ``"history_nbytes"``, ``"n_steps"``, ``"h"`` (the step used, in seconds),
+        ``"n_rhs"``, ``"compiled_loop"``, ``"backend"`` and ``"start"``. The partial
+        solution of a :class:`~fomas.errors.DivergenceError` holds ``"n_steps"``,
+        ``"h"`` and ``"diverged_at_step"`` only.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> sol = solve(lambda t, y: -y, np.ones((2, 3)), 0.1, 0.01, 0.5, save_every=3)
+    >>> sol.t.round(6).tolist(), sol.y.shape  # steps 0, 3, 6, 9 and the last one
+    ([0.0, 0.03, 0.06, 0.09, 0.1], (5, 2, 3))
+    >>> sol.stats["method"], sol.stats["n_steps"], sol.stats["history"]
+    ('pece', 10, 'direct')
     """
 
     t: np.ndarray
@@ -75,40 +99,61 @@ class Stepper:
 
     Parameters
     ----------
-    method
+    method : str or type or Method, optional
         ``"pece"``, ``"rect"``, ``"gl"`` or the implicit ``"trap"`` (or a method class
-        from :data:`METHODS`, or an instance such as ``Trap(tol=1e-10)``).
-    q
+        from ``fomas.fractional.METHODS``, or an instance such as ``Trap(tol=1e-10)``).
+    q : float or array_like of float
         Order(s) in (0, 1]; a scalar or an array broadcastable to the state's shape
         (physical states of order ``q``, controller states of order 1).
-    h
-        Step size > 0.
-    n_steps
-        Number of steps the stepper will be asked for (sizes the history).
-    history
+    h : float
+        Step size in seconds, > 0.
+    n_steps : int
+        Number of steps the stepper will be asked for (sizes the history), >= 1.
+    history : {"auto", "direct", "soe"}, optional
         ``"direct"`` (exact sum, the reference), ``"soe"`` (sum-of-exponentials
         compression, O(1) memory per state) or ``"auto"`` (direct up to
-        ``AUTO_DIRECT_MAX_STEPS`` steps, then soe).
-    window
-        Number of most recent steps kept exactly by the ``"soe"`` history.
-    tol
-        Relative accuracy of the ``"soe"`` kernel approximation.
-    sigma
-        Additive noise intensity ``σ`` (scalar or broadcastable to the state); the
+        ``AUTO_DIRECT_MAX_STEPS`` = 512 steps, then soe).
+    window : int, optional
+        Number of most recent steps kept exactly by the ``"soe"`` history, >= 2.
+    tol : float, optional
+        Relative accuracy of the ``"soe"`` kernel approximation, in ``[1e-15, 1e-2)``.
+    sigma : float or array_like of float, optional
+        Additive noise intensity ``σ >= 0`` (scalar or broadcastable to the state); the
         term ``σ dW`` is discretized with ``dW/ds ≈ ΔW_n / h`` on each step and
         product-rectangle weights (Euler–Maruyama at ``q = 1``). Needs ``q > 1/2``
         wherever ``σ > 0``.
-    backend
+    backend : {"auto", "numba", "numpy"}, optional
         ``"numba"`` (compiled histories; ``"auto"``) or ``"numpy"`` (the readable
         O(N^2) reference; only ``history="direct"``).
-    start
+    start : {"auto", "lubich", "none"}, optional
         ``"lubich"``: starting weights that make ``pece``, ``rect`` and ``trap`` exact
         for the ``t^{kq}`` terms of the solution at ``t = 0`` (see
         :mod:`fomas.fractional.start`); ``"none"``: the plain schemes; ``"auto"``:
         ``"lubich"`` for ``trap``, where it pays at every order tried, ``"none"`` for the
         explicit methods (their predictor keeps the start error near ``h^{2q}`` anyway).
-    check
+    check : bool, optional
         Check every right-hand side for shape and finiteness.
+
+    Attributes
+    ----------
+    n : int
+        Index of the current step: the state is ``y_n`` at ``t_n = t0 + n h``.
+    n_rhs : int
+        Right-hand-side evaluations so far.
+    shape : tuple of int
+        Shape of the state (set by :meth:`init`).
+
+    Raises
+    ------
+    fomas.errors.InputError
+        If an option is outside what is allowed (an unknown method, history, backend or
+        start; ``q`` outside (0, 1]; ``h``, ``n_steps``, ``window``, ``tol`` or
+        ``sigma`` out of range; ``start="lubich"`` for ``"gl"``; ``history="soe"`` with
+        ``backend="numpy"``).
+
+    See Also
+    --------
+    solve : a whole run.
 
     Examples
     --------
@@ -118,6 +163,13 @@ class Stepper:
     ...     y = st.step(lambda t, y: -y)
     >>> round(st.t, 12), y.shape
     (1.0, (2,))
+
+    A closed loop computes its input from :attr:`y` between steps:
+
+    >>> st = Stepper("rect", q=[0.5, 1.0], h=0.1, n_steps=2).init([1.0, 2.0])
+    >>> u = -st.y  # the input, held over the step
+    >>> st.step(lambda t, y: u)
+    array([0.64317518, 1.8       ])
     """
 
     def __init__(
@@ -186,6 +238,36 @@ class Stepper:
 
         ``rng`` draws the Brownian increments (needed when ``sigma > 0``): one
         ``Generator``, or one per index of the leading (realization) axis.
+
+        Parameters
+        ----------
+        y0 : array_like of float
+            Initial state, any non-empty shape (a scalar becomes shape ``(1,)``); leading
+            axes are batches (realizations, agents), for example ``(n,)`` or
+            ``(n_realizations, n)``.
+        t0 : float, optional
+            Initial time in seconds.
+        rng : numpy.random.Generator or sequence of numpy.random.Generator, optional
+            Source of the Brownian increments; required when ``sigma > 0``.
+
+        Returns
+        -------
+        Stepper
+            The stepper itself, at step 0.
+
+        Raises
+        ------
+        fomas.errors.InputError
+            If ``y0`` or ``t0`` is not finite, ``y0`` is empty, ``q`` or ``sigma`` does
+            not broadcast to ``y0``'s shape, ``sigma > 0`` where ``q <= 1/2``, or
+            ``rng`` is missing (or does not match the leading axis) with noise.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> st = Stepper("pece", q=0.5, h=0.1, n_steps=5).init(np.zeros((2, 3)), t0=1.0)
+        >>> st.n, st.t, st.y.shape
+        (0, 1.0, (2, 3))
         """
         y0 = finite_array("y0", y0)
         if y0.ndim == 0:
@@ -345,10 +427,44 @@ class Stepper:
 
         ``fn`` may pass ``rhs(t_n, y_n)`` when the caller has already evaluated it.
         ``jac(t, y)`` (or a constant array), used by the implicit method ``"trap"``
-        only, returns ``∂rhs/∂y``: a ``(D, D)`` array over the flattened state (``D = y.size``),
-        blocks of shape ``(*y.shape, y.shape[-1])`` when only the entries along the last
-        axis are coupled (agents or realizations along the leading axes), or an array
-        shaped like ``y`` when every entry is uncoupled (a diagonal Jacobian).
+        only, returns ``∂rhs/∂y``: a ``(D, D)`` array over the flattened state
+        (``D = y.size``), blocks of shape ``(*y.shape, y.shape[-1])`` when only the
+        entries along the last axis are coupled (agents or realizations along the
+        leading axes), or an array shaped like ``y`` when every entry is uncoupled (a
+        diagonal Jacobian).
+
+        Parameters
+        ----------
+        rhs : callable
+            ``rhs(t, y)`` with ``t`` in seconds and ``y`` of the state's shape; returns
+            an array of that shape. It is the right-hand side for this step only.
+        fn : array_like of float, optional
+            ``rhs(t_n, y_n)``, when the caller has it (``D`` entries, any shape).
+        jac : callable or array_like of float, optional
+            The Jacobian ``∂rhs/∂y`` (see above), for ``"trap"``.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``y_{n+1}``, of the state's shape.
+
+        Raises
+        ------
+        fomas.errors.SolverError
+            If :meth:`init` was not called, the ``n_steps`` steps are used up, ``fn``
+            has the wrong size, ``rhs`` returns something that is not an array of the
+            state's shape (with ``check``), or the implicit step fails.
+        fomas.errors.DivergenceError
+            If ``rhs`` returns a non-finite value.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> st = Stepper("rect", q=1.0, h=0.1, n_steps=2).init(np.ones(2))
+        >>> st.step(lambda t, y: -y)  # forward Euler at q = 1
+        array([0.9, 0.9])
+        >>> st.step(lambda t, y: -y, fn=-st.y), round(st.t, 12)
+        (array([0.81, 0.81]), 0.2)
         """
         if self.hist is None:
             raise SolverError("call `init(y0)` before `step`")
@@ -481,42 +597,71 @@ def solve(
 
     Parameters
     ----------
-    f
-        ``f(t, y)`` returns an array shaped like ``y``. If ``f`` is a numba-compiled
-        function (``@numba.njit``), the whole run is done in compiled code.
-    y0
-        Initial state, any shape; leading axes are batches (realizations, agents) and
-        are advanced together, without a Python loop over them.
-    t_end, h
-        Length of the interval and the largest step: the run takes
-        ``N = ceil(t_end / h)`` steps of ``t_end / N``.
-    q
+    f : callable
+        ``f(t, y)`` (``t`` in seconds) returns an array shaped like ``y``. If ``f`` is a
+        numba-compiled function (``@numba.njit``), the whole run is done in compiled
+        code.
+    y0 : array_like of float
+        Initial state, any shape, for example ``(n,)``; leading axes are batches
+        (realizations, agents) and are advanced together, without a Python loop over
+        them.
+    t_end : float
+        Length of the interval in seconds, > 0.
+    h : float
+        The largest step in seconds, > 0: the run takes ``N = ceil(t_end / h)`` steps of
+        ``t_end / N``.
+    q : float or array_like of float
         Order(s) in (0, 1], a scalar or an array broadcastable to ``y0``'s shape.
-    method, history, window, tol, sigma, backend, start, check
-        See :class:`Stepper`.
-    jac
+    method : str or type or Method, optional
+        ``"pece"``, ``"rect"``, ``"gl"`` or ``"trap"``, or a method class or instance;
+        see :class:`Stepper`.
+    history : {"auto", "direct", "soe"}, optional
+        Memory strategy; see :class:`Stepper`.
+    window : int, optional
+        Steps kept exactly by the ``"soe"`` history; see :class:`Stepper`.
+    tol : float, optional
+        Relative accuracy of the ``"soe"`` kernel; see :class:`Stepper`.
+    sigma : float or array_like of float, optional
+        Additive noise intensity, >= 0; see :class:`Stepper`.
+    rng : numpy.random.Generator or sequence of numpy.random.Generator, optional
+        ``numpy.random.Generator`` (or one per realization along the leading axis) for
+        the Brownian increments; required when ``sigma > 0``.
+    t0 : float, optional
+        Initial time in seconds: the run covers ``[t0, t0 + t_end]``.
+    save_every : int, optional
+        Keep every ``save_every``-th step (and the last one), >= 1.
+    backend : {"auto", "numba", "numpy"}, optional
+        Compiled histories or the numpy reference; see :class:`Stepper`.
+    start : {"auto", "lubich", "none"}, optional
+        Start correction; see :class:`Stepper`.
+    check : bool, optional
+        Check every right-hand side for shape and finiteness.
+    jac : callable or array_like of float, optional
         ``jac(t, y) = ∂f/∂y`` for the implicit method ``"trap"`` (Newton's method);
         see :meth:`Stepper.step` for its shapes. Without it ``"trap"`` iterates to a
         fixed point, which fails on stiff problems.
-    rng
-        ``numpy.random.Generator`` (or one per realization along the leading axis) for
-        the Brownian increments; required when ``sigma > 0``.
-    save_every
-        Keep every ``save_every``-th step (and the last one).
 
     Returns
     -------
     Solution
         ``t`` of shape ``(M,)`` and ``y`` of shape ``(M, *y0.shape)``; ``M = N + 1``
-        with ``save_every = 1``.
+        with ``save_every = 1`` (so ``(n_steps + 1, n)`` for a state of shape ``(n,)``).
 
     Raises
     ------
-    DivergenceError
+    fomas.errors.InputError
+        If an argument is outside what is allowed (see :class:`Stepper`), ``f`` is not
+        callable, or ``save_every`` is not an integer >= 1.
+    fomas.errors.DivergenceError
         When ``f`` returns a non-finite value; its ``solution`` holds the saved steps
         before the blow-up.
-    SolverError
-        When ``f`` returns something that is not an array of numbers of ``y0``'s shape.
+    fomas.errors.SolverError
+        When ``f`` returns something that is not an array of numbers of ``y0``'s shape,
+        or an implicit step fails.
+
+    See Also
+    --------
+    Stepper : one step at a time, for closed loops.
 
     Examples
     --------

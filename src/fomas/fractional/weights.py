@@ -65,6 +65,26 @@ def _horner(coeffs: np.ndarray, x: np.ndarray) -> np.ndarray:
 def rect_weights(q: float, n: int) -> np.ndarray:
     """Rectangle weights ``b_k = (k+1)^q - k^q`` for ``k = 0..n-1``.
 
+    The weights of the product rectangle rule (fractional forward Euler), without its
+    scale ``h^q/Γ(q+1)``; ``b_0 = 1``. For ``k >= 1`` they are evaluated as
+    ``k^q expm1(q log1p(1/k))``, which loses no digits to cancellation.
+
+    Parameters
+    ----------
+    q : float
+        Fractional order, in (0, 1].
+    n : int
+        Number of weights.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(n,)``; entry ``k`` is ``b_k``.
+
+    See Also
+    --------
+    trap_weights, gl_weights
+
     Examples
     --------
     >>> rect_weights(1.0, 3)
@@ -86,7 +106,25 @@ def trap_weights(q: float, n: int) -> np.ndarray:
     Returned for ``k = 0..n-1``; ``c_0`` is not a weight of the scheme and is set to 1
     (the weight of the newest node), so ``c[k]`` is the weight of the node ``k`` steps
     behind the newest one, except for the first node of the window
-    (:func:`trap_first_weights`).
+    (:func:`trap_first_weights`). The scheme's scale ``h^q/Γ(q+2)`` is not included. For
+    ``k >= 2`` the weights are summed from their binomial series in ``1/k``, so no
+    digits are lost to the cancellation of the closed form.
+
+    Parameters
+    ----------
+    q : float
+        Fractional order, in (0, 1].
+    n : int
+        Number of weights.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(n,)``; entry ``k`` is ``c_k`` (``c_0 = 1``).
+
+    See Also
+    --------
+    trap_first_weights, rect_weights
 
     Examples
     --------
@@ -115,7 +153,24 @@ def trap_first_weights(q: float, n: int) -> np.ndarray:
     """First-node trapezoid weights ``A_k = k^{q+1} - (k-q)(k+1)^q`` for ``k = 0..n-1``.
 
     ``A_k`` is the weight of the first node of a window of ``k+1`` intervals
-    (``A_0 = q``).
+    (``A_0 = q``). The scheme's scale ``h^q/Γ(q+2)`` is not included; for ``k >= 2`` the
+    weights are summed from their binomial series in ``1/k`` (no cancellation).
+
+    Parameters
+    ----------
+    q : float
+        Fractional order, in (0, 1].
+    n : int
+        Number of weights.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(n,)``; entry ``k`` is ``A_k``.
+
+    See Also
+    --------
+    trap_weights
 
     Examples
     --------
@@ -141,10 +196,31 @@ def trap_first_weights(q: float, n: int) -> np.ndarray:
 def gl_weights(q: float, n: int) -> np.ndarray:
     """Grünwald–Letnikov weights ``w_j = (-1)^j binom(q, j)``, ``j = 0..n-1``.
 
+    The first 32 weights come from the product recurrence
+    ``w_j = w_{j-1} (1 - (q+1)/j)``, the later ones from :func:`gl_weights_at`.
+
+    Parameters
+    ----------
+    q : float
+        Fractional order, in (0, 1].
+    n : int
+        Number of weights, >= 1.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(n,)``; entry ``j`` is ``w_j`` (``w_0 = 1``).
+
+    See Also
+    --------
+    gl_weights_at
+
     Examples
     --------
     >>> gl_weights(1.0, 4) + 0.0  # q = 1: the backward difference
     array([ 1., -1.,  0.,  0.])
+    >>> gl_weights(0.5, 4)
+    array([ 1.    , -0.5   , -0.125 , -0.0625])
     """
     out = np.empty(n)
     out[0] = 1.0
@@ -162,7 +238,37 @@ def gl_weights_at(q: float, j: np.ndarray) -> np.ndarray:
 
     ``w_j = Γ(j - q) / (Γ(-q) Γ(j + 1))``; the log of the ratio of the two Gamma
     functions comes from Stirling's series, written so that no large terms cancel (a
-    running product would accumulate about ``sqrt(j)`` rounding errors instead).
+    running product would accumulate about ``sqrt(j)`` rounding errors instead). At
+    ``q = 1`` every such weight is zero.
+
+    Parameters
+    ----------
+    q : float
+        Fractional order, in (0, 1].
+    j : array_like of float
+        Lags, each >= 32; any shape.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``w_j`` for every lag, of the shape of ``j``.
+
+    Raises
+    ------
+    ValueError
+        If a lag is below 32 (use :func:`gl_weights` there).
+
+    See Also
+    --------
+    gl_weights
+
+    Examples
+    --------
+    >>> lags = np.array([32.0, 100.0])
+    >>> bool(np.allclose(gl_weights_at(0.5, lags), gl_weights(0.5, 101)[[32, 100]], rtol=1e-14))
+    True
+    >>> np.round(gl_weights_at(0.5, lags), 8)
+    array([-0.00157693, -0.00028316])
     """
     z = np.asarray(j, dtype=float)
     if np.any(z < _GL_STIRLING_FROM):

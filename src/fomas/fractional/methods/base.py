@@ -33,12 +33,50 @@ __all__ = ["Method"]
 class Method:
     """A time-stepping scheme. Concrete methods are final; wrap instead of subclassing.
 
-    Class attributes: ``name``; ``order`` (a description, see :meth:`declared_order`);
-    ``rhs_per_step``; ``history`` (the sums it needs: ``"rect"``, ``"gl"`` or ``"pece"``,
-    the rectangle and trapezoid sums of one ring); ``noise_history`` (additive noise
-    enters through a rectangle history of its increments, as for the corrector methods,
-    rather than beside ``F(t_n, y_n)``); ``start_kind`` (the start correction this method takes:
-    ``"rect"``, ``"trap"`` or ``None``, see :mod:`fomas.fractional.start`).
+    A method is stateless apart from its options: the state of a run (history, noise,
+    start correction) lives in the :class:`~fomas.fractional.stepper.Stepper` that it is handed
+    (``st`` below).
+
+    Attributes
+    ----------
+    name : str
+        The method's name in ``fomas.fractional.METHODS``.
+    order : str
+        The convergence order on smooth problems, as a description (for example
+        ``"min(2, 1 + q)"``); see :meth:`declared_order` for its value.
+    rhs_per_step : int
+        Right-hand-side evaluations per step (about, for the implicit method).
+    history : str
+        The sums it needs: ``"rect"``, ``"gl"`` or ``"pece"`` (the rectangle and
+        trapezoid sums of one ring).
+    strong_order : str
+        The strong order of convergence with additive noise, as a description.
+    noise_history : bool
+        Whether additive noise enters through a rectangle history of its increments,
+        as for the corrector methods, rather than beside ``F(t_n, y_n)``.
+    start_kind : str or None
+        The start correction this method takes: ``"rect"``, ``"trap"`` or ``None``
+        (see :mod:`fomas.fractional.start`).
+    run : numba function
+        The compiled loop ``run(f, jac, L, W, n0, n1, y, fn, g, k_out)`` over a block of
+        steps.
+
+    See Also
+    --------
+    fomas.fractional.methods.pece.PECE, fomas.fractional.methods.rect.Rect
+    fomas.fractional.methods.gl.GL, fomas.fractional.methods.trap.Trap
+
+    Examples
+    --------
+    >>> from fomas.fractional.methods import METHODS
+    >>> sorted(METHODS)
+    ['gl', 'pece', 'rect', 'trap']
+    >>> for m in METHODS.values():
+    ...     print(m.name, m.order, m.rhs_per_step, m.history, m.start_kind)
+    pece min(2, 1 + q) 2 pece trap
+    rect 1 1 rect rect
+    gl 1 1 gl None
+    trap 2 3 pece trap
     """
 
     name: ClassVar[str]
@@ -53,11 +91,57 @@ class Method:
 
     @classmethod
     def declared_order(cls, q: float) -> float:
-        """The convergence order on smooth problems at order ``q``."""
+        """The convergence order on smooth problems at order ``q``.
+
+        Parameters
+        ----------
+        q : float
+            Fractional order, in (0, 1].
+
+        Returns
+        -------
+        float
+            The order of convergence in ``h`` (``float(order)`` unless a method
+            overrides it).
+
+        Examples
+        --------
+        >>> from fomas.fractional.methods import PECE, Rect
+        >>> Rect.declared_order(0.5), PECE.declared_order(0.5)
+        (1.0, 1.5)
+        """
         return float(cls.order)
 
     def make_history(self, groups, h, n_steps, strategy, window, tol, backend):
-        """The history whose ``push`` gives this method's sums (:attr:`history`)."""
+        """The history whose ``push`` gives this method's sums (``history``).
+
+        Parameters
+        ----------
+        groups : fomas.fractional.history.Groups
+            The orders of the ``d`` states.
+        h : float
+            Step size in seconds.
+        n_steps : int
+            Number of steps of the run.
+        strategy : {"direct", "soe"}
+            Strategy of the compiled history.
+        window : int
+            Number of most recent nodes kept exactly by ``"soe"``.
+        tol : float
+            Relative accuracy of the ``"soe"`` kernel.
+        backend : {"numba", "numpy"}
+            ``"numpy"``: the direct reference history of
+            :mod:`fomas.fractional.reference` (``strategy``, ``window`` and ``tol``
+            ignored).
+
+        Returns
+        -------
+        SingleHistory or PeceHistory or NumpySingleHistory or NumpyPeceHistory
+            A :class:`~fomas.fractional.history.PeceHistory` (or its numpy reference)
+            when ``history`` is ``"pece"``, else a
+            :class:`~fomas.fractional.history.SingleHistory` of that kind (or its
+            reference).
+        """
         kw = {"strategy": strategy, "window": window, "tol": tol}
         if self.history == "pece":
             cls = NumpyPeceHistory if backend == "numpy" else PeceHistory
@@ -66,17 +150,82 @@ class Method:
         return cls(self.history, groups, h, n_steps, **kw)
 
     def step(self, st, rhs, f: np.ndarray, n: int, jac) -> np.ndarray:
-        """``y_{n+1}`` (flattened, a new array) of stepper ``st`` with ``f = rhs(t_n, y_n)``."""
+        """``y_{n+1}`` (flattened, a new array) of stepper ``st`` with ``f = rhs(t_n, y_n)``.
+
+        Called by :meth:`~fomas.fractional.stepper.Stepper.step`, which then stores the result
+        as the stepper's state; the method advances the stepper's histories.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, at step ``n`` (state ``y_n``).
+        rhs : callable
+            ``rhs(t, y)``, the step's right-hand side (``y`` of the state's shape).
+        f : numpy.ndarray, shape (D,)
+            ``rhs(t_n, y_n)``, flattened (``D`` the state's size).
+        n : int
+            Index of the step (from ``t_n`` to ``t_{n+1}``).
+        jac : callable or numpy.ndarray or None
+            The Jacobian of ``rhs`` (see :meth:`~fomas.fractional.stepper.Stepper.step`); only
+            the implicit method uses it.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(D,)``: ``y_{n+1}``, flattened.
+        """
         raise NotImplementedError
 
     def checks_finite(self, st) -> bool:
-        """Whether :meth:`step` checks ``f(t_n, y_n)`` for finiteness itself (in a kernel)."""
+        """Whether :meth:`step` checks ``f(t_n, y_n)`` for finiteness itself (in a kernel).
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``.
+
+        Returns
+        -------
+        bool
+            True when the stepper may skip its own finiteness check of ``f`` (false
+            here).
+        """
         return False
 
     def work(self, st, jac) -> tuple:
-        """The typed tuple ``W`` that :attr:`run` takes for stepper ``st``."""
+        """The typed tuple ``W`` that :attr:`run` takes for stepper ``st``.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``.
+        jac : callable or None
+            The compiled Jacobian, or None.
+
+        Returns
+        -------
+        tuple
+            A named tuple of the stepper's history states and scratch arrays.
+        """
         raise NotImplementedError
 
     def failure(self, status: int, t: float, n: int) -> Exception:
-        """The error for a compiled step's ``status`` (>= 1) at step ``n`` (time ``t``)."""
+        """The error for a compiled step's ``status`` (>= 1) at step ``n`` (time ``t``).
+
+        Parameters
+        ----------
+        status : int
+            The status of the compiled loop: 1 a non-finite right-hand side, 2 and up
+            the method's own failures.
+        t : float
+            Time of the step, in seconds.
+        n : int
+            Index of the step.
+
+        Returns
+        -------
+        Exception
+            The error to raise: here a :class:`~fomas.errors.DivergenceError` for any
+            status.
+        """
         return DivergenceError(f"`f` returned a non-finite value at step {n} (t = {t:.6g})")

@@ -61,6 +61,24 @@ class GL(Method):
     ``y_{n+1} = y_0 + h^q F(t_n, y_n) - Σ_{j=1}^{n+1} w_j (y_{n+1-j} - y_0)``, with
     ``w_j = (-1)^j binom(q, j)``. At ``q = 1`` it is the forward Euler method. Additive
     noise enters as ``σ ΔW_n / h`` beside ``F(t_n, y_n)`` (Euler–Maruyama at ``q = 1``).
+    The history holds the nodes ``y_j - y_0``; one right-hand side per step.
+
+    See Also
+    --------
+    fomas.fractional.methods.rect.Rect : the product-rectangle rule, also of order 1.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fomas.fractional import solve
+    >>> sol = solve(lambda t, y: -y, np.ones(1), 1.0, 0.01, 1.0, method="gl")
+    >>> round(float(sol.y[-1, 0]), 6), round(0.99**100, 6)  # q = 1: forward Euler
+    (0.366032, 0.366032)
+    >>> from fomas.fractional import mittag_leffler
+    >>> sol = solve(lambda t, y: -y, np.ones(1), 1.0, 0.01, 0.5, method="gl")
+    >>> err = abs(sol.y[-1, 0] - mittag_leffler(-1.0, 0.5))  # exact: E_1/2(-t^(1/2))
+    >>> bool(err < 1e-3), sol.stats["n_rhs"]
+    (True, 100)
     """
 
     name = "gl"
@@ -70,6 +88,29 @@ class GL(Method):
     run = run
 
     def step(self, st, rhs, f, n, jac):
+        """``y_{n+1} = y_0 + h^q F(t_n, y_n) - Σ_j w_j (y_{n+1-j} - y_0)``.
+
+        With noise, the step's ``σ ΔW_n / h`` is added to ``F(t_n, y_n)``.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, at step ``n`` (state ``y_n``).
+        rhs : callable
+            ``rhs(t, y)``, the step's right-hand side (``y`` of the state's shape).
+            Not called: the step needs only ``f``.
+        f : numpy.ndarray, shape (D,)
+            ``rhs(t_n, y_n)``, flattened (``D`` the state's size).
+        n : int
+            Index of the step (from ``t_n`` to ``t_{n+1}``).
+        jac : callable or numpy.ndarray or None
+            Unused.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(D,)``: ``y_{n+1}``, flattened (a new array).
+        """
         x = np.empty_like(f)
         node(st.yflat, st.y0, x)
         S = st.hist.push(x)
@@ -78,5 +119,20 @@ class GL(Method):
         return y
 
     def work(self, st, jac):
+        """The typed tuple ``W`` that the compiled loop ``run`` takes for stepper ``st``.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``.
+        jac : callable or None
+            Unused.
+
+        Returns
+        -------
+        GLWork
+            The history state, ``h^q`` per state, whether there is noise, and two
+            scratch arrays of shape ``(D,)``.
+        """
         d = st.yflat.size
         return GLWork(st.hist.state, st.hq, st.has_noise, np.empty(d), np.empty(d))

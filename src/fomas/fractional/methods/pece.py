@@ -171,7 +171,25 @@ class PECE(Method):
     """Adams–Bashforth–Moulton predictor–corrector of Diethelm, Ford and Freed.
 
     Rectangle predictor, product-trapezoid corrector, one correction (PECE); order
-    ``min(2, 1 + q)`` when ``D^q y`` is smooth.
+    ``min(2, 1 + q)`` when ``D^q y`` is smooth. Two right-hand sides per step:
+    ``F(t_n, y_n)`` and ``F(t_{n+1}, y^P)`` at the predictor ``y^P = y_0 + R_n``; then
+    ``y_{n+1} = y_0 + T_n + c F(t_{n+1}, y^P)`` with ``c = h^q/Γ(q+2)``. Additive noise
+    adds the rectangle sum of its increments to both. With the start correction
+    (``start="lubich"``) the corrector of the first steps is iterated.
+
+    See Also
+    --------
+    fomas.fractional.methods.trap.Trap : the same corrector solved exactly (implicit).
+    fomas.fractional.history.PeceHistory : the predictor and corrector sums.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fomas.fractional import mittag_leffler, solve
+    >>> sol = solve(lambda t, y: -y, np.ones(1), 1.0, 0.01, 0.5, method="pece")
+    >>> err = abs(sol.y[-1, 0] - mittag_leffler(-1.0, 0.5))  # exact: E_1/2(-t^(1/2))
+    >>> bool(err < 1e-4), sol.stats["n_rhs"]
+    (True, 200)
     """
 
     name = "pece"
@@ -184,12 +202,62 @@ class PECE(Method):
 
     @classmethod
     def declared_order(cls, q: float) -> float:
+        """The convergence order ``min(2, 1 + q)`` on smooth problems.
+
+        Parameters
+        ----------
+        q : float
+            Fractional order, in (0, 1].
+
+        Returns
+        -------
+        float
+            ``min(2, 1 + q)``.
+        """
         return min(2.0, 1.0 + q)
 
     def checks_finite(self, st) -> bool:
+        """Whether :meth:`step` checks the right-hand sides for finiteness in its kernels.
+
+        True without the start correction and with the compiled history: the plain
+        step then runs as two compiled calls that check ``F`` themselves.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``.
+
+        Returns
+        -------
+        bool
+            Whether the stepper may leave the finiteness check of ``f`` to the step.
+        """
         return st.corr is None and isinstance(st.hist, PeceHistory)
 
     def step(self, st, rhs, f, n, jac):
+        """Predict, evaluate, correct: ``y_{n+1} = y_0 + T_n + c F(t_{n+1}, y^P)``.
+
+        ``rhs`` is evaluated at ``t_{n+1}`` once at the predictor, and again at each
+        further corrector iterate while the start correction is implicit.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, at step ``n`` (state ``y_n``).
+        rhs : callable
+            ``rhs(t, y)``, the step's right-hand side (``y`` of the state's shape).
+        f : numpy.ndarray, shape (D,)
+            ``rhs(t_n, y_n)``, flattened (``D`` the state's size).
+        n : int
+            Index of the step (from ``t_n`` to ``t_{n+1}``).
+        jac : callable or numpy.ndarray or None
+            Unused.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(D,)``: ``y_{n+1}``, flattened (a new array).
+        """
         if st._kernel_checks:
             return self._plain_step(st, rhs, f, n)
         corr = st.corr
@@ -238,5 +306,19 @@ class PECE(Method):
         return y
 
     def work(self, st, jac):
+        """The typed tuple ``W`` that the compiled loop ``run`` takes for stepper ``st``.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``.
+        jac : callable or None
+            Unused.
+
+        Returns
+        -------
+        PeceWork
+            The step's sums (``Sums``) and three scratch arrays of shape ``(D,)``.
+        """
         d = st.yflat.size
         return PeceWork(make_sums(st), np.empty(d), np.empty(d), np.empty(d))

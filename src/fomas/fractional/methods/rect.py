@@ -62,7 +62,31 @@ def run(f, jac, L, W, n0, n1, y, fn, g, k_out):
 
 
 class Rect(Method):
-    """Product-integration explicit rectangle rule (fractional forward Euler), order 1."""
+    """Product-integration explicit rectangle rule (fractional forward Euler), order 1.
+
+    ``y_{n+1} = y_0 + h^q/Γ(q+1) Σ_{j<=n} b_{n-j} (F_j + σ ΔW_j / h)`` with
+    ``b_k = (k+1)^q - k^q``: one rectangle sum of the right-hand sides, with the Brownian
+    increments beside them; one right-hand side per step. At ``q = 1`` it is the forward
+    Euler method. It takes the rectangle start correction (``start="lubich"``).
+
+    See Also
+    --------
+    fomas.fractional.methods.pece.PECE : its corrector adds one order.
+    fomas.fractional.weights.rect_weights
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fomas.fractional import solve
+    >>> sol = solve(lambda t, y: -y, np.ones(1), 1.0, 0.01, 1.0, method="rect")
+    >>> round(float(sol.y[-1, 0]), 6), round(0.99**100, 6)  # q = 1: forward Euler
+    (0.366032, 0.366032)
+    >>> from fomas.fractional import mittag_leffler
+    >>> sol = solve(lambda t, y: -y, np.ones(1), 1.0, 0.01, 0.5, method="rect")
+    >>> err = abs(sol.y[-1, 0] - mittag_leffler(-1.0, 0.5))  # exact: E_1/2(-t^(1/2))
+    >>> bool(err < 1e-3), sol.stats["start"]
+    (True, 'none')
+    """
 
     name = "rect"
     order = "1"
@@ -72,6 +96,29 @@ class Rect(Method):
     run = run
 
     def step(self, st, rhs, f, n, jac):
+        """``y_{n+1} = y_0 + R_n`` (``R_n`` the rectangle sum, with its start correction).
+
+        The node pushed is ``F(t_n, y_n)``, plus the step's ``σ ΔW_n / h`` with noise.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, at step ``n`` (state ``y_n``).
+        rhs : callable
+            ``rhs(t, y)``, the step's right-hand side (``y`` of the state's shape).
+            Not called: the step needs only ``f``.
+        f : numpy.ndarray, shape (D,)
+            ``rhs(t_n, y_n)``, flattened (``D`` the state's size).
+        n : int
+            Index of the step (from ``t_n`` to ``t_{n+1}``).
+        jac : callable or numpy.ndarray or None
+            Unused.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(D,)``: ``y_{n+1}``, flattened (a new array).
+        """
         x = np.empty_like(f)
         node(f, st._draw() if st.has_noise else f, st.has_noise, x)
         S = st.hist.push(x)
@@ -82,6 +129,21 @@ class Rect(Method):
         return y
 
     def work(self, st, jac):
+        """The typed tuple ``W`` that the compiled loop ``run`` takes for stepper ``st``.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``.
+        jac : callable or None
+            Unused.
+
+        Returns
+        -------
+        RectWork
+            The history and start-correction states, whether the correction and
+            noise are on, and two scratch arrays of shape ``(D,)``.
+        """
         d = st.yflat.size
         corr = st.corr
         C = st.corr_state

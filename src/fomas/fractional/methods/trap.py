@@ -212,14 +212,43 @@ class Trap(Method):
 
     Parameters
     ----------
-    tol
-        Stop when ``max |Δy| <= tol · (1 + max |y|)``.
-    max_iter
-        Iterations allowed per step before a :class:`~fomas.errors.SolverError`.
-    start_substeps
+    tol : float, optional
+        Stop when ``max |Δy| <= tol · (1 + max |y|)``; > 0.
+    max_iter : int, optional
+        Iterations allowed per step before a :class:`~fomas.errors.SolverError`; >= 1.
+    start_substeps : int, optional
         With the start correction on (and no noise), the first step is taken on this
         many substeps of the same corrected rule, so that its error does not dominate
         the run (see :meth:`Trap.first_step_substeps`); 1 turns this off.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        If ``tol`` is not a positive number, or ``max_iter`` or ``start_substeps`` is
+        not an integer >= 1.
+
+    See Also
+    --------
+    fomas.fractional.methods.pece.PECE : the explicit predictor–corrector.
+
+    Examples
+    --------
+    With a (here diagonal) Jacobian the step is solved by Newton's method:
+
+    >>> import numpy as np
+    >>> from fomas.fractional import mittag_leffler, solve
+    >>> f = lambda t, y: -y
+    >>> jac = lambda t, y: -np.ones_like(y)  # ∂f/∂y, shaped like y: diagonal
+    >>> sol = solve(f, np.ones(1), 1.0, 0.01, 0.5, method="trap", jac=jac)
+    >>> err = abs(sol.y[-1, 0] - mittag_leffler(-1.0, 0.5))  # exact: E_1/2(-t^(1/2))
+    >>> bool(err < 2e-6), sol.stats["start"]
+    (True, 'lubich')
+
+    An instance sets the options:
+
+    >>> sol = solve(f, np.ones(1), 1.0, 0.01, 0.5, method=Trap(tol=1e-10, start_substeps=1))
+    >>> sol.stats["method"], sol.y.shape
+    ('trap', (101, 1))
     """
 
     name = "trap"
@@ -239,11 +268,48 @@ class Trap(Method):
         self.start_substeps = int(start_substeps)
 
     def substeps_first(self, st) -> bool:
-        """Whether stepper ``st``'s first step is taken on substeps (see the class)."""
+        """Whether stepper ``st``'s first step is taken on substeps (see the class).
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``.
+
+        Returns
+        -------
+        bool
+            True when the start correction is on, there is no noise and
+            ``start_substeps > 1``.
+        """
         return st.corr is not None and not st.has_noise and self.start_substeps > 1
 
     # -- the step in Python ------------------------------------------------------------
     def step(self, st, rhs, f, n, jac):
+        """Solve ``y = y_0 + T_n + c F(t_{n+1}, y)`` for ``y_{n+1}``.
+
+        From the rectangle predictor, by Newton's method with ``jac`` or by fixed-point
+        iteration without it; the first step goes to :meth:`first_step_substeps` when
+        :meth:`substeps_first` holds.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, at step ``n`` (state ``y_n``).
+        rhs : callable
+            ``rhs(t, y)``, the step's right-hand side (``y`` of the state's shape).
+        f : numpy.ndarray, shape (D,)
+            ``rhs(t_n, y_n)``, flattened (``D`` the state's size).
+        n : int
+            Index of the step (from ``t_n`` to ``t_{n+1}``).
+        jac : callable or numpy.ndarray or None
+            ``jac(t, y) = ∂rhs/∂y`` or a constant array, in one of the shapes of
+            :meth:`~fomas.fractional.stepper.Stepper.step`; None for fixed-point iteration.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(D,)``: ``y_{n+1}``, flattened (a new array).
+        """
         R, T, Nz = python_sums(st, f)
         d = R.size
         corr = st.corr
@@ -278,6 +344,21 @@ class Trap(Method):
         With two nodes the first corrected step can be exact for ``1`` and ``t^q`` only,
         and its ``O(h^{1+q})`` error would dominate the whole run; on substeps it shrinks
         by ``start_substeps^{1+q}``. ``rhs`` (this step's right-hand side) drives them all.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, at step 0; its count of right-hand-side evaluations grows by
+            the substeps'.
+        rhs : callable
+            ``rhs(t, y)``, the step's right-hand side.
+        jac : callable or numpy.ndarray or None
+            The Jacobian of ``rhs`` (see :meth:`step`), or None.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(D,)``: ``y_1``, flattened.
         """
         from fomas.fractional.stepper import Stepper
 
@@ -315,11 +396,45 @@ class Trap(Method):
 
     # -- the step in compiled code -----------------------------------------------------
     def work(self, st, jac):
+        """The typed tuple ``W`` that the compiled loop ``run`` takes for stepper ``st``.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``.
+        jac : callable or None
+            The compiled Jacobian (Newton's method), or None (fixed-point iteration).
+
+        Returns
+        -------
+        TrapWork
+            The step's sums, the iteration's options and five scratch arrays of shape
+            ``(D,)``.
+        """
         d = st.yflat.size
         base, c, F, r, dy = (np.empty(d) for _ in range(5))
         return TrapWork(make_sums(st), jac is not None, self.tol, self.max_iter, base, c, F, r, dy)
 
     def failure(self, status, t, n):
+        """The error for a compiled step's ``status`` at step ``n`` (time ``t``).
+
+        Parameters
+        ----------
+        status : int
+            1 a non-finite right-hand side, 2 no convergence in ``max_iter``
+            iterations, 3 a singular Newton matrix, 4 a Jacobian of the wrong size.
+        t : float
+            Time of the step, in seconds.
+        n : int
+            Index of the step.
+
+        Returns
+        -------
+        Exception
+            A :class:`~fomas.errors.SolverError` for statuses 2 to 4, else the
+            :class:`~fomas.errors.DivergenceError` of
+            :meth:`~fomas.fractional.methods.base.Method.failure`.
+        """
         what = {
             2: f"did not converge in {self.max_iter} iterations (pass `jac`, or reduce `h`)",
             3: "met a singular Newton matrix",
