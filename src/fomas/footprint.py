@@ -43,7 +43,34 @@ _SOE_NODES = 2 * 33 + 6 * 100  # window ring (twice) and about 100 modes of 6 su
 @dataclass(frozen=True)
 class Footprint:
     """Estimated peak bytes of a run, by part; ``events`` is the worst case (every
-    follower firing every step) unless the trigger is periodic."""
+    follower firing every step) unless the trigger is periodic.
+
+    Built by :func:`estimate`; all sizes are in bytes.
+
+    Parameters
+    ----------
+    graph : int
+        The dense graph matrices.
+    history : int
+        The fractional history (memory) of the stepper.
+    series : int
+        The recorded series at their peak (engine records, dataset, NetCDF copy):
+        ``SERIES_FACTOR`` times ``dataset``.
+    events : int
+        The event lists: exact when ``events_exact``, else an upper bound.
+    dataset : int
+        The results dataset alone (about the size of ``results.nc``).
+    events_exact : bool, default False
+        Whether ``events`` comes from a known number of events per step.
+
+    Examples
+    --------
+    >>> fp = Footprint(graph=0, history=1024, series=3000, events=48, dataset=1000)
+    >>> fp.certain - BASE_BYTES, fp.worst - BASE_BYTES
+    (4024, 4072)
+    >>> fp.describe()
+    'saved series 2.9 KiB, history 1.0 KiB, graph 0 B, events up to 48 B'
+    """
 
     graph: int
     history: int
@@ -59,9 +86,18 @@ class Footprint:
 
     @property
     def worst(self) -> int:
+        """``certain`` plus ``events``: the peak if the events reach their estimate."""
         return self.certain + self.events
 
     def describe(self) -> str:
+        """The parts' sizes as text, for messages.
+
+        Returns
+        -------
+        str
+            The series, history, graph and events sizes (``"up to"`` before an
+            inexact events size).
+        """
         parts = [
             f"saved series {_size(self.series)}",
             f"history {_size(self.history)}",
@@ -95,11 +131,50 @@ def estimate(
 ) -> Footprint:
     """The :class:`Footprint` of a run of these sizes.
 
-    ``events_per_step``: followers firing per step and realization when known (a
-    periodic trigger), else every follower every step is assumed for the worst case.
-    ``ref_states``, ``law_states``: the reference's and the law's own states per follower
-    (the estimates, the adaptive gains; the law's are recorded).
-    ``graph``: count the dense graph matrices (False when they are already built).
+    Parameters
+    ----------
+    N : int
+        Number of followers.
+    M : int
+        Number of leaders.
+    n : int
+        Number of states per agent.
+    m : int
+        Number of inputs per follower.
+    n_steps : int
+        Number of steps of the run.
+    R : int, default 1
+        Number of realizations.
+    save_every : int, default 1
+        Record every ``save_every``-th step (values below 1 count as 1).
+    ref_states : int, default 0
+        The reference's own states per follower (the estimates).
+    law_states : int, default 0
+        The law's own states per follower (the adaptive gains); these are recorded.
+    history : {"auto", "direct", "soe"}, default "auto"
+        The stepper's memory strategy: ``"direct"`` keeps every step,
+        ``"auto"`` does so up to 512 steps; otherwise a compressed memory of a fixed
+        number of nodes is assumed.
+    noisy : bool, default True
+        Whether the states carry Brownian noise (it doubles the history).
+    events_per_step : float or None, optional
+        Followers firing per step and realization when known (a periodic trigger);
+        None assumes every follower every step (the worst case).
+    graph : bool, default True
+        Count the dense graph matrices (False when they are already built).
+
+    Returns
+    -------
+    Footprint
+        The estimate, by part.
+
+    Examples
+    --------
+    >>> fp = estimate(N=2, M=1, n=2, m=1, n_steps=100, noisy=False)
+    >>> fp.history  # 8 bytes x (2 + 1) agents x 2 states x 101 steps
+    4848
+    >>> fp.events_exact, estimate(N=2, M=1, n=2, m=1, n_steps=100, events_per_step=2).events_exact
+    (False, True)
     """
     N, M, n, m, R = int(N), int(M), int(n), int(m), int(R)
     n_steps, save_every = int(n_steps), max(1, int(save_every))
@@ -129,6 +204,21 @@ def available_memory() -> int:
     the cgroup's limit less its usage, and the address-space limit (``ulimit -v``).
 
     ``FOMAS_MEMORY_LIMIT`` (bytes) overrides it, e.g. to test the refusal.
+
+    Returns
+    -------
+    int
+        Bytes, ``>= 0`` (``2**62`` where no limit can be read).
+
+    Examples
+    --------
+    >>> import os
+    >>> from unittest import mock
+    >>> with mock.patch.dict(os.environ, {"FOMAS_MEMORY_LIMIT": "1e9"}):
+    ...     available_memory()
+    1000000000
+    >>> available_memory() >= 0
+    True
     """
     env = os.environ.get("FOMAS_MEMORY_LIMIT")
     if env:
@@ -158,7 +248,37 @@ def available_memory() -> int:
 
 def check(fp: Footprint, *, what: str = "this run", shrink: str | None = None) -> None:
     """Refuse (:class:`~fomas.errors.InputError`) when ``fp.certain`` exceeds the memory
-    available; ``shrink`` names what makes it smaller (default: the scenario keys)."""
+    available; ``shrink`` names what makes it smaller (default: the scenario keys).
+
+    Parameters
+    ----------
+    fp : Footprint
+        The run's estimate; its ``certain`` bytes are compared with
+        :func:`available_memory`.
+    what : str, default "this run"
+        How the run is named in the message.
+    shrink : str or None, optional
+        What makes the run smaller, in the message (default: the scenario keys
+        ``simulation.save_every``, ``simulation.t_end`` and ``network.followers``).
+
+    Raises
+    ------
+    InputError
+        If ``fp.certain`` is more than the memory available.
+
+    Examples
+    --------
+    >>> import os
+    >>> from unittest import mock
+    >>> fp = estimate(N=2, M=1, n=2, m=1, n_steps=100)
+    >>> with mock.patch.dict(os.environ, {"FOMAS_MEMORY_LIMIT": str(2**40)}):
+    ...     check(fp)  # fits: nothing happens
+    >>> with mock.patch.dict(os.environ, {"FOMAS_MEMORY_LIMIT": str(2**20)}):
+    ...     check(fp, what="demo")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    fomas.errors.InputError: demo needs about 350.1 MiB of memory (...), more than the 1.0 MiB ...
+    """
     avail = available_memory()
     if fp.certain <= avail:
         return

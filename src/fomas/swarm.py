@@ -32,7 +32,33 @@ __all__ = ["Disturbance", "Swarm"]
 
 @dataclass(frozen=True)
 class Disturbance:
-    """A deterministic disturbance ``zeta(t)``: on the whole state or on the input channel."""
+    """A deterministic disturbance ``zeta(t)``: on the whole state or on the input channel.
+
+    With ``channel="state"`` follower ``i``'s dynamics become
+    ``D^q v_i = A_i v_i + B_i w_i + zeta_i(t)``; with ``channel="input"`` the
+    disturbance is matched, ``... + B_i zeta_i(t)``.
+
+    Parameters
+    ----------
+    signal : Signal
+        ``zeta(t)`` (``t`` in s): one value, one per component (``n`` for the state,
+        ``m`` for the input) or one per follower and component.
+    channel : {"state", "input"}, default "state"
+        Where ``zeta`` enters: the state derivative directly, or through ``B``.
+
+    Raises
+    ------
+    InputError
+        If ``signal`` is not a :class:`~fomas.agents.signals.Signal` or ``channel`` is
+        neither ``"state"`` nor ``"input"``.
+
+    Examples
+    --------
+    >>> from fomas.agents import Sinusoid
+    >>> d = Disturbance(Sinusoid(amplitude=[0.0, 0.2], omega=2.0), channel="state")
+    >>> d.at(np.pi / 4).round(6)
+    array([[0. , 0.2]])
+    """
 
     signal: Signal
     channel: str = "state"  # "state": zeta enters D^q v; "input": B zeta (matched)
@@ -46,7 +72,19 @@ class Disturbance:
             )
 
     def at(self, t: float) -> np.ndarray:
-        """``zeta(t)`` as a 2-d array (``(1, 1)``, ``(1, n)``, ``(N, n)``, ...)."""
+        """``zeta(t)`` as a 2-d array (``(1, 1)``, ``(1, n)``, ``(N, n)``, ...).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+
+        Returns
+        -------
+        numpy.ndarray
+            The signal's value: a number as ``(1, 1)``, a vector as one row, a matrix
+            as it is (one row per follower).
+        """
         a = np.asarray(self.signal(t), dtype=float)
         return a if a.ndim == 2 else (a.reshape(1, -1) if a.ndim == 1 else a.reshape(1, 1))
 
@@ -55,11 +93,83 @@ class Disturbance:
 class Swarm:
     """Everything that defines a closed loop (the assembly point; see the module docstring).
 
-    ``x0`` and ``x0_leaders`` are ``(N, n)`` / ``(M, n)`` arrays or :class:`~fomas.agents.Dist`
-    drawn per realization; ``sigma`` the Brownian intensity on the follower states
-    (per ``sqrt(s)``); ``delay`` the input delay (s); ``alpha`` explicit containment
-    weights ``(N, M)`` (else the graph's); ``divergence_limit`` the largest admitted
-    absolute state.
+    The ``N`` followers and ``M`` leaders come from ``topology``; ``n`` states and
+    ``m`` inputs from ``agents``. Building a swarm checks nothing across parts:
+    :meth:`validate` (called by :func:`fomas.sim.simulate`) does.
+
+    Parameters
+    ----------
+    agents : LinearAgents
+        The followers' model.
+    leaders : Leaders
+        The leaders' model, with the followers' ``n`` states.
+    topology : Topology
+        The communication graph over the followers and leaders.
+    controller : Law
+        The control law.
+    q : float, default 0.9
+        Fractional order of the agents, in (0, 1].
+    reference : Reference, default IdealReference()
+        Each follower's containment target: handed over as ``alpha v_L`` (the
+        default), or estimated from the neighbours' messages.
+    trigger : Trigger, default Periodic()
+        When the followers update their command and broadcast (the default: every
+        step).
+    fault : ActuatorFault, default ActuatorFault()
+        Actuator faults (the default: none).
+    saturation : Saturation, default Saturation()
+        Input bounds (the default: none).
+    delay : ConstantDelay, VaryingDelay or None, default None
+        Input delay ``tau`` (s), one value or one per follower; None is no delay.
+    disturbance : Disturbance or None, default None
+        A deterministic disturbance.
+    sigma : float or array_like, default 0.0
+        Brownian intensity on the follower states (per ``sqrt(s)``), ``>= 0``: one
+        value, one per state ``(n,)`` or one per follower and state ``(N, n)``;
+        ``sigma > 0`` needs ``q > 1/2``.
+    sensor_noise : SensorNoise or None, default None
+        Gaussian measurement noise.
+    gps_spoofing : tuple of GPSSpoofing, default ()
+        Spoofing attacks on the measured positions.
+    links : LinkModel or None, default None
+        Packet loss, false data and link delays; None (or an inactive model) is ideal
+        links.
+    x0 : float, array_like or Dist, default 0.0
+        Initial follower states, broadcast to ``(N, n)`` (one value, one per state or
+        one per follower and state), or a :class:`~fomas.agents.signals.Dist` drawn
+        per realization.
+    x0_leaders : float, array_like or Dist, default 0.0
+        Initial leader states, ``(M, n)``, as ``x0``.
+    alpha : array_like or None, default None
+        Explicit containment weights ``(N, M)`` (rows nonnegative, summing to 1),
+        used instead of the graph's ``-L1^{-1} L2``.
+    divergence_limit : float, default 1e6
+        The largest admitted absolute state: a run stops as diverged beyond it.
+
+    See Also
+    --------
+    fomas.sim.simulate : Runs a swarm.
+
+    Examples
+    --------
+    >>> from fomas.agents import Leaders, LinearAgents
+    >>> from fomas.control import LinearProtocol
+    >>> from fomas.network import Topology
+    >>> sw = Swarm(
+    ...     agents=LinearAgents([[0.0]], [1.0]), leaders=Leaders([[0.0]]),
+    ...     topology=Topology.chain(2, 1), controller=LinearProtocol(K=[[2.0]]),
+    ...     q=0.8, x0=[[-1.0], [0.5]], x0_leaders=1.0,
+    ... )
+    >>> sw.validate()
+    >>> sw.N, sw.M, sw.agents.n, sw.agents.m
+    (2, 1, 1, 1)
+    >>> sorted(slot for slot, part in sw.parts().items() if part is not None)
+    ['delay', 'fault', 'law', 'reference', 'saturation', 'trigger']
+    >>> from dataclasses import replace
+    >>> replace(sw, leaders=Leaders(np.zeros((2, 2)))).validate()  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    fomas.errors.InputError: leaders have 2 states but followers have 1: ...
     """
 
     agents: LinearAgents
@@ -84,14 +194,45 @@ class Swarm:
 
     @property
     def N(self) -> int:
+        """Number of followers ``N`` (the topology's)."""
         return self.topology.n_followers
 
     @property
     def M(self) -> int:
+        """Number of leaders ``M`` (the topology's)."""
         return self.topology.n_leaders
 
     def context(self, R=1, h=1.0, n_steps=1, rho=None, bias=None, seeds=(), solver=None) -> Context:
-        """The :class:`~fomas.parts.Context` the parts check and pack themselves against."""
+        """The :class:`~fomas.parts.Context` the parts check and pack themselves against.
+
+        The defaults give the context :meth:`validate` checks with; a run passes its
+        own sizes, drawn faults and seeds. The surface ``C`` is the law's (when it
+        has one), else the rows of the identity at the position states.
+
+        Parameters
+        ----------
+        R : int, default 1
+            Number of realizations.
+        h : float, default 1.0
+            Step (s).
+        n_steps : int, default 1
+            Number of steps.
+        rho : numpy.ndarray or None, optional
+            ``(R, N, m)`` drawn actuator effectiveness (default ones).
+        bias : numpy.ndarray or None, optional
+            ``(R, N, m)`` drawn actuator bias (default zeros).
+        seeds : sequence of numpy.random.SeedSequence, default ()
+            One per realization.
+        solver : tuple or None, optional
+            The stepper's ``(method, history, start, history_tol)``; default
+            ``("pece", "auto", "auto", 1e-12)``.
+
+        Returns
+        -------
+        Context
+            The sizes, the agents' and leaders' matrices, the surface, the graph's
+            edges ``(E, 3)`` and the arguments.
+        """
         ag, N, M, n, m = self.agents, self.N, self.M, self.agents.n, self.agents.m
         law = self.controller
         C = law.surface(n, m) if isinstance(law, Law) else None
@@ -115,7 +256,16 @@ class Swarm:
         )  # fmt: skip
 
     def parts(self) -> dict:
-        """The parts by slot (the input delay, links and sensors wrapped as stages)."""
+        """The parts by slot (the input delay and the links wrapped as stages).
+
+        Returns
+        -------
+        dict
+            ``"law"``, ``"trigger"``, ``"reference"``, ``"delay"`` (an
+            :class:`~fomas.agents.delay.InputDelay`, of ``ConstantDelay(0.0)`` without
+            a ``delay``), ``"saturation"``, ``"fault"`` and ``"links"`` (None without
+            an active link model) mapped to the parts.
+        """
         delay = InputDelay(self.delay if self.delay is not None else ConstantDelay(0.0))
         links = self.links if self.links is not None and self.links.active else None
         return {
@@ -124,7 +274,18 @@ class Swarm:
         }  # fmt: skip
 
     def validate(self) -> None:
-        """Check every part and their fit, before any stepping."""
+        """Check every part and their fit, before any stepping.
+
+        The agents' and leaders' models against the graph's sizes, ``q``, the graph's
+        reach, explicit ``alpha``, each part's own check (the input delay's needs the
+        step and is left to the run) and the shapes of ``sigma``, the initial states,
+        the noise, the disturbance, the leaders' reference and the spoofing.
+
+        Raises
+        ------
+        InputError
+            Naming the field, its value and what is allowed, at the first misfit.
+        """
         ag, N, M = self.agents, self.N, self.M
         if not isinstance(ag, LinearAgents):
             raise InputError(f"`agents` must be LinearAgents, got {type(ag).__name__}")
@@ -192,9 +353,20 @@ class Swarm:
             fits("gps_spoofing.drift", g.drift, (n_pos,), "one value or one per position")
 
     def check_horizon(self, t_end: float) -> None:
-        """Warn (:class:`~fomas.errors.FomasWarning`) about what never acts in ``[0, t_end]``:
-        an input delay at least ``t_end`` (no control input ever arrives: the followers
-        run open loop) and link delays at least ``t_end`` (no message arrives)."""
+        """Warn about what never acts in ``[0, t_end]``.
+
+        Parameters
+        ----------
+        t_end : float
+            End of the run (s).
+
+        Warns
+        -----
+        FomasWarning
+            If the input delay at ``t_end`` is at least ``t_end`` for some follower (no
+            control input ever arrives: those followers run open loop), or every link
+            delay is at least ``t_end`` (no message arrives).
+        """
         import warnings
 
         t_end = float(t_end)
@@ -222,7 +394,38 @@ class Swarm:
                 )
 
     def footprint(self, n_steps: int, *, R=1, save_every=1, history="auto", graph=False):
-        """The estimated peak memory of a run (:func:`fomas.footprint.estimate`)."""
+        """The estimated peak memory of a run (:func:`fomas.footprint.estimate`).
+
+        Parameters
+        ----------
+        n_steps : int
+            Number of steps of the run.
+        R : int, default 1
+            Number of realizations.
+        save_every : int, default 1
+            Record every ``save_every``-th step.
+        history : {"auto", "direct", "soe"}, default "auto"
+            The stepper's memory strategy (``"auto"``: direct up to 512 steps).
+        graph : bool, default False
+            Count the dense graph matrices (False: the swarm's are already built).
+
+        Returns
+        -------
+        Footprint
+            Estimated peak bytes, by part; the events are exact for a trigger firing
+            every step, else their worst case.
+
+        Examples
+        --------
+        >>> from fomas.agents import Leaders, LinearAgents
+        >>> from fomas.control import LinearProtocol
+        >>> from fomas.network import Topology
+        >>> sw = Swarm(LinearAgents([[0.0]], [1.0]), Leaders([[0.0]]), Topology.chain(2, 1),
+        ...            LinearProtocol(K=[[1.0]]))
+        >>> fp = sw.footprint(100)
+        >>> fp.history, fp.events_exact  # 8 bytes x 3 states x 101 nodes
+        (2424, True)
+        """
         from fomas.footprint import estimate
 
         ctx = self.context()

@@ -68,21 +68,60 @@ def fault_state(p, t, i, v, B, acc):
 class ActuatorFault(Part):
     """Partial loss of effectiveness, bias and a state-dependent fault, each with an onset.
 
+    The last actuator stage (slot ``"fault"``, after the delay and :class:`Saturation`):
+    input ``k`` of follower ``i`` reaches the plant as ``rho_ik * u_ik + f_ik``, where
+    ``rho = 1`` before ``rho_onset`` and ``f = 0`` before ``bias_onset``; with a
+    ``bias_signal`` the bias is ``f_ik * bias_signal(t)``. With ``Delta``, the plant's
+    derivative also gains ``B_i Delta_i v_i`` from ``Delta_onset`` on. The default is
+    no fault.
+
     Parameters
     ----------
-    rho
-        Effectiveness in [0, 1] after ``rho_onset`` (1 before).
-    bias
-        Additive actuator bias ``f_i`` after ``bias_onset``.
-    bias_signal
-        Optional time profile multiplying the bias (e.g. a :class:`Sinusoid`).
-    Delta
-        ``(m, n)`` (or ``(N, m, n)``) gain of the state-dependent fault ``Delta v``.
+    rho : float, array_like or Dist, default 1.0
+        Effectiveness in [0, 1] after ``rho_onset`` (1 before): one number, one per
+        follower ``(N, 1)`` or one per follower and input ``(N, m)``, or a
+        :class:`~fomas.agents.signals.Dist` drawn per realization (by :meth:`draw`,
+        then clipped to [0, 1]).
+    rho_onset : float, default 0.0
+        Time (s, >= 0) from which ``rho`` acts.
+    bias : float, array_like or Dist, default 0.0
+        Additive actuator bias ``f_i`` after ``bias_onset``, in the units of the input;
+        shapes as for ``rho``.
+    bias_onset : float, default 0.0
+        Time (s, >= 0) from which the bias acts.
+    bias_signal : Signal or None, default None
+        Optional time profile multiplying the bias (e.g. a
+        :class:`~fomas.agents.signals.Sinusoid`), evaluated at every step; its value is
+        one number, one per input ``(m,)`` or one per follower and input ``(N, m)``.
+    Delta : array_like or None, default None
+        Gain of the state-dependent fault ``Delta v``: ``(m, n)`` shared by the
+        followers, or ``(N, m, n)`` one per follower.
+    Delta_onset : float, default 0.0
+        Time (s, >= 0) from which ``Delta v`` acts.
+
+    Raises
+    ------
+    InputError
+        If a value is not finite, a fixed ``rho`` lies outside [0, 1] or an onset is
+        negative.
+
+    See Also
+    --------
+    Saturation : The stage before this one.
 
     Examples
     --------
     >>> ActuatorFault(rho=0.8, bias=0.1).rho
     0.8
+    >>> from fomas.agents import Uniform
+    >>> fault = ActuatorFault(rho=Uniform(0.5, 0.9), bias=[[0.1], [0.2]], bias_onset=2.0)
+    >>> rho, bias = fault.draw(np.random.default_rng(0), N=2, m=1)
+    >>> rho.shape, bool(((0.5 <= rho) & (rho <= 0.9)).all()), bias.ravel().tolist()
+    ((2, 1), True, [0.1, 0.2])
+    >>> ActuatorFault(rho=1.2)
+    Traceback (most recent call last):
+    ...
+    fomas.errors.InputError: `rho` (actuator effectiveness) must be in [0, 1], got 1.2
     """
 
     rho: Any = 1.0
@@ -112,7 +151,34 @@ class ActuatorFault(Part):
             object.__setattr__(self, "Delta", finite_array("Delta", self.Delta))
 
     def draw(self, rng: np.random.Generator, N: int, m: int) -> tuple[np.ndarray, np.ndarray]:
-        """``(rho, bias)`` of shape ``(N, m)`` for one realization."""
+        """``(rho, bias)`` of one realization, each of shape ``(N, m)``.
+
+        A fixed value is broadcast (no random number is consumed); a
+        :class:`~fomas.agents.signals.Dist` is sampled from ``rng``, ``rho`` first. A
+        drawn ``rho`` reaching past [0, 1] is clipped to [0, 1].
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            The realization's generator (the engine passes its stream 0, after the
+            initial states are drawn).
+        N : int
+            Number of followers.
+        m : int
+            Number of inputs per follower.
+
+        Returns
+        -------
+        rho : numpy.ndarray
+            ``(N, m)`` effectiveness, in [0, 1].
+        bias : numpy.ndarray
+            ``(N, m)`` bias.
+
+        Raises
+        ------
+        InputError
+            If a fixed ``rho`` or ``bias`` does not broadcast to ``(N, m)``.
+        """
         rho = draw("rho", self.rho, rng, (N, m))
         if np.any(rho < 0) or np.any(rho > 1):
             rho = np.clip(rho, 0.0, 1.0)  # a distribution reaching past [0, 1] is clipped
@@ -120,6 +186,19 @@ class ActuatorFault(Part):
         return rho, bias
 
     def check(self, ctx: Context) -> None:
+        """Refuse values that do not fit the swarm's sizes.
+
+        Parameters
+        ----------
+        ctx : Context
+            The swarm's sizes (``N`` followers, ``n`` states, ``m`` inputs).
+
+        Raises
+        ------
+        InputError
+            If a fixed ``rho`` or ``bias``, or ``bias_signal(0)``, does not broadcast to
+            ``(N, m)``, or the last two axes of ``Delta`` are not ``(m, n)``.
+        """
         m = ctx.m
         for name, v in (("fault.rho", self.rho), ("fault.bias", self.bias)):
             if not isinstance(v, Dist):
@@ -134,6 +213,22 @@ class ActuatorFault(Part):
             )
 
     def pack(self, ctx: Context) -> FaultParams:
+        """The kernels' parameters, from the realizations' drawn faults in ``ctx``.
+
+        Parameters
+        ----------
+        ctx : Context
+            The run's context; its ``rho`` and ``bias`` ``(R, N, m)`` are the values
+            :meth:`draw` gave for each realization.
+
+        Returns
+        -------
+        FaultParams
+            ``rho`` and ``bias`` as ``(R, N, m)`` float arrays, the three onsets (s),
+            the bias profile at ``t = 0`` (``(1, 1)`` ones without a ``bias_signal``),
+            ``Delta`` as ``(1 or N, m, n)`` (zeros without one) and an ``(m,)`` work
+            array.
+        """
         f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
         R, N, m, n = ctx.R, ctx.N, ctx.m, ctx.n
         prof = self._profile(0.0) if self.bias_signal is not None else np.ones((1, 1))
@@ -156,7 +251,21 @@ class ActuatorFault(Part):
         return np.ascontiguousarray(a.reshape(1, -1) if a.ndim < 2 else a)
 
     def hook(self, ctx: Context, p: FaultParams):
-        """With a ``bias_signal``: its value at every step's ``t``."""
+        """The per-step refresh of the bias profile, with a ``bias_signal``.
+
+        Parameters
+        ----------
+        ctx : Context
+            The run's context (unused).
+        p : FaultParams
+            The parameters :meth:`pack` returned; the hook writes into ``p.profile``.
+
+        Returns
+        -------
+        callable or None
+            ``at(t, nstep)``, which stores ``bias_signal(t)`` (``t`` in s) in
+            ``p.profile`` before each step; None without a ``bias_signal``.
+        """
         if self.bias_signal is None:
             return None
 
@@ -189,10 +298,35 @@ def saturation_stage(p, i, u_in, out, saturated):
 class Saturation(Part):
     """Component-wise ``u_min <= u <= u_max`` (symmetric ``±limit`` by default).
 
+    The actuator stage of slot ``"saturation"``, between the input delay and
+    :class:`ActuatorFault`: each input becomes ``min(max(u, u_min), u_max)``, and the
+    law is told which channels were beyond a bound. The default (infinite bounds) is
+    no saturation.
+
+    Parameters
+    ----------
+    u_min : float or array_like, default -inf
+        Lower bound, in the units of the input: one number, one per input ``(m,)`` or
+        one per follower and input ``(N, m)``. Stored as a float array.
+    u_max : float or array_like, default inf
+        Upper bound, shapes as for ``u_min``; ``u_min < u_max`` everywhere.
+
+    Raises
+    ------
+    InputError
+        If a bound is NaN, or ``u_min >= u_max`` somewhere (equal bounds leave the
+        input no room).
+
+    See Also
+    --------
+    Saturation.symmetric : The bounds ``±limit``.
+
     Examples
     --------
     >>> Saturation.symmetric(1.2).u_max
     array(1.2)
+    >>> Saturation(u_min=[-1.0, 0.0], u_max=2.0).active, Saturation().active
+    (True, False)
     >>> Saturation(1.0, -1.0)
     Traceback (most recent call last):
     ...
@@ -224,6 +358,30 @@ class Saturation(Part):
 
     @classmethod
     def symmetric(cls, limit: Any) -> Saturation:
+        """The saturation ``-limit <= u <= limit``.
+
+        Parameters
+        ----------
+        limit : float or array_like
+            Finite bound ``> 0``: one number, one per input ``(m,)`` or one per follower
+            and input ``(N, m)``.
+
+        Returns
+        -------
+        Saturation
+            With ``u_min = -limit`` and ``u_max = limit``.
+
+        Raises
+        ------
+        InputError
+            If ``limit`` is not finite or not ``> 0`` somewhere.
+
+        Examples
+        --------
+        >>> sat = Saturation.symmetric([1.0, 2.0])
+        >>> sat.u_min, sat.u_max
+        (array([-1., -2.]), array([1., 2.]))
+        """
         lim = finite_array("limit", limit)
         if np.any(lim <= 0):
             raise InputError(
@@ -234,12 +392,38 @@ class Saturation(Part):
 
     @property
     def active(self) -> bool:
+        """Whether some bound is finite (otherwise the stage passes the input through)."""
         return bool(np.isfinite(self.u_min).any() or np.isfinite(self.u_max).any())
 
     def check(self, ctx: Context) -> None:
+        """Refuse bounds that do not fit the swarm's sizes.
+
+        Parameters
+        ----------
+        ctx : Context
+            The swarm's sizes (``N`` followers, ``m`` inputs).
+
+        Raises
+        ------
+        InputError
+            If ``u_min`` or ``u_max`` does not broadcast to ``(N, m)``.
+        """
         for name, v in (("saturation.u_min", self.u_min), ("saturation.u_max", self.u_max)):
             fits(name, v, (ctx.N, ctx.m), f"one value or one per input (m = {ctx.m})")
 
     def pack(self, ctx: Context) -> SaturationParams:
+        """The kernel's parameters.
+
+        Parameters
+        ----------
+        ctx : Context
+            The swarm's sizes (``N`` followers, ``m`` inputs).
+
+        Returns
+        -------
+        SaturationParams
+            The bounds ``lo``, ``hi`` broadcast to ``(N, m)`` float arrays, and
+            ``active``.
+        """
         f64 = lambda a: np.ascontiguousarray(np.broadcast_to(a, (ctx.N, ctx.m)), dtype=float)  # noqa: E731
         return SaturationParams(f64(self.u_min), f64(self.u_max), self.active)

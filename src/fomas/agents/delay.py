@@ -53,8 +53,29 @@ def delay_stage(p, r, i, nstep, u_in, out):
 
 @dataclass(frozen=True)
 class InputDelay(Part):
-    """The delay ``delay`` (constant or varying) on every follower's input (see above);
-    ``InputDelay(ConstantDelay(0.0))``: no delay."""
+    """The delay ``delay`` (constant or varying) on every follower's input.
+
+    The first actuator stage (slot ``"delay"``): follower ``i``'s plant receives
+    ``u_i(t - tau_i(t))``, and zero while no command is old enough (see
+    :mod:`fomas.agents.delay` for how the lags are taken on the step grid).
+    ``InputDelay(ConstantDelay(0.0))`` is no delay; :meth:`fomas.swarm.Swarm.parts`
+    wraps the swarm's ``delay`` (or that one) in this stage.
+
+    Parameters
+    ----------
+    delay : ConstantDelay or VaryingDelay
+        The delay ``tau`` (s): one value for every follower or one per follower
+        ``(N,)``.
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> from fomas.fractional import ConstantDelay
+    >>> ctx = replace(Context.sizes(N=2, M=1, n=2, m=1), h=0.1, n_steps=10)
+    >>> p = InputDelay(ConstantDelay([0.25, 0.1])).pack(ctx)
+    >>> p.lag, p.ring.shape  # ceil(tau / h) steps; a ring of (R, N, max lag + 1, m)
+    (array([3, 1]), (1, 2, 4, 1))
+    """
 
     delay: ConstantDelay | VaryingDelay
     slot: ClassVar[str] = "delay"
@@ -65,6 +86,22 @@ class InputDelay(Part):
         return np.broadcast_to(tau, (N,))
 
     def check(self, ctx: Context) -> None:
+        """Refuse a delay that does not fit the run.
+
+        A :class:`~fomas.fractional.VaryingDelay` is checked on the run's grid
+        (``tau`` within ``[0, tau_max]`` and ``tau' <= theta``).
+
+        Parameters
+        ----------
+        ctx : Context
+            The run's context: ``N`` followers, the step ``h`` (s) and ``n_steps``.
+
+        Raises
+        ------
+        InputError
+            If the delay fails its own check over ``[0, n_steps * h]``, or ``tau(0)``
+            is neither one value nor one per follower.
+        """
         self.delay.check(ctx.n_steps * ctx.h, ctx.h)
         tau = np.asarray(self.delay(0.0), dtype=float)
         if tau.size not in (1, ctx.N):
@@ -73,7 +110,29 @@ class InputDelay(Part):
             )
 
     def pack(self, ctx: Context, width: int | None = None, lag: np.ndarray | None = None):
-        """The ring of ``width`` channels (default ``m``) and the lags (shared when given)."""
+        """The ring of the last samples and the lags, for the kernel.
+
+        Parameters
+        ----------
+        ctx : Context
+            The run's context: ``R`` realizations, ``N`` followers, ``m`` inputs, the
+            step ``h`` (s) and ``n_steps``.
+        width : int or None, optional
+            Channels per sample in the ring (default ``m``). The engine packs a second
+            ring of the same width for the delayed surface ``s(t - tau)``.
+        lag : numpy.ndarray or None, optional
+            ``(N,)`` int64 lags (steps) to use instead of new ones, so that two rings
+            share one array of lags (updated in place by the hooks).
+
+        Returns
+        -------
+        DelayParams
+            ``ring``: zeros ``(R, N, H, width)``; ``lag``: ``(N,)`` int64 steps back,
+            ``ceil(tau / h)`` for a constant delay (zeros for a varying one, set by
+            :meth:`hook`); ``uniform``: one lag for every follower; ``h`` (s). ``H`` is
+            ``min(max lag, n_steps) + 1`` for a constant delay and
+            ``min(ceil(tau_max / h) + 2, n_steps + 1)`` for a varying one.
+        """
         N, h = ctx.N, ctx.h
         if isinstance(self.delay, ConstantDelay):
             lags = np.ceil(self._tau(0.0, N) / h - 1e-9).astype(np.int64)
@@ -90,7 +149,23 @@ class InputDelay(Part):
         )
 
     def hook(self, ctx: Context, p: DelayParams):
-        """A varying delay: the lags of every step (a constant one's are fixed)."""
+        """The per-step lags of a varying delay (a constant one's are fixed).
+
+        Parameters
+        ----------
+        ctx : Context
+            The run's context (unused).
+        p : DelayParams
+            The parameters :meth:`pack` returned; the hook writes into ``p.lag``.
+
+        Returns
+        -------
+        callable or None
+            For a :class:`~fomas.fractional.VaryingDelay`, ``at(t, nstep)``, which sets
+            ``p.lag[i]`` so that the sample read is the newest one stamped at or before
+            ``t - tau_i(t)`` (1e-9 s tolerance), or to ``nstep + 1`` (nothing old
+            enough: the stage gives zero); None for a constant delay.
+        """
         if isinstance(self.delay, ConstantDelay):
             return None
 

@@ -49,22 +49,41 @@ def _control():
 class LinearAgents:
     """Linear followers ``D^q v = A v + B w``; ``position_index`` lists the position states.
 
+    ``w`` is the input that reaches the plant (after the delay, saturation and faults);
+    the order ``q`` is the swarm's. ``A`` and ``B`` are stored as float arrays, ``B``
+    always 2-d (or 3-d).
+
     Parameters
     ----------
-    A
-        ``(n, n)`` or ``(N, n, n)`` per follower.
-    B
-        ``(n, m)`` or ``(N, n, m)``; a 1-d array is one input column.
-    position_index
-        Which states are positions (measured by GPS, used for the convex hull).
-    name
+    A : array_like
+        ``(n, n)`` shared by the followers, or ``(N, n, n)`` one per follower.
+    B : array_like
+        ``(n, m)`` or ``(N, n, m)``; a 1-d ``(n,)`` array is one input column.
+    position_index : tuple of int, default (0,)
+        Which states are positions (measured by GPS, used for the convex hull):
+        distinct indices in ``[0, n)``.
+    name : str, default "linear"
         A label for reports.
+
+    Raises
+    ------
+    InputError
+        If a matrix is not finite, ``A`` is not square, ``B`` does not have ``n`` rows,
+        or ``position_index`` is empty, repeats an index or leaves ``[0, n)``.
+
+    See Also
+    --------
+    double_integrator, longitudinal_vehicle : Ready-made models.
+    Leaders : The leaders' model.
 
     Examples
     --------
     >>> ag = LinearAgents([[0, 1], [-2, -0.5]], [0, 1])
     >>> ag.n, ag.m, ag.position_index
     (2, 1, (0,))
+    >>> ag.B
+    array([[0.],
+           [1.]])
     """
 
     A: Any
@@ -93,10 +112,12 @@ class LinearAgents:
 
     @property
     def n(self) -> int:
+        """Number of states ``n`` per follower."""
         return int(self.A.shape[-1])
 
     @property
     def m(self) -> int:
+        """Number of inputs ``m`` per follower."""
         return int(self.B.shape[-1])
 
     @classmethod
@@ -106,9 +127,31 @@ class LinearAgents:
         """Agents ``D^q v = A v + B w`` from a python-control ``StateSpace`` ``(A, B, C, D)``.
 
         ``A`` and ``B`` are taken as they are (the fractional order ``q`` is the
-        scenario's; at ``q = 1`` this is the same system). ``position_index``: the
-        position states; by default the states ``C`` reads, when every row of ``C`` is a
-        unit vector and ``D = 0`` (a system whose outputs are its positions).
+        scenario's; at ``q = 1`` this is the same system). Needs python-control
+        (``pip install 'fomas[control]'``).
+
+        Parameters
+        ----------
+        sys : control.StateSpace
+            A continuous-time system (``dt`` 0 or None), shared by all followers.
+        position_index : sequence of int or None, optional
+            The position states. By default the states ``C`` reads, when every row of
+            ``C`` is a unit vector and ``D = 0`` (a system whose outputs are its
+            positions).
+        name : str or None, optional
+            A label for reports (default ``"statespace"``).
+
+        Returns
+        -------
+        LinearAgents
+            With the system's ``A`` and ``B``.
+
+        Raises
+        ------
+        InputError
+            If python-control is not installed, ``sys`` is not a continuous-time
+            ``StateSpace``, or ``position_index`` is not given and the outputs are not
+            positions.
 
         Examples
         --------
@@ -138,9 +181,29 @@ class LinearAgents:
         return cls(A, B, tuple(np.atleast_1d(position_index)), name or "statespace")
 
     def to_statespace(self, agent: int = 0) -> Any:
-        """Agent ``agent``'s model as a python-control ``StateSpace``: ``A``, ``B``, the
-        positions as outputs (``C`` the rows of the identity at ``position_index``),
-        ``D = 0``. It is the integer-order twin (python-control knows no ``q``).
+        """Agent ``agent``'s model as a python-control ``StateSpace``.
+
+        ``A``, ``B``, the positions as outputs (``C`` the rows of the identity at
+        ``position_index``), ``D = 0``. It is the integer-order twin (python-control
+        knows no ``q``). Needs python-control (``pip install 'fomas[control]'``).
+
+        Parameters
+        ----------
+        agent : int, default 0
+            The follower whose matrices are taken when ``A`` or ``B`` is given per
+            follower (ignored for shared matrices).
+
+        Returns
+        -------
+        control.StateSpace
+            A continuous-time system with ``n`` states, ``m`` inputs and one output
+            per position state.
+
+        Raises
+        ------
+        InputError
+            If python-control is not installed or ``agent`` is not a follower of the
+            per-follower matrices.
 
         Examples
         --------
@@ -157,6 +220,27 @@ class LinearAgents:
         return ctl.ss(pick(self.A), pick(self.B), C, np.zeros((C.shape[0], self.m)))
 
     def check_count(self, N: int, what: str = "followers") -> None:
+        """Refuse per-agent matrices whose count is not ``N``.
+
+        Parameters
+        ----------
+        N : int
+            Number of agents.
+        what : str, default "followers"
+            What the agents are, in the error message.
+
+        Raises
+        ------
+        InputError
+            If ``A`` or ``B`` is 3-d with a leading axis other than ``N``.
+
+        Examples
+        --------
+        >>> LinearAgents([[[0.0]], [[1.0]]], [1.0]).check_count(3)
+        Traceback (most recent call last):
+        ...
+        fomas.errors.InputError: `A` holds 2 per-agent matrices but there are 3 followers
+        """
         for name, M in (("A", self.A), ("B", self.B)):
             if M.ndim == 3 and M.shape[0] != N:
                 raise InputError(
@@ -168,10 +252,35 @@ class LinearAgents:
 class Leaders:
     """Leaders ``D^q v_L = A_L v_L + B_L r(t)`` (``r`` an optional known reference input).
 
+    The leaders have the followers' ``n`` states (the convex hull is taken in the same
+    space) and the swarm's order ``q``; with a ``reference`` they can fly a mission.
+
+    Parameters
+    ----------
+    A : array_like
+        ``A_L``: ``(n, n)`` shared by the leaders, or ``(M, n, n)`` one per leader.
+    B : array_like or None, default None
+        ``B_L``, ``(n, k)`` (a 1-d ``(n,)`` array is one column): how the reference
+        enters. With a ``reference`` and no ``B``, the identity ``(n, n)``; without a
+        ``reference``, the engine does not use it.
+    reference : Signal or None, default None
+        The leaders' known input ``r(t)`` (``t`` in s): one value or ``k`` values, the
+        same for every leader.
+
+    Raises
+    ------
+    InputError
+        If a matrix is not finite, ``A`` is not square, ``B`` does not have ``n`` rows,
+        or ``reference`` is not a :class:`~fomas.agents.signals.Signal`.
+
     Examples
     --------
     >>> Leaders([[0, 1], [-1, -0.2]]).n
     2
+    >>> from fomas.agents import Constant
+    >>> Leaders(np.zeros((2, 2)), reference=Constant([0.0, 1.0])).B
+    array([[1., 0.],
+           [0., 1.]])
     """
 
     A: Any
@@ -199,12 +308,32 @@ class Leaders:
 
     @property
     def n(self) -> int:
+        """Number of states ``n`` per leader."""
         return int(self.A.shape[-1])
 
 
 def linear(A: Any, B: Any, position_index: tuple[int, ...] = (0,)) -> LinearAgents:
-    """A linear model ``D^q v = A v + B u`` (``A`` (n, n), ``B`` (n, m), or one per agent);
-    ``position_index``: the states that are positions (the hull is taken on them).
+    """A linear model ``D^q v = A v + B u``.
+
+    Parameters
+    ----------
+    A : array_like
+        ``(n, n)``, or ``(N, n, n)`` one per follower.
+    B : array_like
+        ``(n, m)``, or ``(N, n, m)`` one per follower; a 1-d ``(n,)`` array is one
+        input column.
+    position_index : sequence of int, default (0,)
+        The states that are positions (the hull is taken on them).
+
+    Returns
+    -------
+    LinearAgents
+        Named ``"linear"``.
+
+    Raises
+    ------
+    InputError
+        As :class:`LinearAgents`.
 
     Examples
     --------
@@ -217,7 +346,25 @@ def linear(A: Any, B: Any, position_index: tuple[int, ...] = (0,)) -> LinearAgen
 def double_integrator(dim: int = 3, damping: float = 0.0) -> LinearAgents:
     """Per-axis fractional double integrator: states ``(p_1..p_d, v_1..v_d)``, inputs ``a``.
 
-    ``D^q p = v``, ``D^q v = -damping v + u``.
+    ``D^q p = v``, ``D^q v = -damping v + u``, one input (an acceleration) per axis.
+
+    Parameters
+    ----------
+    dim : {1, 2, 3}, default 3
+        Number of axes ``d``.
+    damping : float, default 0.0
+        Velocity damping coefficient (1/s at ``q = 1``).
+
+    Returns
+    -------
+    LinearAgents
+        ``n = 2 d`` states, ``m = d`` inputs, positions ``(0, ..., d - 1)``, named
+        ``"double-integrator-<d>d"``.
+
+    Raises
+    ------
+    InputError
+        If ``dim`` is not 1, 2 or 3.
 
     Examples
     --------
@@ -238,10 +385,34 @@ def double_integrator(dim: int = 3, damping: float = 0.0) -> LinearAgents:
 def longitudinal_vehicle(tau_engine: float = 0.5) -> LinearAgents:
     """Platoon vehicle: position, speed, acceleration; ``tau_a' = -a + u`` (engine lag).
 
+    States ``(p, v, a)``: ``D^q p = v``, ``D^q v = a``, ``D^q a = (u - a) / tau_engine``;
+    one input ``u``, the commanded acceleration.
+
+    Parameters
+    ----------
+    tau_engine : float, default 0.5
+        Engine time constant (s), ``> 0``.
+
+    Returns
+    -------
+    LinearAgents
+        ``n = 3`` states, ``m = 1`` input, position state 0, named
+        ``"longitudinal-vehicle"``.
+
+    Raises
+    ------
+    InputError
+        If ``tau_engine`` is not ``> 0``.
+
     Examples
     --------
-    >>> longitudinal_vehicle().A.shape
-    (3, 3)
+    >>> veh = longitudinal_vehicle(0.25)
+    >>> veh.A
+    array([[ 0.,  1.,  0.],
+           [ 0.,  0.,  1.],
+           [ 0.,  0., -4.]])
+    >>> veh.B.ravel().tolist(), veh.position_index
+    ([0.0, 0.0, 4.0], (0,))
     """
     if not tau_engine > 0:
         raise InputError(f"`tau_engine` must be > 0, got {tau_engine!r}")

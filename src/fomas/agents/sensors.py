@@ -17,13 +17,35 @@ __all__ = ["GPSSpoofing", "Measurement", "SensorNoise"]
 class GPSSpoofing:
     """An additive bias ``bias + drift * (t - onset)`` on the measured positions of ``agents``.
 
-    ``bias`` and ``drift`` are one number or one per position axis.
+    From ``onset`` on, the spoofed followers measure their position states (the
+    agents' ``position_index``) offset by :meth:`offset`; nothing changes before. The
+    true states are untouched.
+
+    Parameters
+    ----------
+    agents : tuple of int, default ()
+        The spoofed followers (indices ``0..N-1``).
+    bias : float or array_like, default 0.0
+        Offset at ``onset``, in the units of the positions: one number or one per
+        position state.
+    drift : float or array_like, default 0.0
+        Growth rate of the offset (position units per second), one number or one per
+        position state.
+    onset : float, default 0.0
+        Start of the attack (s, >= 0).
+
+    Raises
+    ------
+    InputError
+        If ``bias`` or ``drift`` is not finite, or ``onset`` is negative.
 
     Examples
     --------
     >>> sp = GPSSpoofing(agents=(0, 2), bias=0.5, drift=0.1, onset=2.0)
     >>> round(float(sp.offset(3.0)), 12)
     0.6
+    >>> float(sp.offset(1.0))
+    0.0
     """
 
     agents: tuple[int, ...] = ()
@@ -39,11 +61,36 @@ class GPSSpoofing:
             raise InputError(f"`onset` must be >= 0, got {self.onset!r}")
 
     def offset(self, t: float) -> np.ndarray:
+        """The offset added to the spoofed positions at ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``bias + drift * (t - onset)`` from ``onset`` on, zeros before; of the
+            broadcast shape of ``bias`` and ``drift``.
+        """
         if t < self.onset:
             return np.zeros(np.broadcast(self.bias, self.drift).shape)
         return self.bias + self.drift * (t - self.onset)
 
     def check(self, N: int) -> None:
+        """Refuse spoofed agents that are not followers.
+
+        Parameters
+        ----------
+        N : int
+            Number of followers.
+
+        Raises
+        ------
+        InputError
+            If an index of ``agents`` is not in ``[0, N)``.
+        """
         bad = [a for a in self.agents if not 0 <= a < N]
         if bad:
             raise InputError(f"`gps_spoofing.agents` {bad} are not followers (0..{N - 1})")
@@ -52,6 +99,21 @@ class GPSSpoofing:
 @dataclass(frozen=True)
 class SensorNoise:
     """Gaussian measurement noise of standard deviation ``std`` (one, or one per state).
+
+    Added to every follower's measured state at every step (see :class:`Measurement`);
+    the true states are untouched.
+
+    Parameters
+    ----------
+    std : float or array_like, default 0.0
+        Standard deviation (>= 0) in the units of the states: one number, one per state
+        ``(n,)`` or one per follower and state ``(N, n)``. Stored as a float array;
+        zero everywhere is no noise.
+
+    Raises
+    ------
+    InputError
+        If ``std`` is not finite or negative somewhere.
 
     Examples
     --------
@@ -69,11 +131,37 @@ class SensorNoise:
 
 
 class Measurement:
-    """What the followers measure of their states in a run: GPS spoofing on the
-    positions, then Gaussian sensor noise drawn from each realization's stream 2.
+    """What the followers measure of their states in a run.
 
-    ``measurement(t, v)`` with ``v`` (R, N, n) the true states; ``v`` itself when
-    nothing corrupts the measurement.
+    GPS spoofing on the positions, then Gaussian sensor noise drawn from each
+    realization's stream 2. ``measurement(t, v)``, with ``t`` (s) and ``v``
+    ``(R, N, n)`` the true states, returns the measured states ``(R, N, n)``: ``v``
+    itself when nothing corrupts the measurement, else a new array. Each call with
+    noise consumes one fresh draw per realization, follower and state.
+
+    Parameters
+    ----------
+    swarm : Swarm
+        The swarm: its ``gps_spoofing``, ``sensor_noise``, followers' ``N``, ``n`` and
+        ``position_index``.
+    seeds : list of numpy.random.SeedSequence
+        One per realization (``R = len(seeds)``).
+
+    Examples
+    --------
+    >>> from fomas.agents import Leaders, LinearAgents
+    >>> from fomas.control import LinearProtocol
+    >>> from fomas.network import Topology
+    >>> from fomas.swarm import Swarm
+    >>> sw = Swarm(
+    ...     agents=LinearAgents([[0.0]], [1.0]), leaders=Leaders([[0.0]]),
+    ...     topology=Topology.chain(2, 1), controller=LinearProtocol(K=[[1.0]]),
+    ...     gps_spoofing=(GPSSpoofing(agents=(1,), bias=0.5, onset=1.0),),
+    ... )
+    >>> measure = Measurement(sw, np.random.SeedSequence(0).spawn(1))
+    >>> v = np.zeros((1, 2, 1))  # (R, N, n)
+    >>> measure(0.5, v).ravel().tolist(), measure(1.5, v).ravel().tolist()
+    ([0.0, 0.0], [0.0, 0.5])
     """
 
     def __init__(self, swarm: Any, seeds: list) -> None:

@@ -19,7 +19,19 @@ __all__ = ["Constant", "Dist", "Normal", "Signal", "Sinusoid", "Step", "Sum", "U
 
 
 class Signal:
-    """A deterministic function of time; concrete signals are final dataclasses."""
+    """A deterministic function of time; concrete signals are final dataclasses.
+
+    A signal is called as ``signal(t)`` with ``t`` in seconds and returns an array (a
+    number, or one value per agent and channel); ``a + b`` is the :class:`Sum` of two
+    signals. The subclasses are :class:`Constant`, :class:`Sinusoid`, :class:`Step` and
+    :class:`Sum`.
+
+    Examples
+    --------
+    >>> s = Constant(1.0) + Step(2.0, t0=1.0)
+    >>> type(s).__name__, float(s(0.5)), float(s(1.5))
+    ('Sum', 1.0, 3.0)
+    """
 
     def __call__(self, t: float) -> np.ndarray:
         raise NotImplementedError
@@ -31,6 +43,16 @@ class Signal:
 @dataclass(frozen=True)
 class Constant(Signal):
     """``value`` for all t.
+
+    Parameters
+    ----------
+    value : float or array_like, default 0.0
+        The value, stored as a float array (finite).
+
+    Raises
+    ------
+    InputError
+        If ``value`` is not finite.
 
     Examples
     --------
@@ -51,10 +73,28 @@ class Constant(Signal):
 class Sinusoid(Signal):
     """``offset + amplitude * sin(omega t + phase)``.
 
+    Parameters
+    ----------
+    amplitude : float or array_like, default 1.0
+        Amplitude, stored as a float array.
+    omega : float, default 1.0
+        Angular frequency (rad/s).
+    phase : float or array_like, default 0.0
+        Phase (rad).
+    offset : float or array_like, default 0.0
+        Constant added to the sinusoid.
+
+    Raises
+    ------
+    InputError
+        If a parameter is not finite.
+
     Examples
     --------
     >>> float(Sinusoid(0.1, 0.5)(np.pi))
     0.1
+    >>> Sinusoid(amplitude=[1.0, 2.0], omega=np.pi, phase=np.pi / 2)(1.0).round(12)
+    array([-1., -2.])
     """
 
     amplitude: Any = 1.0
@@ -75,6 +115,18 @@ class Sinusoid(Signal):
 class Step(Signal):
     """``value`` from ``t0`` on (0 before).
 
+    Parameters
+    ----------
+    value : float or array_like, default 1.0
+        The value from ``t0`` on, stored as a float array.
+    t0 : float, default 0.0
+        Time of the step (s); ``t >= t0`` gives ``value``.
+
+    Raises
+    ------
+    InputError
+        If ``value`` or ``t0`` is not finite.
+
     Examples
     --------
     >>> float(Step(2.0, t0=1.0)(0.5)), float(Step(2.0, t0=1.0)(1.0))
@@ -94,7 +146,29 @@ class Step(Signal):
 
 @dataclass(frozen=True)
 class Sum(Signal):
-    """The sum of several signals."""
+    """The sum of several signals.
+
+    ``a + b`` of two signals builds one. The value at ``t`` is the sum of the terms'
+    values (broadcast together), ``0.0`` without terms.
+
+    Parameters
+    ----------
+    terms : tuple of Signal, default ()
+        The signals added.
+
+    Raises
+    ------
+    InputError
+        If a term is not a :class:`Signal`.
+
+    Examples
+    --------
+    >>> s = Sum((Constant([1.0, 2.0]), Sinusoid(0.5, omega=np.pi / 2)))
+    >>> s(1.0)
+    array([1.5, 2.5])
+    >>> float(Sum()(3.0))
+    0.0
+    """
 
     terms: tuple[Signal, ...] = ()
 
@@ -114,15 +188,57 @@ class Sum(Signal):
 
 # -- random draws (per realization, from its own generator) ---------------------------
 class Dist:
-    """A distribution to draw a parameter from (per agent, per realization)."""
+    """A distribution to draw a parameter from (per agent, per realization).
+
+    Wherever a parameter accepts a ``Dist`` (initial states, actuator faults), each
+    realization draws its own values from its own generator (see :func:`draw`). The
+    subclasses are :class:`Uniform` and :class:`Normal`.
+
+    Examples
+    --------
+    >>> dist = Uniform(-1.0, 1.0)
+    >>> isinstance(dist, Dist), draw("x0", dist, np.random.default_rng(0), (2, 3)).shape
+    (True, (2, 3))
+    """
 
     def sample(self, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+        """Draw an array of shape ``shape`` (the base class draws nothing).
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            Where the random numbers come from.
+        shape : tuple of int
+            Shape of the draw.
+
+        Returns
+        -------
+        numpy.ndarray
+            The values drawn.
+
+        Raises
+        ------
+        NotImplementedError
+            In the base class; subclasses implement it.
+        """
         raise NotImplementedError
 
 
 @dataclass(frozen=True)
 class Uniform(Dist):
     """Uniform on ``[low, high]``.
+
+    Parameters
+    ----------
+    low : float or array_like, default 0.0
+        Lower end, one number or an array broadcasting to the drawn shape.
+    high : float or array_like, default 1.0
+        Upper end, ``>= low`` everywhere.
+
+    Raises
+    ------
+    InputError
+        If an end is not finite or ``low > high`` somewhere.
 
     Examples
     --------
@@ -144,12 +260,48 @@ class Uniform(Dist):
         object.__setattr__(self, "high", hi)
 
     def sample(self, rng, shape):
+        """Draw ``low + (high - low) * U`` with ``U`` uniform on ``[0, 1)``.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            Where the random numbers come from (``rng.random(shape)``).
+        shape : tuple of int
+            Shape of the draw; ``low`` and ``high`` broadcast against it.
+
+        Returns
+        -------
+        numpy.ndarray
+            The values drawn.
+        """
         return self.low + (self.high - self.low) * rng.random(shape)
 
 
 @dataclass(frozen=True)
 class Normal(Dist):
-    """Normal with mean ``mean`` and standard deviation ``std`` (not the variance)."""
+    """Normal with mean ``mean`` and standard deviation ``std`` (not the variance).
+
+    Parameters
+    ----------
+    mean : float or array_like, default 0.0
+        Mean, one number or an array broadcasting to the drawn shape.
+    std : float or array_like, default 1.0
+        Standard deviation, ``>= 0``.
+
+    Raises
+    ------
+    InputError
+        If a parameter is not finite or ``std`` is negative somewhere.
+
+    Examples
+    --------
+    >>> x = Normal(mean=1.0, std=0.1).sample(np.random.default_rng(0), (1000,))
+    >>> x.shape, bool(abs(x.mean() - 1.0) < 0.01)
+    ((1000,), True)
+    >>> Normal([1.0, 2.0], 0.0).sample(np.random.default_rng(0), (2, 2))
+    array([[1., 2.],
+           [1., 2.]])
+    """
 
     mean: Any = 0.0
     std: Any = 1.0
@@ -162,11 +314,58 @@ class Normal(Dist):
         object.__setattr__(self, "std", s)
 
     def sample(self, rng, shape):
+        """Draw ``mean + std * Z`` with ``Z`` standard normal.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            Where the random numbers come from (``rng.standard_normal(shape)``).
+        shape : tuple of int
+            Shape of the draw; ``mean`` and ``std`` broadcast against it.
+
+        Returns
+        -------
+        numpy.ndarray
+            The values drawn.
+        """
         return self.mean + self.std * rng.standard_normal(shape)
 
 
 def draw(name: str, value: Any, rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-    """``value`` broadcast to ``shape``, or drawn from it when it is a :class:`Dist`."""
+    """``value`` broadcast to ``shape``, or drawn from it when it is a :class:`Dist`.
+
+    Parameters
+    ----------
+    name : str
+        The parameter's name, for the error message.
+    value : float, array_like or Dist
+        A fixed value (broadcast, no random number consumed) or a distribution.
+    rng : numpy.random.Generator
+        The generator a :class:`Dist` samples from.
+    shape : tuple of int
+        The shape wanted, e.g. ``(N, n)`` for initial states.
+
+    Returns
+    -------
+    numpy.ndarray
+        A float array: ``value`` broadcast to ``shape`` (a copy), or the distribution's
+        sample of that shape.
+
+    Raises
+    ------
+    InputError
+        If a fixed ``value`` is not finite or does not broadcast to ``shape``.
+
+    Examples
+    --------
+    >>> draw("x0", [1.0, 2.0], np.random.default_rng(0), (2, 2))
+    array([[1., 2.],
+           [1., 2.]])
+    >>> draw("x0", [1.0, 2.0], np.random.default_rng(0), (2, 3))
+    Traceback (most recent call last):
+    ...
+    fomas.errors.InputError: `x0` of shape (2,) does not fit the shape (2, 3)
+    """
     if isinstance(value, Dist):
         return np.asarray(value.sample(rng, shape), dtype=float)
     arr = finite_array(name, value)

@@ -58,13 +58,14 @@ def hull_distance(points: Any, vertices: Any, *, method: HullMethod = "auto") ->
 
     Parameters
     ----------
-    points
-        ``(..., P, d)``: ``P`` points in ``d`` dimensions.
-    vertices
+    points : array_like
+        ``(..., P, d)``: ``P`` points in ``d`` dimensions (e.g. the followers'
+        positions, ``P = N``).
+    vertices : array_like
         ``(..., M, d)``: the ``M >= 1`` vertices spanning the hull (the leaders'
         positions); any number, any configuration (coincident, collinear, ...).
         Leading axes of ``points`` and ``vertices`` broadcast against each other.
-    method
+    method : {"auto", "enumerate", "qhull"}, default "auto"
         ``"enumerate"``, ``"qhull"`` (see :mod:`fomas.network.hull`) or ``"auto"``:
         enumerate while the number of vertex subsets is small (about ``M <= 9`` in
         3-D, ``M <= 12`` in 2-D), else qhull.
@@ -72,8 +73,20 @@ def hull_distance(points: Any, vertices: Any, *, method: HullMethod = "auto") ->
     Returns
     -------
     numpy.ndarray
-        Distances of shape ``(..., P)``; exactly 0 for points inside a
-        full-dimensional hull, accurate to about 1e-15 times the hull's size.
+        Distances of shape ``(..., P)``, in the units of the positions; exactly 0 for
+        points inside a full-dimensional hull, accurate to about 1e-15 times the
+        hull's size.
+
+    Raises
+    ------
+    InputError
+        If a coordinate is not finite, the shapes are not ``(..., P, d)`` and
+        ``(..., M, d)`` with ``d >= 1``, ``M >= 1`` and broadcasting leading axes, or
+        ``method`` is unknown.
+
+    See Also
+    --------
+    in_hull : The same distance against a tolerance.
 
     Examples
     --------
@@ -128,12 +141,35 @@ def in_hull(
 ) -> np.ndarray:
     """Whether each point lies in the convex hull of ``vertices``: distance <= ``tol``.
 
-    Shapes and ``method`` as in :func:`hull_distance`; ``tol`` is absolute.
+    Parameters
+    ----------
+    points : array_like
+        ``(..., P, d)``: ``P`` points in ``d`` dimensions, as in :func:`hull_distance`.
+    vertices : array_like
+        ``(..., M, d)``: the ``M >= 1`` vertices spanning the hull; leading axes
+        broadcast with those of ``points``.
+    tol : float, default 1e-9
+        Absolute tolerance on the distance (units of the positions), finite and
+        ``>= 0``.
+    method : {"auto", "enumerate", "qhull"}, default "auto"
+        As in :func:`hull_distance`.
+
+    Returns
+    -------
+    numpy.ndarray
+        Booleans of shape ``(..., P)``: ``hull_distance(points, vertices) <= tol``.
+
+    Raises
+    ------
+    InputError
+        If ``tol`` is not a finite number ``>= 0``, or as :func:`hull_distance`.
 
     Examples
     --------
     >>> in_hull([[0.2, 0.2], [0.8, 0.8]], [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
     array([ True, False])
+    >>> in_hull([[0.8, 0.8]], [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]], tol=0.5)
+    array([ True])
     """
     try:
         tol = float(tol)

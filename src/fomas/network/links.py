@@ -29,8 +29,31 @@ __all__ = ["FalseData", "LinkModel"]
 class FalseData:
     """Add ``value`` (one number or one per state) to what ``links`` deliver from ``onset``.
 
-    ``links`` are ``(src, dst)`` node pairs of the topology (followers ``0..N-1``,
-    leaders ``N..N+M-1``).
+    One false-data injection attack, given to :class:`LinkModel` (``false_data``).
+    Several attacks on the same link add up.
+
+    Parameters
+    ----------
+    links : sequence of (int, int), default ()
+        The attacked edges, as ``(src, dst)`` node pairs of the topology (followers
+        ``0..N-1``, leaders ``N..N+M-1``); :meth:`LinkModel.check` refuses pairs that
+        are not edges.
+    value : float or array_like, default 0.0
+        What is added to the delivered state, in the units of the states: one number
+        or one per state ``(n,)``.
+    onset : float, default 0.0
+        Start of the attack (s, >= 0).
+
+    Raises
+    ------
+    InputError
+        If ``value`` is not finite or ``onset`` is negative.
+
+    Examples
+    --------
+    >>> fd = FalseData(links=[(2, 0)], value=[0.5, 0.0], onset=1.0)
+    >>> fd.links, fd.value
+    (((2, 0),), array([0.5, 0. ]))
     """
 
     links: tuple[tuple[int, int], ...] = ()
@@ -87,10 +110,36 @@ def links_stage(p, r, nstep, t, sent, vl, recv):
 class LinkModel(Part):
     """Packet loss probability, false-data attacks and delay (in seconds) of the links.
 
+    At every step each edge delivers what its source was broadcasting ``lag`` steps
+    earlier (a follower's last broadcast, a leader's state; zero before the run
+    reaches that far back), plus every false-data attack in force;
+    a lost packet instead leaves the receiver with what the edge delivered the step
+    before (no loss at step 0). Per-edge values follow the order of
+    :attr:`fomas.network.topology.Topology.edges`. The default model is ideal links.
+
+    Parameters
+    ----------
+    packet_loss : float or array_like, default 0.0
+        Probability in [0, 1) that an edge's packet is lost at a step: one number or
+        one per edge ``(E,)``.
+    false_data : tuple of FalseData, default ()
+        False-data injection attacks.
+    delay : float or array_like, default 0.0
+        Link delay (s, >= 0), one number or one per edge ``(E,)``; a run rounds it up
+        to whole steps, ``ceil(delay / h)``, at most ``n_steps``.
+
+    Raises
+    ------
+    InputError
+        If ``packet_loss`` is not in [0, 1), ``delay`` is negative, or a value is not
+        finite.
+
     Examples
     --------
     >>> LinkModel(packet_loss=0.1, delay=0.02).active
     True
+    >>> LinkModel().active, LinkModel(false_data=(FalseData([(2, 0)], 0.5),)).active
+    (False, True)
     """
 
     packet_loss: Any = 0.0
@@ -114,9 +163,27 @@ class LinkModel(Part):
 
     @property
     def active(self) -> bool:
+        """Whether the links change anything (a loss, an attack or a delay).
+
+        :meth:`fomas.swarm.Swarm.parts` leaves an inactive model out.
+        """
         return bool(np.any(self.packet_loss > 0) or self.false_data or np.any(self.delay > 0))
 
     def check(self, ctx: Context) -> None:
+        """Refuse values that do not fit the graph and the states.
+
+        Parameters
+        ----------
+        ctx : Context
+            The swarm's context: its ``edges`` (``E`` of them) and ``n`` states.
+
+        Raises
+        ------
+        InputError
+            If ``packet_loss`` or ``delay`` does not broadcast to ``(E,)``, a
+            false-data ``value`` does not broadcast to ``(n,)``, or a false-data link
+            is not an edge of the topology.
+        """
         E, n = ctx.E, ctx.n
         for name, v in (("links.packet_loss", self.packet_loss), ("links.delay", self.delay)):
             fits(name, v, (E,), f"one value or one per edge ({E})")
@@ -129,6 +196,24 @@ class LinkModel(Part):
                 raise InputError(f"`false_data.links` {bad} are not edges of the topology")
 
     def pack(self, ctx: Context) -> LinkParams:
+        """The kernel's parameters and work arrays.
+
+        Parameters
+        ----------
+        ctx : Context
+            The run's context: ``R`` realizations, ``N`` followers, ``M`` leaders,
+            ``n`` states, its ``edges``, the step ``h`` (s) and ``n_steps``.
+
+        Returns
+        -------
+        LinkParams
+            Each edge's source node and lag (steps), a ring of what every node sent
+            over the last ``max lag + 1`` steps ``(H, R, N + M, n)``, the attacks'
+            onsets ``(F,)`` and per-edge values ``(F, E, n)``, the loss thresholds
+            ``(E,)`` (a packet is lost when its standard normal draw falls below
+            ``ndtri(packet_loss)``) and the work arrays of the draws ``(R, E)`` and of
+            the last delivered values ``(R, E, n)``.
+        """
         E, n, R = ctx.E, ctx.n, ctx.R
         src = ctx.edges[:, 0].astype(np.int64)
         d = np.broadcast_to(self.delay, (E,))
@@ -159,8 +244,23 @@ class LinkModel(Part):
         )
 
     def hook(self, ctx: Context, p: LinkParams):
-        """With packet loss: one standard normal draw per edge and step (after the
-        first), from each realization's stream 3."""
+        """The per-step packet-loss draws, with packet loss.
+
+        Parameters
+        ----------
+        ctx : Context
+            The run's context: ``R`` realizations, ``E`` edges and the realizations'
+            ``seeds``.
+        p : LinkParams
+            The parameters :meth:`pack` returned; the hook writes into ``p.draws``.
+
+        Returns
+        -------
+        callable or None
+            ``at(t, nstep)``, which draws one standard normal number per realization
+            and edge at every step after the first, from each realization's stream 3;
+            None without packet loss.
+        """
         if not p.has_loss:
             return None
         from fomas.fractional.noise import BrownianIncrements

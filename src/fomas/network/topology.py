@@ -244,16 +244,23 @@ class Topology:
 
     Parameters
     ----------
-    adjacency
+    adjacency : array_like
         ``(N, N)`` follower adjacency: ``adjacency[i, j] > 0`` is the weight of the edge
         ``j -> i`` (follower ``i`` listens to follower ``j``); zero diagonal.
-    pinning
+    pinning : array_like
         ``(N, M)`` leader matrix: ``pinning[i, k] > 0`` is the weight of the edge
         ``leader k -> follower i``.
-    require_reach
+    require_reach : bool, default True
         If true (the default), refuse a graph in which some follower has no directed
         path from any leader (see :meth:`check`). Pass ``False`` to build such a graph
         for inspection or :meth:`repair`.
+
+    Raises
+    ------
+    InputError
+        If a matrix is not finite, has the wrong shape (``N, M >= 1``) or a negative
+        entry, ``adjacency`` has a nonzero diagonal, or (with ``require_reach``) some
+        follower is reached by no leader.
 
     Notes
     -----
@@ -300,6 +307,27 @@ class Topology:
         ``A_ff[i, j]`` is the weight of ``follower j -> follower i`` and ``B_fl[i, k]`` of
         ``leader k -> follower i``; zero means no edge.
 
+        Parameters
+        ----------
+        A_ff : array_like
+            ``(N, N)`` follower adjacency, nonnegative, zero diagonal.
+        B_fl : array_like
+            ``(N, M)`` pinning (leader) matrix, nonnegative.
+        require_reach : bool, default True
+            Refuse a graph in which some follower has no directed path from any leader
+            (see :meth:`check`); ``False`` builds it anyway (for inspection or
+            :meth:`repair`).
+
+        Returns
+        -------
+        Topology
+            The graph (on copies of the matrices).
+
+        Raises
+        ------
+        InputError
+            As :class:`Topology`, naming ``A_ff`` and ``B_fl``.
+
         Examples
         --------
         >>> Topology.from_adjacency([[0, 0], [2, 0]], [[1], [0]]).edges
@@ -323,6 +351,33 @@ class Topology:
         ``0..N-1``, leaders ``N..N+M-1``) or labels ``"F<i>"``, ``"L<k>"`` counted from 0.
         The weight defaults to 1. Self loops, repeated edges and edges into a leader
         are refused.
+
+        Parameters
+        ----------
+        n_followers : int
+            Number of followers ``N >= 1``.
+        n_leaders : int
+            Number of leaders ``M >= 1``.
+        edges : iterable
+            ``(src, dst)`` or ``(src, dst, weight)`` items, with a finite
+            ``weight > 0``.
+        require_reach : bool, default True
+            Refuse a graph in which some follower has no directed path from any leader
+            (see :meth:`check`); ``False`` builds it anyway (for inspection or
+            :meth:`repair`).
+
+        Returns
+        -------
+        Topology
+            The graph.
+
+        Raises
+        ------
+        InputError
+            If a count is not an integer ``>= 1``, an edge is malformed, names an
+            unknown node, is a self loop, goes into a leader, repeats an earlier edge
+            or has a weight that is not finite and ``> 0``, or (with
+            ``require_reach``) some follower is reached by no leader.
 
         Examples
         --------
@@ -393,6 +448,26 @@ class Topology:
         All edges have weight ``weight``. Every follower then has the same containment
         weights, ``1/M`` for each leader: the chain carries the leaders' centroid.
 
+        Parameters
+        ----------
+        n_followers : int
+            Number of followers ``N >= 1``.
+        n_leaders : int
+            Number of leaders ``M >= 1``.
+        weight : float, default 1.0
+            Weight of every edge, finite and ``> 0``.
+
+        Returns
+        -------
+        Topology
+            The graph.
+
+        Raises
+        ------
+        InputError
+            If a count is not an integer ``>= 1`` or ``weight`` is not finite and
+            ``> 0``.
+
         Examples
         --------
         >>> Topology.chain(3, 2).edges
@@ -416,6 +491,26 @@ class Topology:
         along the ring starting at follower 0 (several leaders share a follower when
         ``M > N``). All edges have weight ``weight``. With one follower there is no
         ring edge; with two, the ring is ``0 -> 1 -> 0``.
+
+        Parameters
+        ----------
+        n_followers : int
+            Number of followers ``N >= 1``.
+        n_leaders : int
+            Number of leaders ``M >= 1``.
+        weight : float, default 1.0
+            Weight of every edge, finite and ``> 0``.
+
+        Returns
+        -------
+        Topology
+            The graph.
+
+        Raises
+        ------
+        InputError
+            If a count is not an integer ``>= 1`` or ``weight`` is not finite and
+            ``> 0``.
 
         Examples
         --------
@@ -460,6 +555,34 @@ class Topology:
 
         ``weight`` is one number (every edge) or a range ``(low, high)`` drawn uniformly.
         The graph depends only on the arguments and the generator's state.
+
+        Parameters
+        ----------
+        n_followers : int
+            Number of followers ``N >= 1``.
+        n_leaders : int
+            Number of leaders ``M >= 1``.
+        p : float
+            Probability in [0, 1] of each follower-follower edge.
+        rng : numpy.random.Generator
+            The source of randomness (advanced by the call).
+        p_leader : float or None, optional
+            Probability in [0, 1] of each leader-follower edge (default ``p``).
+        weight : float or tuple of float, default 1.0
+            Weight of every edge (finite, ``> 0``), or a range ``(low, high)``,
+            ``0 < low <= high``, each edge's weight drawn uniformly in it.
+
+        Returns
+        -------
+        Topology
+            A graph in which every follower is reached by a leader.
+
+        Raises
+        ------
+        InputError
+            If a count is not an integer ``>= 1``, a probability is not in [0, 1],
+            ``rng`` is not a ``numpy.random.Generator`` or ``weight`` is not a
+            positive number or range.
 
         Examples
         --------
@@ -507,6 +630,28 @@ class Topology:
         follower). A leader far from every follower may feed none. All edges have
         weight ``weight``.
 
+        Parameters
+        ----------
+        positions_f : array_like
+            ``(N, d)`` positions of the followers (``(N,)`` is read as ``d = 1``).
+        positions_l : array_like
+            ``(M, d)`` positions of the leaders, in the same ``d`` dimensions.
+        k : int
+            Number of nearest agents each follower listens to, ``1 <= k <= N + M - 1``.
+        weight : float, default 1.0
+            Weight of every edge, finite and ``> 0``.
+
+        Returns
+        -------
+        Topology
+            A graph in which every follower is reached by a leader.
+
+        Raises
+        ------
+        InputError
+            If positions are not finite or of mismatched dimensions, ``k`` is out of
+            range or ``weight`` is not finite and ``> 0``.
+
         Examples
         --------
         >>> top = Topology.k_nearest([[0.0], [1.0], [5.0]], [[-1.0]], k=1)
@@ -551,6 +696,27 @@ class Topology:
         unreached follower feeds, one edge is added from a leader or already reached follower
         drawn uniformly, into a member drawn uniformly. ``weight`` is one number or a
         range ``(low, high)`` drawn uniformly. Returns ``self`` if nothing is missing.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            The source of randomness for the added edges (not advanced when nothing is
+            missing).
+        weight : float or tuple of float, default 1.0
+            Weight of every added edge (finite, ``> 0``), or a range ``(low, high)``
+            to draw it uniformly from.
+
+        Returns
+        -------
+        Topology
+            A graph in which every follower is reached by a leader: ``self``, or a new
+            one with the added edges.
+
+        Raises
+        ------
+        InputError
+            If ``rng`` is not a ``numpy.random.Generator`` or ``weight`` is not a
+            positive number or range.
 
         Examples
         --------
@@ -607,6 +773,22 @@ class Topology:
 
         A leader has none.
 
+        Parameters
+        ----------
+        node : int or str
+            A node index (followers ``0..N-1``, leaders ``N..N+M-1``) or a label
+            ``"F<i>"`` / ``"L<k>"``.
+
+        Returns
+        -------
+        list of int
+            The in-neighbours' node indices, sorted (followers, then leaders).
+
+        Raises
+        ------
+        InputError
+            If ``node`` is not a node of the graph.
+
         Examples
         --------
         >>> Topology.chain(3, 2).in_neighbors("F0")
@@ -636,12 +818,31 @@ class Topology:
         return out
 
     def laplacian(self) -> np.ndarray:
-        """The full ``(N+M, N+M)`` Laplacian ``[[L1, L2], [0, 0]]`` (rows sum to 0)."""
+        """The full ``(N+M, N+M)`` Laplacian ``[[L1, L2], [0, 0]]`` (rows sum to 0).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(N + M, N + M)``, followers first; the leaders' rows are zero (they have
+            no in-neighbours). A new array at every call.
+
+        Examples
+        --------
+        >>> Topology.chain(2, 1, weight=0.5).laplacian()
+        array([[ 0.5,  0. , -0.5],
+               [-0.5,  0.5,  0. ],
+               [ 0. ,  0. ,  0. ]])
+        """
         n, m = self.n_followers, self.n_leaders
         return np.block([[self.L1, self.L2], [np.zeros((m, n)), np.zeros((m, m))]])
 
     def unreached_followers(self) -> list[int]:
         """Followers with no directed path from any leader, sorted (empty when all are reached).
+
+        Returns
+        -------
+        list of int
+            The unreached followers' indices.
 
         Examples
         --------
@@ -651,7 +852,13 @@ class Topology:
         return [int(i) for i in _unreached(self.adjacency, self.pinning)]
 
     def check(self) -> None:
-        """Raise :class:`~fomas.errors.InputError` naming the followers no leader reaches."""
+        """Raise :class:`~fomas.errors.InputError` naming the followers no leader reaches.
+
+        Raises
+        ------
+        InputError
+            If some follower has no directed path from any leader.
+        """
         bad = self.unreached_followers()
         if bad:
             noun = "follower" if len(bad) == 1 else "followers"
@@ -666,8 +873,20 @@ class Topology:
     def containment_weights(self) -> np.ndarray:
         """The containment weights ``alpha = -L1^{-1} L2``, ``(N, M)``, rows convex.
 
-        Raises :class:`~fomas.errors.InputError` if some follower is reached by no
-        leader (then ``L1`` is singular), naming those followers.
+        Follower ``i`` is driven to ``sum_k alpha_ik v_Lk``, a point of the leaders'
+        convex hull.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(N, M)`` weights, nonnegative, every row summing to 1 (a writable copy).
+
+        Raises
+        ------
+        InputError
+            If some follower is reached by no leader (then ``L1`` is singular), naming
+            those followers, or if ``L1`` is too ill-conditioned for the weights to be
+            accurate (nonnegative with unit row sums within ``WEIGHT_TOL``).
 
         Examples
         --------
@@ -702,6 +921,22 @@ class Topology:
         Nodes are ``0..N+M-1`` with attributes ``role`` (``"follower"`` or ``"leader"``)
         and ``label`` (``"F0"``, ..., ``"L0"``, ...); edges carry ``weight``.
         :meth:`from_networkx` reads it back.
+
+        Returns
+        -------
+        networkx.DiGraph
+            ``N + M`` nodes and the graph's edges ``src -> dst``.
+
+        Raises
+        ------
+        ImportError
+            If networkx is not installed.
+
+        Examples
+        --------
+        >>> g = Topology.chain(2, 1).to_networkx()
+        >>> sorted(g.edges(data="weight")), g.nodes[2]["label"]
+        ([(0, 1, 1.0), (2, 0, 1.0)], 'L0')
         """
         try:
             import networkx as nx
@@ -726,6 +961,29 @@ class Topology:
         ``u``, with its ``weight`` attribute (default 1). An undirected graph's edge
         counts both ways, except into a leader (leaders listen to no one); a directed
         edge into a leader is refused, as in :meth:`from_edges`.
+
+        Parameters
+        ----------
+        graph : networkx.Graph or networkx.DiGraph
+            The graph.
+        leaders : iterable or None, optional
+            The graph's nodes that are leaders; by default those whose ``role``
+            attribute is ``"leader"``.
+        require_reach : bool, default True
+            Refuse a graph in which some follower has no directed path from any leader
+            (see :meth:`check`); ``False`` builds it anyway (for inspection or
+            :meth:`repair`).
+
+        Returns
+        -------
+        Topology
+            The graph, renumbered: followers, then leaders, in the graph's node order.
+
+        Raises
+        ------
+        InputError
+            If ``graph`` is not a networkx graph, ``leaders`` names nodes the graph
+            lacks, or the edges are refused as in :meth:`from_edges`.
 
         Examples
         --------
@@ -799,9 +1057,30 @@ def check_weights(
 ) -> np.ndarray:
     """Check explicitly given containment weights and return them as a float array.
 
-    ``alpha`` must be a finite ``(N, M)`` matrix (one row per follower, one column per
-    leader; ``N`` and ``M`` checked when given), nonnegative, with every row summing
-    to 1 within ``WEIGHT_TOL = 1e-9``. ``name`` is the field named in error messages.
+    Parameters
+    ----------
+    alpha : array_like
+        Finite ``(N, M)`` matrix, one row per follower and one column per leader,
+        nonnegative, with every row summing to 1 within ``WEIGHT_TOL = 1e-9``.
+    n_followers : int or None, optional
+        Number of followers ``N``, the rows ``alpha`` must have (not checked when
+        None).
+    n_leaders : int or None, optional
+        Number of leaders ``M``, the columns ``alpha`` must have (not checked when
+        None).
+    name : str, default "alpha"
+        The field named in error messages.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N, M)`` float copy of ``alpha``.
+
+    Raises
+    ------
+    InputError
+        If ``alpha`` is not a finite 2-d matrix of the expected shape, has a negative
+        entry or a row not summing to 1.
 
     Examples
     --------
