@@ -70,11 +70,50 @@ ASSUMPTIONS = (
 class Reach:
     """The bounds of one realization of a scenario (see the module docstring).
 
-    ``bounds[i]``: the smallest ``max_{t in [t0, t_end]} ||e_i(t)||_inf`` any controller
-    can reach for follower ``i`` (follower ids in ``ids``); ``swarm_mean_bound``: the
-    same for ``mean_i ||e_i(t)||_inf`` (a certified lower bound; ``swarm_mean_reached``:
-    what an input reaches, the bound's accuracy; None when not computed); ``hull_bounds[i]``: the
-    smallest distance (max-norm, on the positions) to the leaders' hull at ``t_end``.
+    What :func:`reach` returns. Errors are in the units of the states; the maxima are
+    over the output grid's times in ``[t0, t_end]``.
+
+    Parameters
+    ----------
+    t0 : float
+        Start of the window, in seconds (on the run's step grid).
+    t_end : float
+        End of the window, the run's end, in seconds.
+    grid_h : float
+        Seconds between the nodes of the piecewise-linear input (and between the
+        sampled times), a multiple of the run's step.
+    ids : numpy.ndarray
+        The followers' ids, shape ``(N,)``.
+    bounds : numpy.ndarray
+        Shape ``(N,)``: ``bounds[i]`` is the smallest ``max_{t in [t0, t_end]}
+        ||e_i(t)||_inf`` any controller can reach for follower ``ids[i]``.
+    swarm_mean_bound : float or None
+        The same for the swarm average ``mean_i ||e_i(t)||_inf`` (a certified lower
+        bound); None when not computed.
+    swarm_mean_reached : float or None
+        What an input reaches for the swarm average (equal to ``swarm_mean_bound``
+        when the program is solved whole; above it, the bound's accuracy, when it is
+        split by duality); None when not computed.
+    hull_bounds : numpy.ndarray or None
+        Shape ``(N,)``: each follower's smallest distance (max-norm, on the positions)
+        to the leaders' convex hull at ``t_end``; None when not computed.
+    wall_time : float
+        Seconds :func:`reach` took.
+    problem : object, optional
+        The programs' data (the input's response and the free error on the output
+        grid), which :func:`bound_claims` reuses; not part of the repr or of
+        comparisons.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fomas.bound import Reach
+    >>> b = Reach(
+    ...     t0=5.0, t_end=20.0, grid_h=0.05, ids=np.arange(2), bounds=np.array([0.05, 0.07]),
+    ...     swarm_mean_bound=0.058, swarm_mean_reached=0.058, hull_bounds=None, wall_time=1.2,
+    ... )
+    >>> float(b.bounds.max()), b.swarm_mean_bound
+    (0.07, 0.058)
     """
 
     t0: float
@@ -89,7 +128,38 @@ class Reach:
     problem: Any = field(default=None, repr=False, compare=False)
 
     def to_dict(self, claims: list | None = None) -> dict[str, Any]:
-        """The JSON document of ``fomas bound``."""
+        """The JSON document of ``fomas bound``.
+
+        Parameters
+        ----------
+        claims : list of dict, optional
+            The claims' verdicts (:func:`bound_claims`), stored under ``"claims"``
+            (an empty list when None).
+
+        Returns
+        -------
+        dict
+            ``t0``, ``t_end``, ``grid_h`` (s), ``norm`` (``"inf"``), ``followers`` (a
+            list of ``{"id", "bound"}``, with ``"final_hull_distance_bound"`` when the
+            hull bounds were computed), ``swarm_mean_bound``, ``swarm_mean_reached``,
+            ``assumptions`` (what every bound assumes, in words) and ``claims``; only
+            plain Python numbers, lists and strings.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from fomas.bound import Reach
+        >>> b = Reach(
+        ...     t0=5.0, t_end=20.0, grid_h=0.05, ids=np.arange(2), bounds=np.array([0.05, 0.07]),
+        ...     swarm_mean_bound=0.058, swarm_mean_reached=0.058, hull_bounds=np.zeros(2),
+        ...     wall_time=1.2,
+        ... )
+        >>> doc = b.to_dict()
+        >>> doc["norm"], doc["t0"], doc["claims"]
+        ('inf', 5.0, [])
+        >>> doc["followers"][1]
+        {'id': 1, 'bound': 0.07, 'final_hull_distance_bound': 0.0}
+        """
         doc = {
             "t0": self.t0,
             "t_end": self.t_end,
@@ -498,13 +568,70 @@ def reach(
     swarm: bool = True,
     hull: bool = True,
 ) -> Reach:
-    """The bounds of realization ``realization`` (of sweep grid point ``grid_point``) of
-    the scenario ``sc`` on ``[t0, t_end]``, on the draws ``fomas run`` makes for it.
+    """What any controller can reach on one realization of a scenario, on ``[t0, t_end]``.
 
-    ``grid_h``: the input grid in seconds (default :data:`DEFAULT_GRID_H`, rounded to a
-    multiple of the run's step); ``swarm``: also the swarm-average bound (one program
-    over every follower); ``hull``: also each follower's smallest distance to the hull
-    at ``t_end``.
+    The bounds of realization ``realization`` (of sweep grid point ``grid_point``) of
+    the scenario ``sc``, on the draws ``fomas run`` makes for it: the free error is
+    simulated by the engine with the input held at zero, then one linear program per
+    follower (and one for the swarm average, and one per follower for the hull) is
+    solved with scipy's HiGHS (see the module docstring). The scenario's followers must
+    be time-invariant (no state-dependent fault).
+
+    Parameters
+    ----------
+    sc : fomas.scenario.Scenario
+        The scenario (its ``[simulation]`` table gives the step, ``t_end``, the seed and
+        the solver).
+    t0 : float, default 5.0
+        Start of the window, in seconds, in ``[0, t_end)``; rounded up to the run's
+        step.
+    grid_h : float, optional
+        Seconds between the input's nodes (and the sampled times), at least the run's
+        step ``h``; rounded to a multiple of it. Default :data:`DEFAULT_GRID_H`.
+    realization : int, default 0
+        The realization whose draws are bounded.
+    grid_point : int, optional
+        The sweep grid point whose seeds the realization uses (None: a single run's).
+    swarm : bool, default True
+        Also bound the swarm average ``mean_i ||e_i(t)||_inf``: one program over every
+        follower when small enough (:data:`DIRECT_NNZ`), else split by duality.
+    hull : bool, default True
+        Also bound each follower's distance to the leaders' hull at ``t_end``.
+
+    Returns
+    -------
+    Reach
+        The bounds, ``(N,)`` per follower, and the window actually used.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``grid_h < h`` (or is not finite), ``t0`` is not in ``[0, t_end)``, the
+        scenario has a state-dependent fault (``fault.Delta``), or its free response
+        diverges.
+    RuntimeError
+        When a linear program fails.
+
+    See Also
+    --------
+    bound_claims : Whether any controller could meet the paper's claims.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fomas.bound import reach
+    >>> from fomas.scenario import load
+    >>> sc = load("example2").with_overrides([
+    ...     "simulation.t_end=2", "simulation.h=0.01", "noise.sigma=0",
+    ...     "network.followers=2", "network.leaders=2", 'trigger={ kind = "periodic" }',
+    ... ])  # a tiny Example 2: 2 followers, 2 leaders, 2 s at h = 0.01 s
+    >>> b = reach(sc, t0=1.5, grid_h=0.1)
+    >>> b.t0, b.t_end, b.grid_h
+    (1.5, 2.0, 0.1)
+    >>> np.round(b.bounds, 3)  # no controller keeps follower i's error below bounds[i]
+    array([1.075, 0.769])
+    >>> round(b.swarm_mean_bound, 3), np.round(b.hull_bounds, 3)
+    (0.922, array([0.   , 0.014]))
     """
     wall = time.perf_counter()
     gh = DEFAULT_GRID_H if grid_h is None else float(grid_h)
@@ -537,14 +664,61 @@ def bound_claims(
 ) -> list[dict[str, Any]]:  # fmt: skip
     """Whether any controller could meet each of the paper's claims (:func:`fomas.analysis.claims`).
 
-    Each dict: ``claim``, ``source``, ``reachable`` (False: no controller can meet it;
-    True: an input path meets it, knowing the draws, noise aside; None: the bound does
-    not decide), ``verdict`` of a failure (``"no controller's"``, ``"the controller's"``
-    or ``"undecided"``) and ``measured`` (the bound in words). The claims use the
-    Euclidean norm of the error and the bounds its max-norm, which is never larger: a
-    bound above a threshold rules the claim out; a witness input decides the other way.
+    The claims use the Euclidean norm of the error and the bounds its max-norm, which is
+    never larger: a bound above a threshold rules the claim out; a witness input (whose
+    max-norm error, times ``sqrt(n)``, is within the threshold) decides the other way.
     The windows are the claims' own: a claim whose window does not start in ``[t0,
-    t_end]`` is left out.
+    t_end]`` of ``b`` is left out (so is the hull claim when ``b`` has no hull bounds,
+    and the abstract's without a swarm bound). The communication claim (``"table 1"``)
+    is always the controller's.
+
+    Parameters
+    ----------
+    b : Reach
+        The bounds, as :func:`reach` returns them (with their ``problem``).
+    threshold : float, default 0.02
+        The abstract's threshold on the swarm-average error (state units): the claim
+        is that the error stays below it for every ``t >= within``.
+    within : float, default 5.0
+        When the abstract's claim starts, in seconds.
+    band : float, default 0.02
+        Table 2's band (state units): the claim is that every follower's error stays
+        within it from ``settle_by`` on.
+    settle_by : float, default 5.2
+        When Table 2's claim starts, in seconds.
+    hull_tol : float, default 1e-6
+        The hull claim: a follower whose hull distance bound exceeds ``hull_tol`` cannot
+        end inside the leaders' hull.
+
+    Returns
+    -------
+    list of dict
+        One dict per claim, with ``claim`` (in words), ``source`` (``"abstract"``,
+        ``"table 2"``, ``"section 5"``, ``"table 1"``), ``reachable`` (False: no
+        controller can meet it; True: an input path meets it, knowing the draws, noise
+        aside; None: the bound does not decide), ``verdict`` of a failure (``"no
+        controller's"``, ``"the controller's"`` or ``"undecided"``) and ``measured``
+        (the bound in words).
+
+    Raises
+    ------
+    RuntimeError
+        When a linear program of a later window fails.
+
+    Examples
+    --------
+    >>> from fomas.bound import bound_claims, reach
+    >>> from fomas.scenario import load
+    >>> sc = load("example2").with_overrides([
+    ...     "simulation.t_end=2", "simulation.h=0.01", "noise.sigma=0",
+    ...     "network.followers=2", "network.leaders=2", 'trigger={ kind = "periodic" }',
+    ... ])  # a tiny Example 2: 2 followers, 2 leaders, 2 s at h = 0.01 s
+    >>> b = reach(sc, t0=1.5, grid_h=0.1)
+    >>> claims = bound_claims(b, threshold=1.5, within=1.5, band=0.5, settle_by=1.8)
+    >>> [(c["source"], c["reachable"]) for c in claims]
+    [('abstract', True), ('table 2', False), ('section 5', False), ('table 1', True)]
+    >>> claims[1]["verdict"]
+    "no controller's"
     """
     out = []
     P = b.problem
@@ -615,8 +789,37 @@ def _window_bound(P: _Problem, i: int, keep: np.ndarray) -> float:
 
 
 def annotate(claims: list[dict], bounds: list[dict]) -> list[dict]:
-    """The run's ``claims`` (:func:`fomas.analysis.claims`) each with the bound's word on
-    it under ``"bound"`` (``reachable``, ``verdict``, ``measured``), matched by source."""
+    """The run's claims, each with the bound's word on it, matched by source.
+
+    Parameters
+    ----------
+    claims : list of dict
+        The run's claims (:func:`fomas.analysis.claims`), each with a ``"source"``.
+    bounds : list of dict
+        The bound's verdicts (:func:`bound_claims`).
+
+    Returns
+    -------
+    list of dict
+        The claims in their order: a claim with a verdict of the same source is a new
+        dict with ``"bound"`` added (its ``reachable``, ``verdict`` and ``measured``),
+        any other is returned as it is.
+
+    Examples
+    --------
+    >>> from fomas.bound import annotate
+    >>> claims = [
+    ...     {"claim": "error below 0.02 within 5 s", "source": "abstract", "holds": False},
+    ...     {"claim": "fewer events", "source": "table 1", "holds": True},
+    ... ]
+    >>> verdicts = [{"source": "abstract", "reachable": True,
+    ...              "verdict": "the controller's", "measured": "at least 0.011"}]
+    >>> out = annotate(claims, verdicts)
+    >>> out[0]["bound"]
+    {'reachable': True, 'verdict': "the controller's", 'measured': 'at least 0.011'}
+    >>> "bound" in out[1]
+    False
+    """
     by = {b["source"]: b for b in bounds}
     out = []
     for c in claims:

@@ -63,7 +63,34 @@ _memo: dict[tuple, ModuleType] = {}  # this process: (template, bound kernels) -
 
 
 def cache_dir() -> Path:
-    """Where composed stages are written (created; a temporary one when none is writable)."""
+    """Where composed stages are written, created if need be.
+
+    The directory is ``FOMAS_CACHE_DIR`` when that variable is set, else
+    ``$XDG_CACHE_HOME/fomas``, else ``~/.cache/fomas``; when it cannot be created or
+    written, ``fomas-cache-<uid>`` in the system's temporary directory.
+
+    Returns
+    -------
+    pathlib.Path
+        The first of those directories that exists (after creating it) and is writable.
+
+    Raises
+    ------
+    OSError
+        When no candidate directory is writable.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from unittest import mock
+    >>> from fomas.compose import cache_dir
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     where = os.path.join(tmp, "kernels")
+    ...     with mock.patch.dict(os.environ, {"FOMAS_CACHE_DIR": where}):
+    ...         d = cache_dir()
+    ...     print(d.name, d.is_dir())
+    kernels True
+    """
     env = os.environ.get("FOMAS_CACHE_DIR")
     base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
     for d in ([base] if env else [base / "fomas"]) + [
@@ -127,7 +154,61 @@ def _compose_module(template: str, bindings: Mapping[str, Callable[..., Any]]) -
 
 
 def compose(bindings: Mapping[str, Callable[..., Any]]) -> tuple[Callable, Callable]:
-    """The compiled ``(step, rhs)`` with ``bindings`` (template name -> kernel)."""
+    """The compiled ``(step, rhs)`` of the step's templates with their names bound.
+
+    Each stage of :data:`STAGES` is written as a module binding only the kernels it
+    calls, then the drivers ``step`` and ``rhs`` bind the composed stages; the modules
+    are cached on disk (:func:`cache_dir`) and, within the process, per combination of
+    kernels, so a second call with the same kernels returns the same functions. The
+    functions compile (numba) at their first call, or load from numba's cache.
+
+    Parameters
+    ----------
+    bindings : mapping of str to callable
+        The kernel of every template name (the values of :data:`SLOTS`): each a
+        module-level ``@fomas._jit.kernel`` function; extra names are ignored.
+
+    Returns
+    -------
+    tuple of callable
+        ``(step, rhs)``, the numba dispatchers of :func:`fomas.sim.step.step` and
+        :func:`fomas.sim.step.rhs` with these kernels.
+
+    Raises
+    ------
+    KeyError
+        When a name a stage binds is missing from ``bindings``.
+    TypeError
+        When a kernel is not a module-level function of its module.
+
+    Examples
+    --------
+    The kernels a swarm's parts use, bound as the engine binds them:
+
+    >>> from fomas.agents import Leaders, LinearAgents
+    >>> from fomas.compose import SLOTS, compose
+    >>> from fomas.control import PlainLaw
+    >>> from fomas.control.laws import law_args
+    >>> from fomas.network import LinkModel, Topology
+    >>> from fomas.sim import Swarm
+    >>> sw = Swarm(
+    ...     agents=LinearAgents([[0.0, 1.0], [-2.0, -0.5]], [0.0, 1.0]),
+    ...     leaders=Leaders([[0.0, 1.0], [-1.0, -0.2]]),
+    ...     topology=Topology.from_edges(2, 1, [(2, 0), (0, 1)]),
+    ...     controller=PlainLaw(K=2.0),
+    ... )
+    >>> bindings = {SLOTS["links", "links"]: LinkModel.kernels["links"], "law_args": law_args}
+    >>> for slot, part in sw.parts().items():
+    ...     if part is not None:
+    ...         bindings.update({SLOTS[slot, k]: fn for k, fn in part.kernel_map().items()})
+    >>> sorted(bindings) == sorted(SLOTS.values())
+    True
+    >>> step, rhs = compose(bindings)
+    >>> step.py_func.__name__, rhs.py_func.__name__
+    ('step', 'rhs')
+    >>> compose(bindings)[0] is step
+    True
+    """
     stages = {
         st: getattr(_module(st, {nm: bindings[nm] for nm in names}), st)
         for st, names in STAGES.items()

@@ -102,12 +102,66 @@ def _table(kind: str) -> dict[str, Callable[..., Any]]:
 
 
 def names(kind: str) -> list[str]:
-    """The names of ``kind`` (``"law"``, ``"trigger"``, ``"reference"``, ``"model"``)."""
+    """The names registered for a kind of part: the built-ins, then the plug-ins.
+
+    A plug-in is a part registered under the kind's entry-point group (:data:`GROUPS`);
+    one that cannot be loaded, or that reuses a built-in name, is left out with a
+    :class:`~fomas.errors.FomasWarning` naming it. The table is read once per process.
+
+    Parameters
+    ----------
+    kind : str
+        ``"law"``, ``"trigger"``, ``"reference"`` or ``"model"``.
+
+    Returns
+    -------
+    list of str
+        The names a scenario file may select, the built-ins first.
+
+    Raises
+    ------
+    KeyError
+        When ``kind`` is none of the four.
+
+    Examples
+    --------
+    >>> from fomas import registry
+    >>> registry.names("law")[:5]
+    ['plain', 'smc', 'saturated-linear', 'protocol', 'mpc']
+    >>> registry.names("trigger")[:3]
+    ['eq4', 'theorem3', 'periodic']
+    """
     return list(_table(kind))
 
 
 def get(kind: str, name: str) -> Callable[..., Any]:
-    """The class (or factory) registered as ``name``."""
+    """The class (or, for a model, the factory function) registered as ``name``.
+
+    Parameters
+    ----------
+    kind : str
+        ``"law"``, ``"trigger"``, ``"reference"`` or ``"model"``.
+    name : str
+        A name of ``names(kind)`` (:func:`names`), as a scenario file selects it.
+
+    Returns
+    -------
+    callable
+        The part's class, or the model's factory function.
+
+    Raises
+    ------
+    KeyError
+        When ``kind`` is unknown or no part of that kind is registered as ``name``.
+
+    Examples
+    --------
+    >>> from fomas import registry
+    >>> registry.get("law", "smc").__name__
+    'SlidingModeLaw'
+    >>> registry.get("model", "vehicle").__name__
+    'longitudinal_vehicle'
+    """
     return _table(kind)[name]
 
 
@@ -147,19 +201,129 @@ def _params(obj: Any) -> dict[str, tuple[str, Any]]:
 
 
 def keys(kind: str, name: str) -> dict[str, str]:
-    """The scenario keys of part ``name`` and their type tags."""
+    """The scenario keys of part ``name`` and their type tags.
+
+    The keys are the part's declared ``keys`` when it has them (a dict, name -> tag),
+    else a dataclass's init fields (``name`` aside) or a factory's parameters, tagged
+    by their annotations: ``"number"`` (``float``), ``"integer"`` (``int``),
+    ``"boolean"`` (``bool``), ``"string"`` (``str``), ``"list"`` (a tuple or list of
+    ints: indices) and ``"matrix"`` (anything else: a number or a nested list of
+    numbers).
+
+    Parameters
+    ----------
+    kind : str
+        ``"law"``, ``"trigger"``, ``"reference"`` or ``"model"``.
+    name : str
+        The part's registered name.
+
+    Returns
+    -------
+    dict of str to str
+        The type tag of each key, in the order of the fields or parameters.
+
+    Raises
+    ------
+    KeyError
+        When ``kind`` or ``name`` is not registered.
+
+    Examples
+    --------
+    >>> from fomas import registry
+    >>> registry.keys("trigger", "eq4")
+    {'delta': 'number', 'dwell': 'number'}
+    >>> registry.keys("model", "double-integrator")
+    {'dim': 'integer', 'damping': 'number'}
+    """
     return {k: tag for k, (tag, _) in _params(get(kind, name)).items()}
 
 
 def defaults(kind: str, name: str) -> dict[str, Any]:
-    """The default of each key of part ``name`` (:data:`REQUIRED` where it has none)."""
+    """The default of each key of part ``name`` (:data:`REQUIRED` where it has none).
+
+    A part that declares its ``keys`` (and builds itself with ``from_table``) gives
+    None for each of them: its ``from_table`` supplies the defaults.
+
+    Parameters
+    ----------
+    kind : str
+        ``"law"``, ``"trigger"``, ``"reference"`` or ``"model"``.
+    name : str
+        The part's registered name.
+
+    Returns
+    -------
+    dict of str to object
+        The default of each key of :func:`keys`, :data:`REQUIRED` for a key the
+        scenario must give.
+
+    Raises
+    ------
+    KeyError
+        When ``kind`` or ``name`` is not registered.
+
+    Examples
+    --------
+    >>> from fomas import registry
+    >>> registry.defaults("trigger", "eq4")
+    {'delta': 0.02, 'dwell': 0.0}
+    >>> registry.defaults("model", "linear")["A"] is registry.REQUIRED
+    True
+    >>> registry.defaults("law", "protocol")
+    {'K': None}
+    """
     return {k: d for k, (_, d) in _params(get(kind, name)).items()}
 
 
 def build(kind: str, name: str, table: dict[str, Any], env: dict[str, Any]) -> Any:
-    """Part ``name`` from its scenario table (the selector key dropped); ``env``: what
-    the scenario knows besides (``n``, the number of states; ``saturation``, its table)
-    for a part's own ``from_table(table, env)``."""
+    """Part ``name`` built from its scenario table.
+
+    A part with a ``from_table`` classmethod builds itself with
+    ``from_table(table, env)``; any other is called with the table's keys as keyword
+    arguments (``env`` is then unused).
+
+    Parameters
+    ----------
+    kind : str
+        ``"law"``, ``"trigger"``, ``"reference"`` or ``"model"``.
+    name : str
+        The part's registered name.
+    table : dict
+        The part's scenario table, the selector key (``law``, ``kind``, ``model``)
+        dropped: key -> value.
+    env : dict
+        What the scenario knows besides, for a part's own ``from_table``: ``"n"``, the
+        number of states, and ``"saturation"``, the scenario's saturation table (the
+        mpc law also reads ``"delay"``, its delay table).
+
+    Returns
+    -------
+    object
+        The part (for a model, what its factory returns).
+
+    Raises
+    ------
+    KeyError
+        When ``kind`` or ``name`` is not registered.
+    TypeError
+        When the table holds a key the part does not take.
+    fomas.errors.InputError
+        When the part refuses a value of the table.
+
+    Examples
+    --------
+    >>> from fomas import registry
+    >>> law = registry.build("law", "smc", {"K": 3.0, "C": [1.0, 1.0]}, {"n": 2})
+    >>> type(law).__name__, law.K, law.eta
+    ('SlidingModeLaw', 3.0, 0.1)
+
+    The saturated linear law takes its bounds from the saturation table:
+
+    >>> env = {"n": 2, "saturation": {"limit": 0.5}}
+    >>> law = registry.build("law", "saturated-linear", {}, env)
+    >>> law.K, float(law.u_min), float(law.u_max)
+    ([[1.0, 1.0]], -0.5, 0.5)
+    """
     obj = get(kind, name)
     own = getattr(obj, "from_table", None)
     if own is not None:

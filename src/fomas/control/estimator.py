@@ -31,10 +31,23 @@ __all__ = ["IdealReference", "Reference", "ReferenceEstimator"]
 
 
 class Reference(Part):
-    """Base of the references: slot ``"reference"``. ``distributed``: the followers
-    estimate their targets from their neighbours' messages (they broadcast their
-    estimates, the disagreement ``z`` is formed, the estimates are states); otherwise
-    the engine hands every follower ``alpha v_L``."""
+    """Base of the references: the parts of slot ``"reference"``.
+
+    A reference gives each follower its containment target. The class attribute
+    ``distributed`` says how: True, the followers estimate their targets from their
+    neighbours' messages (they broadcast their estimates, the disagreement ``z`` is
+    formed, the estimates are states); False, the engine hands every follower
+    ``alpha v_L``. The kernels are ``rate(p, z, out)`` and ``rhs(p, y_i, rate_i, r_L,
+    out)`` (see :mod:`fomas.parts`).
+
+    Examples
+    --------
+    >>> from fomas.control import IdealReference, Reference, ReferenceEstimator
+    >>> issubclass(ReferenceEstimator, Reference), ReferenceEstimator.slot
+    (True, 'reference')
+    >>> ReferenceEstimator.distributed, IdealReference.distributed
+    (True, False)
+    """
 
     slot: ClassVar[str] = "reference"
     distributed: ClassVar[bool] = False
@@ -80,14 +93,46 @@ def no_reference_rhs(p, yi, rate, lin, out):
 
 @dataclass(frozen=True)
 class ReferenceEstimator(Reference):
-    """Distributed estimator of ``alpha v_L`` (see the module docstring); ``kappa`` (its
-    gain, above the leaders' speed bound), ``boundary_layer``, ``drift`` (add the leader
-    model; the estimates are then of order q, else of order 1).
+    """The distributed finite-time estimator of each follower's target ``alpha v_L``.
+
+    Each follower integrates its estimate ``y_hat_i`` from the disagreement ``z_i =
+    sum_j a_ij (y_hat_i - y_hat_j) + sum_k b_ik (y_hat_i - v_Lk)`` with its
+    neighbours' estimates and the leaders' states: ``y_hat_i' = -kappa sign(z_i)``
+    (order 1), or with ``drift`` ``D^q y_hat_i = A_L y_hat_i + B_L r(t) - kappa
+    sign(z_i)`` (order q; see the module docstring). The estimates start from the
+    followers' own initial states.
+
+    Parameters
+    ----------
+    kappa : float, default 1.0
+        The gain, ``> 0``, in state units per second, to be chosen above the bound on
+        the leaders' speed.
+    boundary_layer : float, default 0.0
+        ``> 0`` replaces ``sign(z)`` by ``clip(z / boundary_layer, -1, 1)`` (against
+        chattering); 0: the sign itself.
+    drift : bool, default False
+        Add the leaders' model (one shared ``A_L``); the estimates are then of the
+        swarm's order ``q``, else of order 1.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``kappa <= 0`` or ``boundary_layer < 0`` (or either is not a finite
+        number).
 
     Examples
     --------
-    >>> ReferenceEstimator(kappa=2.0).kappa
-    2.0
+    >>> from fomas.control import ReferenceEstimator
+    >>> from fomas.parts import Context
+    >>> est = ReferenceEstimator(kappa=2.0, boundary_layer=0.01)
+    >>> est.kappa, est.boundary_layer
+    (2.0, 0.01)
+    >>> ctx = Context.sizes(N=3, M=2, n=2, m=1)
+    >>> est.states(ctx)
+    (StateSpec(name='yhat', size=2, order=1.0),)
+    >>> p = est.pack(ctx)
+    >>> p.kappa, p.width, p.drift, p.has_lin
+    (2.0, 0.01, False, False)
     """
 
     kappa: float = 1.0
@@ -108,14 +153,52 @@ class ReferenceEstimator(Reference):
         object.__setattr__(self, "drift", bool(self.drift))
 
     def check(self, ctx: Context) -> None:
+        """Refuse the drift unless the leaders share one model.
+
+        Parameters
+        ----------
+        ctx : fomas.parts.Context
+            The swarm's sizes, models and draws.
+
+        Raises
+        ------
+        fomas.errors.InputError
+            With ``drift`` when the leaders have one ``A_L`` each.
+        """
         if self.drift and ctx.AL.shape[0] != 1:
             raise InputError("the estimator's drift needs one shared leader matrix `A_L`")
 
     def states(self, ctx: Context) -> tuple[StateSpec, ...]:
-        """The estimates ``y_hat`` (n per follower), of order q with drift, else 1."""
+        """The estimates ``y_hat``: ``n`` per follower, of order q with drift, else 1.
+
+        Parameters
+        ----------
+        ctx : fomas.parts.Context
+            The swarm's sizes, models and draws.
+
+        Returns
+        -------
+        tuple of fomas.parts.StateSpec
+            One spec, ``"yhat"`` of size ``n`` (order None, the swarm's ``q``, with
+            drift).
+        """
         return (StateSpec("yhat", ctx.n, None if self.drift else 1.0),)
 
     def pack(self, ctx: Context) -> EstimatorParams:
+        """The gain, the boundary layer and the leaders' model the kernels receive.
+
+        Parameters
+        ----------
+        ctx : fomas.parts.Context
+            The swarm's sizes, models and draws.
+
+        Returns
+        -------
+        EstimatorParams
+            ``kappa``, ``width`` (the boundary layer), ``drift``, ``AL`` (the first
+            leader's ``(n, n)`` matrix), ``BL`` (``(n, k)``, ``(n, 0)`` without the
+            leaders' input) and ``has_lin`` (whether the leaders have an input).
+        """
         f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
         return EstimatorParams(
             kappa=float(self.kappa),
@@ -133,9 +216,33 @@ class NoParams(NamedTuple):
 
 @dataclass(frozen=True)
 class IdealReference(Reference):
-    """Every follower is given ``alpha v_L`` exactly (no estimator states)."""
+    """Every follower is given its target ``alpha v_L`` exactly (centralized).
+
+    The idealisation of a perfect estimator: no estimator states, no messages of
+    estimates. It takes no parameters.
+
+    Examples
+    --------
+    >>> from fomas.control import IdealReference
+    >>> from fomas.parts import Context
+    >>> ref = IdealReference()
+    >>> ref.distributed, ref.states(Context.sizes(N=2, M=1, n=2, m=1))
+    (False, ())
+    """
 
     kernels: ClassVar = {"rate": no_reference_rate, "rhs": no_reference_rhs}
 
     def pack(self, ctx: Context) -> NoParams:
+        """An empty parameter tuple (its kernels compute nothing).
+
+        Parameters
+        ----------
+        ctx : fomas.parts.Context
+            The swarm's sizes, models and draws (unused).
+
+        Returns
+        -------
+        NoParams
+            A placeholder tuple.
+        """
         return NoParams()

@@ -385,29 +385,75 @@ def _tables(A, B, AL, q: float, h: float, steps: int, solver: tuple):
 class MPCLaw(Law):
     """Receding-horizon control with the exact Caputo memory (module docstring).
 
+    At an update the law predicts each follower's error over the horizon if its command
+    stays, and solves one box-constrained QP for the command's changes on the horizon's
+    blocks; it applies the first block's and holds it until the next update. The law
+    needs one shared follower model and one shared leader model, and leaders without a
+    reference input. Its response tables are computed when it is packed, by the run's
+    own stepper.
+
     Parameters
     ----------
-    horizon
-        Seconds ahead the error is predicted and weighed.
-    block
-        Seconds per decision block of the horizon (the horizon holds ``horizon / block``).
-    every
-        Seconds between two updates at least (between, the command is held).
-    lam
-        Weight of the command's block-to-block changes against the squared error.
-    Qv
-        Weight of the non-position states' error (positions weigh 1).
-    iters
-        FISTA iterations per update.
-    forget
-        Forgetting factor of the target fit, per update.
-    t_fit
-        The target fit starts here (s): before, the reference estimate settles.
-    rho_min, prior
-        The fitted effectiveness is held in ``[rho_min, 1]``; ``prior``: the weight of
-        ``rho = 1, delta = 0`` in the fit (what it believes before data).
-    u_min, u_max, tau
-        The saturation and the input delay (from the scenario's tables).
+    horizon : float, default 1.0
+        Seconds ahead the error is predicted and weighed, ``> 0``.
+    block : float, default 0.05
+        Seconds per decision block of the horizon (the horizon holds ``horizon /
+        block``), ``> 0`` and at most ``horizon``; rounded to whole steps.
+    every : float, default 0.05
+        Seconds between two updates at least (between, the command is held), ``> 0``.
+    lam : float, default 0.01
+        Weight of the command's block-to-block changes against the squared error,
+        ``>= 0``.
+    Qv : float, default 1.0
+        Weight of the non-position states' error (positions weigh 1), ``>= 0``.
+    iters : int, default 60
+        FISTA iterations per update, ``>= 1``.
+    forget : float, default 0.95
+        Forgetting factor of the fits, per update, in (0, 1].
+    t_fit : float, default 0.5
+        The target fit starts here (s), ``>= 0``: before, the reference estimate
+        settles.
+    rho_min : float, default 0.1
+        The fitted effectiveness is held in ``[rho_min, 1]``.
+    prior : float, default 1e-3
+        The weight of ``rho = 1, delta = 0`` in the fit (what it believes before data).
+    u_min : float or array_like, default -inf
+        Lower bound of each input (the scenario's saturation): one number, one per
+        input ``(m,)`` or one per follower and input ``(N, m)``.
+    u_max : float or array_like, default inf
+        Upper bound, shapes as for ``u_min``.
+    tau : float, default 0.0
+        The input delay, in seconds, ``>= 0`` (the scenario's delay).
+    name : str, default "mpc"
+        The law's name in results and tables.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When a time is not positive (``horizon``, ``block``, ``every``) or negative
+        (``t_fit``, ``tau``), ``lam`` or ``Qv`` is negative, ``forget`` is not in
+        (0, 1], ``iters < 1``, or ``block > horizon``.
+
+    Examples
+    --------
+    >>> from fomas.agents import Leaders, LinearAgents
+    >>> from fomas.control.mpc import MPCLaw
+    >>> from fomas.network import Topology
+    >>> from fomas.swarm import Swarm
+    >>> law = MPCLaw(horizon=0.5, block=0.1, every=0.1, u_min=-1.0, u_max=1.0)
+    >>> sw = Swarm(
+    ...     agents=LinearAgents([[0.0, 1.0], [-2.0, -0.5]], [0.0, 1.0]),
+    ...     leaders=Leaders([[0.0, 1.0], [-1.0, -0.2]]),
+    ...     topology=Topology.from_edges(2, 1, [(2, 0), (0, 1)]),
+    ...     controller=law,
+    ... )
+    >>> ctx = sw.context(h=0.05, n_steps=20)  # 1 s at h = 0.05 s
+    >>> law.check(ctx)
+    >>> p = law.pack(ctx)
+    >>> p.P, p.Bs, p.every  # 5 blocks of 2 steps, an update every 2 steps
+    (5, 2, 2)
+    >>> p.M.shape  # the blocks' effect on the error: (P n, P m)
+    (10, 5)
     """
 
     horizon: float = 1.0
@@ -433,6 +479,38 @@ class MPCLaw(Law):
 
     @classmethod
     def from_table(cls, table: dict, env: dict) -> MPCLaw:
+        """The law of a scenario's ``[controller]`` table, its saturation and its delay.
+
+        Parameters
+        ----------
+        table : dict
+            The controller table (``law`` dropped): any of the keys of ``keys``.
+        env : dict
+            ``"saturation"``, the scenario's saturation table (``limit`` gives the
+            bounds ``-limit, limit``, else ``u_min``, ``u_max``, else none), and
+            ``"delay"``, its delay table (``tau``, else ``mean``, else 0; the largest
+            value is the law's ``tau``).
+
+        Returns
+        -------
+        MPCLaw
+            The law.
+
+        Raises
+        ------
+        TypeError
+            When the table holds a key the law does not take.
+        fomas.errors.InputError
+            When a value is refused (see the class).
+
+        Examples
+        --------
+        >>> from fomas.control.mpc import MPCLaw
+        >>> env = {"n": 2, "saturation": {"limit": 1.2}, "delay": {"tau": 0.25}}
+        >>> law = MPCLaw.from_table({"horizon": 2.0}, env)
+        >>> law.horizon, float(law.u_min), float(law.u_max), law.tau
+        (2.0, -1.2, 1.2, 0.25)
+        """
         sat = env.get("saturation", {})
         lim = sat.get("limit")
         lo = sat.get("u_min", -np.asarray(lim) if lim is not None else -np.inf)
@@ -460,6 +538,19 @@ class MPCLaw(Law):
             )
 
     def check(self, ctx: Context) -> None:
+        """Refuse the models the law cannot predict.
+
+        Parameters
+        ----------
+        ctx : fomas.parts.Context
+            The swarm's sizes, models and draws.
+
+        Raises
+        ------
+        fomas.errors.InputError
+            When the followers or the leaders do not share one model, or the leaders
+            have a reference input.
+        """
         if ctx.A.shape[0] != 1 or ctx.B.shape[0] != 1 or ctx.AL.shape[0] != 1:
             raise InputError("the mpc law needs one shared follower model and leader model")
         if ctx.BL is not None:
@@ -469,6 +560,25 @@ class MPCLaw(Law):
             )
 
     def pack(self, ctx: Context) -> MPCParams:
+        """The response tables, the condensed QP and the law's memory, for the kernels.
+
+        The tables (free response, step responses, the target's free response) are
+        integrated here by the run's stepper over the run and one horizon beyond; the
+        memory (the command changes, the fits, the last plan) is kept per realization
+        and follower, ``(R, N, ...)``.
+
+        Parameters
+        ----------
+        ctx : fomas.parts.Context
+            The swarm's sizes, models and draws.
+
+        Returns
+        -------
+        MPCParams
+            The tables, ``M`` ``(P n, P m)`` and the QP's matrices, the bounds
+            ``(N, m)``, the settings in steps (``every``, ``Bs``, ``lag``), the memory
+            and the work arrays.
+        """
         h, n, m, R, N = ctx.h, ctx.n, ctx.m, ctx.R, ctx.N
         Bs = max(1, round(self.block / h))
         P = max(1, round(self.horizon / (Bs * h)))

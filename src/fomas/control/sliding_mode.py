@@ -110,19 +110,91 @@ def smc_rates(p, x, est, out):
 
 @dataclass(frozen=True)
 class SlidingModeLaw(Law):
-    """Fault-tolerant sliding-mode law with adaptive estimates (module docstring).
+    """The fault-tolerant sliding-mode law of eq. 9, with adaptive estimates.
 
-    ``K`` (a number, ``m`` numbers or ``(m, m)``), ``eta`` (switching gain), ``C``
-    (``(m, n)``, ``C B`` must be invertible). ``adaptive``: estimate rho, the bias and the
-    matched disturbance (off: rho_hat = 1, f_hat = d_hat = 0, "no fault tolerance").
-    ``rho_hat0``: the initial effectiveness estimate (1: no fault assumed). ``H``:
-    Theorem 1's delay term ``-H s(t - tau)``. ``boundary_layer``: width replacing
-    ``sgn`` against chattering.
+    The command is the equivalent control of the module docstring on the surface
+    ``s = C e``, so that with exact estimates ``D^q s = -K s - eta sgn(s)``. When
+    ``adaptive``, each follower integrates the estimates ``rho_hat`` (the actuators'
+    effectiveness), ``f_hat`` (their bias) and ``d_hat`` (the matched disturbance),
+    ``m`` each, of order 1.
 
     At a constant equilibrium only the combination ``rho_hat u + f_hat (+ d_hat)`` is
     determined by ``s = 0``: rho, the bias and the disturbance are learned separately
     only under persistent excitation (or when rho is known: ``gamma_rho = 0`` with
     ``rho_hat0 = rho``, then a constant bias is learned exactly).
+
+    Parameters
+    ----------
+    K : float or array_like, default 2.0
+        The reaching gain: a number (times the identity), ``m`` numbers (a diagonal)
+        or an ``(m, m)`` matrix.
+    eta : float, default 0.1
+        The switching gain, ``>= 0``.
+    C : array_like, default (1.0, 1.0)
+        The surface, ``(m, n)`` (``n`` numbers when ``m = 1``); ``C B`` must be
+        invertible.
+    adaptive : bool, default True
+        Estimate rho, the bias and the matched disturbance; False: ``rho_hat = 1``,
+        ``f_hat = d_hat = 0`` ("no fault tolerance") and no states.
+    gamma_rho : float, default 1.0
+        Adaptation gain of ``rho_hat``, ``>= 0``.
+    gamma_f : float, default 2.0
+        Adaptation gain of ``f_hat``, ``>= 0``.
+    gamma_d : float, default 2.0
+        Adaptation gain of ``d_hat``, ``>= 0``.
+    rho_min : float, default 0.1
+        Lower end of the projection interval ``[rho_min, 1]`` of ``rho_hat``, in
+        (0, 1].
+    rho_hat0 : float, default 1.0
+        The initial effectiveness estimate, in ``[rho_min, 1]`` (1: no fault assumed).
+    anti_windup : bool, default True
+        Conditional integration: a channel's estimates stop adapting while that
+        channel is saturated.
+    H : float, default 0.0
+        Gain of Theorem 1's delay term ``-H s(t - tau)``, ``>= 0`` (0: none).
+    boundary_layer : float, default 0.05
+        Width of the boundary layer replacing ``sgn(s)`` by ``clip(s / width, -1,
+        1)`` against chattering, ``>= 0`` (0: the sign itself).
+    name : str, default "smc"
+        The law's name in results and tables.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When a gain or the boundary layer is negative, ``rho_min`` is not in (0, 1],
+        or ``rho_hat0`` is not in ``[rho_min, 1]``.
+
+    See Also
+    --------
+    fomas.control.laws.PlainLaw : ``u = -K s`` on the same surface.
+
+    Examples
+    --------
+    >>> from fomas.agents import Leaders, LinearAgents
+    >>> from fomas.control import SlidingModeLaw
+    >>> from fomas.network import Topology
+    >>> from fomas.swarm import Swarm
+    >>> law = SlidingModeLaw(K=2.0, eta=0.1, C=[1.0, 1.0], rho_hat0=0.9)
+    >>> sw = Swarm(
+    ...     agents=LinearAgents([[0.0, 1.0], [-2.0, -0.5]], [0.0, 1.0]),
+    ...     leaders=Leaders([[0.0, 1.0], [-1.0, -0.2]]),
+    ...     topology=Topology.from_edges(2, 1, [(2, 0), (0, 1)]),
+    ...     controller=law,
+    ... )
+    >>> ctx = sw.context()
+    >>> law.check(ctx)
+    >>> law.states(ctx), law.initial(ctx)
+    ((StateSpec(name='est', size=3, order=1.0),), array([0.9, 0. , 0. ]))
+    >>> p = law.pack(ctx)
+    >>> p.CB, p.CA
+    (array([[1.]]), array([[-2. ,  0.5]]))
+
+    A surface with ``C B = 0`` is refused:
+
+    >>> SlidingModeLaw(C=[1.0, 0.0]).check(ctx)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    fomas.errors.InputError: the sliding-mode law needs C B invertible, got C B = [[0.0]] ...
     """
 
     K: Any = 2.0
@@ -155,16 +227,57 @@ class SlidingModeLaw(Law):
         object.__setattr__(self, "rho_hat0", r0)
 
     def kernel_map(self) -> dict:
+        """The kernels: the adaptive rates only when ``adaptive``.
+
+        Returns
+        -------
+        dict of str to callable
+            ``"control"`` and ``"rates"`` (the rates of nothing when not adaptive).
+        """
         return dict(self.kernels) if self.adaptive else {"control": smc_control, "rates": no_rates}
 
     @property
     def needs_delayed_s(self) -> bool:
+        """Whether the law reads the surface ``tau`` ago (``H > 0``)."""
         return self.H > 0
 
     def surface(self, n: int, m: int) -> np.ndarray:
+        """The surface ``C`` as an ``(m, n)`` matrix.
+
+        Parameters
+        ----------
+        n : int
+            Number of states per agent.
+        m : int
+            Number of inputs per follower.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``C``, shape ``(m, n)``.
+
+        Raises
+        ------
+        fomas.errors.InputError
+            When ``C`` does not have that shape.
+        """
         return surface_matrix(self.C, n, m)
 
     def check(self, ctx: Context) -> None:
+        """Refuse a surface, a gain or a model the law cannot work with.
+
+        Parameters
+        ----------
+        ctx : fomas.parts.Context
+            The swarm's sizes, models and draws.
+
+        Raises
+        ------
+        fomas.errors.InputError
+            When ``C`` is not ``(m, n)``, ``K`` is none of its three forms, the
+            followers do not share one ``B``, or ``C B`` is singular
+            (``|det(C B)| < 1e-12``).
+        """
         C = surface_matrix(self.C, ctx.n, ctx.m)
         gain_matrix("K", self.K, ctx.m)
         if ctx.B.shape[0] != 1:
@@ -178,23 +291,82 @@ class SlidingModeLaw(Law):
             )
 
     def states(self, ctx: Context) -> tuple[StateSpec, ...]:
-        """``rho_hat, f_hat, d_hat`` per follower (``3 m``, order 1), when adaptive."""
+        """``rho_hat, f_hat, d_hat`` per follower (``3 m``, order 1), when adaptive.
+
+        Parameters
+        ----------
+        ctx : fomas.parts.Context
+            The swarm's sizes, models and draws.
+
+        Returns
+        -------
+        tuple of fomas.parts.StateSpec
+            One spec ``"est"`` of size ``3 m`` when ``adaptive``, else none.
+        """
         return (StateSpec("est", 3 * ctx.m, 1.0),) if self.adaptive else ()
 
     def initial(self, ctx: Context) -> np.ndarray:
-        """The states at t = 0 per follower: ``rho_hat0``, then zeros."""
+        """The states at t = 0 per follower: ``rho_hat0``, then zeros.
+
+        Parameters
+        ----------
+        ctx : fomas.parts.Context
+            The swarm's sizes, models and draws.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(3 m,)``: ``rho_hat0`` on the ``m`` first entries, zeros for
+            ``f_hat`` and ``d_hat``.
+        """
         x = np.zeros(3 * ctx.m)
         x[: ctx.m] = self.rho_hat0
         return x
 
     def estimates(self, states: np.ndarray) -> np.ndarray:
-        """``rho_hat, f_hat, d_hat`` (T, R, N, 3, m); ``rho_hat`` as the estimate in force,
-        projected onto ``[rho_min, 1]``."""
+        """The recorded states as ``rho_hat, f_hat, d_hat``, ``rho_hat`` the estimate in force.
+
+        Parameters
+        ----------
+        states : numpy.ndarray
+            The law's recorded states, shape ``(T, R, N, 3 m)`` (``T`` saved times).
+
+        Returns
+        -------
+        numpy.ndarray
+            A copy of shape ``(T, R, N, 3, m)``: ``rho_hat`` projected onto
+            ``[rho_min, 1]``, then ``f_hat`` and ``d_hat`` as they are.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from fomas.control import SlidingModeLaw
+        >>> states = np.array([[[[0.05, 0.2, -0.1], [1.3, 0.0, 0.0]]]])  # T = R = 1, N = 2
+        >>> est = SlidingModeLaw(rho_min=0.1).estimates(states)
+        >>> est.shape
+        (1, 1, 2, 3, 1)
+        >>> est[0, 0, :, 0, 0]  # rho_hat, in [rho_min, 1]
+        array([0.1, 1. ])
+        """
         est = states.reshape(*states.shape[:-1], 3, -1).copy()
         est[..., 0, :] = np.minimum(np.maximum(est[..., 0, :], self.rho_min), 1.0)
         return est
 
     def pack(self, ctx: Context) -> SMCParams:
+        """The gains and the model's products the kernels receive.
+
+        Parameters
+        ----------
+        ctx : fomas.parts.Context
+            The swarm's sizes, models and draws.
+
+        Returns
+        -------
+        SMCParams
+            The gains, ``C A``, ``C A_L`` (zeros unless the leaders share one
+            ``A_L``), ``C B_L`` (``(m, 0)`` without the leaders' input), ``C B`` and
+            its inverse ``(m, m)``, the adaptation settings and a work array.
+        """
         f64 = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
         C = surface_matrix(self.C, ctx.n, ctx.m)
         B = ctx.B[0]
