@@ -106,7 +106,38 @@ def atomic_write(path: Path, write: Callable[[Path], Any]) -> None:
     """Write ``path`` through ``write(tmp_path)``, flush it to disk, rename it into place.
 
     The file is either complete or absent, never half-written; on any failure the
-    temporary file is removed and the exception propagates.
+    temporary file is removed and the exception propagates. The temporary file is
+    ``.NAME.tmp`` beside ``path`` (same directory, so the rename is atomic); an
+    existing ``path`` is replaced.
+
+    Parameters
+    ----------
+    path : pathlib.Path or str
+        The file to write.
+    write : callable
+        ``write(tmp_path)`` writes the whole content to ``tmp_path``
+        (a :class:`pathlib.Path`); its return value is ignored.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from fomas.files import atomic_write
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = Path(d) / "notes.txt"
+    ...     atomic_write(path, lambda tmp: tmp.write_text("done"))
+    ...     print(path.read_text())
+    ...     def broken(tmp):
+    ...         tmp.write_text("half")
+    ...         raise OSError("disk full")
+    ...     try:
+    ...         atomic_write(Path(d) / "other.txt", broken)
+    ...     except OSError as exc:
+    ...         print(exc)
+    ...     print(sorted(p.name for p in Path(d).iterdir()))
+    done
+    disk full
+    ['notes.txt']
     """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
@@ -129,6 +160,23 @@ def netcdf_attrs(attrs: dict[str, Any]) -> dict[str, Any]:
     here) but NetCDF-3 attributes hold 32-bit integers; such a value is written as its
     decimal text, so ``int(ds.attrs["seed"])`` gives it back exactly. Booleans become
     0/1.
+
+    Parameters
+    ----------
+    attrs : dict
+        Dataset attributes.
+
+    Returns
+    -------
+    dict
+        A new dict with the same keys; ``attrs`` is unchanged. Other values are kept
+        as they are.
+
+    Examples
+    --------
+    >>> from fomas.files import netcdf_attrs
+    >>> netcdf_attrs({"seed": 2**40, "n": 3, "complete": True, "h": 0.001})
+    {'seed': '1099511627776', 'n': 3, 'complete': 1, 'h': 0.001}
     """
     out = {}
     for k, v in attrs.items():
@@ -155,7 +203,34 @@ def _h5netcdf() -> None:
 
 
 def check_format(fmt: str) -> str:
-    """``fmt`` checked against :data:`FORMATS` (and its library installed)."""
+    """``fmt`` checked against :data:`FORMATS` (and its library installed).
+
+    Parameters
+    ----------
+    fmt : str
+        ``"netcdf3"`` or ``"netcdf4"`` (the ``--format`` option).
+
+    Returns
+    -------
+    str
+        ``fmt`` itself.
+
+    Raises
+    ------
+    ConfigError
+        When ``fmt`` is not in :data:`FORMATS`, or is ``"netcdf4"`` and h5netcdf or
+        h5py is not installed.
+
+    Examples
+    --------
+    >>> from fomas.files import check_format
+    >>> check_format("netcdf3")
+    'netcdf3'
+    >>> check_format("csv")
+    Traceback (most recent call last):
+        ...
+    fomas.errors.ConfigError: --format must be one of netcdf3, netcdf4, got 'csv'
+    """
     if fmt not in FORMATS:
         raise ConfigError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     if fmt == "netcdf4":
@@ -166,10 +241,39 @@ def check_format(fmt: str) -> str:
 def write_netcdf(ds: Any, path: Path, format: str = "netcdf3") -> None:
     """``ds`` as a NetCDF file, written atomically (see :func:`atomic_write`).
 
-    ``"netcdf3"`` (the default, readable by every tool, scipy's engine): attributes go
-    through :func:`netcdf_attrs`, on a shallow copy (``ds`` is unchanged).
-    ``"netcdf4"``: NetCDF-4/HDF5 through h5netcdf, every variable gzip-compressed
-    (level 4, byte-shuffled); 64-bit integer attributes are kept as they are.
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        The dataset (e.g. from :func:`fomas.results.to_dataset`); it is not changed.
+    path : pathlib.Path or str
+        The file to write (replaced if it exists).
+    format : {"netcdf3", "netcdf4"}, optional
+        ``"netcdf3"`` (the default, readable by every tool, scipy's engine):
+        attributes go through :func:`netcdf_attrs`, on a shallow copy.
+        ``"netcdf4"``: NetCDF-4/HDF5 through h5netcdf, every numeric variable
+        gzip-compressed (level 4, byte-shuffled); booleans become 0/1 and 64-bit
+        integer attributes are kept as they are. Any other value is written as
+        ``"netcdf3"``; check it first with :func:`check_format`.
+
+    Raises
+    ------
+    ConfigError
+        For ``"netcdf4"`` when h5netcdf or h5py is not installed.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.files import netcdf_engine, write_netcdf
+    >>> ds = xr.Dataset({"x": ("time", np.arange(3.0))}, attrs={"seed": 2**40})
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = Path(d) / "run.nc"
+    ...     write_netcdf(ds, path)
+    ...     with xr.open_dataset(path, engine=netcdf_engine(path)) as back:
+    ...         print(back["x"].values, int(back.attrs["seed"]))
+    [0. 1. 2.] 1099511627776
     """
     ds = ds.copy(deep=False)
     if format == "netcdf4":
@@ -187,8 +291,37 @@ def write_netcdf(ds: Any, path: Path, format: str = "netcdf3") -> None:
 
 
 def netcdf_engine(path: Path) -> str:
-    """The xarray engine that reads ``path``: scipy for NetCDF-3, h5netcdf for NetCDF-4
-    (told apart by the file's first bytes)."""
+    """The xarray engine that reads ``path``: scipy for NetCDF-3, h5netcdf for NetCDF-4.
+
+    The two are told apart by the file's first bytes (the HDF5 signature).
+
+    Parameters
+    ----------
+    path : pathlib.Path or str
+        A NetCDF file written by :func:`write_netcdf`.
+
+    Returns
+    -------
+    str
+        ``"scipy"`` or ``"h5netcdf"``, for :func:`xarray.open_dataset`'s ``engine``.
+
+    Raises
+    ------
+    ConfigError
+        For a NetCDF-4 file when h5netcdf or h5py is not installed.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import xarray as xr
+    >>> from fomas.files import netcdf_engine, write_netcdf
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = Path(d) / "run.nc"
+    ...     write_netcdf(xr.Dataset({"x": ("time", [1.0, 2.0])}), path, format="netcdf3")
+    ...     print(netcdf_engine(path))
+    scipy
+    """
     with open(path, "rb") as fh:
         head = fh.read(8)
     if head.startswith(b"\x89HDF"):
@@ -211,7 +344,35 @@ def _tree(root: Path) -> list[str]:
 
 
 def write_marker(root: Path, command: str, *, complete: bool = True, **extra: Any) -> None:
-    """Mark ``root`` as written by fomas: :data:`MARKER` lists everything now in it."""
+    """Mark ``root`` as written by fomas: :data:`MARKER` lists everything now in it.
+
+    The marker is a JSON file (written atomically) with the fomas version, the
+    command, whether the output is complete, the ``extra`` keys and ``files``: every
+    file and directory under ``root`` (relative, sorted, the marker itself excluded).
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        The directory fomas wrote.
+    command : str
+        The command that wrote it (e.g. ``"run"``).
+    complete : bool, optional
+        False when some of the output is missing (see :meth:`OutputDir.write_all`).
+    **extra
+        More JSON-serializable keys of the marker (e.g. ``missing``).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from fomas.files import read_marker, write_marker
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     _ = (Path(d) / "run.nc").write_text("")
+    ...     write_marker(Path(d), "run", seed=3)
+    ...     doc = read_marker(d)
+    >>> doc["command"], doc["complete"], doc["seed"], doc["files"]
+    ('run', True, 3, ['run.nc'])
+    """
     from fomas import __version__
 
     doc = {
@@ -225,7 +386,33 @@ def write_marker(root: Path, command: str, *, complete: bool = True, **extra: An
 
 
 def read_marker(root: Path) -> dict[str, Any] | None:
-    """The marker of ``root``, or None when it has none (or an unreadable one)."""
+    """The marker of ``root``, or None when it has none (or an unreadable one).
+
+    Parameters
+    ----------
+    root : pathlib.Path or str
+        A directory.
+
+    Returns
+    -------
+    dict or None
+        The marker's JSON content (see :func:`write_marker`); None when ``root`` has
+        no :data:`MARKER` file, it cannot be read or parsed, or it is not an object
+        with a ``files`` list.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from fomas.files import read_marker, write_marker
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     print(read_marker(d))
+    ...     write_marker(Path(d), "sweep", complete=False)
+    ...     doc = read_marker(d)
+    ...     print(doc["command"], doc["complete"], doc["files"])
+    None
+    sweep False []
+    """
     try:
         doc = json.loads((Path(root) / MARKER).read_text(encoding="utf-8"))
     except (OSError, ValueError):
@@ -254,7 +441,36 @@ def adopt(root: Path, paths: Iterable[Path]) -> None:
 
 
 def owned(root: Path) -> list[str] | None:
-    """What fomas wrote in ``root`` (relative paths), or None if ``root`` has no marker."""
+    """What fomas wrote in ``root`` (relative paths), or None if ``root`` has no marker.
+
+    Parameters
+    ----------
+    root : pathlib.Path or str
+        A directory.
+
+    Returns
+    -------
+    list of str or None
+        The marker's ``files``: every file and directory fomas wrote there, relative
+        to ``root`` (``/``-separated); None when ``root`` has no readable marker (see
+        :func:`read_marker`).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from fomas.files import owned, write_marker
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     root = Path(d)
+    ...     (root / "figures").mkdir()
+    ...     _ = (root / "figures" / "x.png").write_text("")
+    ...     print(owned(root))
+    ...     write_marker(root, "plot")
+    ...     _ = (root / "added-later.txt").write_text("")
+    ...     print(owned(root))
+    None
+    ['figures', 'figures/x.png']
+    """
     doc = read_marker(root)
     return None if doc is None else [str(p) for p in doc["files"]]
 
@@ -283,7 +499,39 @@ def check_out(out: Path, *, flag: str = "--out") -> Path:
 
     Refused: the current directory or one above it, the home directory or one above
     it, a filesystem root, a mount point, a symbolic link (dangling or not), a path
-    under a file, and anything that is not a directory.
+    under a file, and anything that is not a directory. A path that does not exist yet
+    is accepted (nothing is created here).
+
+    Parameters
+    ----------
+    out : pathlib.Path or str
+        The output directory asked for.
+    flag : str, optional
+        The option named in the error message.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out``, resolved (absolute, symbolic links of its parents followed).
+
+    Raises
+    ------
+    ConfigError
+        When ``out`` is refused; the message says why.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from fomas.files import check_out
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     out = Path(d) / "results" / "run"
+    ...     print(check_out(out) == out.resolve())
+    True
+    >>> check_out(".")
+    Traceback (most recent call last):
+        ...
+    fomas.errors.ConfigError: --out . is the current directory or one above it; ...
     """
     out = Path(out)
     if out.is_symlink() or (out.exists() and not out.is_dir()):
@@ -320,7 +568,37 @@ def clean_stale(parent: Path, older_than: float = STALE_AFTER_S) -> list[Path]:
 
     Only a directory named ``.fomas-XXXXXXXX`` that holds fomas's staging lock file,
     whose lock no process holds and that was last touched more than ``older_than``
-    seconds ago is removed.
+    seconds ago is removed. Nothing else in ``parent`` is touched, and a ``parent``
+    that cannot be listed removes nothing.
+
+    Parameters
+    ----------
+    parent : pathlib.Path or str
+        The directory to clean (the parent of an ``--out``).
+    older_than : float, optional
+        The age (s) of the lock file's last modification beyond which an unlocked
+        staging directory is stale; :data:`STALE_AFTER_S` by default.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The staging directories removed.
+
+    Examples
+    --------
+    A staging directory whose lock file was last touched in 1970:
+
+    >>> import os, tempfile
+    >>> from pathlib import Path
+    >>> from fomas.files import clean_stale
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     stale = Path(d) / ".fomas-abcd1234"
+    ...     stale.mkdir()
+    ...     (stale / ".fomas-staging").touch()
+    ...     os.utime(stale / ".fomas-staging", (0, 0))
+    ...     (Path(d) / "results").mkdir()
+    ...     print([p.name for p in clean_stale(d)], [p.name for p in Path(d).iterdir()])
+    ['.fomas-abcd1234'] ['results']
     """
     import fcntl
 
@@ -368,16 +646,88 @@ class OutputDir:
 
     ``OutputDir(out, command=..., force=...)`` checks ``out`` (:func:`check_out`; an
     existing non-empty ``out`` needs ``force`` and must hold only what fomas wrote),
-    removes stale staging directories, creates the missing parents and the locked
-    staging directory and writes a probe file there: everything that can fail about
-    the location fails here, before any work. Then write into :attr:`path` (directly,
-    or through :meth:`write_all`) and :meth:`commit`. Used as a context manager, an
-    exception (an interrupt included) before the commit removes the staging directory
-    and the parents it created, leaving ``out`` as it was.
+    removes stale staging directories (:func:`clean_stale`), creates the missing
+    parents and the locked staging directory and writes a probe file there:
+    everything that can fail about the location fails here, before any work. Then
+    write into ``path`` (directly, or through :meth:`write_all`) and :meth:`commit`.
+    Used as a context manager, an exception (an interrupt included) before the commit
+    removes the staging directory and the parents it created, leaving ``out`` as it
+    was.
 
-    ``need_bytes``: refuse before any work when the filesystem has less free space.
-    ``refuse``: a check ``refuse(out)`` of an existing ``out`` that returns an error
-    message (e.g. "holds a sweep's store"), or None.
+    Parameters
+    ----------
+    out : pathlib.Path or str
+        The output directory.
+    command : str
+        The command writing it, recorded in the marker (:func:`write_marker`).
+    force : bool, optional
+        Replace an existing non-empty ``out``; only one with fomas's marker that
+        holds nothing but what its marker lists is replaced.
+    need_bytes : int, optional
+        Refuse before any work when the filesystem has fewer free bytes.
+    flag : str, optional
+        The option named in the error messages.
+    refuse : callable, optional
+        A check ``refuse(out)`` of an existing ``out`` that returns an error message
+        (e.g. ``"holds a sweep's store"``, shown after ``flag out``), or None to
+        accept it.
+
+    Attributes
+    ----------
+    out : pathlib.Path
+        ``out`` as given.
+    real : pathlib.Path
+        ``out`` resolved (:func:`check_out`).
+    path : pathlib.Path
+        The staging directory, ``.fomas-XXXXXXXX`` beside ``out``: write here.
+    committed : bool
+        Whether :meth:`commit` has moved the staging directory to ``out``.
+
+    Raises
+    ------
+    ConfigError
+        When ``out`` is refused (:func:`check_out`, ``refuse``, non-empty without
+        ``force``, not replaceable), cannot be written, or has too little free space.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from fomas.errors import ConfigError
+    >>> from fomas.files import OutputDir, owned
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     out = Path(d) / "run"
+    ...     with OutputDir(out, command="demo") as stage:
+    ...         _ = (stage.path / "a.txt").write_text("1")
+    ...         _ = stage.commit()
+    ...     try:
+    ...         OutputDir(out, command="demo")
+    ...     except ConfigError as exc:
+    ...         print("not empty:", "--force" in str(exc))
+    ...     with OutputDir(out, command="demo", force=True) as stage:
+    ...         _ = (stage.path / "b.txt").write_text("2")
+    ...         _ = stage.commit()
+    ...     print(owned(out))
+    ...     _ = (out / "mine.txt").write_text("a user's file")
+    ...     try:
+    ...         OutputDir(out, command="demo", force=True)
+    ...     except ConfigError as exc:
+    ...         print("kept:", "did not write (mine.txt)" in str(exc))
+    not empty: True
+    ['b.txt']
+    kept: True
+
+    An exception before the commit leaves nothing behind:
+
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     try:
+    ...         with OutputDir(Path(d) / "new" / "run", command="demo") as stage:
+    ...             _ = (stage.path / "a.txt").write_text("1")
+    ...             raise KeyboardInterrupt
+    ...     except KeyboardInterrupt:
+    ...         pass
+    ...     print(list(Path(d).iterdir()))
+    []
     """
 
     def __init__(
@@ -473,8 +823,42 @@ class OutputDir:
 
         On an :class:`OSError` in a step, that step's partial output is removed. If the
         first ``required`` steps completed, the complete ones are committed (marked
-        incomplete) and :class:`~fomas.errors.OutputError` says what is missing;
-        otherwise ``out`` is left as it was and the error says nothing was written.
+        incomplete, with the ``missing`` names in the marker) and
+        :class:`~fomas.errors.OutputError` says what is missing; otherwise ``out`` is
+        left as it was and the error says nothing was written.
+
+        Parameters
+        ----------
+        steps : sequence of (str, callable)
+            ``(name, write)`` pairs, run in order; ``write(path)`` writes the file or
+            directory ``path = self.path / name``.
+        required : int
+            How many of the first steps must succeed for the rest to be kept.
+
+        Raises
+        ------
+        OutputError
+            When a step raises :class:`OSError`.
+
+        Examples
+        --------
+        >>> import errno, tempfile
+        >>> from pathlib import Path
+        >>> from fomas.errors import OutputError
+        >>> from fomas.files import OutputDir, read_marker
+        >>> def full(path):
+        ...     raise OSError(errno.ENOSPC, "No space left on device")
+        >>> a = ("a.txt", lambda p: p.write_text("1"))
+        >>> with tempfile.TemporaryDirectory() as d:
+        ...     out = Path(d) / "run"
+        ...     try:
+        ...         OutputDir(out, command="demo").write_all([a, ("b.txt", full)], required=1)
+        ...     except OutputError as exc:
+        ...         print("no space left" in str(exc))
+        ...     doc = read_marker(out)
+        True
+        >>> doc["files"], doc["complete"], doc["missing"]
+        (['a.txt'], False, ['b.txt'])
         """
         done: list[str] = []
         for k, (name, write) in enumerate(steps):
@@ -512,7 +896,29 @@ class OutputDir:
         self.commit()
 
     def commit(self, *, complete: bool = True, **extra: Any) -> Path:
-        """Mark the staging directory and move it to ``out`` (replacing a forced one)."""
+        """Mark the staging directory and move it to ``out`` (replacing a forced one).
+
+        The marker (:func:`write_marker`) lists everything in the staging directory;
+        an existing ``out`` is checked again (nothing added by a user meanwhile),
+        moved aside and removed once the staging directory is in its place.
+
+        Parameters
+        ----------
+        complete : bool, optional
+            False marks the output as incomplete.
+        **extra
+            More keys of the marker.
+
+        Returns
+        -------
+        pathlib.Path
+            ``out`` as given.
+
+        Raises
+        ------
+        ConfigError
+            When an existing ``out`` now holds files fomas did not write.
+        """
         write_marker(self.path, self.command, complete=complete, **extra)
         if self.real.exists():
             if any(self.real.iterdir()):

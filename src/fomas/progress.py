@@ -21,12 +21,65 @@ _LIVE: list[Bar] = []  # the bars being drawn (at most one at a time)
 class Bar:
     """A progress bar of ``total`` ``unit`` (steps, realizations) labelled ``label``.
 
-    Call it as ``bar(done, total)`` (the engine's progress callback) or use
-    :meth:`advance`; it stops when ``done`` reaches ``total`` or on :meth:`close`.
-    ``extra``: a rich column template (e.g. ``"{task.fields[batches]} batches"``) shown
-    last, its fields given as keywords here and to :meth:`advance`; ``done``: the count
-    already done (a resumed sweep). With ``enabled=False``, or when stderr is not a
-    terminal, nothing is drawn.
+    Call it as ``bar(done, total)`` (the engine's progress callback, see
+    :func:`fomas.sim.simulate`) or use :meth:`advance`; it stops when ``done`` reaches
+    ``total`` or on :meth:`close`. The bar shows the label, the bar, ``done/total``,
+    the unit, the rate (per second), the time elapsed and the time left, then the
+    ``extra`` column. With ``enabled=False``, or when ``stream`` is not a terminal,
+    nothing is drawn (the count is still kept in ``done``).
+
+    Parameters
+    ----------
+    total : int
+        The count at which the work is done (shown as at least 1).
+    unit : str
+        What is counted, shown after the count (``"steps"``, ``"realizations"``).
+    label : str, optional
+        Shown first, before the bar.
+    done : int, optional
+        The count already done (a resumed sweep); the rate counts only what is done
+        from here on.
+    enabled : bool, optional
+        False draws nothing (``--quiet``).
+    extra : str, optional
+        A rich column template shown last, e.g. ``"{task.fields[batches]} batches"``;
+        its fields are given as keywords here and to :meth:`advance`.
+    stream : file-like, optional
+        Where the bar is drawn; ``sys.stderr`` by default. Nothing is drawn unless
+        ``stream.isatty()`` is true.
+    **fields
+        The starting values of the ``extra`` template's fields.
+
+    Attributes
+    ----------
+    done : int
+        The count done so far.
+    progress : rich.progress.Progress or None
+        The rich display while the bar is drawn, None when nothing is (or no longer)
+        drawn.
+
+    Examples
+    --------
+    Not a terminal, so nothing is drawn, but the count is kept:
+
+    >>> import io
+    >>> from fomas.progress import Bar
+    >>> bar = Bar(100, "steps", "run", stream=io.StringIO())
+    >>> bar(40, 100)
+    >>> bar.done, bar.progress is None
+    (40, True)
+
+    A stream that says it is a terminal gets the bar, which stops at ``total``:
+
+    >>> class Terminal(io.StringIO):
+    ...     def isatty(self):
+    ...         return True
+    >>> term = Terminal()
+    >>> bar = Bar(10, "steps", "run", stream=term)
+    >>> bar.advance(4)
+    >>> bar(10, 10)
+    >>> "10/10" in term.getvalue(), bar.progress is None
+    (True, True)
     """
 
     def __init__(
@@ -75,7 +128,15 @@ class Bar:
             self.close()
 
     def advance(self, n: int, **fields: Any) -> None:
-        """``n`` more done; ``fields`` the ``extra`` columns' values."""
+        """Count ``n`` more done and update the rate.
+
+        Parameters
+        ----------
+        n : int
+            How many more are done.
+        **fields
+            New values of the ``extra`` template's fields.
+        """
         self.done += n
         if self.progress is None:
             return
@@ -94,6 +155,22 @@ class Bar:
 
 
 def stop_all() -> None:
-    """Stop every bar being drawn (before an error message or on an interrupt)."""
+    """Stop every bar being drawn (before an error message or on an interrupt).
+
+    Each bar is closed (:meth:`Bar.close`), its last state left on the terminal, so
+    that what is printed next is not drawn over.
+
+    Examples
+    --------
+    >>> import io
+    >>> from fomas.progress import Bar, stop_all
+    >>> class Terminal(io.StringIO):
+    ...     def isatty(self):
+    ...         return True
+    >>> bar = Bar(10, "realizations", "sweep", stream=Terminal())
+    >>> stop_all()
+    >>> bar.progress is None
+    True
+    """
     for bar in list(_LIVE):
         bar.close()

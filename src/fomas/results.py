@@ -54,14 +54,83 @@ ATTRIBUTES = (
 
 @dataclass
 class SimResult:
-    """What a run records (every ``save_every`` steps, and the last one), realization first.
+    """What a run records (every ``save_every`` steps, and the last one).
 
-    Arrays: ``t`` (T,) s, ``x`` (T, R, N, n), ``x_leaders`` (T, R, M, n), ``ref`` (T, R, N,
-    n) the true target ``alpha v_L``, ``yhat`` (T, R, N, n) the reference each follower
-    used, ``s`` (T, R, N, m), ``u_raw`` (T, R, N, m) the control sample in force,
-    ``u_sat`` (T, R, N, m) the saturated delayed input, ``est`` (T, R, N, 3, m) rho_hat,
-    f_hat, d_hat (adaptive laws only). Events: ``event_step``, ``event_realization``,
-    ``event_follower`` (exact, not subsampled). ``rho``, ``bias`` (R, N, m) drawn faults.
+    :func:`fomas.sim.simulate` returns it; :func:`to_dataset` turns it into the results
+    dataset. The series are sampled at the ``T`` recorded steps (every ``save_every``-th
+    step and the last one), time first, then realization. ``R`` is the number of
+    realizations, ``N`` of followers, ``M`` of leaders, ``n`` of states and ``m`` of
+    inputs per agent. The events are exact: every step at which a follower fired is
+    listed, whatever ``save_every``.
+
+    Parameters
+    ----------
+    t : numpy.ndarray, shape (T,)
+        The recorded times (s).
+    x : numpy.ndarray, shape (T, R, N, n)
+        The followers' true states.
+    x_leaders : numpy.ndarray, shape (T, R, M, n)
+        The leaders' states.
+    ref : numpy.ndarray, shape (T, R, N, n)
+        The true target of each follower, ``alpha v_L`` (the containment weights
+        applied to the leaders' states).
+    yhat : numpy.ndarray, shape (T, R, N, n)
+        The reference each follower used (the true target for an ideal reference, the
+        estimate for a distributed estimator).
+    s : numpy.ndarray, shape (T, R, N, m)
+        The sliding surfaces ``C (v_meas - y_hat)``.
+    u_raw : numpy.ndarray, shape (T, R, N, m)
+        The control sample in force (held between events).
+    u_sat : numpy.ndarray, shape (T, R, N, m)
+        The delayed, saturated input.
+    est : numpy.ndarray, shape (T, R, N, 3, m), or None
+        ``rho_hat``, ``f_hat``, ``d_hat`` along axis 3 (adaptive laws only; None
+        otherwise).
+    event_step : numpy.ndarray of int64, shape (n_events,)
+        The step of each event, in order of step, then realization, then follower.
+    event_realization : numpy.ndarray of int64, shape (n_events,)
+        The realization of each event.
+    event_follower : numpy.ndarray of int64, shape (n_events,)
+        The follower of each event.
+    alpha : numpy.ndarray, shape (N, M)
+        The containment weights used (explicit, or the graph's).
+    rho : numpy.ndarray, shape (R, N, m)
+        The drawn actuator effectiveness of each realization.
+    bias : numpy.ndarray, shape (R, N, m)
+        The drawn actuator bias of each realization.
+    h : float
+        The step (s) the run took (``t_end / n_steps``).
+    n_steps : int
+        The number of steps of the run (the planned ones, also when it diverged).
+    status : str, optional
+        ``"ok"``, or ``"diverged"`` when a state left ``divergence_limit`` or the finite
+        numbers (the arrays then end at the last step recorded before).
+    message : str, optional
+        Where and when the run diverged; empty when it did not.
+    wall_time : float, optional
+        The run's wall-clock time (s).
+    info : dict, optional
+        The run's settings: ``state_size``, ``n_realizations``, and the stepper as it
+        ran (``method``, ``history``, ``start``, ``history_tol``, "auto" resolved).
+
+    See Also
+    --------
+    to_dataset : The same as an :class:`xarray.Dataset`.
+
+    Examples
+    --------
+    A tenth of a second of the shipped platoon (6 followers, 2 leaders, 3 states,
+    1 input; an adaptive law), recorded every 10 steps:
+
+    >>> from fomas.scenario import load
+    >>> from fomas.sim import simulate
+    >>> res = simulate(load("platoon").swarm(), 0.04, 0.002, save_every=10)
+    >>> res.status, res.n_steps, res.t
+    ('ok', 20, array([0.  , 0.02, 0.04]))
+    >>> res.x.shape, res.x_leaders.shape, res.u_sat.shape, res.est.shape
+    ((3, 1, 6, 3), (3, 1, 2, 3), (3, 1, 6, 1), (3, 1, 6, 3, 1))
+    >>> res.events_per_follower()
+    array([[5, 4, 5, 5, 5, 4]])
     """
 
     t: np.ndarray
@@ -93,10 +162,18 @@ class SimResult:
 
     @property
     def event_time(self) -> np.ndarray:
+        """The time (s) of each event, ``event_step * h``, shape ``(n_events,)``."""
         return self.event_step * self.h
 
     def events_per_follower(self) -> np.ndarray:
-        """``(R, N)`` event counts."""
+        """The number of events of each follower in each realization.
+
+        Returns
+        -------
+        numpy.ndarray of int64, shape (R, N)
+            The event counts (the event at ``t = 0``, where every follower fires,
+            included).
+        """
         R, N = self.x.shape[1], self.x.shape[2]
         out = np.zeros((R, N), dtype=np.int64)
         np.add.at(out, (self.event_realization, self.event_follower), 1)
@@ -104,11 +181,46 @@ class SimResult:
 
 
 class Recorder:
-    """What a run records as it steps: every ``save_every``-th step (and the last) of
-    the series, and who fired at every step (packed flags, listed at the end).
+    """What a run records as it steps, for its :class:`SimResult`.
 
-    ``sizes``: ``(R, N, M, n, m, n_est)``, realizations, followers, leaders, states,
-    inputs and the law's own states per follower.
+    It keeps every ``save_every``-th step (and the last) of the series, and who fired
+    at every step (packed flags, listed at the end).
+
+    The engine calls :meth:`due` at every step (and :meth:`save` when it is due),
+    :meth:`fired` at the steps where some follower fired, and :meth:`result` at the end.
+    The series are allocated at once for every recorded step; the event flags take one
+    bit per follower and realization of each step with an event.
+
+    Parameters
+    ----------
+    n_steps : int
+        The number of steps of the run (steps ``0 .. n_steps`` are visited).
+    save_every : int
+        Record every ``save_every``-th step, and the last one.
+    sizes : tuple of int
+        ``(R, N, M, n, m, n_est)``: realizations, followers, leaders, states, inputs
+        and the law's own states per follower (0 for a law without states).
+
+    Examples
+    --------
+    Two followers, one leader, one realization; 4 steps of 0.5 s, every second one
+    recorded:
+
+    >>> import numpy as np
+    >>> from fomas.results import Recorder
+    >>> rec = Recorder(4, 2, (1, 2, 1, 2, 1, 0))
+    >>> x, xL, u = np.ones((1, 2, 2)), np.zeros((1, 1, 2)), np.zeros((1, 2, 1))
+    >>> for nstep in range(5):
+    ...     if nstep in (0, 3):
+    ...         rec.fired(nstep, np.array([[nstep == 0, True]]))
+    ...     if rec.due(nstep):
+    ...         rec.save(nstep * x, xL, x, u, u, u, None)
+    >>> res = rec.result(h=0.5, alpha=np.ones((2, 1)), rho=np.ones((1, 2, 1)),
+    ...                  bias=np.zeros((1, 2, 1)), estimates=None)
+    >>> res.t, res.x[:, 0, 0, 0]
+    (array([0., 1., 2.]), array([0., 2., 4.]))
+    >>> res.event_step, res.event_follower
+    (array([0, 0, 3]), array([0, 1, 1]))
     """
 
     def __init__(self, n_steps: int, save_every: int, sizes: tuple[int, ...]) -> None:
@@ -125,11 +237,40 @@ class Recorder:
         self.bits: list[np.ndarray] = []
 
     def due(self, nstep: int) -> bool:
-        """Whether step ``nstep`` is recorded."""
+        """Whether step ``nstep`` is recorded.
+
+        Parameters
+        ----------
+        nstep : int
+            The step about to be saved; steps are saved in order.
+
+        Returns
+        -------
+        bool
+            True when ``nstep`` is the next recorded step.
+        """
         return self.k < self.idx.size and self.idx[self.k] == nstep
 
     def save(self, x, x_leaders, yhat, s, u_raw, u_sat, est) -> None:
-        """Record the current step's series (``est``: the law's states, or None)."""
+        """Record the current step's series (call it when :meth:`due`).
+
+        Parameters
+        ----------
+        x : numpy.ndarray, shape (R, N, n)
+            The followers' true states.
+        x_leaders : numpy.ndarray, shape (R, M, n)
+            The leaders' states.
+        yhat : numpy.ndarray, shape (R, N, n)
+            The references in use.
+        s : numpy.ndarray, shape (R, N, m)
+            The surfaces.
+        u_raw : numpy.ndarray, shape (R, N, m)
+            The control samples in force.
+        u_sat : numpy.ndarray, shape (R, N, m)
+            The delayed, saturated inputs.
+        est : numpy.ndarray, shape (R, N, n_est), or None
+            The law's states; None for a law without states (``n_est = 0``).
+        """
         k, r = self.k, self.rec
         r["x"][k], r["x_leaders"][k], r["yhat"][k] = x, x_leaders, yhat
         r["s"][k], r["u_raw"][k], r["u_sat"][k] = s, u_raw, u_sat
@@ -138,13 +279,48 @@ class Recorder:
         self.k += 1
 
     def fired(self, nstep: int, fire: np.ndarray) -> None:
-        """Who fired at step ``nstep`` (``fire`` (R, N) bool)."""
+        """Record who fired at step ``nstep``.
+
+        Parameters
+        ----------
+        nstep : int
+            The step.
+        fire : numpy.ndarray of bool, shape (R, N)
+            Which followers fired, per realization (kept packed, one bit each).
+        """
         self.steps.append(nstep)
         self.bits.append(np.packbits(fire))
 
     def result(self, *, h: float, alpha, rho, bias, estimates, **outcome) -> SimResult:
-        """The :class:`SimResult` of what was recorded (``estimates``: the law's map of
-        its states to ``rho_hat, f_hat, d_hat``; ``outcome``: status, message, ...)."""
+        """The :class:`SimResult` of what was recorded.
+
+        Only the steps saved so far are kept (fewer than planned after a divergence).
+
+        Parameters
+        ----------
+        h : float
+            The step (s).
+        alpha : numpy.ndarray, shape (N, M)
+            The containment weights; the target ``ref`` is ``alpha`` applied to the
+            recorded leader states.
+        rho : numpy.ndarray, shape (R, N, m)
+            The drawn actuator effectiveness.
+        bias : numpy.ndarray, shape (R, N, m)
+            The drawn actuator bias.
+        estimates : callable or None
+            The law's map of its recorded states ``(T, R, N, n_est)`` to ``rho_hat``,
+            ``f_hat``, ``d_hat`` ``(T, R, N, 3, m)`` (or to None); not called when the
+            law has no states.
+        **outcome
+            The remaining fields of :class:`SimResult`: ``status``, ``message``,
+            ``wall_time``, ``info``.
+
+        Returns
+        -------
+        SimResult
+            The recorded series, ``t = step * h`` for the saved steps, and the events
+            in order of step, realization, follower.
+        """
         T, r = self.k, self.rec
         ev = unpack_events(self.steps, self.bits, self.R, self.N)
         xL = r["x_leaders"][:T]
@@ -178,13 +354,53 @@ def to_dataset(
     scenario: Any = None,
     realization: int | None = None,
 ) -> xr.Dataset:
-    """``result`` as an :class:`xarray.Dataset` (:data:`VARIABLES`, :data:`ATTRIBUTES`);
-    one realization drops the realization dim.
+    """``result`` as an :class:`xarray.Dataset` (:data:`VARIABLES`, :data:`ATTRIBUTES`).
 
-    ``swarm``: the :class:`~fomas.swarm.Swarm` that ran; ``scenario``: the
-    :class:`~fomas.scenario.Scenario` it came from (its text, name, kind, seed,
-    save_every and overrides are written), ``realization``: which one it is; ``attrs``:
-    more attributes (a sweep's grid point, a comparison's row).
+    The series get the dims ``(realization, time, follower, state)`` (``input`` for
+    ``s``, ``u_raw``, ``u_sat`` and the estimates), with integer coordinates and
+    ``time`` in s; ``e`` is the containment error ``x - ref`` and ``hull_distance``
+    the distance of each follower's position states (``agents.position_index``) to
+    the leaders' convex hull. One realization drops the ``realization`` dim and the
+    ``event_realization`` variable.
+
+    Parameters
+    ----------
+    result : SimResult
+        What the run recorded.
+    swarm : fomas.swarm.Swarm
+        The :class:`~fomas.swarm.Swarm` that ran (its sizes, graph, order ``q``,
+        saturation limits and controller name are written).
+    attrs : dict, optional
+        More attributes (a sweep's grid point, a comparison's row); they are written
+        last, so they win over the others.
+    scenario : fomas.scenario.Scenario, optional
+        The scenario the run came from: its text, name, kind, seed, save_every and
+        overrides (as a JSON list) are written.
+    realization : int, optional
+        Which realization this is (the ``realization`` attribute).
+
+    Returns
+    -------
+    xarray.Dataset
+        The variables of :data:`VARIABLES` (``rho_hat``, ``f_hat``, ``d_hat`` for
+        adaptive laws only) and the attributes of :data:`ATTRIBUTES` (the scenario's
+        and ``realization`` only when given).
+
+    Examples
+    --------
+    >>> from fomas.scenario import load
+    >>> from fomas.sim import simulate
+    >>> from fomas.results import to_dataset
+    >>> sc = load("platoon")
+    >>> sw = sc.swarm()
+    >>> ds = to_dataset(simulate(sw, 0.04, 0.002, save_every=10), sw, scenario=sc)
+    >>> ds["x"].dims, ds["hull_distance"].dims
+    (('time', 'follower', 'state'), ('time', 'follower'))
+    >>> ds.attrs["scenario_name"], ds.attrs["t_end"], ds.attrs["status"]
+    ('platoon', 0.04, 'ok')
+    >>> two = to_dataset(simulate(sw, 0.04, 0.002, n_realizations=2, save_every=10), sw)
+    >>> two["x"].dims
+    ('realization', 'time', 'follower', 'state')
     """
     R = result.x.shape[1]
     pos = list(swarm.agents.position_index)
@@ -270,8 +486,37 @@ def to_dataset(
 
 
 def unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):
-    """Event lists (step, realization, follower) from packed per-step flags, in the order
-    by step, then realization, then follower."""
+    """Event lists (step, realization, follower) from packed per-step flags.
+
+    Parameters
+    ----------
+    steps : list of int
+        The steps at which some follower fired.
+    bits : list of numpy.ndarray of uint8
+        For each entry of ``steps``, ``numpy.packbits`` of that step's ``(R, N)``
+        flags of who fired.
+    R : int
+        The number of realizations.
+    N : int
+        The number of followers.
+    chunk : int, optional
+        How many steps are unpacked at once (bounds the memory of the unpacked
+        flags).
+
+    Returns
+    -------
+    event_step, event_realization, event_follower : numpy.ndarray of int64
+        One entry per event, shape ``(n_events,)``, in the order by step, then
+        realization, then follower.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fomas.results import unpack_events
+    >>> fire = [np.array([[True, False, True]]), np.array([[False, True, False]])]
+    >>> unpack_events([0, 4], [np.packbits(f) for f in fire], 1, 3)
+    (array([0, 0, 4]), array([0, 0, 0]), array([0, 2, 1]))
+    """
     out_s, out_r, out_f = [], [], []
     for k in range(0, len(steps), chunk):
         flags = np.unpackbits(np.stack(bits[k : k + chunk]), axis=1, count=R * N)

@@ -23,10 +23,61 @@ def run(
 ):
     """Simulate ``sc`` and return ``(dataset, SimResult)``.
 
-    ``seeds``: one :class:`numpy.random.SeedSequence` per realization (a batch); by
-    default realization ``realization`` (of sweep grid point ``grid_point``), drawn as
-    ``SeedSequence(seed, spawn_key=(g, r))`` (``(r,)`` without a grid point). ``swarm``:
-    the scenario's swarm when it is already built; ``attrs``: more dataset attributes.
+    The run takes the scenario's ``[simulation]`` settings (``t_end``, ``h``, ``seed``,
+    ``method``, ``history``, ``start``, ``history_tol``, ``save_every``) and passes them
+    to :func:`fomas.sim.simulate`; the dataset is :func:`fomas.results.to_dataset`'s,
+    with the scenario's metadata.
+
+    Parameters
+    ----------
+    sc : fomas.scenario.Scenario
+        The scenario.
+    seeds : list of numpy.random.SeedSequence, optional
+        One per realization (a batch, run together). By default the single
+        realization ``realization`` (of sweep grid point ``grid_point``), drawn as
+        ``SeedSequence(seed, spawn_key=(g, r))`` (``(r,)`` without a grid point).
+    swarm : fomas.swarm.Swarm, optional
+        The scenario's swarm when it is already built (else :meth:`Scenario.swarm
+        <fomas.scenario.Scenario.swarm>` builds it).
+    realization : int, optional
+        The realization's index ``r``; only used (and written as the ``realization``
+        attribute) when ``seeds`` is None.
+    grid_point : int, optional
+        The sweep grid point ``g``; only used (and written as the ``grid_point``
+        attribute) when ``seeds`` is None.
+    progress : callable, optional
+        Called as ``progress(done_steps, n_steps)`` now and then (e.g. a
+        :class:`fomas.progress.Bar`).
+    attrs : dict, optional
+        More dataset attributes.
+
+    Returns
+    -------
+    dataset : xarray.Dataset
+        The results dataset (see :func:`fomas.results.to_dataset`).
+    result : fomas.results.SimResult
+        The engine's arrays.
+
+    Examples
+    --------
+    >>> from fomas.scenario import load
+    >>> from fomas.scenario.run import run
+    >>> sc = load("platoon").with_overrides(["simulation.t_end=0.04"])
+    >>> ds, res = run(sc)
+    >>> ds["x"].dims, res.x.shape, res.status
+    (('time', 'follower', 'state'), (3, 1, 6, 3), 'ok')
+    >>> ds.attrs["realization"], ds.attrs["seed"], ds.attrs["overrides"]
+    (0, 7, '["simulation.t_end=0.04"]')
+
+    Realization 2 of grid point 1, then a batch of two realizations:
+
+    >>> ds, _ = run(sc, realization=2, grid_point=1)
+    >>> ds.attrs["realization"], ds.attrs["grid_point"]
+    (2, 1)
+    >>> from fomas.seeds import realization_seeds
+    >>> ds, _ = run(sc, realization_seeds(7, 2))
+    >>> ds["x"].dims
+    ('realization', 'time', 'follower', 'state')
     """
     from fomas.results import to_dataset
     from fomas.seeds import realization_seeds

@@ -249,12 +249,44 @@ REQUIRED = {
 
 
 def shipped() -> list[str]:
-    """Names of the scenarios shipped with fomas."""
+    """Names of the scenarios shipped with fomas.
+
+    Returns
+    -------
+    list of str
+        The names, sorted; each one loads with :func:`load`.
+
+    Examples
+    --------
+    >>> from fomas.scenario import shipped
+    >>> shipped()
+    ['example1', 'example2', 'large', 'platoon', 'surveillance-2d', 'surveillance-3d']
+    """
     files = resources.files("fomas.scenario").joinpath("files")
     return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
 
 
 def shipped_path(name: str) -> Path:
+    """The path of the shipped scenario file ``name``.
+
+    Parameters
+    ----------
+    name : str
+        A name from :func:`shipped`.
+
+    Returns
+    -------
+    pathlib.Path
+        ``NAME.toml`` in the package's scenario directory; it is not checked to
+        exist.
+
+    Examples
+    --------
+    >>> from fomas.scenario import shipped_path
+    >>> path = shipped_path("example2")
+    >>> path.name, path.exists()
+    ('example2.toml', True)
+    """
     return Path(str(resources.files("fomas.scenario").joinpath("files", f"{name}.toml")))
 
 
@@ -278,7 +310,81 @@ def _signal(spec: dict) -> Signal:
 class Scenario:
     """A validated scenario: its source text, its settings (``data``) and :meth:`swarm`.
 
-    ``data`` holds every table of :data:`SCHEMA` with the defaults filled in.
+    ``data`` holds every table of :data:`SCHEMA` with the defaults filled in. The
+    constructor checks every table, key and value (see the module docstring); the parts
+    themselves are built, and checked against each other, by :meth:`swarm`. Most
+    scenarios come from :func:`load`; :meth:`with_overrides` derives a new one.
+
+    Parameters
+    ----------
+    data : dict
+        The scenario's tables as parsed from TOML (:func:`tomllib.loads`), without
+        defaults.
+    source : str
+        Where it came from (a file's path, a shipped file's name), used in every
+        error message.
+    text : str
+        The source text (written to the results' ``scenario`` attribute, so a dataset
+        says what made it).
+    overrides : tuple of str, optional
+        The ``key.path=value`` overrides already applied to ``data`` (recorded in the
+        results' ``overrides`` attribute).
+
+    Attributes
+    ----------
+    data : dict
+        Every table of ``SCHEMA``, validated, with the defaults filled in.
+    source : str
+        As given.
+    text : str
+        As given.
+    overrides : list of str
+        As given.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown table or key (with the closest valid name), a missing required
+        key, or a value of the wrong type or outside what is allowed.
+
+    Examples
+    --------
+    >>> import tomllib
+    >>> from fomas.scenario import Scenario
+    >>> text = '''
+    ... [simulation]
+    ... q = 0.9
+    ... t_end = 0.1
+    ... h = 0.01
+    ... seed = 1
+    ...
+    ... [network]
+    ... followers = 2
+    ... leaders = 1
+    ... kind = "chain"
+    ...
+    ... [agents]
+    ... A = [[0.0]]
+    ... B = [1.0]
+    ...
+    ... [leaders]
+    ... A = [[0.0]]
+    ... x0 = 1.0
+    ...
+    ... [controller]
+    ... K = 2.0
+    ... C = [1.0]
+    ... '''
+    >>> sc = Scenario(tomllib.loads(text), "tiny.toml", text)
+    >>> sc.name, sc.kind, sc.data["trigger"], sc.data["simulation"]["method"]
+    ('tiny', 'generic', {'kind': 'periodic'}, 'pece')
+    >>> sw = sc.swarm()
+    >>> sw.N, sw.M
+    (2, 1)
+    >>> Scenario({**tomllib.loads(text), "simulation": {"q": 0.9}}, "bad.toml", text)
+    Traceback (most recent call last):
+        ...
+    fomas.errors.ConfigError: bad.toml: missing key `simulation.t_end`
     """
 
     def __init__(self, data: dict, source: str, text: str, overrides: tuple[str, ...] = ()):
@@ -298,9 +404,36 @@ class Scenario:
 
     @property
     def kind(self) -> str:
+        """The scenario's ``[scenario] kind``, ``"generic"`` by default.
+
+        The others are ``"uav"``, ``"surveillance"`` and ``"platoon"`` (which adds the
+        spacing figure).
+        """
         return self.data["scenario"]["kind"]
 
     def err(self, path: str, value: Any, why: str) -> ConfigError:
+        """The error for the value at ``path``: the source, the key path, the value, why.
+
+        Parameters
+        ----------
+        path : str
+            The dotted key path (``simulation.seed``, ``gps_spoofing.0.onset``).
+        value : object
+            The value given there.
+        why : str
+            What is allowed.
+
+        Returns
+        -------
+        ConfigError
+            The error, to be raised by the caller.
+
+        Examples
+        --------
+        >>> from fomas.scenario import load
+        >>> print(load("example2").err("simulation.h", -1.0, "must be > 0"))
+        example2.toml: `simulation.h` = -1.0: must be > 0
+        """
         return ConfigError(f"{self.source}: `{path}` = {value!r}: {why}")
 
     # -- validation -----------------------------------------------------------------
@@ -509,7 +642,41 @@ class Scenario:
 
         Key paths are dotted as in the file: ``simulation.q``, ``links.packet_loss``,
         ``gps_spoofing.0.onset`` (an index into an array of tables),
-        ``disturbance.terms.1.omega``.
+        ``disturbance.terms.1.omega``. A value that is not valid TOML is taken as a
+        string (``simulation.method=rect``); a table name alone replaces the whole
+        table (``trigger={ kind = "periodic" }``). The overrides are applied to the
+        file's data as read, in order, and the result is validated as a whole; this
+        scenario is unchanged.
+
+        Parameters
+        ----------
+        sets : list of str
+            The ``key.path=value`` items (``--set``).
+
+        Returns
+        -------
+        Scenario
+            The new scenario; its ``source`` ends in ``" (with --set)"`` and its
+            ``overrides`` add ``sets`` to this one's.
+
+        Raises
+        ------
+        ConfigError
+            For an item without ``=``, an unknown table or key, an index out of range,
+            or a value the schema refuses.
+
+        Examples
+        --------
+        >>> from fomas.scenario import load
+        >>> sc = load("platoon").with_overrides(["simulation.t_end=0.04", "simulation.method=rect"])
+        >>> sc.source, sc.overrides
+        ('platoon.toml (with --set)', ['simulation.t_end=0.04', 'simulation.method=rect'])
+        >>> sc.data["simulation"]["t_end"], sc.data["simulation"]["method"]
+        (0.04, 'rect')
+        >>> sc.with_overrides(["simulation.tend=1"])
+        Traceback (most recent call last):
+            ...
+        fomas.errors.ConfigError: platoon.toml (with --set): unknown key `simulation.tend`; ...
         """
         data = copy.deepcopy(self._raw)
         for item in sets:
@@ -578,12 +745,49 @@ class Scenario:
         return np.asarray(v, dtype=float)
 
     def agents(self) -> LinearAgents:
-        """The followers' model (without building the rest)."""
+        """The followers' model (without building the rest).
+
+        Returns
+        -------
+        fomas.agents.LinearAgents
+            The model of ``[agents]`` (its ``model`` from the registry).
+
+        Raises
+        ------
+        ConfigError
+            When the ``[agents]`` table does not make a valid model.
+
+        Examples
+        --------
+        >>> from fomas.scenario import load
+        >>> ag = load("platoon").agents()
+        >>> ag.n, ag.m
+        (3, 1)
+        """
         return self._part("agents", lambda: self._agents(self.data["agents"]))
 
     def footprint(self, R: int = 1):
-        """The estimated peak memory of a run of ``R`` realizations, from the sizes alone
-        (no graph built): see :mod:`fomas.footprint`."""
+        """The estimated peak memory of a run of ``R`` realizations, from the sizes alone.
+
+        No graph is built; see :mod:`fomas.footprint` for what is counted.
+
+        Parameters
+        ----------
+        R : int, optional
+            The number of realizations run together.
+
+        Returns
+        -------
+        fomas.footprint.Footprint
+            The estimate, in bytes, by part.
+
+        Examples
+        --------
+        >>> from fomas.scenario import load
+        >>> sc = load("platoon")
+        >>> sc.footprint(R=4).certain > sc.footprint().certain
+        True
+        """
         from fomas.footprint import estimate, steps
         from fomas.parts import Context
 
@@ -616,8 +820,32 @@ class Scenario:
         )
 
     def check_memory(self, R: int = 1) -> None:
-        """Refuse, before anything is built, a run whose memory estimate exceeds what is
-        available (:func:`fomas.footprint.check`)."""
+        """Refuse, before anything is built, a run too large for the memory available.
+
+        The estimate (:meth:`footprint`) is checked by :func:`fomas.footprint.check`. A
+        scenario with ``t_end`` or ``h`` not positive is not checked here (the run
+        refuses it).
+
+        Parameters
+        ----------
+        R : int, optional
+            The number of realizations run together.
+
+        Raises
+        ------
+        ConfigError
+            When the estimate (:meth:`footprint`) exceeds the memory available; the
+            message says how much is needed and what shrinks it.
+
+        Examples
+        --------
+        >>> from fomas.scenario import load
+        >>> load("platoon").check_memory()
+        >>> load("platoon").with_overrides(["network.followers=1000000"]).check_memory()
+        Traceback (most recent call last):
+            ...
+        fomas.errors.ConfigError: platoon.toml (with --set): platoon (1 realization) needs about ...
+        """
         from fomas.footprint import check
 
         if self.data["simulation"]["t_end"] <= 0 or self.data["simulation"]["h"] <= 0:
@@ -631,7 +859,28 @@ class Scenario:
         """Build the :class:`~fomas.sim.Swarm` (all parts validated, before any stepping).
 
         The run's memory is estimated first (:meth:`check_memory`), so a swarm too large
-        for this machine is refused before its graph is built.
+        for this machine is refused before its graph is built. A random graph is drawn
+        from ``SeedSequence(seed, spawn_key=(2**31,))``, so the same scenario builds the
+        same swarm.
+
+        Returns
+        -------
+        fomas.swarm.Swarm
+            The validated swarm; run it with :func:`fomas.sim.simulate` or
+            :func:`fomas.scenario.run.run`.
+
+        Raises
+        ------
+        ConfigError
+            When a part cannot be built from its table, the parts do not fit together,
+            or the run would not fit in memory; the message names the table.
+
+        Examples
+        --------
+        >>> from fomas.scenario import load
+        >>> sw = load("platoon").swarm()
+        >>> sw.N, sw.M, sw.q
+        (6, 2, 0.95)
         """
         self.check_memory()
         sw = self._swarm(self.data)
@@ -781,7 +1030,37 @@ class Scenario:
 
 
 def load(name_or_path: str) -> Scenario:
-    """Load a shipped scenario by name, or a TOML file by path."""
+    """Load a shipped scenario by name, or a TOML file by path.
+
+    Parameters
+    ----------
+    name_or_path : str
+        A name from :func:`shipped` (no suffix), or the path of a TOML file.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario; its ``source`` is the file's path, or its file name for a
+        shipped scenario.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown name (with the closest shipped one), a missing or unreadable
+        file, a directory, a file that is not UTF-8 or not valid TOML, and any
+        content the schema refuses.
+
+    Examples
+    --------
+    >>> from fomas.scenario import load
+    >>> sc = load("example2")
+    >>> sc.name, sc.source, sc.data["network"]["followers"], sc.data["simulation"]["q"]
+    ('example2', 'example2.toml', 18, 0.85)
+    >>> load("example3")
+    Traceback (most recent call last):
+        ...
+    fomas.errors.ConfigError: no scenario named 'example3'; did you mean `example2`?; shipped: ...
+    """
     p = Path(name_or_path)
     if not p.suffix and not p.exists():
         if name_or_path not in shipped():

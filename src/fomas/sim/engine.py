@@ -52,30 +52,92 @@ def simulate(
 ) -> SimResult:
     """Run the closed loop on ``[0, t_end]`` (s) with step ``h`` (s).
 
+    The swarm is validated first (:meth:`Swarm.validate <fomas.swarm.Swarm.validate>`),
+    then every realization runs together, step by step (see the module docstring).
+    The run takes ``n_steps = ceil(t_end / h)`` steps (up to a rounding tolerance of
+    1e-9 of a step) of ``t_end / n_steps`` each: ``h`` itself when ``t_end`` is a whole
+    number of steps.
+
     Parameters
     ----------
-    seed, n_realizations
-        Realization ``r`` draws from ``SeedSequence(seed, spawn_key=(r,))``; or pass
-        ``seeds`` (one :class:`numpy.random.SeedSequence` per realization).
-    method, history, start, history_tol
-        Of the fractional stepper (:class:`fomas.fractional.Stepper`): the scheme, the
-        memory strategy, the start correction and the relative tolerance of the
-        compressed memory (its ``tol``). On Example 2 (20 s, h = 1e-3), against the
-        direct memory: 1e-12 moves the states by 6e-14, 1e-10 by 2e-11, 1e-9 by 1.2e-9,
-        with the same events.
-    save_every
+    swarm : fomas.swarm.Swarm
+        The closed loop to run.
+    t_end : float
+        The end of the run (s), > 0.
+    h : float
+        The largest step (s), > 0.
+    seed : int, optional
+        Realization ``r`` draws from ``SeedSequence(seed, spawn_key=(r,))``
+        (:func:`fomas.seeds.realization_seeds`); ignored when ``seeds`` is given.
+    n_realizations : int, optional
+        How many realizations (>= 1), run together; ignored when ``seeds`` is given.
+    seeds : list of numpy.random.SeedSequence, optional
+        One per realization, in place of ``seed`` and ``n_realizations`` (a batch of a
+        sweep: a realization's result does not depend on the batch it runs in).
+    method : {"pece", "rect", "gl", "trap"}, optional
+        The fractional stepper's scheme (:class:`fomas.fractional.Stepper`).
+    history : {"auto", "direct", "soe"}, optional
+        The stepper's memory strategy.
+    start : {"auto", "lubich", "none"}, optional
+        The stepper's start correction.
+    history_tol : float, optional
+        The relative tolerance of the compressed memory (the stepper's ``tol``). On
+        Example 2 (20 s, h = 1e-3), against the direct memory: 1e-12 moves the states
+        by 6e-14, 1e-10 by 2e-11, 1e-9 by 1.2e-9, with the same events.
+    save_every : int, optional
         Record every ``save_every``-th step (and the last); events are always exact.
-    progress
-        Called as ``progress(done_steps, n_steps)`` now and then.
-    check_memory
-        Refuse (:class:`~fomas.errors.InputError`, before anything is allocated) a run
-        whose estimated peak memory (:meth:`Swarm.footprint`) exceeds what is available.
+    progress : callable, optional
+        Called as ``progress(done_steps, n_steps)`` about every 0.5 s of wall time,
+        and once at the end (e.g. a :class:`fomas.progress.Bar`).
+    check_memory : bool, optional
+        Refuse (before anything is allocated) a run whose estimated peak memory
+        (:meth:`Swarm.footprint <fomas.swarm.Swarm.footprint>`) exceeds what is
+        available.
 
     Returns
     -------
     SimResult
-        With ``status = "diverged"`` (and the data up to then) when a state left
+        The recorded series and events (:class:`fomas.results.SimResult`); with
+        ``status = "diverged"`` (and the data up to then) when a state left
         ``divergence_limit`` or the finite numbers.
+
+    Raises
+    ------
+    InputError
+        For ``t_end`` or ``h`` not a positive number, ``save_every`` or
+        ``n_realizations`` not an integer >= 1, a swarm whose parts do not fit, an
+        initial state already beyond ``divergence_limit``, or (with
+        ``check_memory``) a run too large for the memory available.
+
+    Warns
+    -----
+    FomasWarning
+        When an assumption of the paper's theory does not hold for the swarm, or part
+        of it never acts within ``t_end`` (see :meth:`Swarm.check_horizon
+        <fomas.swarm.Swarm.check_horizon>`).
+
+    Examples
+    --------
+    Two realizations of the shipped platoon for 0.04 s (20 steps of 2 ms):
+
+    >>> from fomas.scenario import load
+    >>> from fomas.sim import simulate
+    >>> sw = load("platoon").swarm()
+    >>> calls = []
+    >>> res = simulate(sw, 0.04, 0.002, seed=7, n_realizations=2, save_every=10,
+    ...                progress=lambda done, total: calls.append((done, total)))
+    >>> res.status, res.n_steps, res.t.size, res.x.shape
+    ('ok', 20, 3, (3, 2, 6, 3))
+    >>> res.info["method"], res.info["history"], calls[-1]
+    ('pece', 'direct', (20, 20))
+
+    Realization 1 alone, from its own seed sequence, gives the same numbers:
+
+    >>> from fomas.seeds import realization_seeds
+    >>> alone = simulate(sw, 0.04, 0.002, seeds=realization_seeds(7, 1, start=1),
+    ...                  save_every=10)
+    >>> bool((alone.x[:, 0] == res.x[:, 1]).all())
+    True
     """
     t_end = positive_float("t_end", t_end)
     h = positive_float("h", h)
@@ -105,7 +167,109 @@ def simulate(
 
 
 class StepIO(NamedTuple):
-    """The engine's arrays that the compiled step reads and writes (see :mod:`fomas.sim.step`)."""
+    """The engine's arrays that the compiled step reads and writes (see :mod:`fomas.sim.step`).
+
+    Built by :class:`fomas.sim.loop.Run` (its ``io``) and passed to the compiled step at
+    every step. ``R`` is the number of realizations, ``N`` of followers, ``M`` of
+    leaders, ``n`` of states and ``m`` of inputs per agent, ``E`` of graph edges
+    (follower and leader sources alike). Arrays marked scratch are reused by every
+    follower; the others keep their values from step to step.
+
+    Parameters
+    ----------
+    C : numpy.ndarray, shape (m, n)
+        The surface matrix: ``s = C (v_meas - y_hat)``.
+    B : numpy.ndarray, shape (N or 1, n, m)
+        The followers' input matrices (one shared by all when the first axis is 1).
+    s : numpy.ndarray, shape (R, N, m)
+        The surfaces of the current step.
+    e : numpy.ndarray, shape (n,)
+        Scratch: one follower's ``v_meas - y_hat``.
+    fire : numpy.ndarray of bool, shape (R, N)
+        Who fired at the current step.
+    last_event : numpy.ndarray, shape (R, N)
+        The time (s) of each follower's last event (``-inf`` before the first).
+    v_last : numpy.ndarray, shape (R, N, n)
+        The measured state at each follower's last event.
+    broadcast : numpy.ndarray, shape (R, N, n)
+        What each follower last sent (its estimate, or its measured state).
+    bcast_estimate : bool
+        Followers send their reference estimates (a distributed reference), else their
+        measured states.
+    need_z : bool
+        Whether the communication stage runs (a distributed reference, or a law that
+        uses the disagreement ``z``).
+    links_on : bool
+        Whether a link model delivers the messages (packet loss, delay, false data);
+        else followers read the broadcasts and the leaders' states directly.
+    recv : numpy.ndarray, shape (E, n)
+        What each edge delivered (with a link model).
+    indptr : numpy.ndarray of int64, shape (N + 1,)
+        CSR row pointers of the in-edges: row ``i`` (follower ``i``) holds entries
+        ``indptr[i]:indptr[i + 1]``.
+    eidx : numpy.ndarray of int64, shape (E,)
+        The edge index of each CSR entry.
+    data : numpy.ndarray, shape (E,)
+        The weight of each CSR entry.
+    src : numpy.ndarray of int64, shape (E,)
+        The source node of each edge: a follower ``j < N``, or leader ``j - N``.
+    deg : numpy.ndarray, shape (N,)
+        Each follower's weighted in-degree (leader edges included).
+    z : numpy.ndarray, shape (R, N, n)
+        The disagreements ``z_i = deg_i own_i - sum_e w_e recv_e``.
+    rate : numpy.ndarray, shape (R, N, n)
+        The estimator's input, from ``z`` (shared with :class:`RhsIO`).
+    u_held : numpy.ndarray, shape (R, N, m)
+        The control sample in force (computed at each follower's last event).
+    u_del : numpy.ndarray, shape (m,)
+        Scratch: the delayed input.
+    u_sat : numpy.ndarray, shape (R, N, m)
+        The delayed, saturated input.
+    saturated : numpy.ndarray, shape (m,)
+        Scratch: 1.0 where the input was beyond a saturation bound, else 0.0.
+    w : numpy.ndarray, shape (m,)
+        Scratch: the input after the actuator fault (what reaches the plant).
+    Bw : numpy.ndarray, shape (R, N, n)
+        ``B w`` of each follower, held over the step (shared with :class:`RhsIO`).
+    adapt : numpy.ndarray, shape (R, N * n_est)
+        The rates of the law's own states, held over the step (shared with
+        :class:`RhsIO`).
+    sdel : numpy.ndarray, shape (R, N, m)
+        The delayed surface ``s(t - tau)`` (laws that need it).
+    need_sdel : bool
+        Whether the law needs the delayed surface.
+    M : int
+        The number of leaders.
+    leaders_off : int
+        The offset of the leaders' states in a realization's state vector.
+    yh_off : int
+        The offset of the reference's states (the estimates ``y_hat``), or -1 when the
+        reference has none.
+    est_off : int
+        The offset of the law's own states (0 when it has none).
+    n_est : int
+        The number of the law's own states per follower.
+
+    See Also
+    --------
+    RhsIO : The arrays of the compiled right-hand side.
+
+    Examples
+    --------
+    The work arrays of two realizations of the shipped platoon (6 followers, 2
+    leaders, 3 states, 1 input, 12 edges, a distributed estimator and an adaptive law):
+
+    >>> from fomas.scenario import load
+    >>> from fomas.seeds import realization_seeds
+    >>> from fomas.sim.loop import Run
+    >>> run = Run(load("platoon").swarm(), 0.002, 20, realization_seeds(7, 2),
+    ...           ("pece", "auto", "auto", 1e-12))
+    >>> io = run.io
+    >>> io.s.shape, io.broadcast.shape, io.recv.shape, io.indptr.shape, io.adapt.shape
+    ((2, 6, 1), (2, 6, 3), (12, 3), (7,), (2, 18))
+    >>> io.bcast_estimate, io.links_on, io.leaders_off, io.yh_off, io.est_off, io.n_est
+    (True, True, 18, 24, 42, 3)
+    """
 
     C: np.ndarray  # (m, n) surface
     B: np.ndarray  # (N or 1, n, m)
@@ -143,7 +307,65 @@ class StepIO(NamedTuple):
 
 
 class RhsIO(NamedTuple):
-    """The engine's arrays that the compiled right-hand side reads."""
+    """The engine's arrays that the compiled right-hand side reads.
+
+    Built by :class:`fomas.sim.loop.Run` (its ``ro``); ``Bw``, ``rate`` and ``adapt`` are
+    the same arrays as :class:`StepIO`'s, so the right-hand side reads what the last
+    step wrote (held over the step). Sizes as in :class:`StepIO`; ``k`` is the number
+    of the leaders' known inputs.
+
+    Parameters
+    ----------
+    A : numpy.ndarray, shape (N or 1, n, n)
+        The followers' state matrices (one shared by all when the first axis is 1).
+    B : numpy.ndarray, shape (N or 1, n, m)
+        The followers' input matrices.
+    AL : numpy.ndarray, shape (M or 1, n, n)
+        The leaders' state matrices.
+    BL : numpy.ndarray, shape (n, k)
+        The leaders' input matrix (``(n, 0)`` when the leaders have no known input).
+    has_lin : bool
+        Whether the leaders have a known input ``r_L(t)``.
+    M : int
+        The number of leaders.
+    Bw : numpy.ndarray, shape (R, N, n)
+        ``B w`` of each follower.
+    rate : numpy.ndarray, shape (R, N, n)
+        The estimator's input.
+    adapt : numpy.ndarray, shape (R, N * n_est)
+        The rates of the law's own states.
+    zeta_state : bool
+        The disturbance enters the followers' states.
+    zeta_input : bool
+        The disturbance enters through the input channel (``B zeta``).
+    v_off : int
+        The offset of the followers' states in a realization's state vector (0).
+    leaders_off : int
+        The offset of the leaders' states.
+    yh_off : int
+        The offset of the reference's states, or -1 when it has none.
+    est_off : int
+        The offset of the law's own states (0 when it has none).
+    n_est : int
+        The number of the law's own states per follower.
+
+    See Also
+    --------
+    StepIO : The arrays of the compiled step.
+
+    Examples
+    --------
+    >>> from fomas.scenario import load
+    >>> from fomas.seeds import realization_seeds
+    >>> from fomas.sim.loop import Run
+    >>> run = Run(load("platoon").swarm(), 0.002, 20, realization_seeds(7, 2),
+    ...           ("pece", "auto", "auto", 1e-12))
+    >>> ro = run.ro
+    >>> ro.A.shape, ro.AL.shape, ro.BL.shape, ro.has_lin, ro.zeta_state, ro.zeta_input
+    ((1, 3, 3), (1, 3, 3), (3, 0), False, False, False)
+    >>> ro.Bw is run.io.Bw
+    True
+    """
 
     A: np.ndarray  # (N or 1, n, n)
     B: np.ndarray

@@ -41,7 +41,75 @@ class _Parts(NamedTuple):
 
 
 class Run:
-    """Everything one call of :func:`fomas.sim.simulate` holds (internal)."""
+    """Everything one call of :func:`fomas.sim.simulate` holds (internal).
+
+    The constructor draws each realization's initial states and faults (stream 0 of
+    its seed sequence, :func:`fomas.seeds.stream`), packs the parts' parameters and
+    composes the compiled step and right-hand side from their kernels, lays out the
+    state and builds the fractional stepper over it and the work arrays; :meth:`loop`
+    then runs. :func:`fomas.sim.simulate` checks the arguments and the swarm first;
+    ``Run`` does not.
+
+    A realization's state vector is laid out as the followers' states (``N * n``),
+    the leaders' (``M * n``), then the reference's own states (``yhat`` for a
+    distributed estimator) and the law's (``est``), each of order ``q`` unless the part
+    gives its own.
+
+    Parameters
+    ----------
+    sw : fomas.swarm.Swarm
+        The swarm, already validated.
+    h : float
+        The step (s).
+    n_steps : int
+        The number of steps.
+    seeds : list of numpy.random.SeedSequence
+        One per realization.
+    solver : tuple
+        ``(method, history, start, history_tol)`` of the fractional stepper (see
+        :func:`fomas.sim.simulate`).
+
+    Attributes
+    ----------
+    R, N, M, n, m : int
+        Realizations, followers, leaders, states and inputs per agent.
+    alpha : numpy.ndarray, shape (N, M)
+        The containment weights (the swarm's explicit ones, else the graph's).
+    rho, bias : numpy.ndarray, shape (R, N, m)
+        The drawn actuator effectiveness and bias.
+    sl : dict of str to slice
+        Where each block (``"v"``, ``"vL"``, ``"yhat"``, ``"est"``, ...) lies in a
+        realization's state vector.
+    n_est : int
+        The number of the law's own states per follower.
+    stepper : fomas.fractional.Stepper
+        The fractional stepper over the whole state, ``(R, D)``.
+    io : fomas.sim.engine.StepIO
+        The compiled step's work arrays.
+    ro : fomas.sim.engine.RhsIO
+        The compiled right-hand side's arrays.
+
+    Raises
+    ------
+    InputError
+        When a part refuses the run (e.g. the input delay), or the leaders' reference
+        is not one input for every leader.
+
+    Examples
+    --------
+    >>> from fomas.scenario import load
+    >>> from fomas.seeds import realization_seeds
+    >>> from fomas.sim.loop import Run
+    >>> run = Run(load("platoon").swarm(), 0.002, 20, realization_seeds(7, 2),
+    ...           ("pece", "auto", "auto", 1e-12))
+    >>> run.R, run.N, run.M, run.n, run.m, run.n_est
+    (2, 6, 2, 3, 1, 3)
+    >>> {name: (s.start, s.stop) for name, s in run.sl.items()}
+    {'v': (0, 18), 'vL': (18, 24), 'yhat': (24, 42), 'est': (42, 60)}
+    >>> res = run.loop(10, None, 0.0)
+    >>> res.status, res.x.shape
+    ('ok', (3, 2, 6, 3))
+    """
 
     def __init__(self, sw, h: float, n_steps: int, seeds: list, solver: tuple):
         self.sw, self.h, self.n_steps = sw, h, n_steps  # sw: validated by simulate
@@ -171,14 +239,38 @@ class Run:
 
     # -- per step, in Python ------------------------------------------------------------
     def leader_input(self, t: float) -> np.ndarray:
-        """The leaders' known input ``r_L(t)`` (k,), or an empty vector."""
+        """The leaders' known input ``r_L(t)``, or an empty vector.
+
+        Parameters
+        ----------
+        t : float
+            The time (s).
+
+        Returns
+        -------
+        numpy.ndarray, shape (k,)
+            The leaders' reference signal at ``t``, broadcast to the ``k`` columns of
+            the leaders' input matrix; shape ``(0,)`` when the leaders have no
+            reference.
+        """
         if self.lref is None:
             return _EMPTY
         k = self.ro.BL.shape[1]
         return np.ascontiguousarray(np.broadcast_to(self.lref(t), (k,)), dtype=float)
 
     def rhs_function(self):
-        """``f(t, y)`` for the stepper: the compiled right-hand side at ``t``."""
+        """``f(t, y)`` for the stepper: the compiled right-hand side at ``t``.
+
+        The disturbance and the leaders' input are evaluated once per distinct ``t``
+        (the predictor and corrector of a step share them). The followers' input
+        ``B w`` and the law's state rates are those the last step wrote.
+
+        Returns
+        -------
+        callable
+            ``f(t, y)``: ``y`` the state ``(R, D)``, returns ``D^q y`` as a new array of
+            the same shape.
+        """
         zero = np.zeros((1, 1))
         cache: list[Any] = [None, None, None]  # t, zeta(t), r_L(t): the corrector's t_{n+1}
         dist, rhs, ro, pk = self.dist, self._rhs, self.ro, self.pk
@@ -195,7 +287,34 @@ class Run:
         return f
 
     def loop(self, save_every: int, progress, t_wall: float):
-        """Step to the end (or the divergence); the :class:`~fomas.results.SimResult`."""
+        """Step to the end (or the divergence); the :class:`~fomas.results.SimResult`.
+
+        At each step: the divergence check, the measurement, the references in use,
+        the parts' hooks, the compiled step (events, communication, actuation), the
+        recording, then the fractional step.
+
+        Parameters
+        ----------
+        save_every : int
+            Record every ``save_every``-th step (and the last).
+        progress : callable or None
+            Called as ``progress(done_steps, n_steps)`` about every 0.5 s of wall
+            time, and once at the end.
+        t_wall : float
+            The :func:`time.perf_counter` value the run started at (its
+            ``wall_time`` is measured from it).
+
+        Returns
+        -------
+        fomas.results.SimResult
+            What was recorded; ``status = "diverged"`` and the message when a state
+            left ``divergence_limit`` or the finite numbers.
+
+        Raises
+        ------
+        InputError
+            When the initial state is already beyond ``divergence_limit``.
+        """
         from fomas.results import Recorder
         from fomas.sim.engine import _any_beyond
 

@@ -52,7 +52,20 @@ __all__ = [
 # -- generic pieces: compiled once, whatever the parts --------------------------------
 @kernel
 def surfaces(io, r, vm, yh):
-    """``s_i = C (v_meas_i - y_hat_i)`` for every follower of realization ``r``."""
+    """``s_i = C (v_meas_i - y_hat_i)`` for every follower of realization ``r``.
+
+    Parameters
+    ----------
+    io : fomas.sim.engine.StepIO
+        The engine's work arrays; ``io.s[r]`` ``(N, m)`` is written, ``io.e`` is
+        scratch.
+    r : int
+        The realization.
+    vm : numpy.ndarray, shape (R, N, n)
+        The measured follower states.
+    yh : numpy.ndarray, shape (R, N, n)
+        The references in use.
+    """
     N, m = io.s.shape[1], io.s.shape[2]
     n = vm.shape[2]
     e = io.e
@@ -65,7 +78,26 @@ def surfaces(io, r, vm, yh):
 
 @kernel
 def disagreement(io, r, i, own, vL, z):
-    """``z = deg_i own - sum_e w_e recv_e`` over follower ``i``'s in-edges (CSR order)."""
+    """``z = deg_i own - sum_e w_e recv_e`` over follower ``i``'s in-edges (CSR order).
+
+    Without a link model, ``recv_e`` is the source's broadcast (a follower) or its
+    state (a leader).
+
+    Parameters
+    ----------
+    io : fomas.sim.engine.StepIO
+        The engine's work arrays (the graph in CSR form, the broadcasts, ``recv``).
+    r : int
+        The realization.
+    i : int
+        The follower.
+    own : numpy.ndarray, shape (n,)
+        What follower ``i`` itself sends (its estimate, or its measured state).
+    vL : numpy.ndarray, shape (M, n)
+        The leaders' states of realization ``r``.
+    z : numpy.ndarray, shape (n,)
+        Written: the disagreement.
+    """
     N = io.s.shape[1]
     j0, j1 = io.indptr[i], io.indptr[i + 1]
     for k in range(z.shape[0]):
@@ -82,7 +114,18 @@ def disagreement(io, r, i, own, vL, z):
 
 @kernel
 def apply_B(io, r, i):
-    """``(B w)_i`` of the input that reached follower ``i``."""
+    """``(B w)_i`` of the input that reached follower ``i``.
+
+    Parameters
+    ----------
+    io : fomas.sim.engine.StepIO
+        The engine's work arrays: reads ``io.w`` ``(m,)``, writes ``io.Bw[r, i]``
+        ``(n,)``.
+    r : int
+        The realization.
+    i : int
+        The follower.
+    """
     B = io.B[i if io.B.shape[0] > 1 else 0]
     for k in range(B.shape[0]):
         io.Bw[r, i, k] = row_dot(io.w, B, k)
@@ -90,7 +133,23 @@ def apply_B(io, r, i):
 
 @kernel
 def followers_rhs(ro, r, i, y, zeta, acc):
-    """``A_i v_i + (B w)_i + zeta_i`` (or ``B_i zeta_i`` on the input) into ``acc``."""
+    """``A_i v_i + (B w)_i + zeta_i`` (or ``B_i zeta_i`` on the input) into ``acc``.
+
+    Parameters
+    ----------
+    ro : fomas.sim.engine.RhsIO
+        The engine's arrays of the right-hand side.
+    r : int
+        The realization.
+    i : int
+        The follower.
+    y : numpy.ndarray, shape (R, D)
+        The whole state.
+    zeta : numpy.ndarray, shape (N or 1, n or m or 1)
+        The disturbance at the current time (unused without one).
+    acc : numpy.ndarray, shape (n,)
+        Written: follower ``i``'s ``D^q v_i`` before the state-dependent fault.
+    """
     n = ro.Bw.shape[2]
     b = ro.v_off + i * n
     A = ro.A[i if ro.A.shape[0] > 1 else 0]
@@ -111,7 +170,22 @@ def followers_rhs(ro, r, i, y, zeta, acc):
 
 @kernel
 def leaders_rhs(ro, r, y, lin, out):
-    """``A_L v_L (+ B_L r_L)`` for every leader, and the law's states' held rates."""
+    """``A_L v_L (+ B_L r_L)`` for every leader, and the law's states' held rates.
+
+    Parameters
+    ----------
+    ro : fomas.sim.engine.RhsIO
+        The engine's arrays of the right-hand side.
+    r : int
+        The realization.
+    y : numpy.ndarray, shape (R, D)
+        The whole state.
+    lin : numpy.ndarray, shape (k,)
+        The leaders' known input ``r_L`` at the current time.
+    out : numpy.ndarray, shape (R, D)
+        Written: the leaders' and the law's entries of ``D^q y`` for realization
+        ``r``.
+    """
     N, n = ro.Bw.shape[1], ro.Bw.shape[2]
     for j in range(ro.M):
         b = ro.leaders_off + j * n
