@@ -92,11 +92,15 @@ def write_api(app) -> None:
         if not path.exists() or path.read_text(encoding="utf-8") != text:
             path.write_text(text, encoding="utf-8")  # unchanged pages keep their mtime
         by_group.setdefault(_group(module), []).append(module)
-    index = ["API reference", "=============", "",
-             "Every public module, function and class, generated from the code's docstrings",
-             "(numpydoc). Shapes are given in terms of followers ``N``, leaders ``M``, states",
-             "``n``, inputs ``m``, saved times and realizations ``R``; times are in seconds.",
-             ""]  # fmt: skip
+    index = [
+        "API reference",
+        "=============",
+        "",
+        "Every public module, function and class, generated from the code's docstrings",
+        "(numpydoc). Shapes are given in terms of followers ``N``, leaders ``M``, states",
+        "``n``, inputs ``m``, saved times and realizations ``R``; times are in seconds.",
+        "",
+    ]
     for title, _ in [*_GROUPS, ("Package", ())]:
         mods = by_group.get(title)
         if not mods:

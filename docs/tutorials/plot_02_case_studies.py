@@ -49,13 +49,18 @@ ax.set_aspect("equal", adjustable="datalim")
 fig.tight_layout()
 
 # %%
-# The distance to the hull shows when spoofing pushes a drone out:
+# The distance of each drone to the hull, with the spoofing onset marked: the
+# containment law measures positions through the spoofed GPS, so what the attack does
+# to containment is read here, not assumed.
 fig, ax = plt.subplots(figsize=(6, 3.2))
 ax.plot(t, ds["hull_distance"].values, lw=0.8)
 for g in spoof:
     ax.axvline(g["onset"], color="r", ls=":")
 ax.set(xlabel="time [s]", ylabel="distance to the hull [m]", title="Containment under spoofing")
 fig.tight_layout()
+onset = min(g["onset"] for g in spoof)
+after = ds["hull_distance"].values[t >= onset].max()
+print(f"largest distance to the hull after the onset at {onset:g} s: {after:.3g} m")
 
 # %%
 # Surveillance in 3-D

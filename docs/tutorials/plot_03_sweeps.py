@@ -53,8 +53,15 @@ fig.tight_layout()
 from distributed import LocalCluster  # noqa: E402
 
 with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1") as cluster:
-    remote = sweep("example2", 12, tmp / "remote", grid=grid, sets=sets,
-                   scheduler=cluster.scheduler_address, figures=False)  # fmt: skip
+    remote = sweep(
+        "example2",
+        12,
+        tmp / "remote",
+        grid=grid,
+        sets=sets,
+        scheduler=cluster.scheduler_address,
+        figures=False,
+    )
 a = local.metrics["swarm_mean_final_error"].values
 b = remote.metrics["swarm_mean_final_error"].values
 print(f"identical on the external scheduler: {np.array_equal(a, b)}")

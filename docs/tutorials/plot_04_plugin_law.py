@@ -59,8 +59,7 @@ for label, swarm in rows.items():
     e = np.linalg.norm(ds["e"].values, axis=-1).mean(axis=1)
     ax.semilogy(ds["time"], e, label=label)
     sm = summary(ds)["swarm"]
-    print(f"{label:22s} mean final error {sm['mean_final_error']:.4f}, "
-          f"events {sm['events_total']}")  # fmt: skip
+    print(f"{label:22s} mean final error {sm['mean_final_error']:.4f}, events {sm['events_total']}")
 ax.set(xlabel="time [s]", ylabel="swarm-mean ||e||", title="A plug-in law on Example 2")
 ax.legend()
 fig.tight_layout()

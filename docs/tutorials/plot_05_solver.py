@@ -27,8 +27,15 @@ fig, ax = plt.subplots(figsize=(6, 3.8))
 for method in ("rect", "gl", "pece", "trap"):
     errs = []
     for h in hs:
-        sol = solve(lambda t, y: A @ y, y0=y0, t_end=T, h=h, q=q, method=method,
-                    jac=(lambda t, y: A) if method == "trap" else None)  # fmt: skip
+        sol = solve(
+            lambda t, y: A @ y,
+            y0=y0,
+            t_end=T,
+            h=h,
+            q=q,
+            method=method,
+            jac=(lambda t, y: A) if method == "trap" else None,
+        )
         errs.append(np.abs(sol.y - linear_solution(A, y0, sol.t, q)).max())
     order = np.polyfit(np.log(hs[-3:]), np.log(errs[-3:]), 1)[0]
     ax.loglog(hs, errs, "o-", label=f"{method}: order {order:.2f}")
@@ -68,8 +75,10 @@ for n in (2_000, 8_000, 32_000):
         sols[history] = solve(lambda t, y: A @ y, y0=y0, t_end=T, h=h, q=q, history=history)
         times[history] = time.perf_counter() - t0
     diff = np.abs(sols["direct"].y - sols["soe"].y).max()
-    print(f"N = {n:6d}: direct {times['direct']:.2f} s, soe {times['soe']:.2f} s, "
-          f"difference {diff:.1e}")  # fmt: skip
+    print(
+        f"N = {n:6d}: direct {times['direct']:.2f} s, soe {times['soe']:.2f} s, "
+        f"difference {diff:.1e}"
+    )
     ax.loglog(n, times["direct"], "o", color="tab:red")
     ax.loglog(n, times["soe"], "s", color="tab:blue")
 ax.set(xlabel="steps N", ylabel="wall time [s]", title="direct (circles) and soe (squares)")
