@@ -89,6 +89,41 @@ def select_realization(ds: xr.Dataset, realization: int | None) -> xr.Dataset:
 
     With a ``realization`` dim, ``realization`` is required; ``event_realization``
     holds the realization's coordinate value (its position when there is no coordinate).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A run's dataset, with or without a leading ``realization`` dim.
+    realization : int or None
+        The realization's position along ``realization``, in ``[0, R - 1]``; None or
+        0 for a dataset without that dim.
+
+    Returns
+    -------
+    xarray.Dataset
+        ``ds`` without its ``realization`` dim, keeping the events whose
+        ``event_realization`` is the realization's label; ``ds`` itself when it has no
+        ``realization`` dim.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``realization`` is missing, not an integer or out of range, or the
+        events of a dataset with a ``realization`` dim lack ``event_realization``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.analysis import select_realization
+    >>> ds = xr.Dataset(
+    ...     {"e": (("realization", "time"), np.arange(6.0).reshape(2, 3)),
+    ...      "event_time": ("event", [0.1, 0.2, 0.3]),
+    ...      "event_realization": ("event", [10, 11, 11])},
+    ...     coords={"realization": [10, 11]})
+    >>> one = select_realization(ds, 1)  # position 1: the realization labelled 11
+    >>> one["e"].values.tolist(), one["event_time"].values.tolist()
+    ([3.0, 4.0, 5.0], [0.2, 0.3])
     """
     ds = _check_dataset(ds)
     if "realization" not in ds.dims:

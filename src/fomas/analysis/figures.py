@@ -725,18 +725,18 @@ def make_figures(
 
     Parameters
     ----------
-    ds
+    ds : xarray.Dataset
         A run's dataset (see :mod:`fomas.analysis.metrics`); figures whose data it
         lacks are skipped.
-    out_dir
+    out_dir : str or os.PathLike
         Folder to write to (created if needed); files are named ``<figure>.png``.
-    realization
-        Which realization to draw when ``ds`` has a ``realization`` dim.
-    band
-        The error band drawn on ``containment_error``.
-    dpi
-        Resolution of the PNG files.
-    figures
+    realization : int, optional
+        Which realization to draw (its position) when ``ds`` has a ``realization`` dim.
+    band : float, optional
+        The absolute error band drawn on ``containment_error`` (> 0).
+    dpi : float, optional
+        Resolution of the PNG files, in dots per inch (> 0).
+    figures : iterable of str, str or None, optional
         Names from :data:`FIGURES` to draw (all by default):
 
         - ``trajectories_2d``: the first two position components (or, with one
@@ -759,9 +759,30 @@ def make_figures(
     list of pathlib.Path
         The files written, in the order of :data:`FIGURES`.
 
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``ds`` is not a dataset or lacks ``time``, ``band`` or ``dpi`` is not
+        positive, ``figures`` names an unknown figure, or ``realization`` is out of
+        range.
+
     Examples
     --------
-    See :mod:`fomas.analysis.figures`.
+    Only the figures asked for, and only where the dataset holds their data (here
+    no events, so no ``events`` figure):
+
+    >>> import tempfile
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.analysis import make_figures
+    >>> t = np.linspace(0.0, 5.0, 51)
+    >>> ds = xr.Dataset(
+    ...     {"e": (("time", "follower", "state"), np.exp(-t)[:, None, None] * np.ones((1, 2, 1))),
+    ...      "hull_distance": (("time", "follower"), np.zeros((t.size, 2)))},
+    ...     coords={"time": t})
+    >>> with tempfile.TemporaryDirectory() as out:
+    ...     [p.name for p in make_figures(ds, out, figures=["hull_distance", "events"], dpi=72)]
+    ['hull_distance.png']
     """
     if not isinstance(ds, xr.Dataset):
         raise InputError(f"`ds` must be an xarray.Dataset, got {type(ds).__name__}")
@@ -804,11 +825,48 @@ def compare_errors(
 ) -> list[Path]:
     """The comparison figures of ``fomas compare`` (table 1), one line per controller.
 
-    ``runs`` maps a controller's name to its run's dataset (one realization). Writes
-    ``compare_error.png`` (the swarm-mean containment error norm against time, log
-    scale, with the band) and ``compare_events.png`` (events per follower and second,
-    in 40 bins)
-    into ``out_dir``; returns their paths.
+    Writes ``compare_error.png`` (the swarm-mean containment error norm against time,
+    log scale, with the band) and ``compare_events.png`` (events per follower and
+    second, in 40 bins over the run) into ``out_dir``. A run without the error (or
+    without events) has no line in the first (or the second) figure. Realization 0 of
+    each dataset is drawn.
+
+    Parameters
+    ----------
+    runs : mapping of str to xarray.Dataset
+        ``{controller name: its run's dataset}``, in the order of the legend.
+    out_dir : str or os.PathLike
+        Folder to write to (created if needed).
+    band : float, optional
+        The absolute error band drawn on ``compare_error.png`` (> 0).
+    dpi : float, optional
+        Resolution of the PNG files, in dots per inch.
+
+    Returns
+    -------
+    list of pathlib.Path
+        ``[out_dir / "compare_error.png", out_dir / "compare_events.png"]``.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``runs`` is not a non-empty mapping or ``band`` is not positive.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.analysis.figures import compare_errors
+    >>> t = np.linspace(0.0, 2.0, 21)
+    >>> def run(rate):  # one follower decaying at ``rate`` 1/s, two events
+    ...     e = np.exp(-rate * t)[:, None, None]
+    ...     return xr.Dataset({"e": (("time", "follower", "state"), e),
+    ...                        "event_time": ("event", [0.0, 1.0]),
+    ...                        "event_follower": ("event", [0, 0])}, coords={"time": t})
+    >>> with tempfile.TemporaryDirectory() as out:
+    ...     [p.name for p in compare_errors({"slow": run(1.0), "fast": run(2.0)}, out, dpi=72)]
+    ['compare_error.png', 'compare_events.png']
     """
     if not isinstance(runs, Mapping) or not runs:
         raise InputError("`runs` must be a non-empty {name: dataset} mapping")

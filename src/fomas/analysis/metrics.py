@@ -119,17 +119,23 @@ def settling_time(t: Any, values: Any, band: Any) -> np.ndarray:
 
     Parameters
     ----------
-    t
-        ``(T,)`` increasing sample times.
-    values
-        ``(T, ...)`` non-negative values (error norms), time first.
-    band
+    t : array_like
+        Increasing sample times, shape ``(T,)``, in seconds.
+    values : array_like
+        Non-negative values (error norms), time first: shape ``(T, ...)``.
+    band : float or array_like
         Absolute band, a scalar or broadcasting against ``values[0]``.
 
     Returns
     -------
     numpy.ndarray
-        Settling times of shape ``values.shape[1:]`` (NaN where not settled).
+        Settling times in seconds, shape ``values.shape[1:]`` (NaN where not settled;
+        ``t[0]`` where the values never leave the band).
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``t`` is not 1-d and non-empty, or ``values`` does not have ``T`` rows.
 
     Examples
     --------
@@ -255,11 +261,12 @@ def follower_metrics(
 
     Parameters
     ----------
-    ds
+    ds : xarray.Dataset
         A run's dataset (see :mod:`fomas.analysis.metrics`).
-    band
-        Absolute band of ``settling_time`` (``|e_i|`` stays at or below it).
-    realization
+    band : float, optional
+        Absolute band of ``settling_time`` (``|e_i|`` stays at or below it), in the
+        units of the error; > 0.
+    realization : int or None, optional
         Which realization (position along ``realization``); required when ``ds`` has
         that dim.
 
@@ -274,11 +281,38 @@ def follower_metrics(
         (share of saved samples with some channel of ``u_raw`` beyond
         ``[u_min, u_max]`` by more than 1e-12); ``final_hull_distance``;
         ``control_effort`` (trapezoid integral of ``|u_sat|^2``);
-        ``min_inter_event_time`` (None with fewer than two events).
+        ``min_inter_event_time`` (None with fewer than two events). Times are in
+        seconds.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``ds`` lacks what the metrics need, ``band`` is not positive, or
+        ``realization`` is missing or out of range.
 
     Examples
     --------
-    See :mod:`fomas.analysis.metrics`.
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.analysis import follower_metrics
+    >>> t = np.linspace(0.0, 10.0, 101)  # s
+    >>> e = np.exp(-np.outer(t, [1.0, 2.0]))[:, :, None]  # (time, follower, state)
+    >>> u = np.zeros((t.size, 2, 1))
+    >>> ds = xr.Dataset(
+    ...     {"e": (("time", "follower", "state"), e),
+    ...      "u_raw": (("time", "follower", "input"), u),
+    ...      "u_sat": (("time", "follower", "input"), u),
+    ...      "hull_distance": (("time", "follower"), np.zeros((t.size, 2))),
+    ...      "event_time": ("event", [0.0, 1.0, 0.0]),
+    ...      "event_follower": ("event", [0, 0, 1])},
+    ...     coords={"time": t},
+    ...     attrs={"scenario_name": "demo", "seed": 0, "q": 0.9, "h": 0.1, "t_end": 10.0,
+    ...            "status": "ok", "n_steps_periodic": 100, "u_min": -1.0, "u_max": 1.0})
+    >>> f = follower_metrics(ds)
+    >>> [(m["id"], round(m["settling_time"], 3), m["events"]) for m in f]
+    [(0, 3.913, 2), (1, 1.958, 1)]
+    >>> f[1]["min_inter_event_time"] is None  # one event only
+    True
     """
     return _follower_metrics(_run(_check_dataset(ds), realization), _check_band(band))
 
@@ -294,10 +328,15 @@ def swarm_metrics(
 
     Parameters
     ----------
-    ds, band, realization
-        As in :func:`follower_metrics`.
-    hull_tol
-        A follower counts as contained when its final hull distance is ``<= hull_tol``.
+    ds : xarray.Dataset
+        A run's dataset (see :mod:`fomas.analysis.metrics`).
+    band : float, optional
+        Absolute band of the settling times, as in :func:`follower_metrics`.
+    hull_tol : float, optional
+        A follower counts as contained when its final hull distance is ``<= hull_tol``
+        (finite, >= 0).
+    realization : int or None, optional
+        Which realization, as in :func:`follower_metrics`.
 
     Returns
     -------
@@ -309,6 +348,36 @@ def swarm_metrics(
         ``min_inter_event_time`` (None when no follower has two events),
         ``all_contained_final``, ``mean_error_curve_below_band_at`` (settling time of
         the swarm-average error norm), and a few more.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        As :func:`follower_metrics`, and when ``hull_tol`` is not a finite number
+        >= 0.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.analysis import swarm_metrics
+    >>> t = np.linspace(0.0, 10.0, 101)  # s
+    >>> e = np.exp(-np.outer(t, [1.0, 2.0]))[:, :, None]  # (time, follower, state)
+    >>> u = np.zeros((t.size, 2, 1))
+    >>> ds = xr.Dataset(
+    ...     {"e": (("time", "follower", "state"), e),
+    ...      "u_raw": (("time", "follower", "input"), u),
+    ...      "u_sat": (("time", "follower", "input"), u),
+    ...      "hull_distance": (("time", "follower"), np.zeros((t.size, 2))),
+    ...      "event_time": ("event", [0.0, 1.0, 0.0]),
+    ...      "event_follower": ("event", [0, 0, 1])},
+    ...     coords={"time": t},
+    ...     attrs={"scenario_name": "demo", "seed": 0, "q": 0.9, "h": 0.1, "t_end": 10.0,
+    ...            "status": "ok", "n_steps_periodic": 100, "u_min": -1.0, "u_max": 1.0})
+    >>> sw = swarm_metrics(ds)
+    >>> sw["events_total"], sw["events_periodic"], round(sw["communication_saving"], 3)
+    (3, 200, 0.985)
+    >>> round(sw["mean_settling_time"], 3), sw["all_contained_final"]
+    (2.936, True)
     """
     band = _check_band(band)
     run = _run(_check_dataset(ds), realization)
@@ -326,9 +395,15 @@ def summary(
 
     Parameters
     ----------
-    ds, band, hull_tol, realization
-        As in :func:`swarm_metrics`. A dataset with a ``realization`` dim needs
-        ``realization=`` (or use :func:`per_realization_metrics`).
+    ds : xarray.Dataset
+        A run's dataset (see :mod:`fomas.analysis.metrics`).
+    band : float, optional
+        Absolute band of the settling times, as in :func:`follower_metrics`.
+    hull_tol : float, optional
+        Containment tolerance, as in :func:`swarm_metrics`.
+    realization : int or None, optional
+        Which realization; a dataset with a ``realization`` dim needs it (or use
+        :func:`per_realization_metrics`).
 
     Returns
     -------
@@ -336,13 +411,39 @@ def summary(
         ``scenario`` (the scenario's name), ``seed``, ``q`` (a list when the attribute
         holds one order per state), ``h``, ``t_end``, ``status``,
         ``t_final`` (the last time measured), ``controller``, ``kind`` and
-        ``realization`` (None when absent), ``band``, ``followers``
+        ``realization`` (None when absent), ``band``, ``hull_tol``, ``followers``
         (:func:`follower_metrics`), ``swarm`` (:func:`swarm_metrics`) and ``claims``
-        (:func:`claims`). Nulls are None, never NaN.
+        (:func:`~fomas.paper.claims.claims`). Nulls are None, never NaN.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        As :func:`swarm_metrics`, and when ``ds`` lacks an attribute the summary
+        reports.
 
     Examples
     --------
-    See :mod:`fomas.analysis.metrics`.
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.analysis import summary
+    >>> t = np.linspace(0.0, 10.0, 101)  # s
+    >>> e = np.exp(-np.outer(t, [1.0, 2.0]))[:, :, None]  # (time, follower, state)
+    >>> u = np.zeros((t.size, 2, 1))
+    >>> ds = xr.Dataset(
+    ...     {"e": (("time", "follower", "state"), e),
+    ...      "u_raw": (("time", "follower", "input"), u),
+    ...      "u_sat": (("time", "follower", "input"), u),
+    ...      "hull_distance": (("time", "follower"), np.zeros((t.size, 2))),
+    ...      "event_time": ("event", [0.0, 1.0, 0.0]),
+    ...      "event_follower": ("event", [0, 0, 1])},
+    ...     coords={"time": t},
+    ...     attrs={"scenario_name": "demo", "seed": 0, "q": 0.9, "h": 0.1, "t_end": 10.0,
+    ...            "status": "ok", "n_steps_periodic": 100, "u_min": -1.0, "u_max": 1.0})
+    >>> s = summary(ds)
+    >>> s["scenario"], s["q"], s["status"], s["t_final"], s["realization"]
+    ('demo', 0.9, 'ok', 10.0, None)
+    >>> len(s["followers"]), s["swarm"]["events_total"], [c["holds"] for c in s["claims"]]
+    (2, 3, [True, True, True, True])
     """
     ds = _check_dataset(ds)
     band = _check_band(band)
@@ -384,12 +485,17 @@ def per_realization_metrics(
 ) -> xr.Dataset:
     """Every metric for every realization, as a dataset ready for ``.mean("realization")``.
 
+    Each realization is measured on its own with :func:`summary` (events picked by
+    ``event_realization``).
+
     Parameters
     ----------
-    ds
+    ds : xarray.Dataset
         A dataset with or without a ``realization`` dim (without: one realization, 0).
-    band, hull_tol
-        As in :func:`summary`.
+    band : float, optional
+        Absolute band of the settling times, as in :func:`summary`.
+    hull_tol : float, optional
+        Containment tolerance, as in :func:`summary`.
 
     Returns
     -------
@@ -398,7 +504,40 @@ def per_realization_metrics(
         ``(realization, follower)``; swarm metrics (:data:`SWARM_METRICS`) with dim
         ``(realization,)``, named with a ``swarm_`` prefix; ``diverged`` and
         ``claim_abstract``, ``claim_section_5``, ``claim_table_2``, ``claim_table_1`` (bool, per
-        realization). Nulls are NaN.
+        realization). Nulls are NaN. The ``realization`` coordinate is that of ``ds``
+        (positions where it has none), ``follower`` the follower ids; the attributes
+        hold ``band`` and ``hull_tol``.
+
+    Examples
+    --------
+    Two realizations of three followers, the second decaying twice as fast:
+
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.analysis import per_realization_metrics
+    >>> t = np.linspace(0.0, 10.0, 101)  # s
+    >>> rate = np.array([1.0, 2.0])[:, None, None, None]  # 1/s, per realization
+    >>> e = np.exp(-rate * t[:, None, None]) * np.ones((2, 1, 3, 1))  # (R, T, N, n)
+    >>> u = np.zeros((2, t.size, 3, 1))
+    >>> dims = ("realization", "time", "follower")
+    >>> ds = xr.Dataset(
+    ...     {"e": ((*dims, "state"), e),
+    ...      "u_raw": ((*dims, "input"), u),
+    ...      "u_sat": ((*dims, "input"), u),
+    ...      "hull_distance": (dims, np.zeros((2, t.size, 3))),
+    ...      "event_time": ("event", [0.0, 1.0, 0.0]),
+    ...      "event_follower": ("event", [0, 0, 2]),
+    ...      "event_realization": ("event", [0, 0, 1])},
+    ...     coords={"time": t},
+    ...     attrs={"scenario_name": "demo", "seed": 0, "q": 0.9, "h": 0.1, "t_end": 10.0,
+    ...            "status": "ok", "n_steps_periodic": 100, "u_min": -1.0, "u_max": 1.0})
+    >>> m = per_realization_metrics(ds)
+    >>> dict(m["settling_time"].sizes), dict(m["swarm_mean_settling_time"].sizes)
+    ({'realization': 2, 'follower': 3}, {'realization': 2})
+    >>> m["swarm_mean_settling_time"].values.round(3).tolist()
+    [3.913, 1.958]
+    >>> m["events"].values.tolist(), m["diverged"].values.tolist()
+    ([[2, 0, 0], [0, 0, 1]], [False, False])
     """
     ds = _check_dataset(ds)
     band = _check_band(band)

@@ -58,8 +58,9 @@ def compare_table(rows: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]
 
     Parameters
     ----------
-    rows
-        ``{controller name: summary(ds)}``, in the order of the table.
+    rows : mapping of str to dict
+        ``{controller name: summary(ds)}`` (:func:`fomas.analysis.summary`), in the
+        order of the table.
 
     Returns
     -------
@@ -70,7 +71,13 @@ def compare_table(rows: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]
         ``settling_time_5pct`` (``settling_time_all_5pct``: when every follower is within
         5 % of its initial error for good, table 1's criterion),
         ``final_error`` (``mean_final_error``), ``events`` (``events_total``),
-        ``communication_saving_pct`` (percent); None where null.
+        ``communication_saving_pct`` (percent); None where null. Times are in
+        seconds.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``rows`` is not a mapping, or one of its values is not a summary dict.
 
     Examples
     --------
@@ -138,7 +145,32 @@ def _cell(key: str, value: Any) -> str:
 def to_markdown(rows: Any) -> str:
     """The comparison table as GitHub Markdown (null as "—").
 
-    ``rows`` is ``{controller name: summary}`` or the list from :func:`compare_table`.
+    The columns are those of :data:`TABLE_COLUMNS`, and the bound's columns too where
+    a row has ``gap_to_bound``; every column but the first is right-aligned.
+
+    Parameters
+    ----------
+    rows : mapping or list of dict
+        ``{controller name: summary}`` or the list from :func:`compare_table`.
+
+    Returns
+    -------
+    str
+        The table: header, alignment row and one line per controller, without a final
+        newline (``|`` in a cell is escaped).
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``rows`` is neither form.
+
+    Examples
+    --------
+    >>> from fomas.analysis import to_markdown
+    >>> rows = [{"controller": "ET-SMC", "max_error_norm": 1.5, "settling_time": 3.2,
+    ...          "final_error": 0.001, "events": 120, "communication_saving_pct": 88.0}]
+    >>> print(to_markdown(rows).splitlines()[-1])
+    | ET-SMC | 1.5 | — | 3.20 | — | 0.001 | 120 | 88.0 |
     """
     table = _table(rows)
     cols = _columns(table)
@@ -172,8 +204,26 @@ def _latex_escape(text: str) -> str:
 def to_latex(rows: Any, *, booktabs: bool = True) -> str:
     r"""The comparison table as a LaTeX ``tabular`` (null as "—").
 
-    ``rows`` as in :func:`to_markdown`; ``booktabs`` uses ``\toprule``/``\midrule``/
-    ``\bottomrule`` (the ``booktabs`` package), else ``\hline``.
+    The columns are those of :func:`to_markdown`; LaTeX's special characters in the
+    cells and headers are escaped.
+
+    Parameters
+    ----------
+    rows : mapping or list of dict
+        ``{controller name: summary}`` or the list from :func:`compare_table`.
+    booktabs : bool, optional
+        Use ``\toprule``/``\midrule``/``\bottomrule`` (the ``booktabs`` package),
+        else ``\hline``.
+
+    Returns
+    -------
+    str
+        The ``tabular`` environment, without a final newline.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``rows`` is neither form.
 
     Examples
     --------
@@ -211,7 +261,37 @@ def to_csv(rows: Any, path: str | os.PathLike[str]) -> Path:
     """Write the comparison table as CSV (header = the keys of :data:`TABLE_COLUMNS`).
 
     Numbers are written at full precision, nulls as empty cells; the file is written
-    atomically. ``rows`` as in :func:`to_markdown`. Returns the path.
+    atomically, its folder created if needed. Where a row has ``gap_to_bound``, the
+    keys of the bound's columns follow.
+
+    Parameters
+    ----------
+    rows : mapping or list of dict
+        ``{controller name: summary}`` or the list from :func:`compare_table`.
+    path : str or os.PathLike
+        The file to write.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``rows`` is neither form.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from fomas.analysis import to_csv
+    >>> rows = [{"controller": "PID", "max_error_norm": 2.0, "settling_time": None,
+    ...          "final_error": 0.5, "events": 10, "communication_saving_pct": 0.0}]
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     print(to_csv(rows, Path(d) / "table1.csv").read_text(), end="")
+    controller,max_error_norm,late_max_error,settling_time,settling_time_5pct,final_error,events,communication_saving_pct
+    PID,2.0,,,,0.5,10,0.0
     """
     table = _table(rows)
     buf = io.StringIO()
@@ -226,7 +306,27 @@ def to_csv(rows: Any, path: str | os.PathLike[str]) -> Path:
 
 
 def format_table(summary: Mapping[str, Any]) -> str:
-    """A plain-text table of a :func:`summary` for the terminal (fixed width).
+    """A plain-text table of a :func:`~fomas.analysis.summary` for the terminal (fixed width).
+
+    A heading line (scenario, seed, ``q``, ``h`` and ``t_end`` in seconds, status), one
+    line per follower, two lines of swarm metrics where ``summary["swarm"]`` is not
+    empty, and one line per claim (with its bound, where ``fomas bound`` computed one).
+
+    Parameters
+    ----------
+    summary : mapping
+        A :func:`fomas.analysis.summary` dict (at least ``followers``; missing
+        metrics print as "—").
+
+    Returns
+    -------
+    str
+        The table, lines joined by newlines (no final newline).
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``summary`` is not a mapping with ``followers``.
 
     Examples
     --------

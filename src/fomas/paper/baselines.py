@@ -105,7 +105,29 @@ def baseline_overrides(sc) -> dict[str, list[str]]:
     """``{row name: --set overrides}`` for table 1 on the scenario ``sc``.
 
     Each row replaces the ``[controller]`` table (and, for the time-triggered rows, the
-    ``[trigger]`` table) whole.
+    ``[trigger]`` table) whole. The sliding-mode surface ``C``, gain ``K`` and the
+    adaptation settings come from ``[compare]``, else from the scenario's controller
+    when it is the sliding-mode law, else from the defaults in the module docstring.
+
+    Parameters
+    ----------
+    sc : fomas.scenario.Scenario
+        The scenario every row starts from.
+
+    Returns
+    -------
+    dict of str to list of str
+        ``{row name: overrides}`` for the rows of :data:`BASELINES`, in that order,
+        each a list of ``key=value`` items for
+        :meth:`fomas.scenario.Scenario.with_overrides` (or ``--set``); plus
+        ``"scenario law"`` with no overrides when the scenario's law is not the
+        sliding-mode law.
+
+    Raises
+    ------
+    fomas.errors.ConfigError
+        When the rows' surface cannot be built: no shared ``B`` to derive it from, a
+        malformed ``compare.C``, or ``C B`` not invertible.
 
     Examples
     --------
@@ -154,7 +176,48 @@ def _settle(row: dict) -> float:
 
 
 def table1_claims(table: list[dict], summaries: dict[str, dict]) -> list[dict]:
-    """Table 1's ordering claims, judged on the measured rows (``compare_table`` output)."""
+    """Table 1's ordering claims, judged on the measured rows (``compare_table`` output).
+
+    Four claims, each ``{"claim", "source": "table 1", "holds", "measured"}``: the
+    proposed scheme settles fastest (every follower within 5 % of its initial error),
+    then fault tolerance + saturation, then fault tolerance only; the proposed scheme
+    has the smallest error over the second half of the run; it has fewer events than
+    the two time-triggered fault-tolerant rows; and without fault tolerance the swarm
+    does not settle (the run did not end ``"ok"``, or never all within 5 %).
+
+    Parameters
+    ----------
+    table : list of dict
+        The rows of :func:`fomas.analysis.compare_table`, found by their
+        ``controller``; read are ``settling_time_5pct``, ``late_max_error`` and
+        ``events``, and ``final_error`` of the first row.
+    summaries : dict of str to dict
+        ``{row name: summary(ds)}``; only the ``status`` of the
+        ``"no fault tolerance"`` row is read.
+
+    Returns
+    -------
+    list of dict
+        The four claims in the order above, or ``[]`` when a row of
+        :data:`BASELINES` is missing from ``table``. A null settling time or late
+        error counts as infinite.
+
+    Examples
+    --------
+    >>> from fomas.paper.baselines import BASELINES, table1_claims
+    >>> def row(name, settle, late, events, final=0.0):
+    ...     return {"controller": name, "settling_time_5pct": settle, "late_max_error": late,
+    ...             "events": events, "final_error": final}
+    >>> table = [row(BASELINES[0], None, 3.0, 6000, final=2.5), row(BASELINES[1], 40.0, 0.2, 6000),
+    ...          row(BASELINES[2], 25.0, 0.05, 6000), row(BASELINES[3], 18.0, 0.01, 900)]
+    >>> out = table1_claims(table, {BASELINES[0]: {"status": "ok"}})
+    >>> [c["holds"] for c in out]
+    [True, True, True, True]
+    >>> print(out[0]["measured"])
+    proposed (event-triggered): all within 5 % from 18 s; fault tolerance + saturation: all within 5 % from 25 s; fault tolerance only: all within 5 % from 40 s
+    >>> table1_claims(table[:3], {})
+    []
+    """  # noqa: E501
     by = {r["controller"]: r for r in table}
     if not all(b in by for b in BASELINES):
         return []

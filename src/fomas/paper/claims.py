@@ -104,16 +104,18 @@ def claims(
 
     Parameters
     ----------
-    ds
-        A run's dataset.
-    metrics
-        Its :func:`summary` (computed when None); containment and events are read from
-        it, the error curve from ``ds``.
-    threshold, within
+    ds : xarray.Dataset
+        A run's dataset (see :mod:`fomas.analysis.metrics`).
+    metrics : mapping or None, optional
+        Its :func:`~fomas.analysis.summary` (computed when None); containment, settling
+        and events are read from it, the error curve from ``ds``.
+    threshold : float, optional
         The abstract's claim: the swarm-average error norm stays at or below
-        ``threshold`` for every saved ``t >= within`` (0.02 and 5 s in the paper).
-    realization
-        As in :func:`summary`.
+        ``threshold`` (> 0) for every saved ``t >= within`` (0.02 in the paper).
+    within : float, optional
+        The time of the abstract's claim, in seconds (5 s in the paper).
+    realization : int or None, optional
+        Which realization, as in :func:`~fomas.analysis.summary`.
 
     Returns
     -------
@@ -122,7 +124,40 @@ def claims(
         (source ``"abstract"``), containment in the hull (``"section 5"``), every
         follower settled into the summary's band by 5.2 s (``"table 2"``) and the
         saving against periodic communication (``"table 1"``, holds when > 0). A run
-        that did not end ``"ok"`` fails the first three.
+        that did not end ``"ok"`` fails the first three. ``measured`` says, in words,
+        what the verdict rests on.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``ds`` is not a dataset or lacks what is measured, ``threshold`` is not
+        positive, ``within`` is not a number, or ``metrics`` is not a summary dict.
+
+    Examples
+    --------
+    Two followers whose errors decay as ``exp(-t)`` and ``exp(-2 t)``:
+
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.analysis import claims
+    >>> t = np.linspace(0.0, 10.0, 101)  # s
+    >>> e = np.exp(-np.outer(t, [1.0, 2.0]))[:, :, None]  # (time, follower, state)
+    >>> u = np.zeros((t.size, 2, 1))
+    >>> ds = xr.Dataset(
+    ...     {"e": (("time", "follower", "state"), e),
+    ...      "u_raw": (("time", "follower", "input"), u),
+    ...      "u_sat": (("time", "follower", "input"), u),
+    ...      "hull_distance": (("time", "follower"), np.zeros((t.size, 2))),
+    ...      "event_time": ("event", [0.0, 1.0, 0.0]),
+    ...      "event_follower": ("event", [0, 0, 1])},
+    ...     coords={"time": t},
+    ...     attrs={"scenario_name": "demo", "seed": 0, "q": 0.9, "h": 0.1, "t_end": 10.0,
+    ...            "status": "ok", "n_steps_periodic": 100, "u_min": -1.0, "u_max": 1.0})
+    >>> [(c["source"], c["holds"]) for c in claims(ds)]
+    [('abstract', True), ('section 5', True), ('table 2', True), ('table 1', True)]
+    >>> abstract = claims(ds, within=1.0)[0]
+    >>> abstract["holds"], abstract["measured"]
+    (False, 'mean error at most 0.252 for t >= 1 s, below 0.02 from t = 3.26 s')
     """
     ds = _check_dataset(ds)
     threshold = positive_float("threshold", threshold)

@@ -27,7 +27,46 @@ __all__ = ["Batch", "BatchResult", "run_batch"]
 
 @dataclass(frozen=True)
 class Batch:
-    """What to run: grid point ``g``'s scenario and the realizations ``[r0, r1)``."""
+    """What to run: grid point ``g``'s scenario and the realizations ``[r0, r1)``.
+
+    A batch is one task of a sweep, what the driver hands to a Dask worker (or runs
+    itself): :func:`run_batch` runs its realizations in one engine call and measures
+    each one.
+
+    Parameters
+    ----------
+    g : int
+        The grid point (see :mod:`fomas.sweep.grid`); it is the first element of every
+        realization's seed key, ``SeedSequence(simulation.seed, spawn_key=(g, r))``.
+    r0 : int
+        The first realization of the batch.
+    r1 : int
+        One past the last realization of the batch (``r1`` is exclusive).
+    scenario : fomas.scenario.Scenario
+        The scenario of grid point ``g``, with the sweep's ``--set`` and grid overrides
+        applied (as :meth:`fomas.sweep.grid.Grid.check` gives it).
+    save_series : bool, optional
+        Also keep every realization's time series (``series`` of the
+        :class:`BatchResult`).
+    band : float, optional
+        Absolute error band of the settling times, passed to
+        :func:`fomas.analysis.per_realization_metrics`.
+    hull_tol : float, optional
+        Hull distance up to which a follower counts as contained, passed to
+        :func:`fomas.analysis.per_realization_metrics`.
+
+    See Also
+    --------
+    run_batch : Run and measure the batch.
+
+    Examples
+    --------
+    >>> from fomas.scenario import load
+    >>> from fomas.sweep.batch import Batch
+    >>> b = Batch(g=3, r0=8, r1=12, scenario=load("platoon"))
+    >>> b.n, b.name
+    (4, 'g000003-r00000008-00000012')
+    """
 
     g: int
     r0: int
@@ -39,6 +78,7 @@ class Batch:
 
     @property
     def n(self) -> int:
+        """Number of realizations in the batch, ``r1 - r0``."""
         return self.r1 - self.r0
 
     @property
@@ -49,7 +89,46 @@ class Batch:
 
 @dataclass
 class BatchResult:
-    """The batch's per-realization metrics (and time series if asked), as datasets."""
+    """The batch's per-realization metrics (and time series if asked), as datasets.
+
+    What :func:`run_batch` gives back; the store commits it as it is
+    (:meth:`fomas.sweep.store.Store.commit`).
+
+    Parameters
+    ----------
+    batch : Batch
+        The batch that was run.
+    metrics : xarray.Dataset
+        :func:`fomas.analysis.per_realization_metrics` of every realization, with dims
+        ``(realization,)`` and ``(realization, follower)`` and the coordinate
+        ``realization`` labelled ``r0 .. r1-1``; its attributes ``grid_point``, ``r0``
+        and ``r1`` say where it belongs.
+    series : list of xarray.Dataset, optional
+        With ``batch.save_series``: the time series of the realizations, one dataset
+        per engine call (more than one when the batch was split), each with a
+        ``realization`` dim labelled as in the sweep, ``event_realization`` shifted
+        to those labels, and the attribute ``grid_point``. Empty otherwise.
+    warnings : list of str, optional
+        The distinct messages of the warnings the runs raised, sorted.
+    wall_time : float, optional
+        Wall-clock time of :func:`run_batch`, in seconds.
+    splits : int, optional
+        How many engine calls were rerun in halves because one of their realizations
+        diverged.
+
+    Examples
+    --------
+    >>> from fomas.scenario import load
+    >>> from fomas.sweep.batch import Batch, run_batch
+    >>> sc = load("platoon").with_overrides(["simulation.t_end=0.1"])
+    >>> res = run_batch(Batch(0, 0, 2, sc, save_series=True))
+    >>> res.batch.name, res.splits, res.warnings
+    ('g000000-r00000000-00000002', 0, [])
+    >>> len(res.series), dict(res.series[0].sizes)["realization"]
+    (1, 2)
+    >>> res.wall_time > 0
+    True
+    """
 
     batch: Batch
     metrics: xr.Dataset
@@ -118,7 +197,47 @@ def _metrics(ds: xr.Dataset, r0: int, n: int, band: float, hull_tol: float) -> x
 
 
 def run_batch(b: Batch) -> BatchResult:
-    """Run and measure one batch (see the module docstring)."""
+    """Run and measure one batch (see the module docstring).
+
+    The realizations ``b.r0 .. b.r1-1`` run in one call of the engine, realization
+    ``r`` seeded ``SeedSequence(simulation.seed, spawn_key=(b.g, r))``. When that call
+    stops because a realization diverged, it is rerun in halves until each diverging
+    realization runs alone, so the metrics of every realization are those it has when
+    run alone. Warnings raised by the simulations are recorded in the result, not
+    shown.
+
+    Parameters
+    ----------
+    b : Batch
+        What to run.
+
+    Returns
+    -------
+    BatchResult
+        The metrics of every realization of the batch (and their series, with
+        ``b.save_series``).
+
+    Examples
+    --------
+    Realization 1 gives the same bits in a batch of three as alone:
+
+    >>> import numpy as np
+    >>> from fomas.scenario import load
+    >>> from fomas.sweep.batch import Batch, run_batch
+    >>> sc = load("platoon").with_overrides(["simulation.t_end=0.1"])
+    >>> three = run_batch(Batch(0, 0, 3, sc))
+    >>> alone = run_batch(Batch(0, 1, 2, sc))
+    >>> dict(three.metrics.sizes), three.metrics["realization"].values.tolist()
+    ({'realization': 3, 'follower': 6}, [0, 1, 2])
+    >>> all(
+    ...     np.array_equal(three.metrics[v].sel(realization=1), alone.metrics[v].sel(realization=1),
+    ...                    equal_nan=True)
+    ...     for v in three.metrics.data_vars
+    ... )
+    True
+    >>> three.metrics["diverged"].values.tolist()
+    [False, False, False]
+    """
     t0 = time.perf_counter()
     caught: list[str] = []
     splits = [0]

@@ -43,6 +43,22 @@ _OPEN, _CLOSE = "[{(", "]})"
 def split_values(text: str) -> list[str]:
     """Split ``v1,v2,...`` at the commas outside brackets, braces and quotes.
 
+    Each piece is stripped of the spaces around it; nothing else is parsed, so the
+    pieces stay in TOML syntax as written.
+
+    Parameters
+    ----------
+    text : str
+        The values of one ``--grid`` item, the text after its ``=``.
+
+    Returns
+    -------
+    list of str
+        The values as written, in order (one empty string for an empty ``text``).
+
+    Examples
+    --------
+    >>> from fomas.sweep.grid import split_values
     >>> split_values("1, [1, 2], { uniform = [0, 1] }, 'a,b'")
     ['1', '[1, 2]', '{ uniform = [0, 1] }', "'a,b'"]
     """
@@ -76,14 +92,73 @@ def _typed(raw: str) -> Any:
 
 @dataclass(frozen=True)
 class Grid:
-    """The keys of a sweep and their values (as written), in the order given."""
+    """The keys of a sweep and their values (as written), in the order given.
+
+    Grid point ``g`` indexes the cartesian product of :attr:`values`, the last key
+    varying fastest (as :func:`itertools.product`). Build one with :meth:`parse`; a grid
+    without keys has a single point, the scenario itself.
+
+    Parameters
+    ----------
+    keys : tuple of str, optional
+        Dotted key paths as ``--set`` takes them (``simulation.q``).
+    values : tuple of tuple of str, optional
+        The values of each key, as written (TOML syntax), one tuple per key.
+
+    See Also
+    --------
+    fomas.sweep.runner.sweep : Run a sweep over a grid.
+
+    Examples
+    --------
+    >>> from fomas.sweep.grid import Grid
+    >>> grid = Grid.parse(["simulation.q=0.8,0.9", "trigger.kind=eq4,periodic,theorem3"])
+    >>> grid.keys, grid.shape, grid.size
+    (('simulation.q', 'trigger.kind'), (2, 3), 6)
+    >>> grid.point_sets(4)
+    ['simulation.q=0.9', 'trigger.kind=periodic']
+    >>> Grid().size, Grid().point_sets(0)
+    (1, [])
+    """
 
     keys: tuple[str, ...] = ()
     values: tuple[tuple[str, ...], ...] = ()
 
     @classmethod
     def parse(cls, specs: list[str] | tuple[str, ...]) -> Grid:
-        """Parse ``key.path=v1,v2,...`` items (syntax only; see :meth:`check`)."""
+        """Parse ``key.path=v1,v2,...`` items (syntax only; see :meth:`check`).
+
+        Values are split with :func:`split_values`. Whether the keys exist in the
+        scenario and the values fit them is checked by :meth:`check`.
+
+        Parameters
+        ----------
+        specs : list of str or tuple of str
+            ``--grid`` items, ``table.key=v1,v2,...``, one per key; None or empty for
+            a grid without keys.
+
+        Returns
+        -------
+        Grid
+            The keys and values in the order given.
+
+        Raises
+        ------
+        fomas.errors.ConfigError
+            When an item has no ``=``, its key is not ``table.key``, a key is given
+            twice, a value is empty, or a value is given twice (``1`` and ``1.0``
+            count as the same).
+
+        Examples
+        --------
+        >>> from fomas.sweep.grid import Grid
+        >>> Grid.parse(["fault.rho={ uniform = [0.5, 1.0] },1.0"]).values
+        (('{ uniform = [0.5, 1.0] }', '1.0'),)
+        >>> Grid.parse(["simulation.q=0.9,0.90"])
+        Traceback (most recent call last):
+        ...
+        fomas.errors.ConfigError: --grid simulation.q: value '0.90' is given twice
+        """
         keys: list[str] = []
         values: list[tuple[str, ...]] = []
         for item in specs or ():
@@ -115,6 +190,7 @@ class Grid:
 
     @property
     def shape(self) -> tuple[int, ...]:
+        """Number of values of each key, in key order (``()`` without keys)."""
         return tuple(len(v) for v in self.values)
 
     @property
@@ -123,18 +199,73 @@ class Grid:
         return math.prod(self.shape)
 
     def point_sets(self, g: int) -> list[str]:
-        """The ``key=value`` overrides of grid point ``g``."""
+        """The ``key=value`` overrides of grid point ``g``.
+
+        Parameters
+        ----------
+        g : int
+            The grid point, in ``[0, size - 1]``.
+
+        Returns
+        -------
+        list of str
+            One ``key=value`` item per key (values as written), ready for ``--set``
+            or :meth:`fomas.scenario.Scenario.with_overrides`; empty without keys.
+
+        Raises
+        ------
+        fomas.errors.ConfigError
+            When ``g`` is out of range.
+
+        Examples
+        --------
+        >>> from fomas.sweep.grid import Grid
+        >>> grid = Grid.parse(["a.x=1,2", "b.y=10,20,30"])
+        >>> grid.point_sets(1), grid.point_sets(3)
+        (['a.x=1', 'b.y=20'], ['a.x=2', 'b.y=10'])
+        """
         if not 0 <= g < self.size:
             raise ConfigError(f"grid point must be in [0, {self.size - 1}], got {g}")
         idx = np.unravel_index(g, self.shape) if self.keys else ()
         return [f"{k}={v[int(i)]}" for k, v, i in zip(self.keys, self.values, idx, strict=True)]
 
     def points(self) -> list[tuple[str, ...]]:
-        """Every grid point's values, in grid-point order."""
+        """Every grid point's values, in grid-point order.
+
+        Returns
+        -------
+        list of tuple of str
+            ``points()[g]`` holds grid point ``g``'s value of each key, as written;
+            ``[()]`` without keys.
+
+        Examples
+        --------
+        >>> from fomas.sweep.grid import Grid
+        >>> Grid.parse(["a.x=1,2", "b.y=10,20"]).points()
+        [('1', '10'), ('1', '20'), ('2', '10'), ('2', '20')]
+        """
         return list(itertools.product(*self.values))
 
     def coords(self) -> dict[str, np.ndarray]:
-        """One coordinate per key: numbers where every value is a number, else the text."""
+        """One coordinate per key: numbers where every value is a number, else the text.
+
+        These label the grid dims of the sweep's metrics.
+
+        Returns
+        -------
+        dict of str to numpy.ndarray
+            ``{key: values}`` in key order, each of shape ``(len(values),)``: float when
+            every value is a number and one is a float, int64 when all are integers,
+            else the values as written (str).
+
+        Examples
+        --------
+        >>> from fomas.sweep.grid import Grid
+        >>> grid = Grid.parse(["simulation.q=0.8,1", "network.followers=4,8", "trigger.kind=eq4"])
+        >>> c = grid.coords()
+        >>> {k: v.tolist() for k, v in c.items()}
+        {'simulation.q': [0.8, 1.0], 'network.followers': [4, 8], 'trigger.kind': ['eq4']}
+        """
         out = {}
         for key, vals in zip(self.keys, self.values, strict=True):
             typed = [_typed(v) for v in vals]
@@ -148,7 +279,43 @@ class Grid:
     def check(self, base: Any, sets: list[str]) -> list[Any]:
         """The scenario of every grid point, each validated; bad keys or values refused.
 
-        ``base`` is the loaded :class:`~fomas.scenario.Scenario` (without ``sets``).
+        Every value is first tried alone on ``base`` with ``sets``, then every point's
+        scenario is built and its swarm validated (nothing is simulated).
+
+        Parameters
+        ----------
+        base : fomas.scenario.Scenario
+            The loaded scenario, without ``sets``.
+        sets : list of str
+            The sweep's ``key=value`` overrides, applied to every point before the
+            grid's own.
+
+        Returns
+        -------
+        list of fomas.scenario.Scenario
+            ``base.with_overrides([*sets, *point_sets(g)])`` for every grid point ``g``,
+            in grid-point order.
+
+        Raises
+        ------
+        fomas.errors.ConfigError
+            When a grid key is also in ``sets``, a value is refused by the scenario, or a
+            grid point's swarm does not validate (the message names the point).
+
+        Examples
+        --------
+        >>> from fomas.scenario import load
+        >>> from fomas.sweep.grid import Grid
+        >>> grid = Grid.parse(["simulation.q=0.8,0.9"])
+        >>> points = grid.check(load("platoon"), ["simulation.t_end=0.1"])
+        >>> [sc.data["simulation"]["q"] for sc in points]
+        [0.8, 0.9]
+        >>> points[1].overrides
+        ['simulation.t_end=0.1', 'simulation.q=0.9']
+        >>> grid.check(load("platoon"), ["simulation.q=0.7"])  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        fomas.errors.ConfigError: --grid simulation.q: the key is also given with --set; ...
         """
         set_keys = {s.split("=", 1)[0].strip() for s in sets if "=" in s}
         for key in self.keys:

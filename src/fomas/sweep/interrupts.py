@@ -31,15 +31,66 @@ GRACE_S = 8.0
 
 
 class Interrupted(KeyboardInterrupt):
-    """A sweep stopped by SIGINT; ``str()`` says what was kept and how to resume."""
+    """A sweep stopped by SIGINT; ``str()`` says what was kept and how to resume.
+
+    A subclass of :class:`KeyboardInterrupt`, so code that handles Ctrl-C handles it
+    too. :class:`Interrupts` raises it with the line its ``note`` returns.
+
+    Examples
+    --------
+    >>> from fomas.sweep.interrupts import Interrupted
+    >>> try:
+    ...     raise Interrupted("committed batches are kept in out (4 of 8 realizations)")
+    ... except KeyboardInterrupt as exc:
+    ...     print(type(exc).__name__, "-", exc)
+    Interrupted - committed batches are kept in out (4 of 8 realizations)
+    """
 
 
 class Interrupts:
     """SIGINT handling for the duration of a sweep (a context manager).
 
-    ``note()`` returns the line to print (what was kept, how to resume). Use
-    :meth:`zone` around code where SIGINT must not raise: ``"dask"`` (the loop then
-    checks :attr:`requested`) and ``"commit"`` (deferred until the commit is done).
+    Entering installs the handler (only in the main thread; elsewhere nothing is
+    installed), leaving restores the previous one and cancels the grace timer. Outside
+    any :meth:`zone`, SIGINT raises :class:`Interrupted` at once. Use :meth:`zone`
+    around code where SIGINT must not raise: ``"dask"`` (the loop then checks
+    ``requested``, or calls :meth:`check`) and ``"commit"`` (deferred until the
+    commit is done). The first SIGINT also starts a timer: ``grace`` seconds later,
+    unless the context has been left by then, the process writes ``note()`` to stderr
+    and exits with status 130 (``os._exit``), whatever it is doing; a second SIGINT
+    does so at once.
+
+    Parameters
+    ----------
+    note : callable
+        Called without arguments, returns the line to print (what was kept, how to
+        resume); it is the message of every :class:`Interrupted` raised.
+    grace : float, optional
+        Seconds from the first SIGINT to the forced exit (default ``GRACE_S``,
+        8 s).
+
+    Attributes
+    ----------
+    requested : bool
+        Whether SIGINT came while the handler was installed.
+
+    Examples
+    --------
+    A SIGINT in a zone is recorded, and raised as :class:`Interrupted` when the zone
+    is left:
+
+    >>> import os
+    >>> import signal
+    >>> from fomas.sweep.interrupts import Interrupted, Interrupts
+    >>> with Interrupts(lambda: "2 of 4 realizations kept") as intr:
+    ...     try:
+    ...         with intr.zone("commit"):
+    ...             os.kill(os.getpid(), signal.SIGINT)
+    ...             print("commit done, requested:", intr.requested)
+    ...     except Interrupted as exc:
+    ...         print("stopped:", exc)
+    commit done, requested: True
+    stopped: 2 of 4 realizations kept
     """
 
     def __init__(self, note: Callable[[], str], grace: float = GRACE_S) -> None:
@@ -68,9 +119,36 @@ class Interrupts:
     # -- zones -------------------------------------------------------------------------------
     @contextlib.contextmanager
     def zone(self, name: str) -> Iterator[None]:
-        """SIGINT inside does not raise (it is recorded); leaving the outermost zone with
-        a request pending raises :class:`Interrupted`, and so does an error raised in a
-        zone after SIGINT (a cluster whose workers the Ctrl-C reached as they started)."""
+        """A context in which SIGINT does not raise: it is recorded in ``requested``.
+
+        Leaving the outermost zone with a request pending raises :class:`Interrupted`,
+        and so does an error raised in a zone after SIGINT (a cluster whose workers the
+        Ctrl-C reached as they started). Zones nest.
+
+        Parameters
+        ----------
+        name : str
+            A label for the zone; the sweep uses ``"dask"`` and ``"commit"``. Every
+            zone behaves the same whatever its name.
+
+        Raises
+        ------
+        Interrupted
+            On leaving the outermost zone after SIGINT, or in place of an
+            :class:`Exception` raised inside after SIGINT.
+
+        Examples
+        --------
+        Without SIGINT, a zone changes nothing:
+
+        >>> from fomas.sweep.interrupts import Interrupts
+        >>> with Interrupts(lambda: "nothing was written") as intr:
+        ...     with intr.zone("dask"):
+        ...         with intr.zone("commit"):
+        ...             intr.check()
+        >>> intr.requested
+        False
+        """
         self._zones.append(name)
         try:
             yield
@@ -84,7 +162,13 @@ class Interrupts:
             raise Interrupted(self.note())
 
     def check(self) -> None:
-        """Raise :class:`Interrupted` if SIGINT came (call at a safe point of a loop)."""
+        """Raise :class:`Interrupted` if SIGINT came (call at a safe point of a loop).
+
+        Raises
+        ------
+        Interrupted
+            When ``requested`` is set, with the line ``note()`` returns.
+        """
         if self.requested:
             raise Interrupted(self.note())
 

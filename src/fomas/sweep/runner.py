@@ -56,7 +56,23 @@ BATCH_BYTES = 2 * 2**30
 
 
 def default_workers() -> int:
-    """The number of cores this process may use."""
+    """The number of cores this process may use.
+
+    The default number of worker processes of the embedded Dask cluster.
+
+    Returns
+    -------
+    int
+        The size of the process's CPU affinity set (``os.sched_getaffinity``), or
+        ``os.cpu_count()`` where that is not available; at least 1.
+
+    Examples
+    --------
+    >>> import os
+    >>> from fomas.sweep.runner import default_workers
+    >>> 1 <= default_workers() <= os.cpu_count()
+    True
+    """
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
@@ -67,10 +83,55 @@ def default_workers() -> int:
 class SweepResult:
     """What :func:`sweep` did and gave.
 
-    ``metrics``: every realization's metrics, dims (grid keys..., realization[,
-    follower]); ``stats``: :func:`fomas.sweep.stats.stats` of it; ``computed``: the
-    realizations computed by this call (0 when the store was complete); ``batches``:
-    the batches committed by this call; ``files``: what was written besides the store.
+    Parameters
+    ----------
+    store : pathlib.Path
+        The store's directory, ``out``.
+    metrics : xarray.Dataset
+        Every realization's metrics (:func:`fomas.analysis.per_realization_metrics`),
+        dims ``(grid keys..., realization)`` and ``(grid keys..., realization,
+        follower)``, one dim per grid key labelled by
+        :meth:`fomas.sweep.grid.Grid.coords`; ``done`` marks the realizations in the
+        store. Its attributes hold the scenario's name and text, the ``--set`` and
+        ``--grid`` items, ``runs`` and the seeding rule. Written as ``metrics.nc``.
+    stats : xarray.Dataset
+        :func:`fomas.sweep.stats.stats` of ``metrics`` (a leading ``stat`` dim instead
+        of ``realization``). Written as ``stats.nc``.
+    computed : int
+        The realizations computed by this call (0 when the store was complete).
+    batches : int
+        The batches committed by this call.
+    total : int
+        Realizations of the sweep: grid points times ``runs``.
+    wall_time : float
+        Wall-clock time of the call, in seconds.
+    warnings : list of str, optional
+        The distinct messages of the warnings raised while checking the grid and
+        running this call's batches, sorted.
+    files : list of pathlib.Path, optional
+        What was written besides the batches: ``metrics.nc``, ``stats.nc``,
+        ``summary.csv``, ``summary.md`` and, with ``figures=True``, the figures of
+        :func:`fomas.sweep.stats.figures`.
+    batch_size : int or None, optional
+        Realizations per batch in this call; None when nothing was computed.
+    workers : int, optional
+        Dask workers this call ran on; 0 in the calling process, or when nothing was
+        computed.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from fomas.sweep import sweep
+    >>> with tempfile.TemporaryDirectory() as out:
+    ...     res = sweep("platoon", 2, out, sets=["simulation.t_end=0.1"], workers=0,
+    ...                 figures=False)
+    ...     names = [p.name for p in res.files]
+    >>> res.computed, res.total, res.batches, res.batch_size, res.workers
+    (2, 2, 1, 2, 0)
+    >>> names
+    ['metrics.nc', 'stats.nc', 'summary.csv', 'summary.md']
+    >>> dict(res.metrics["settling_time"].sizes), res.stats["stat"].values.tolist()[:3]
+    ({'realization': 2, 'follower': 6}, ['n', 'mean', 'std'])
     """
 
     store: Path
@@ -262,9 +323,33 @@ def _n_workers(client: Any) -> int:
 
 
 def realization_bytes(sc: Any) -> int:
-    """A rough upper estimate of the memory one realization of ``sc`` takes in a batch:
-    its recorded series, history and (worst-case) events, as
-    :meth:`fomas.scenario.Scenario.footprint` estimates them."""
+    """A rough upper estimate of the memory one realization of ``sc`` takes in a batch.
+
+    Its recorded series, history and (worst-case) events, as
+    :meth:`fomas.scenario.Scenario.footprint` estimates them. The automatic batch size
+    of :func:`sweep` keeps a batch within :data:`BATCH_BYTES` with it.
+
+    Parameters
+    ----------
+    sc : fomas.scenario.Scenario
+        The scenario of a grid point.
+
+    Returns
+    -------
+    int
+        The estimate, in bytes.
+
+    Examples
+    --------
+    >>> from fomas.scenario import load
+    >>> from fomas.sweep.runner import realization_bytes
+    >>> sc = load("platoon")
+    >>> fp = sc.footprint(R=1)
+    >>> realization_bytes(sc) == fp.series + fp.history + fp.events
+    True
+    >>> realization_bytes(sc.with_overrides(["simulation.t_end=60"])) > realization_bytes(sc)
+    True
+    """
     fp = sc.footprint(R=1)
     return fp.series + fp.history + fp.events
 
@@ -500,52 +585,117 @@ def sweep(
 ) -> SweepResult:
     """Run ``runs`` realizations at every grid point into the store ``out``; resume it.
 
+    Realization ``r`` of grid point ``g`` is seeded
+    ``SeedSequence(simulation.seed, spawn_key=(g, r))``, so its metrics are the same
+    bits whatever the batch size and the number of workers, and the same as
+    ``fomas run NAME --set ... --grid-point g --realization r``. Only the
+    realizations missing from the store are computed; the statistics, tables and
+    figures are then written from the whole store.
+
     Parameters
     ----------
-    scenario
-        A shipped scenario's name, a TOML file, or a :class:`~fomas.scenario.Scenario`.
-    runs
-        Realizations per grid point: ``r = 0 .. runs-1``.
-    out
+    scenario : str or fomas.scenario.Scenario
+        A shipped scenario's name, a TOML file, or a :class:`~fomas.scenario.Scenario`
+        (whose own overrides count as ``sets``).
+    runs : int
+        Realizations per grid point (>= 1): ``r = 0 .. runs-1``.
+    out : str or os.PathLike
         The store's directory (created; resumed when it holds this sweep).
-    grid
+    grid : sequence of str, optional
         ``table.key=v1,v2,...`` items; grid point ``g`` indexes their product in the
-        order given, the last key fastest (see :mod:`fomas.sweep.grid`).
-    sets
+        order given, the last key fastest (see :mod:`fomas.sweep.grid`). Empty: one
+        grid point, the scenario.
+    sets : sequence of str, optional
         ``table.key=value`` overrides applied to every grid point (before the grid's).
-    workers
-        Worker processes of the embedded local cluster (default: the number of cores);
-        0 runs the batches in this process, without Dask.
-    scheduler
+    workers : int or None, optional
+        Worker processes of the embedded local cluster (default: the number of cores,
+        :func:`default_workers`); 0 runs the batches in this process, without Dask.
+    scheduler : str or None, optional
         Address of an existing Dask scheduler to use instead (``tcp://host:port``, or
-        ``tls://host:port`` with ``security``).
-    batch
-        Realizations per batch (one engine call); default: enough batches for two per
-        worker, at most :data:`DEFAULT_MAX_BATCH` and about :data:`BATCH_BYTES` of
-        memory (:func:`realization_bytes`). Results do not depend on it.
-    save_series
+        ``tls://host:port`` with ``security``); its workers must import the same
+        fomas. Not together with ``workers``.
+    batch : int or None, optional
+        Realizations per batch (one engine call, >= 1); default: enough batches for
+        two per worker, at most :data:`DEFAULT_MAX_BATCH` and about
+        :data:`BATCH_BYTES` of memory (:func:`realization_bytes`). Results do not
+        depend on it.
+    save_series : bool, optional
         Also store every realization's full time series (``series/`` in the store).
-    force
-        Replace whatever is at ``out``.
-    figures
-        Write the figures (``out/figures``).
-    progress
+    force : bool, optional
+        Replace the store at ``out`` (only a store fomas wrote, holding nothing else).
+    figures : bool, optional
+        Write the figures (``out/figures``, :func:`fomas.sweep.stats.figures`).
+    progress : bool, optional
         Show a progress bar on stderr.
-    band, hull_tol
-        As in :func:`fomas.analysis.summary`.
-    on_commit
-        Called as ``on_commit(batch, done, total)`` after each batch is committed.
-    security
-        A :class:`distributed.security.Security` for ``scheduler`` (see
-        :func:`security`); the embedded cluster makes its own temporary credentials.
-
-    Interrupts: SIGINT stops the sweep within a few seconds (see
-    :mod:`fomas.sweep.interrupts`) with :class:`~fomas.sweep.interrupts.Interrupted`,
-    every committed batch intact; calling ``sweep`` again resumes.
+    band : float, optional
+        Absolute error band of the settling times, as in
+        :func:`fomas.analysis.summary`.
+    hull_tol : float, optional
+        Hull distance up to which a follower counts as contained, as in
+        :func:`fomas.analysis.summary`.
+    on_commit : callable or None, optional
+        Called as ``on_commit(batch, done, total)`` after each batch is committed,
+        with the :class:`~fomas.sweep.batch.Batch` and the realizations in the store
+        so far and in all.
+    security : distributed.security.Security or None, optional
+        TLS credentials for ``scheduler`` (see ``fomas.sweep.runner.security``); the
+        embedded cluster makes its own temporary credentials.
 
     Returns
     -------
     SweepResult
+        The metrics and statistics of every realization in the store, what this call
+        computed, and the files written.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``runs``, ``batch`` or ``workers`` is not an integer in range, both
+        ``workers`` and ``scheduler`` are given, ``scheduler`` cannot be reached, or
+        ``out`` cannot take the store.
+    fomas.errors.ConfigError
+        When the scenario, ``sets`` or ``grid`` are refused, or ``out`` holds the
+        store of a different sweep.
+    fomas.errors.ClusterError
+        When the local cluster does not start or the scheduler is lost mid-sweep.
+    fomas.errors.OutputError
+        When a batch or a result cannot be written (the committed batches are kept).
+    fomas.sweep.interrupts.Interrupted
+        On SIGINT (see Notes).
+
+    See Also
+    --------
+    fomas.sweep.stats.stats : The statistics over realizations.
+    fomas.sweep.batch.run_batch : What each batch runs.
+
+    Notes
+    -----
+    SIGINT stops the sweep within a few seconds (see :mod:`fomas.sweep.interrupts`)
+    with :class:`~fomas.sweep.interrupts.Interrupted`, every committed batch intact;
+    calling ``sweep`` again resumes.
+
+    Examples
+    --------
+    Two orders, one realization each, in this process (``workers=0``); a second call
+    finds the store complete and computes nothing:
+
+    >>> import tempfile
+    >>> from fomas.sweep import sweep
+    >>> kw = dict(grid=["simulation.q=0.9,0.95"], sets=["simulation.t_end=0.1"],
+    ...           workers=0, figures=False)
+    >>> with tempfile.TemporaryDirectory() as out:
+    ...     res = sweep("platoon", 1, out, **kw)
+    ...     again = sweep("platoon", 1, out, **kw)
+    >>> dict(res.metrics["swarm_max_error"].sizes)
+    {'simulation.q': 2, 'realization': 1}
+    >>> res.metrics["simulation.q"].values.tolist()
+    [0.9, 0.95]
+    >>> (res.computed, res.batches), (again.computed, again.batches)
+    ((2, 2), (0, 0))
+    >>> sweep("platoon", 2, "unused", workers=2, scheduler="tcp://127.0.0.1:8786")
+    Traceback (most recent call last):
+    ...
+    fomas.errors.InputError: give `workers` (a local cluster) or `scheduler`, not both
     """
     from fomas.scenario import Scenario, load
 

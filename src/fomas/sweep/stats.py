@@ -82,7 +82,36 @@ def _grid_keys(ds: xr.Dataset) -> list[str]:
 def realization_metrics(ds: xr.Dataset, dim: str = "realization") -> list[str]:
     """The variables with one value per realization (no follower dim), headline first.
 
-    ``dim`` is ``"realization"`` in the metrics, ``"stat"`` in :func:`stats`.
+    These are the rows of the summary table and the panels of the figures.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A sweep's metrics, or their :func:`stats`.
+    dim : str, optional
+        The dim a variable must have: ``"realization"`` in the metrics, ``"stat"`` in
+        :func:`stats`.
+
+    Returns
+    -------
+    list of str
+        The names of the variables that have ``dim`` and no ``follower`` dim (``done``
+        left out): the headline metrics first, in their fixed order, then the others
+        sorted.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.sweep.stats import realization_metrics
+    >>> m = xr.Dataset(
+    ...     {"zeta": ("realization", [1.0, 2.0]),
+    ...      "diverged": ("realization", [False, False]),
+    ...      "swarm_max_error": ("realization", [0.5, 0.7]),
+    ...      "max_error": (("realization", "follower"), np.ones((2, 3))),
+    ...      "done": ("realization", [True, True])})
+    >>> realization_metrics(m)
+    ['swarm_max_error', 'diverged', 'zeta']
     """
     names = [
         str(n)
@@ -119,7 +148,48 @@ def _stat_block(x: np.ndarray) -> np.ndarray:
 def stats(ds: xr.Dataset) -> xr.Dataset:
     """:data:`STATS` over ``realization`` of every metric, only where ``done`` (if given).
 
-    Returns a dataset with the metrics' other dims and a leading ``stat`` dim.
+    For each metric and each point of its other dims, over the realizations where it
+    is finite (and ``done``; integer counts of ``-1``, padding for a follower a grid
+    point lacks, left out): ``n``, ``mean``, ``std`` (``ddof=1``), the 95 % confidence
+    interval of the mean ``mean -+ t_{0.975, n-1} std / sqrt(n)`` (``ci95_low``,
+    ``ci95_high``), and the 2.5 % and 97.5 % quantiles (``q025``, ``q975``). Booleans
+    count as 0/1, so the mean of a flag is the share of realizations where it holds.
+    A statistic that needs more values than there are is NaN (``std`` and the interval
+    with ``n = 1``; everything but ``n`` with ``n = 0``).
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A sweep's metrics (``metrics`` of a :class:`~fomas.sweep.runner.SweepResult`,
+        or :func:`fomas.analysis.per_realization_metrics`): variables with a
+        ``realization`` dim, optionally ``done`` (bool) of the same dims. Variables
+        without that dim are left out.
+
+    Returns
+    -------
+    xarray.Dataset
+        One float variable per metric, dims ``(stat, ...)``: a leading ``stat`` dim
+        labelled :data:`STATS`, then the metric's dims other than ``realization``
+        (grid keys, ``follower``). The coordinates and attributes of ``ds`` are kept.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.sweep.stats import stats
+    >>> dims = ("simulation.q", "realization")
+    >>> m = xr.Dataset(
+    ...     {"swarm_max_error": (dims, [[1.0, 2.0, 3.0], [4.0, 5.0, 9.0]]),
+    ...      "diverged": (dims, [[False, False, True], [False] * 3]),
+    ...      "done": (dims, [[True] * 3, [True, True, False]])},
+    ...     coords={"simulation.q": [0.8, 0.9], "realization": [0, 1, 2]})
+    >>> s = stats(m)
+    >>> dict(s["swarm_max_error"].sizes)
+    {'stat': 7, 'simulation.q': 2}
+    >>> s["swarm_max_error"].sel(stat=["n", "mean", "std"]).values.round(4).tolist()
+    [[3.0, 2.0], [2.0, 4.5], [1.0, 0.7071]]
+    >>> s["diverged"].sel(stat="mean").values.round(4).tolist()  # share diverged
+    [0.3333, 0.0]
     """
     done = ds.get("done")
     out = {}
@@ -149,7 +219,33 @@ def _point_labels(st: xr.Dataset) -> list[tuple[int, dict[str, Any]]]:
 
 
 def summary_rows(st: xr.Dataset) -> list[dict[str, Any]]:
-    """One row per grid point and per-realization metric: grid values, metric, stats."""
+    """One row per grid point and per-realization metric: grid values, metric, stats.
+
+    Parameters
+    ----------
+    st : xarray.Dataset
+        The statistics of a sweep's metrics (:func:`stats`).
+
+    Returns
+    -------
+    list of dict
+        In grid-point order, then in the order of :func:`realization_metrics`: each row
+        holds ``grid_point`` (int), the grid point's value of every grid key, ``metric``
+        (the variable's name), and the :data:`STATS` as floats (``n`` as an int; NaN
+        where a statistic does not exist).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.sweep.stats import stats, summary_rows
+    >>> m = xr.Dataset(
+    ...     {"swarm_max_error": (("simulation.q", "realization"), [[1.0, 2.0, 3.0], [4.0] * 3])},
+    ...     coords={"simulation.q": [0.8, 0.9], "realization": [0, 1, 2]})
+    >>> rows = summary_rows(stats(m))
+    >>> [(r["grid_point"], r["simulation.q"], r["metric"], r["n"], r["mean"]) for r in rows]
+    [(0, 0.8, 'swarm_max_error', 3, 2.0), (1, 0.9, 'swarm_max_error', 3, 4.0)]
+    """
     keys = _grid_keys(st)
     rows = []
     names = realization_metrics(st, "stat")
@@ -171,7 +267,36 @@ def _fmt(v: Any) -> str:
 
 
 def format_summary(st: xr.Dataset, runs: int | None = None) -> str:
-    """The summary table for the terminal: one block per grid point."""
+    """The summary table for the terminal: one block per grid point.
+
+    Each block is headed by the grid point's values, then one line per metric of
+    :func:`summary_rows`: ``n``, mean, standard deviation, the 95 % confidence interval
+    of the mean and the 2.5-97.5 % range of the realizations, with four significant
+    digits ("—" where a statistic does not exist).
+
+    Parameters
+    ----------
+    st : xarray.Dataset
+        The statistics of a sweep's metrics (:func:`stats`).
+    runs : int or None, optional
+        Realizations per grid point, added to each block's heading when given.
+
+    Returns
+    -------
+    str
+        The table, lines joined by newlines (no final newline).
+
+    Examples
+    --------
+    >>> import xarray as xr
+    >>> from fomas.sweep.stats import format_summary, stats
+    >>> m = xr.Dataset({"swarm_max_error": ("realization", [1.0, 2.0, 3.0])},
+    ...                coords={"realization": [0, 1, 2]})
+    >>> print(format_summary(stats(m), runs=3))  # doctest: +NORMALIZE_WHITESPACE
+    grid point 0: the scenario (3 runs)
+      metric              n        mean         std           95% CI of mean          2.5-97.5% range
+      swarm_max_error     3           2           1         [-0.4841, 4.484]             [1.05, 2.95]
+    """  # noqa: E501
     rows = summary_rows(st)
     keys = _grid_keys(st)
     heads = ("metric", "n", "mean", "std", "95% CI of mean", "2.5-97.5% range")
@@ -197,7 +322,37 @@ def format_summary(st: xr.Dataset, runs: int | None = None) -> str:
 
 
 def to_csv(st: xr.Dataset) -> str:
-    """The rows of :func:`summary_rows` as CSV text (full precision, empty for NaN)."""
+    """The rows of :func:`summary_rows` as CSV text (full precision, empty for NaN).
+
+    What the sweep writes as ``summary.csv``.
+
+    Parameters
+    ----------
+    st : xarray.Dataset
+        The statistics of a sweep's metrics (:func:`stats`).
+
+    Returns
+    -------
+    str
+        A header (``grid_point``, the grid keys, ``metric`` and the :data:`STATS`), then
+        one line per row, each line ended by a newline.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.sweep.stats import stats, to_csv
+    >>> m = xr.Dataset(
+    ...     {"swarm_max_error": (("simulation.q", "realization"), [[1.0, 3.0], [2.0, np.nan]])},
+    ...     coords={"simulation.q": [0.8, 0.9], "realization": [0, 1]})
+    >>> lines = to_csv(stats(m)).splitlines()
+    >>> print(lines[0])
+    grid_point,simulation.q,metric,n,mean,std,ci95_low,ci95_high,q025,q975
+    >>> lines[1].split(",")[:6]
+    ['0', '0.8', 'swarm_max_error', '2', '2.0', '1.4142135623730951']
+    >>> print(lines[2])
+    1,0.9,swarm_max_error,1,2.0,,,,2.0,2.0
+    """
     rows = summary_rows(st)
     cols = ["grid_point", *_grid_keys(st), "metric", *STATS]
     buf = io.StringIO()
@@ -211,7 +366,35 @@ def to_csv(st: xr.Dataset) -> str:
 
 
 def to_markdown(st: xr.Dataset) -> str:
-    """The rows of :func:`summary_rows` as a Markdown table ("—" for NaN)."""
+    """The rows of :func:`summary_rows` as a Markdown table ("—" for NaN).
+
+    What the sweep writes as ``summary.md``; numbers have four significant digits.
+
+    Parameters
+    ----------
+    st : xarray.Dataset
+        The statistics of a sweep's metrics (:func:`stats`).
+
+    Returns
+    -------
+    str
+        The table: a header (the grid keys, ``metric`` and the :data:`STATS`), the
+        separator line, one line per row, and a final newline.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.sweep.stats import stats, to_markdown
+    >>> m = xr.Dataset(
+    ...     {"swarm_max_error": (("simulation.q", "realization"), [[1.0, 3.0], [2.0, np.nan]])},
+    ...     coords={"simulation.q": [0.8, 0.9], "realization": [0, 1]})
+    >>> print(to_markdown(stats(m)), end="")
+    | simulation.q | metric | n | mean | std | ci95_low | ci95_high | q025 | q975 |
+    |---|---|---|---|---|---|---|---|---|
+    | 0.8 | swarm_max_error | 2 | 2 | 1.414 | -10.71 | 14.71 | 1.05 | 2.95 |
+    | 0.9 | swarm_max_error | 1 | 2 | — | — | — | 2 | 2 |
+    """
     rows = summary_rows(st)
     keys = _grid_keys(st)
     cols = [*keys, "metric", "n", "mean", "std", "ci95_low", "ci95_high", "q025", "q975"]
@@ -384,11 +567,39 @@ def _hist(m: xr.Dataset, name: str, xlabel: str, per_follower: bool) -> Figure |
 def figures(m: xr.Dataset, st: xr.Dataset, out: str | Path) -> list[Path]:
     """Write the sweep's figures to ``out``; returns the paths.
 
-    ``vs_{key}.png`` per grid key (each per-realization metric's mean against the key
-    with the 95 % CI band of the mean, a line per combination of the other keys, or
-    their average beyond eight), ``settling_time_distribution.png`` (per-follower
-    settling times of every realization) and ``events_distribution.png`` (events per
-    realization), a histogram per grid point up to six, else pooled.
+    ``vs_{key}.png`` per grid key, dots replaced by ``_`` (each per-realization
+    metric's mean against the key with the 95 % CI band of the mean, a line per
+    combination of the other keys, or their average beyond eight),
+    ``settling_time_distribution.png`` (per-follower settling times of every
+    realization, where ``m`` has ``settling_time``) and ``events_distribution.png``
+    (events per realization, where ``m`` has ``swarm_events_total``), a histogram per
+    grid point up to six, else pooled. Files are PNG at 150 dpi, written atomically.
+
+    Parameters
+    ----------
+    m : xarray.Dataset
+        A sweep's metrics (their ``done`` respected where present).
+    st : xarray.Dataset
+        Their statistics (:func:`stats`).
+    out : str or pathlib.Path
+        The folder to write to (created if needed).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written, in the order above.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import xarray as xr
+    >>> from fomas.sweep.stats import figures, stats
+    >>> m = xr.Dataset(
+    ...     {"swarm_events_total": (("simulation.q", "realization"), [[3, 5], [4, 4]])},
+    ...     coords={"simulation.q": [0.8, 0.9], "realization": [0, 1]})
+    >>> with tempfile.TemporaryDirectory() as out:
+    ...     [p.name for p in figures(m, stats(m), out)]
+    ['vs_simulation_q.png', 'events_distribution.png']
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
