@@ -609,3 +609,24 @@ def test_bad_input_is_named():
         make_figures(ds, ".", figures=["trajectory"])
     with pytest.raises(InputError, match="`rows`"):
         to_markdown("ET-SMC")
+
+
+def test_each_analysis_module_imports_first_in_a_fresh_process():
+    # fomas.paper.claims reads runs through fomas.analysis.data; imported first, it must
+    # not find fomas.analysis half-initialised
+    import subprocess
+    import sys
+
+    for mod in ("fomas.paper.claims", "fomas.analysis.metrics", "fomas.paper"):
+        r = subprocess.run([sys.executable, "-c", f"import {mod}"], capture_output=True, text=True)
+        assert r.returncode == 0, (mod, r.stderr)
+
+
+def test_events_figure_with_every_gap_equal(tmp_path):
+    # every inter-event time one step: a 30-bin histogram over a zero-width range failed
+    from fomas.cli import main
+
+    out = tmp_path / "run"
+    args = ["run", "platoon", "--out", str(out), "--quiet", "--set", "simulation.t_end=0.04"]
+    assert main(args) == 0
+    assert (out / "figures" / "events.png").stat().st_size > 0

@@ -26,7 +26,16 @@ from fomas.analysis.tables import (
     to_latex,
     to_markdown,
 )
-from fomas.paper.claims import claims
+
+
+def __getattr__(name: str):
+    # fomas.paper.claims reads runs through fomas.analysis.data: imported here eagerly, a
+    # fresh `import fomas.paper.claims` would find this package half-initialised
+    if name == "claims":
+        from fomas.paper.claims import claims
+
+        return claims
+    raise AttributeError(f"module 'fomas.analysis' has no attribute {name!r}")
 
 __all__ = [
     "FIGURES",

@@ -592,9 +592,14 @@ def _events(d: _Data) -> Figure | None:
 def _inter_event_histogram(bottom, gaps: np.ndarray, h) -> None:
     """The distribution of the inter-event times, the step ``h`` marked."""
     if gaps.size:
-        if gaps.max() / gaps.min() > 100.0:
-            bins = np.geomspace(gaps.min(), gaps.max(), 31)
+        lo, hi = float(gaps.min()), float(gaps.max())
+        if hi / lo > 100.0:
+            bins = np.geomspace(lo, hi, 31)
             bottom.set_xscale("log")
+        elif hi - lo <= 1e-6 * hi:
+            # (nearly) one value, e.g. every event a step apart: 30 bins would be narrower
+            # than the floating-point spacing there
+            bins = np.linspace(0.9 * lo, 1.1 * hi, 11)
         else:
             bins = 30
         bottom.hist(gaps, bins=bins, color="tab:blue", alpha=0.8, edgecolor="white", linewidth=0.3)
