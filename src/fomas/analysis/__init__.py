@@ -37,6 +37,7 @@ def __getattr__(name: str):
         return claims
     raise AttributeError(f"module 'fomas.analysis' has no attribute {name!r}")
 
+
 __all__ = [
     "FIGURES",
     "FOLLOWER_METRICS",
