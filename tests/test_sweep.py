@@ -18,6 +18,7 @@ from scipy import stats as sps
 
 from fomas.analysis import FOLLOWER_METRICS, SWARM_METRICS
 from fomas.cli import main
+from fomas.errors import ConfigError
 from fomas.sweep import Grid, Store, sweep
 from fomas.sweep import batch as batch_mod
 
@@ -489,3 +490,44 @@ def test_scenario_object_overrides_belong_to_the_store(tmp_path):
     b = base.with_overrides(["simulation.t_end=0.3"])
     with pytest.raises(_ConfigError, match="different sweep"):
         sweep(b, 1, tmp_path / "s", workers=0, figures=False)
+
+
+def test_netcdf4_store_same_numbers_and_resumed_only_in_its_format(reference, tmp_path):
+    pytest.importorskip("h5netcdf")
+    ref_out, ref = reference
+    out = tmp_path / "nc4"
+    res = sweep(NAME, RUNS, out, grid=GRID, sets=SETS, workers=0, results_format="netcdf4")
+    assert json.loads((out / "sweep.json").read_text())["results_format"] == "netcdf4"
+    for p in [*sorted((out / "batches").glob("*.nc")), out / "metrics.nc", out / "stats.nc"]:
+        assert p.read_bytes()[:4] == b"\x89HDF", p
+    with xr.open_dataset(out / "metrics.nc", engine="h5netcdf") as ds:
+        nc4 = ds.load()
+    assert int(nc4.attrs["runs"]) == RUNS
+    assert_same_bits(_open(ref_out / "metrics.nc"), nc4)
+    assert_same_bits(ref.metrics, res.metrics)
+    # the same sweep asked for in the other format is refused, naming the field
+    with pytest.raises(ConfigError, match="results_format"):
+        sweep(NAME, RUNS, out, grid=GRID, sets=SETS, workers=0, results_format="netcdf3")
+    # and the report reads it
+    from fomas.report import write_report
+
+    assert write_report(out).exists()
+
+
+def test_store_made_before_the_format_field_resumes_as_netcdf3(reference, tmp_path):
+    import shutil
+
+    ref_out, _ = reference
+    old = tmp_path / "old"
+    shutil.copytree(ref_out, old)
+    man = json.loads((old / "sweep.json").read_text())
+    del man["results_format"]
+    (old / "sweep.json").write_text(json.dumps(man))
+    again = sweep(NAME, RUNS, old, grid=GRID, sets=SETS, workers=0, figures=False)
+    assert again.computed == 0
+
+
+def test_bad_format_refused_before_any_work(tmp_path):
+    with pytest.raises(ConfigError, match="--format must be one of"):
+        sweep(NAME, 2, tmp_path / "s", workers=0, results_format="zarr")
+    assert not (tmp_path / "s").exists()

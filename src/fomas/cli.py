@@ -572,10 +572,35 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """The ``fomas`` command; returns its exit status (see the README's guarantees):
-    0 done, 2 refused before any work (bad input, unwritable --out), 3 the run diverged
-    (its results are written), 4 output could not be written after the work (the
-    message says what was kept), 5 a sweep lost its Dask cluster, 130 interrupted."""
+    """The ``fomas`` command, callable from Python.
+
+    Errors are printed as ``fomas: error: ...`` on stderr, not raised.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after ``fomas`` (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status (see the README's guarantees): 0 done, 2 refused before any
+        work (bad input, unwritable ``--out``), 3 the run diverged (its results are
+        written), 4 output could not be written after the work (the message says what
+        was kept), 5 a sweep lost its Dask cluster, 130 interrupted.
+
+    Examples
+    --------
+    >>> main(["validate", "no-such-file.toml"])
+    2
+    >>> import tempfile, pathlib
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     out = pathlib.Path(d) / "run"
+    ...     status = main(["run", "platoon", "--out", str(out), "--quiet",
+    ...                    "--set", "simulation.t_end=0.04"])
+    ...     status, sorted(p.name for p in out.iterdir())
+    (0, ['.fomas-output', 'figures', 'results.nc', 'summary.json'])
+    """
     args = argparse.Namespace(interrupt_note="nothing was written")
     try:
         args = build_parser().parse_args(argv, namespace=args)

@@ -2,7 +2,7 @@
 
 ``fomas sweep NAME|FILE --runs R [--grid table.key=v1,v2,... ...] [--set table.key=value ...]
 [--workers N | --scheduler ADDRESS] [--batch B] --out DIR [--save-series] [--force]
-[--no-figures] [--report] [--quiet]``
+[--no-figures] [--report] [--format netcdf3|netcdf4] [--quiet]``
 
 Re-running the same command after an interrupt resumes it: only the realizations that
 no committed batch holds are computed.
@@ -30,6 +30,30 @@ after 4, 5 or 130 the same command resumes.
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    """Run ``fomas sweep`` with the parsed ``args`` (see :func:`add_parser`).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The options of ``fomas sweep``.
+
+    Returns
+    -------
+    int
+        0 when the sweep is complete; 130 when it was interrupted (committed batches
+        are kept, the same command resumes).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from fomas.cli import build_parser
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     args = build_parser().parse_args(
+    ...         ["sweep", "platoon", "--runs", "2", "--workers", "0", "--quiet",
+    ...          "--no-figures", "--set", "simulation.t_end=0.04", "--out", f"{d}/s"])
+    ...     cmd_sweep(args), (pathlib.Path(d) / "s" / "metrics.nc").exists()
+    (0, True)
+    """
     from fomas.sweep import sweep
     from fomas.sweep.interrupts import Interrupted
     from fomas.sweep.runner import dask_loggers, security
@@ -68,6 +92,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             figures=not args.no_figures,
             progress=not quiet,
             security=sec,
+            results_format=args.format,
         )
     except Interrupted as exc:
         print(f"\nfomas: interrupted; {exc}", file=sys.stderr)
@@ -102,7 +127,26 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Register ``fomas sweep`` on the ``fomas`` command's subparsers."""
+    """Register ``fomas sweep`` on the ``fomas`` command's subparsers.
+
+    Parameters
+    ----------
+    subparsers : argparse._SubParsersAction
+        What ``ArgumentParser.add_subparsers`` returned.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The ``sweep`` subcommand's parser.
+
+    Examples
+    --------
+    >>> import argparse
+    >>> ap = argparse.ArgumentParser(prog="fomas")
+    >>> p = add_parser(ap.add_subparsers())
+    >>> p.prog, p.parse_args(["example2", "--runs", "3", "--out", "s"]).runs
+    ('fomas sweep', 3)
+    """
     p = subparsers.add_parser(
         "sweep",
         help="seeded realizations over a parameter grid, on Dask; resumable store",
@@ -155,6 +199,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
         help="replace the store at --out (only a store fomas wrote, holding nothing else)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument(
+        "--format",
+        choices=("netcdf3", "netcdf4"),
+        default="netcdf3",
+        help="the store's files as NetCDF-3 (default, any tool reads them) or NetCDF-4/HDF5, "
+        "compressed, 64-bit attributes kept (needs fomas[netcdf4]); a store resumes in its own",
+    )
     p.add_argument(
         "--report", action="store_true",
         help="also write DIR/report.html: the statistics and each metric's distribution, "

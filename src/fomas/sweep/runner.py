@@ -155,7 +155,9 @@ def _check_int(name: str, value: Any, low: int, allow_none: bool = False) -> int
     return int(value)
 
 
-def _manifest(sc: Any, sets: list[str], grid: Grid, runs: int, save_series: bool, band, tol):
+def _manifest(
+    sc: Any, sets: list[str], grid: Grid, runs: int, save_series: bool, band, tol, fmt: str
+):
     from fomas import __version__
 
     return {
@@ -171,6 +173,7 @@ def _manifest(sc: Any, sets: list[str], grid: Grid, runs: int, save_series: bool
         "save_series": bool(save_series),
         "band": float(band),
         "hull_tol": float(tol),
+        "results_format": fmt,
         "seeds": "realization r of grid point g: SeedSequence(simulation.seed, spawn_key=(g, r))",
         "grid_order": "grid point g indexes the product of grid_values, the last key fastest",
         "fomas_version": __version__,
@@ -548,8 +551,8 @@ def _finish(store, sc, sets, g_spec, runs, manifest, figures):
     root = store.root
     files = [root / "metrics.nc", root / "stats.nc", root / "summary.csv", root / "summary.md"]
     try:
-        write_netcdf(metrics, files[0])
-        write_netcdf(st, files[1])
+        write_netcdf(metrics, files[0], store.results_format)
+        write_netcdf(st, files[1], store.results_format)
         write_text(files[2], to_csv(st))
         write_text(files[3], to_markdown(st))
         if figures:
@@ -582,6 +585,7 @@ def sweep(
     hull_tol: float = 1e-6,
     on_commit: Callable[[Batch, int, int], None] | None = None,
     security: Any = None,
+    results_format: str = "netcdf3",
 ) -> SweepResult:
     """Run ``runs`` realizations at every grid point into the store ``out``; resume it.
 
@@ -625,6 +629,12 @@ def sweep(
         Replace the store at ``out`` (only a store fomas wrote, holding nothing else).
     figures : bool, optional
         Write the figures (``out/figures``, :func:`fomas.sweep.stats.figures`).
+    results_format : {"netcdf3", "netcdf4"}, optional
+        The store's files (batches, series, ``metrics.nc``, ``stats.nc``): NetCDF-3
+        (scipy's engine, readable by every tool) or NetCDF-4/HDF5 through h5netcdf,
+        gzip-compressed, with 64-bit integer attributes kept as integers (needs
+        ``fomas[netcdf4]``). Part of the store's identity: a store is resumed only in
+        its own format.
     progress : bool, optional
         Show a progress bar on stderr.
     band : float, optional
@@ -706,6 +716,9 @@ def sweep(
     if scheduler is not None and workers is not None:
         raise InputError("give `workers` (a local cluster) or `scheduler`, not both")
     sets = list(sets)
+    from fomas.files import check_format
+
+    results_format = check_format(results_format)
     sc = scenario if isinstance(scenario, Scenario) else load(str(scenario))
     g_spec = Grid.parse(list(grid))
     caught: set[str] = set()
@@ -713,7 +726,7 @@ def sweep(
         warnings.simplefilter("always")
         points = g_spec.check(sc, sets)
     caught.update(str(w.message) for w in rec)
-    manifest = _manifest(sc, sets, g_spec, runs, save_series, band, hull_tol)
+    manifest = _manifest(sc, sets, g_spec, runs, save_series, band, hull_tol, results_format)
     st = _State(out=out, total=g_spec.size * runs, caught=caught)
     with Interrupts(st.note) as intr:
         # an existing store of this sweep is opened first (and checked); a new one is

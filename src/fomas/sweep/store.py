@@ -9,7 +9,9 @@ Layout of ``DIR`` (``fomas sweep ... --out DIR``)::
     metrics.nc          all batches consolidated: dims (grid keys..., realization[, follower])
     stats.nc, summary.csv, summary.md, figures/    written at the end (fomas.sweep.stats)
 
-A batch is committed by writing it to a temporary file in ``batches/``, flushing it to
+Every file is NetCDF-3 or, made with ``--format netcdf4``, NetCDF-4/HDF5 (the
+manifest's ``results_format``; read back in whichever each file is). A batch is
+committed by writing it to a temporary file in ``batches/``, flushing it to
 disk and renaming it into place (atomic on POSIX), so a batch file is either complete
 or absent; its series (``--save-series``) are written before it. Temporary files left
 by an interrupted process, and series of a batch whose metrics file never landed, are
@@ -44,7 +46,7 @@ import numpy as np
 import xarray as xr
 
 from fomas.errors import ConfigError, InputError
-from fomas.files import MARKER, atomic_write, check_out, foreign, write_netcdf
+from fomas.files import MARKER, atomic_write, check_out, foreign, netcdf_engine, write_netcdf
 
 __all__ = ["FORMAT", "IDENTITY", "Store", "consolidate", "store_foreign"]
 
@@ -61,7 +63,10 @@ IDENTITY = (
     "save_series",
     "band",
     "hull_tol",
+    "results_format",
 )
+#: What an identity field means when a store's manifest predates it.
+IDENTITY_DEFAULTS = {"results_format": "netcdf3"}
 _BATCH = re.compile(r"^g(\d+)-r(\d+)-(\d+)\.nc$")
 
 
@@ -82,6 +87,7 @@ _TOP = {
     "stats.nc",
     "summary.csv",
     "summary.md",
+    "report.html",
     MARKER,
 }
 
@@ -98,13 +104,55 @@ def _store_file(rel: str) -> bool:
 
 
 def store_foreign(root: Path) -> list[str]:
-    """Entries of the store ``root`` that fomas did not write there: not a batch, series,
-    manifest or result file, and not listed in its marker (the figures)."""
+    """Entries of the store ``root`` that fomas did not write there.
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        A sweep's store (``--out DIR``).
+
+    Returns
+    -------
+    list of str
+        Relative paths that are not a batch, series, manifest, result or report file and
+        not listed in the store's marker (the figures are).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     root = pathlib.Path(d)
+    ...     _ = (root / "sweep.json").write_text("{}")
+    ...     _ = (root / "notes.txt").write_text("mine")
+    ...     store_foreign(root)
+    ['notes.txt']
+    """
     return foreign(root, _store_file)
 
 
 class Store:
-    """A sweep's store at ``root`` (see the module docstring); holds the lock while open."""
+    """A sweep's store at ``root`` (see the module docstring); holds the lock while open.
+
+    Made by :meth:`create`, :meth:`open` or :meth:`open_or_create`, not directly.
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        The store's directory.
+    manifest : dict
+        The contents of ``sweep.json``: ``format``, ``runs``, ``grid_size``, the scenario's
+        identity (:data:`IDENTITY`), ``results_format`` (``"netcdf3"`` or ``"netcdf4"``).
+    lock : file object or None
+        The open ``.lock`` file whose advisory lock this store holds.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     with Store.create(d, {"format": FORMAT, "runs": 4, "grid_size": 1}) as st:
+    ...         st.runs, st.grid_size, st.done().shape, st.results_format
+    (4, 1, (1, 4), 'netcdf3')
+    """
 
     def __init__(self, root: Path, manifest: dict[str, Any], lock: Any) -> None:
         self.root, self.manifest, self._lock = root, manifest, lock
@@ -126,7 +174,25 @@ class Store:
 
     @classmethod
     def create(cls, root: str | os.PathLike[str], manifest: dict[str, Any]) -> Store:
-        """A new store at ``root`` (which must be absent or empty)."""
+        """A new store at ``root`` (which must be absent or empty).
+
+        Parameters
+        ----------
+        root : str or path-like
+            The store's directory, created if absent.
+        manifest : dict
+            Written as ``sweep.json``.
+
+        Returns
+        -------
+        Store
+            The store, holding its lock.
+
+        Raises
+        ------
+        InputError
+            ``root`` is not empty, or another sweep holds its lock.
+        """
         root = Path(root)
         if root.exists() and any(p.name != ".lock" for p in root.iterdir()):
             raise InputError(f"--out {root}: exists and is not empty")
@@ -140,7 +206,30 @@ class Store:
 
     @classmethod
     def open(cls, root: str | os.PathLike[str], manifest: dict[str, Any] | None = None) -> Store:
-        """The store at ``root``; refused when its manifest differs from ``manifest``."""
+        """The store at ``root``; refused when its manifest differs from ``manifest``.
+
+        Temporary files of an interrupted commit, and series of a batch whose metrics
+        never landed, are removed.
+
+        Parameters
+        ----------
+        root : str or path-like
+            An existing store.
+        manifest : dict, optional
+            The sweep asked for: each :data:`IDENTITY` field must match the store's.
+
+        Returns
+        -------
+        Store
+            The store, with the manifest it holds.
+
+        Raises
+        ------
+        InputError
+            ``root`` has no readable ``sweep.json``, or the store is in use.
+        ConfigError
+            The store was made by a different sweep.
+        """
         root = Path(root)
         path = root / "sweep.json"
         if not path.exists():
@@ -150,10 +239,14 @@ class Store:
         except (OSError, json.JSONDecodeError) as exc:
             raise InputError(f"{path}: unreadable manifest: {exc}") from None
         if manifest is not None:
-            diff = [k for k in IDENTITY if have.get(k) != manifest.get(k)]
+
+            def field(doc: dict[str, Any], k: str) -> Any:
+                return doc.get(k, IDENTITY_DEFAULTS.get(k))
+
+            diff = [k for k in IDENTITY if field(have, k) != field(manifest, k)]
             if diff:
                 lines = "; ".join(
-                    f"`{k}`: store has {have.get(k)!r}, this sweep {manifest.get(k)!r}"
+                    f"`{k}`: store has {field(have, k)!r}, this sweep {field(manifest, k)!r}"
                     for k in diff
                 )
                 raise ConfigError(
@@ -178,6 +271,20 @@ class Store:
         ``root`` must be a place fomas may write (:func:`fomas.files.check_out`) and
         absent, empty, or (with ``force``) a store fomas wrote that holds nothing else
         (see :func:`store_foreign`) and that no other sweep is using.
+
+        Parameters
+        ----------
+        root : str or path-like
+            The ``--out`` of the sweep.
+        force : bool, optional
+            ``--force``: an existing store may be replaced.
+
+        Raises
+        ------
+        InputError
+            ``root`` exists, is not empty and ``force`` is not given.
+        ConfigError
+            With ``force``: ``root`` is not a store, or holds files fomas did not write.
         """
         root = Path(root)
         check_out(root)
@@ -205,8 +312,22 @@ class Store:
     def open_or_create(
         cls, root: str | os.PathLike[str], manifest: dict[str, Any], force: bool = False
     ) -> Store:
-        """Resume the store at ``root``, or create it; ``force`` replaces a store first
-        (only one :meth:`check_target` accepts)."""
+        """Resume the store at ``root``, or create it.
+
+        Parameters
+        ----------
+        root : str or path-like
+            The ``--out`` of the sweep.
+        manifest : dict
+            The sweep asked for (checked against a store's own).
+        force : bool, optional
+            Replace an existing store first (only one :meth:`check_target` accepts).
+
+        Returns
+        -------
+        Store
+            The store, holding its lock.
+        """
         root = Path(root)
         cls.check_target(root, force)
         if force and (root / "sweep.json").exists():
@@ -216,6 +337,7 @@ class Store:
         return cls.create(root, manifest)
 
     def close(self) -> None:
+        """Release the store's lock (the store stays on disk)."""
         if self._lock is not None:
             self._lock.close()
             self._lock = None
@@ -229,14 +351,22 @@ class Store:
     # -- batches -----------------------------------------------------------------------
     @property
     def runs(self) -> int:
+        """Realizations per grid point."""
         return int(self.manifest["runs"])
 
     @property
     def grid_size(self) -> int:
+        """Grid points (1 without ``--grid``)."""
         return int(self.manifest.get("grid_size", 1))
 
     def batches(self) -> list[tuple[int, int, int, Path]]:
-        """Committed batches ``(g, r0, r1, path)``, sorted."""
+        """The committed batches, sorted.
+
+        Returns
+        -------
+        list of (int, int, int, pathlib.Path)
+            ``(g, r0, r1, path)``: grid point ``g``, realizations ``r0`` to ``r1 - 1``.
+        """
         out = []
         d = self.root / "batches"
         for p in d.iterdir() if d.exists() else ():
@@ -246,10 +376,15 @@ class Store:
         return sorted(out)
 
     def done(self) -> np.ndarray:
-        """``(grid points, runs)`` bool: which realizations a committed batch holds.
+        """Which realizations a committed batch holds.
 
         A realization held by two batch files is an error (it never happens through
         :meth:`commit`).
+
+        Returns
+        -------
+        numpy.ndarray of bool, shape (grid_size, runs)
+            True where a batch holds the realization.
         """
         count = np.zeros((self.grid_size, self.runs), dtype=np.int64)
         for g, r0, r1, p in self.batches():
@@ -262,7 +397,18 @@ class Store:
         return count == 1
 
     def missing(self, batch: int | None = None) -> list[tuple[int, int, int]]:
-        """``(g, r0, r1)`` ranges not yet committed, cut into pieces of at most ``batch``."""
+        """The ranges not yet committed.
+
+        Parameters
+        ----------
+        batch : int, optional
+            Cut the ranges into pieces of at most ``batch`` realizations.
+
+        Returns
+        -------
+        list of (int, int, int)
+            ``(g, r0, r1)``: realizations ``r0`` to ``r1 - 1`` of grid point ``g``.
+        """
         done = self.done()
         out = []
         for g in range(self.grid_size):
@@ -277,30 +423,79 @@ class Store:
         return out
 
     def commit(self, result: Any) -> Path:
-        """Write a :class:`~fomas.sweep.batch.BatchResult` (series first, metrics last)."""
+        """Commit a batch: its series first (``--save-series``), its metrics last.
+
+        Each file is written atomically in the store's :attr:`results_format`.
+
+        Parameters
+        ----------
+        result : fomas.sweep.batch.BatchResult
+            The batch's metrics (and series).
+
+        Returns
+        -------
+        pathlib.Path
+            The batch's metrics file, ``batches/g{g}-r{r0}-{r1}.nc``.
+
+        Raises
+        ------
+        InputError
+            The batch is already committed.
+        """
         b = result.batch
         path = self.root / "batches" / f"{b.name}.nc"
         if path.exists():
             raise InputError(f"{path}: batch already committed")
+        fmt = self.results_format
         if self.manifest.get("save_series"):
             for k, ds in enumerate(result.series):
-                write_netcdf(ds, self.root / "series" / f"{b.name}-p{k}.nc")
-        write_netcdf(result.metrics, path)
+                write_netcdf(ds, self.root / "series" / f"{b.name}-p{k}.nc", fmt)
+        write_netcdf(result.metrics, path, fmt)
         return path
 
+    @property
+    def results_format(self) -> str:
+        """The store's file format, ``"netcdf3"`` or ``"netcdf4"`` (``--format``)."""
+        return str(self.manifest.get("results_format", "netcdf3"))
+
     def read_batches(self) -> Iterator[tuple[int, xr.Dataset]]:
+        """Each committed batch's metrics, loaded.
+
+        Yields
+        ------
+        (int, xarray.Dataset)
+            The grid point and the batch's metrics (dims ``realization[, follower]``).
+        """
         for g, r0, r1, p in self.batches():
-            with xr.open_dataset(p, engine="scipy") as ds:
+            with xr.open_dataset(p, engine=netcdf_engine(p)) as ds:
                 ds = ds.load()
             if ds.sizes.get("realization") != r1 - r0:
                 raise InputError(f"{p}: holds {ds.sizes.get('realization')} realizations")
             yield g, ds
 
     def consolidate(self, grid_coords: dict[str, np.ndarray]) -> xr.Dataset:
-        """Every committed batch in one dataset (see :func:`consolidate`)."""
+        """Every committed batch in one dataset (see :func:`consolidate`).
+
+        Parameters
+        ----------
+        grid_coords : dict of str to numpy.ndarray
+            Each grid key's values, in the grid's order.
+
+        Returns
+        -------
+        xarray.Dataset
+            Dims (grid keys..., ``realization``[, ``follower``]).
+        """
         return consolidate(self.read_batches(), self.grid_size, self.runs, grid_coords)
 
     def series_files(self) -> list[Path]:
+        """The time-series files of the committed batches (``--save-series``), sorted.
+
+        Returns
+        -------
+        list of pathlib.Path
+            ``series/g{g}-r{r0}-{r1}-p{k}.nc`` files.
+        """
         d = self.root / "series"
         return sorted(d.glob("g*.nc")) if d.exists() else []
 
@@ -316,11 +511,40 @@ def _fill(dtype: np.dtype) -> Any:
 def consolidate(
     batches: Any, grid_size: int, runs: int, grid_coords: dict[str, np.ndarray]
 ) -> xr.Dataset:
-    """Batches ``(g, metrics)`` as one dataset with dims (grid keys..., realization[, follower]).
+    """Batches as one dataset with dims (grid keys..., realization[, follower]).
 
     Missing realizations are NaN (False for flags, -1 for counts) and ``done`` is False
     there; with a different number of followers per grid point, the absent followers
     are filled the same way. Integer counts come back as int64.
+
+    Parameters
+    ----------
+    batches : iterable of (int, xarray.Dataset)
+        ``(g, metrics)`` pairs, each with a ``realization`` coordinate.
+    grid_size : int
+        The number of grid points.
+    runs : int
+        Realizations per grid point.
+    grid_coords : dict of str to numpy.ndarray
+        Each grid key's values; their product must have ``grid_size`` points.
+
+    Returns
+    -------
+    xarray.Dataset
+        Every metric, plus ``done``.
+
+    Raises
+    ------
+    InputError
+        ``grid_coords`` does not give ``grid_size`` points.
+
+    Examples
+    --------
+    >>> import numpy as np, xarray as xr
+    >>> b = xr.Dataset({"err": ("realization", [0.1, 0.2])}, coords={"realization": [1, 2]})
+    >>> ds = consolidate([(0, b)], 1, 4, {})
+    >>> ds["err"].values.tolist(), ds["done"].values.tolist()
+    ([nan, 0.1, 0.2, nan], [False, True, True, False])
     """
     shape = tuple(len(v) for v in grid_coords.values())
     keys = tuple(grid_coords)
