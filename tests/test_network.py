@@ -443,3 +443,20 @@ def test_enumerated_subsets_cover_every_vertex_count():
         a = hull_distance(p, v, method="enumerate")
         b = hull_distance(p, v, method="qhull")
         np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+@pytest.mark.parametrize("onset", [float("nan"), float("inf"), -1.0])
+def test_attack_onsets_must_be_finite_times(onset):
+    from fomas.agents import GPSSpoofing
+    from fomas.network import FalseData
+
+    with pytest.raises(InputError, match="finite time >= 0"):
+        GPSSpoofing(agents=[0], bias=0.5, onset=onset)
+    with pytest.raises(InputError, match="finite time >= 0"):
+        FalseData(links=[(0, 1)], value=0.5, onset=onset)
+
+
+def test_gl_weights_of_no_steps_is_empty():
+    from fomas.fractional.weights import gl_weights
+
+    assert gl_weights(0.5, 0).shape == (0,)

@@ -57,8 +57,8 @@ class GPSSpoofing:
         object.__setattr__(self, "agents", tuple(int(a) for a in self.agents))
         object.__setattr__(self, "bias", finite_array("bias", self.bias))
         object.__setattr__(self, "drift", finite_array("drift", self.drift))
-        if float(self.onset) < 0:
-            raise InputError(f"`onset` must be >= 0, got {self.onset!r}")
+        if not (np.isfinite(float(self.onset)) and float(self.onset) >= 0):
+            raise InputError(f"`onset` must be a finite time >= 0 (s), got {self.onset!r}")
 
     def offset(self, t: float) -> np.ndarray:
         """The offset added to the spoofed positions at ``t``.

@@ -223,6 +223,8 @@ def gl_weights(q: float, n: int) -> np.ndarray:
     array([ 1.    , -0.5   , -0.125 , -0.0625])
     """
     out = np.empty(n)
+    if n == 0:
+        return out
     out[0] = 1.0
     m = min(n, _GL_STIRLING_FROM)
     if m > 1:

@@ -64,8 +64,10 @@ class FalseData:
         links = tuple((int(a), int(b)) for a, b in self.links)
         object.__setattr__(self, "links", links)
         object.__setattr__(self, "value", finite_array("value", self.value))
-        if float(self.onset) < 0:
-            raise InputError(f"`false_data.onset` must be >= 0, got {self.onset!r}")
+        if not (np.isfinite(float(self.onset)) and float(self.onset) >= 0):
+            raise InputError(
+                f"`false_data.onset` must be a finite time >= 0 (s), got {self.onset!r}"
+            )
 
 
 class LinkParams(NamedTuple):
