@@ -19,6 +19,8 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import subprocess
+import sys
 import time
 import warnings
 
@@ -147,6 +149,7 @@ def main():
         f"{'case':36} {'steps':>7} {'wall [s]':>9} {'us/step':>9} "
         f"{'us/step/agent':>14} {'peak RSS':>9}"
     )
+    measured = {}
     for label, spec in rows:
         times = []
         for _ in range(reps if spec["N"] < 1000 else 1):
@@ -155,13 +158,72 @@ def main():
         tm = statistics.median(times)
         steps = r.n_steps
         mem = rss(spec)
+        measured[label] = (spec, tm, steps)
         print(
             f"{label:36} {steps:>7} {tm:>9.2f} {1e6 * tm / steps:>9.1f} "
             f"{1e6 * tm / steps / spec['N']:>14.2f} {'' if mem is None else f'{mem:.0f}Mi':>9}",
             flush=True,
         )
-    if args.no_batch:
-        return
+    if not args.no_batch:
+        batched(reps)
+    targets(measured, reps)
+
+
+def _wall(cmd: list[str], env: dict | None = None) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, env=env, check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def targets(measured: dict, reps: int) -> None:
+    """The issue's targets for the closed loop and the command, measured against them."""
+    print("\ntargets (measured here; ratio = measured / target, <= 1 meets it)")
+
+    def line(what: str, value: float, target: float, unit: str) -> None:
+        ok = "meets" if value <= target else "misses"
+        print(
+            f"  {what:58} {value:8.2f} {unit:4} target <= {target:g} {unit:4} "
+            f"ratio {value / target:5.2f}  {ok}"
+        )
+
+    a = measured["(a) example 2 size, plain law"][1]
+    line("engine, Example 2 size, 20 s at h = 1e-3", a, 0.35, "s")
+    # the fixed cost per step: the intercept of us/step against the number of followers
+    ns, us = [], []
+    for label in ("(a) example 2 size, plain law", "    100 followers", "    300 followers"):
+        spec, tm, steps = measured[label]
+        ns.append(spec["N"])
+        us.append(1e6 * tm / steps)
+    slope, fixed = np.polyfit(ns, us, 1)
+    line(f"fixed cost per step (fit; +{slope:.2f} us per follower)", fixed, 15.0, "us")
+    b = measured["(b) 1000 followers, 10 leaders"]
+    line("1000 followers x 1e4 steps", b[1] * 1e4 / b[2], 4.0, "s")
+    mem = rss({"N": 1000, "M": 10, "t_end": 100.0, "h": 1e-3, "save_every": 100})
+    if mem is not None:
+        line("peak RSS, 1000 followers x 1e5 steps (every 100th saved)", mem / 1024, 1.0, "GiB")
+    import os
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    fomas = [sys.executable, "-m", "fomas.cli"]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run"
+        cmd = [*fomas, "run", "example2", "--out", str(out), "--force", "--quiet"]
+        cold = {**os.environ, "FOMAS_CACHE_DIR": f"{tmp}/fc", "NUMBA_CACHE_DIR": f"{tmp}/nc"}
+        t_cold = _wall(cmd, cold)
+        _wall(cmd)  # the warm caches
+        t_warm = statistics.median(_wall(cmd) for _ in range(reps))
+        shutil.rmtree(out, ignore_errors=True)
+    line("fomas run example2, warm (figures included)", t_warm, 2.0, "s")
+    line("fomas run example2, cold (empty kernel caches)", t_cold, 6.0, "s")
+    t_imp = statistics.median(_wall([sys.executable, "-c", "import fomas"]) for _ in range(3))
+    line("import fomas", t_imp, 0.15, "s")
+    t_help = statistics.median(_wall([*fomas, "--help"]) for _ in range(3))
+    line("fomas --help", t_help, 0.3, "s")
+
+
+def batched(reps: int) -> None:
     print(
         f"\n{'(c) batched, run (a) plain law':36} {'R':>4} {'save':>5} {'wall [s]':>9} "
         f"{'us/step':>9} {'real./s':>8} {'x R=1':>6} {'peak RSS':>9}"

@@ -502,12 +502,28 @@ def test_packed_events_unpack_in_logging_order():
     want = [np.nonzero(f) for f in flags]
     for chunk in (1, 2, 1024):
         s_, r_, f_ = _unpack_events(steps, [np.packbits(f) for f in flags], R, N, chunk=chunk)
-        assert s_.dtype == r_.dtype == f_.dtype == np.int64
+        # compact: steps int32, realization and follower in the smallest type that holds them
+        assert (s_.dtype, r_.dtype, f_.dtype) == (np.int32, np.int8, np.int8)
         assert np.array_equal(
             s_, np.concatenate([np.full(w[0].size, k) for k, w in zip(steps, want, strict=True)])
         )
         assert np.array_equal(r_, np.concatenate([w[0] for w in want]))
         assert np.array_equal(f_, np.concatenate([w[1] for w in want]))
+
+
+def test_event_index_types_grow_with_the_swarm():
+    from fomas.results import unpack_events as _unpack_events
+
+    R, N = 2, 300  # followers beyond int8
+    flags = np.zeros((R, N), dtype=bool)
+    flags[1, 299] = flags[0, 3] = True
+    s_, r_, f_ = _unpack_events([2**31 + 5], [np.packbits(flags)], R, N)
+    assert (s_.dtype, r_.dtype, f_.dtype) == (np.int64, np.int8, np.int16)
+    assert s_.tolist() == [2**31 + 5] * 2
+    assert r_.tolist() == [0, 1]
+    assert f_.tolist() == [3, 299]
+    empty = _unpack_events([], [], R, N)
+    assert [a.size for a in empty] == [0, 0, 0]
 
 
 def test_bad_input_named_before_stepping():

@@ -86,12 +86,14 @@ class SimResult:
     est : numpy.ndarray, shape (T, R, N, 3, m), or None
         ``rho_hat``, ``f_hat``, ``d_hat`` along axis 3 (adaptive laws only; None
         otherwise).
-    event_step : numpy.ndarray of int64, shape (n_events,)
+    event_step : numpy.ndarray of int32 (int64 beyond 2**31 - 1 steps), shape (n_events,)
         The step of each event, in order of step, then realization, then follower.
-    event_realization : numpy.ndarray of int64, shape (n_events,)
-        The realization of each event.
-    event_follower : numpy.ndarray of int64, shape (n_events,)
-        The follower of each event.
+    event_realization : numpy.ndarray of the smallest signed integer type that holds R - 1
+        The realization of each event, shape (n_events,).
+    event_follower : numpy.ndarray of the smallest signed integer type that holds N - 1
+        The follower of each event, shape (n_events,). The event lists are the bulk of a
+        long run's memory (a follower fires at most steps): compact types keep 1000
+        followers over 1e5 steps (83 million events) at 581 MB instead of 2 GB.
     alpha : numpy.ndarray, shape (N, M)
         The containment weights used (explicit, or the graph's).
     rho : numpy.ndarray, shape (R, N, m)
@@ -219,8 +221,8 @@ class Recorder:
     ...                  bias=np.zeros((1, 2, 1)), estimates=None)
     >>> res.t, res.x[:, 0, 0, 0]
     (array([0., 1., 2.]), array([0., 2., 4.]))
-    >>> res.event_step, res.event_follower
-    (array([0, 0, 3]), array([0, 1, 1]))
+    >>> res.event_step.tolist(), res.event_follower.tolist()
+    ([0, 0, 3], [0, 1, 1])
     """
 
     def __init__(self, n_steps: int, save_every: int, sizes: tuple[int, ...]) -> None:
@@ -435,8 +437,9 @@ def to_dataset(
     )
     ds = ds.transpose("realization", "time", ...)
     ds["event_time"] = ("event", result.event_time)
-    ds["event_follower"] = ("event", result.event_follower)
-    ds["event_realization"] = ("event", result.event_realization)
+    # int32 in the file as before (NetCDF-3 has no int64); compact types in memory
+    ds["event_follower"] = ("event", result.event_follower.astype(np.int32, copy=False))
+    ds["event_realization"] = ("event", result.event_realization.astype(np.int32, copy=False))
     ds["alpha"] = (("follower", "leader"), result.alpha)
     ds["adjacency"] = (("follower", "follower_src"), np.asarray(swarm.topology.adjacency))
     ds["pinning"] = (("follower", "leader"), np.asarray(swarm.topology.pinning))
@@ -505,26 +508,52 @@ def unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):
 
     Returns
     -------
-    event_step, event_realization, event_follower : numpy.ndarray of int64
+    event_step, event_realization, event_follower : numpy.ndarray
         One entry per event, shape ``(n_events,)``, in the order by step, then
-        realization, then follower.
+        realization, then follower: steps as int32 (int64 beyond ``2**31 - 1``), the
+        realization and the follower in the smallest signed integer type that holds
+        ``R - 1`` and ``N - 1``. They are counted first and filled in place, so no
+        piece is copied twice.
 
     Examples
     --------
     >>> import numpy as np
     >>> from fomas.results import unpack_events
     >>> fire = [np.array([[True, False, True]]), np.array([[False, True, False]])]
-    >>> unpack_events([0, 4], [np.packbits(f) for f in fire], 1, 3)
-    (array([0, 0, 4]), array([0, 0, 0]), array([0, 2, 1]))
+    >>> s, r, f = unpack_events([0, 4], [np.packbits(f) for f in fire], 1, 3)
+    >>> s.tolist(), r.tolist(), f.tolist(), s.dtype.name, f.dtype.name
+    ([0, 0, 4], [0, 0, 0], [0, 2, 1], 'int32', 'int8')
     """
-    out_s, out_r, out_f = [], [], []
-    for k in range(0, len(steps), chunk):
-        flags = np.unpackbits(np.stack(bits[k : k + chunk]), axis=1, count=R * N)
-        j, rf = np.nonzero(flags.reshape(-1, R * N))
-        out_s.append(np.asarray(steps[k : k + chunk], dtype=np.int64)[j])
-        out_r.append((rf // N).astype(np.int64, copy=False))
-        out_f.append((rf % N).astype(np.int64, copy=False))
-    if not out_s:
-        z = np.zeros(0, dtype=np.int64)
-        return z, z.copy(), z.copy()
-    return np.concatenate(out_s), np.concatenate(out_r), np.concatenate(out_f)
+    count = R * N
+    n_steps = max(steps) if steps else 0
+    st_t = np.int32 if n_steps < 2**31 - 1 else np.int64
+    out_s = np.empty(_popcount(bits, chunk), dtype=st_t)
+    out_r = np.empty(out_s.size, dtype=_index_type(R))
+    out_f = np.empty(out_s.size, dtype=_index_type(N))
+    at = 0
+    for k in range(0, len(steps), chunk):  # filled in place: no list of pieces to join
+        flags = np.unpackbits(np.stack(bits[k : k + chunk]), axis=1, count=count)
+        j, rf = np.nonzero(flags.reshape(-1, count))
+        stop = at + j.size
+        np.take(np.asarray(steps[k : k + chunk], dtype=st_t), j, out=out_s[at:stop])
+        np.floor_divide(rf, N, out=out_r[at:stop], casting="unsafe")
+        np.remainder(rf, N, out=out_f[at:stop], casting="unsafe")
+        at = stop
+    return out_s, out_r, out_f
+
+
+#: Set bits of each byte value.
+_POP = np.array([bin(b).count("1") for b in range(256)], dtype=np.int64)
+
+
+def _popcount(bits: list, chunk: int = 1024) -> int:
+    """The number of set flags in ``bits`` (the padding bits of packbits are zero)."""
+    return sum(int(_POP[np.stack(bits[k : k + chunk])].sum()) for k in range(0, len(bits), chunk))
+
+
+def _index_type(n: int) -> type:
+    """The smallest signed integer type that holds ``0 .. n - 1``."""
+    for t in (np.int8, np.int16, np.int32):
+        if n - 1 <= np.iinfo(t).max:
+            return t
+    return np.int64
