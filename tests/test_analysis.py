@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -630,3 +631,32 @@ def test_events_figure_with_every_gap_equal(tmp_path):
     args = ["run", "platoon", "--out", str(out), "--quiet", "--set", "simulation.t_end=0.04"]
     assert main(args) == 0
     assert (out / "figures" / "events.png").stat().st_size > 0
+
+
+def test_figures_drawn_in_forked_workers_are_the_same_bytes(tmp_path, monkeypatch):
+    import multiprocessing as mp
+
+    from fomas.analysis import figures as figmod
+    from fomas.cli import main
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork start method on this platform")
+    out = tmp_path / "run"
+    args = ["run", "example1", "--out", str(out), "--quiet", "--set", "simulation.t_end=1"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(args) == 0
+    with xr.open_dataset(out / "results.nc", engine="scipy") as ds:
+        ds = ds.load()
+    paths = {}
+    for workers in ("1", "2"):
+        monkeypatch.setenv("FOMAS_FIGURE_WORKERS", workers)
+        assert figmod._figure_workers(7) == int(workers)
+        paths[workers] = make_figures(ds, tmp_path / f"w{workers}")
+    assert [p.name for p in paths["1"]] == [p.name for p in paths["2"]]
+    assert len(paths["1"]) >= 6
+    for a, b in zip(paths["1"], paths["2"], strict=True):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    monkeypatch.setenv("FOMAS_FIGURE_WORKERS", "two")
+    with pytest.raises(InputError, match="FOMAS_FIGURE_WORKERS"):
+        make_figures(ds, tmp_path / "bad")

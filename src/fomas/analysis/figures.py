@@ -808,17 +808,99 @@ def make_figures(
     data = _Data(sub, band)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name in FIGURES:
-        if name not in names:
-            continue
-        fig = _DRAW[name](data)
-        if fig is None:
-            continue
-        path = out / f"{name}.png"
-        _save(fig, path, dpi)
-        written.append(path)
-    return written
+    jobs = [(name, out / f"{name}.png", float(dpi)) for name in FIGURES if name in names]
+    workers = _figure_workers(len(jobs))
+    if workers <= 1:
+        done = [_draw_one(data, job) for job in jobs]
+    else:
+        done = _draw_forked(data, jobs, workers)
+    return [p for p in done if p is not None]
+
+
+def _draw_one(data: _Data, job: tuple[str, Path, float]) -> Path | None:
+    name, path, dpi = job
+    fig = _DRAW[name](data)
+    if fig is None:
+        return None
+    _save(fig, path, dpi)
+    return path
+
+
+#: The run a forked figure worker draws from (set in the parent just before the fork).
+_FORK_DATA: _Data | None = None
+
+
+def _forked(job: tuple[str, Path, float]) -> Path | None:
+    assert _FORK_DATA is not None
+    return _draw_one(_FORK_DATA, job)
+
+
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
+
+
+def _figure_workers(n_jobs: int) -> int:
+    """How many processes draw the figures: one per core up to the figures' number.
+
+    Drawing and PNG compression hold the GIL, so the figures are drawn in forked
+    processes (they share the run's arrays, copy on write). Only where forking is safe:
+    the ``fork`` start method exists, this process runs no other thread and is not a
+    daemon (a Dask worker). ``FOMAS_FIGURE_WORKERS`` sets the number (1: in this
+    process). The files are the same bytes either way.
+    """
+    import multiprocessing as mp
+    import os
+    import threading
+
+    env = os.environ.get("FOMAS_FIGURE_WORKERS")
+    if env is not None:
+        try:
+            want = int(env)
+        except ValueError:
+            raise InputError(f"FOMAS_FIGURE_WORKERS must be an integer, got {env!r}") from None
+    else:
+        want = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    if want <= 1 or n_jobs <= 1:
+        return 1
+    if "fork" not in mp.get_all_start_methods() or threading.active_count() > 1:
+        return 1
+    if mp.current_process().daemon:
+        return 1
+    return min(want, n_jobs)
+
+
+def _draw_forked(data: _Data, jobs: list, workers: int) -> list[Path | None]:
+    import multiprocessing as mp
+
+    global _FORK_DATA
+    _FORK_DATA = data
+    try:
+        with mp.get_context("fork").Pool(workers, initializer=_ignore_sigint) as pool:
+            # the slowest figures first: the two workers finish together
+            order = sorted(range(len(jobs)), key=lambda k: _COST.get(jobs[k][0], 1.0), reverse=True)
+            res = pool.map(_forked, [jobs[k] for k in order], chunksize=1)
+    finally:
+        _FORK_DATA = None
+    out: list[Path | None] = [None] * len(jobs)
+    for k, r in zip(order, res, strict=True):
+        out[k] = r
+    return out
+
+
+#: Relative drawing time of each figure (measured on Example 2), to balance the workers.
+_COST = {
+    "containment_error": 3.0,
+    "events": 3.0,
+    "control": 2.8,
+    "graph": 2.5,
+    "trajectories_2d": 2.0,
+    "trajectories_3d": 2.5,
+    "sliding_surface": 1.3,
+    "hull_distance": 1.3,
+    "spacing": 1.3,
+}
 
 
 def compare_errors(
