@@ -167,9 +167,17 @@ def main() -> None:
             res = sweep("example2", runs, Path(d) / "s", sets=sets, progress=True)
             dt = time.perf_counter() - t0
         print(f"load average at the end {os.getloadavg()[0]:.2f}")
+        cores = max(1, res.workers)
         print(
-            f"{runs} realizations in {dt:.1f} s ({runs / dt:.2f} real/s, batches of "
-            f"{res.batch_size} on {res.workers} workers; target <= 180 s for 1000)"
+            f"{runs} realizations in {dt:.1f} s ({runs / dt:.2f} real/s, "
+            f"{runs / dt / cores:.2f} realizations per core-second, batches of "
+            f"{res.batch_size} on {res.workers} workers)"
+        )
+        at_1000 = dt * 1000 / runs
+        print(
+            f"target: 1000 realizations <= 150 s on 2 cores; measured {at_1000:.0f} s "
+            f"(scaled from {runs}), ratio {at_1000 / 150:.2f}"
+            f" {'meets' if at_1000 <= 150 else 'misses'}"
         )
 
 
