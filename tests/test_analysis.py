@@ -649,9 +649,12 @@ def test_figures_drawn_in_forked_workers_are_the_same_bytes(tmp_path, monkeypatc
     with xr.open_dataset(out / "results.nc", engine="scipy") as ds:
         ds = ds.load()
     paths = {}
+    import threading
+
     for workers in ("1", "2"):
         monkeypatch.setenv("FOMAS_FIGURE_WORKERS", workers)
-        assert figmod._figure_workers(7) == int(workers)
+        if threading.active_count() == 1:  # a thread left by another test: no fork
+            assert figmod._figure_workers(7) == int(workers)
         paths[workers] = make_figures(ds, tmp_path / f"w{workers}")
     assert [p.name for p in paths["1"]] == [p.name for p in paths["2"]]
     assert len(paths["1"]) >= 6
@@ -660,3 +663,31 @@ def test_figures_drawn_in_forked_workers_are_the_same_bytes(tmp_path, monkeypatc
     monkeypatch.setenv("FOMAS_FIGURE_WORKERS", "two")
     with pytest.raises(InputError, match="FOMAS_FIGURE_WORKERS"):
         make_figures(ds, tmp_path / "bad")
+
+
+def test_a_figure_worker_that_dies_does_not_hang_the_run(tmp_path, monkeypatch):
+    import multiprocessing as mp
+    import os
+    import signal
+
+    from fomas.analysis import figures as figmod
+    from fomas.cli import main
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork start method on this platform")
+    out = tmp_path / "run"
+    args = ["run", "platoon", "--out", str(out), "--quiet", "--set", "simulation.t_end=0.2"]
+    assert main(args) == 0
+    with xr.open_dataset(out / "results.nc", engine="scipy") as ds:
+        ds = ds.load()
+    parent, draw = os.getpid(), figmod._draw_one
+
+    def dies_in_a_worker(data, job):
+        if os.getpid() != parent and job[0] == "events":
+            os.kill(os.getpid(), signal.SIGKILL)  # as the kernel's out-of-memory killer
+        return draw(data, job)
+
+    monkeypatch.setattr(figmod, "_draw_one", dies_in_a_worker)
+    monkeypatch.setenv("FOMAS_FIGURE_WORKERS", "2")
+    paths = make_figures(ds, tmp_path / "figs")  # drawn again in this process
+    assert "events.png" in [p.name for p in paths]

@@ -502,8 +502,8 @@ def test_packed_events_unpack_in_logging_order():
     want = [np.nonzero(f) for f in flags]
     for chunk in (1, 2, 1024):
         s_, r_, f_ = _unpack_events(steps, [np.packbits(f) for f in flags], R, N, chunk=chunk)
-        # compact: steps int32, realization and follower in the smallest type that holds them
-        assert (s_.dtype, r_.dtype, f_.dtype) == (np.int32, np.int8, np.int8)
+        # compact: steps int32, realization and follower int16 (they hold 32767)
+        assert (s_.dtype, r_.dtype, f_.dtype) == (np.int32, np.int16, np.int16)
         assert np.array_equal(
             s_, np.concatenate([np.full(w[0].size, k) for k, w in zip(steps, want, strict=True)])
         )
@@ -514,16 +514,23 @@ def test_packed_events_unpack_in_logging_order():
 def test_event_index_types_grow_with_the_swarm():
     from fomas.results import unpack_events as _unpack_events
 
-    R, N = 2, 300  # followers beyond int8
+    R, N = 2, 40_000  # followers beyond int16
     flags = np.zeros((R, N), dtype=bool)
-    flags[1, 299] = flags[0, 3] = True
+    flags[1, 39_999] = flags[0, 3] = True
     s_, r_, f_ = _unpack_events([2**31 + 5], [np.packbits(flags)], R, N)
-    assert (s_.dtype, r_.dtype, f_.dtype) == (np.int64, np.int8, np.int16)
+    assert (s_.dtype, r_.dtype, f_.dtype) == (np.int64, np.int16, np.int32)
     assert s_.tolist() == [2**31 + 5] * 2
     assert r_.tolist() == [0, 1]
-    assert f_.tolist() == [3, 299]
+    assert f_.tolist() == [3, 39_999]
     empty = _unpack_events([], [], R, N)
     assert [a.size for a in empty] == [0, 0, 0]
+    # one realization: zeros that take no memory, and cannot be written by mistake
+    one = np.zeros((1, 3), dtype=bool)
+    one[0, 1] = True
+    s_, r_, f_ = _unpack_events([0, 7], [np.packbits(one)] * 2, 1, 3)
+    assert r_.tolist() == [0, 0]
+    assert r_.strides == (0,)
+    assert not r_.flags.writeable
 
 
 def test_bad_input_named_before_stepping():

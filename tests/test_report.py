@@ -86,9 +86,16 @@ def test_each_report_is_self_contained(outputs):
 def test_run_report_holds_the_claims_and_the_slider(outputs):
     page = (outputs["run"] / "report.html").read_text(encoding="utf-8")
     summ = json.loads((outputs["run"] / "summary.json").read_text())
+    import html
+
     for c in summ["claims"]:
-        assert c["claim"].replace("'", "&#x27;") in page
-        assert ("holds" if c["holds"] else "fails") in page
+        badge = (
+            '<span class="badge ok">holds</span>'
+            if c["holds"]
+            else ('<span class="badge bad">fails</span>')
+        )
+        row = f"<td>{html.escape(c['claim'])}</td><td>{badge}</td>"
+        assert row in page, row
     assert '"sliders"' in page
     assert "Plotly.addFrames" in page
 
@@ -243,10 +250,78 @@ def test_reports_render_in_a_real_browser(outputs, tmp_path):
             const name = d._transitionData._frames[0].name;
             Plotly.animate(d, [name], {frame: {duration: 0}, transition: {duration: 0},
                                        mode: 'immediate'})
-              .then(() => done(JSON.stringify(d._fullData.map(t => t.x)) !== before));
+              .then(() => {
+                // a frame carries x and y only: the markers keep their style
+                const f = d._fullData.find(t => t.name === 'followers');
+                done(JSON.stringify(d._fullData.map(t => t.x)) !== before
+                     && f.mode === 'markers' && f.marker.color.length > 0);
+              });
             """
         )
         assert moved
         assert not [e for e in drv.get_log("browser") if e.get("level") == "SEVERE"]
     finally:
         drv.quit()
+
+
+def test_a_diverged_run_exits_3_even_when_its_report_fails(tmp_path, monkeypatch, capsys):
+    import fomas.report
+
+    monkeypatch.setattr(fomas.report, "MAX_BYTES", 1000)  # every report is refused
+    monkeypatch.setattr(fomas.report.write_report, "__defaults__", (1000,))
+    out = tmp_path / "div"
+    args = [
+        "run",
+        "example2",
+        "--out",
+        str(out),
+        "--report",
+        "--quiet",
+        "--set",
+        "simulation.t_end=2",
+        "--set",
+        "agents.A=[[0.0, 1.0], [400.0, 30.0]]",
+    ]
+    assert main(args) == 3
+    err = capsys.readouterr().err
+    assert "run diverged" in err
+    assert "above the" in err
+    assert (out / "results.nc").exists()
+    assert not (out / "report.html").exists()
+
+
+def test_sweep_report_reads_grid_values_with_commas(tmp_path):
+    out = tmp_path / "s"
+    grid = "fault.rho={ uniform = [0.5, 1.0] },1.0"
+    args = [
+        "sweep",
+        "platoon",
+        "--runs",
+        "2",
+        "--workers",
+        "0",
+        "--out",
+        str(out),
+        "--report",
+        "--no-figures",
+        "--quiet",
+        "--set",
+        "simulation.t_end=0.1",
+        "--grid",
+        grid,
+    ]
+    assert main(args) == 0
+    page = (out / "report.html").read_text(encoding="utf-8")
+    table = page[page.index('<table class="compare">') :]
+    table = table[: table.index("</table>")]
+    rows = table.split("</tr>")[:-1]
+    widths = {row.count("<td>") + row.count("<th>") for row in rows}
+    assert len(widths) == 1, widths  # every row as wide as the header
+
+
+def test_report_refusals_say_what_to_do(tmp_path):
+    out = tmp_path / "cmp"
+    assert main(["compare", "example2", "--out", str(out), "--no-bound", *TINY]) == 0
+    row = next(p for p in out.iterdir() if (p / "results.nc").exists())
+    with pytest.raises(ConfigError, match="one part of the output"):
+        write_report(row)

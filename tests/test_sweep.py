@@ -505,9 +505,11 @@ def test_netcdf4_store_same_numbers_and_resumed_only_in_its_format(reference, tm
     assert int(nc4.attrs["runs"]) == RUNS
     assert_same_bits(_open(ref_out / "metrics.nc"), nc4)
     assert_same_bits(ref.metrics, res.metrics)
-    # the same sweep asked for in the other format is refused, naming the field
-    with pytest.raises(ConfigError, match="results_format"):
+    # the same sweep asked for in the other format is refused, naming the field and the fix
+    with pytest.raises(ConfigError, match=r"results_format.*add --format netcdf4"):
         sweep(NAME, RUNS, out, grid=GRID, sets=SETS, workers=0, results_format="netcdf3")
+    # without a format it resumes in its own
+    assert sweep(NAME, RUNS, out, grid=GRID, sets=SETS, workers=0, figures=False).computed == 0
     # and the report reads it
     from fomas.report import write_report
 
@@ -531,3 +533,26 @@ def test_bad_format_refused_before_any_work(tmp_path):
     with pytest.raises(ConfigError, match="--format must be one of"):
         sweep(NAME, 2, tmp_path / "s", workers=0, results_format="zarr")
     assert not (tmp_path / "s").exists()
+
+
+def test_a_users_files_in_the_store_never_become_fomas_s(reference, tmp_path):
+    import shutil
+
+    from fomas.report import write_report
+
+    ref_out, _ = reference
+    store = tmp_path / "store"
+    shutil.copytree(ref_out, store)
+    (store / "report.html").write_text("my notes")
+    (store / "notes.txt").write_text("mine")
+    # the sweep resumed (nothing to compute) rewrites its marker: the user's files stay out
+    sweep(NAME, RUNS, store, grid=GRID, sets=SETS, workers=0, figures=False)
+    marker = json.loads((store / ".fomas-output").read_text())
+    assert "report.html" not in marker["files"]
+    assert "notes.txt" not in marker["files"]
+    with pytest.raises(ConfigError, match="fomas did not write it"):
+        write_report(store)
+    assert (store / "report.html").read_text() == "my notes"
+    with pytest.raises(ConfigError, match=r"notes\.txt, report\.html"):
+        sweep(NAME, RUNS, store, grid=GRID, sets=SETS, workers=0, force=True)
+    assert (store / "report.html").read_text() == "my notes"

@@ -146,10 +146,14 @@ def cmd_run(args) -> int:
             )
     if not args.quiet:
         print(f"wrote {out}/results.nc, {out}/summary.json, {out}/figures/")
-    _maybe_report(args, out)
     if res.status != "ok":
         print(f"fomas: run diverged: {res.message}", file=sys.stderr)
+        try:  # the report of what was computed; its failure must not hide the divergence
+            _maybe_report(args, out)
+        except FomasError as exc:
+            print(f"fomas: error: {exc}", file=sys.stderr)
         return 3
+    _maybe_report(args, out)
     return 0
 
 

@@ -343,12 +343,21 @@ def _tree(root: Path) -> list[str]:
     return sorted(out)
 
 
-def write_marker(root: Path, command: str, *, complete: bool = True, **extra: Any) -> None:
+def write_marker(
+    root: Path,
+    command: str,
+    *,
+    complete: bool = True,
+    keep: Callable[[str], bool] | None = None,
+    **extra: Any,
+) -> None:
     """Mark ``root`` as written by fomas: :data:`MARKER` lists everything now in it.
 
     The marker is a JSON file (written atomically) with the fomas version, the
     command, whether the output is complete, the ``extra`` keys and ``files``: every
-    file and directory under ``root`` (relative, sorted, the marker itself excluded).
+    file and directory under ``root`` (relative, sorted, the marker itself excluded),
+    or only those ``keep`` accepts where ``root`` may hold files fomas did not write (a
+    sweep's store is written in place, not staged).
 
     Parameters
     ----------
@@ -358,6 +367,8 @@ def write_marker(root: Path, command: str, *, complete: bool = True, **extra: An
         The command that wrote it (e.g. ``"run"``).
     complete : bool, optional
         False when some of the output is missing (see :meth:`OutputDir.write_all`).
+    keep : callable, optional
+        ``keep(relative_path)``: whether an entry is fomas's own (default: all are).
     **extra
         More JSON-serializable keys of the marker (e.g. ``missing``).
 
@@ -380,7 +391,7 @@ def write_marker(root: Path, command: str, *, complete: bool = True, **extra: An
         "command": command,
         "complete": bool(complete),
         **extra,
-        "files": _tree(root),
+        "files": [p for p in _tree(root) if keep is None or keep(p)],
     }
     atomic_write(root / MARKER, lambda p: p.write_text(json.dumps(doc, indent=1) + "\n"))
 

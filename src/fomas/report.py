@@ -39,9 +39,11 @@ import numpy as np
 from fomas.errors import ConfigError, InputError, OutputError
 
 __all__ = [
+    "MAX_BOX_POINTS",
     "MAX_BYTES",
     "MAX_EVENTS",
     "MAX_FRAMES",
+    "MAX_MARKERS",
     "MAX_POINTS",
     "MAX_TRACES",
     "Figure",
@@ -59,6 +61,10 @@ MAX_TRACES = 40
 MAX_EVENTS = 30_000
 #: Frames of the hull's time slider.
 MAX_FRAMES = 60
+#: Followers shown as markers on the slider (each frame: two numbers a marker).
+MAX_MARKERS = 2000
+#: Points drawn one by one in a distribution; beyond it, the box and its outliers.
+MAX_BOX_POINTS = 2000
 #: Followers whose inputs can be chosen in the inputs figure.
 MAX_INPUT_FOLLOWERS = 8
 
@@ -252,47 +258,45 @@ def _fig_trajectories(ds: Any) -> Figure | None:
             )
     frames_at = np.unique(np.linspace(0, len(t) - 1, min(MAX_FRAMES, len(t))).round().astype(int))
 
-    def moving(m: int) -> list[Any]:
-        out = [
-            go.Scatter(
-                x=_num(x[m, :, cols[0]]),
-                y=_num(x[m, :, cols[1]]),
-                mode="markers",
-                marker={"size": 7, "color": [_color(i) for i in range(nf)]},
-                name="followers",
-                text=[f"follower {i}" for i in range(nf)],
-                hovertemplate="%{text}<br>(%{x:.4g}, %{y:.4g})<extra></extra>",
-            )
+    shown = min(nf, MAX_MARKERS)
+
+    def moving(m: int, full: bool = False) -> list[Any]:
+        """The slider's traces at saved time ``m``: a frame carries only x and y (plotly
+        keeps the rest of the first frame's traces), so its size is two numbers a marker."""
+        style = [
+            {
+                "mode": "markers",
+                "marker": {"size": 7, "color": [_color(i) for i in range(shown)]},
+                "name": "followers",
+                "text": [f"follower {i}" for i in range(shown)],
+                "hovertemplate": "%{text}<br>(%{x:.4g}, %{y:.4g})<extra></extra>",
+            },
+            {
+                "mode": "lines",
+                "fill": "toself",
+                "name": "leaders' hull",
+                "line": {"color": "rgba(31,119,180,0.8)"},
+                "fillcolor": "rgba(31,119,180,0.15)",
+                "hoverinfo": "skip",
+            },
+            {
+                "mode": "markers",
+                "marker": {"symbol": "square", "size": 9, "color": "#333"},
+                "name": "leaders",
+                "text": [f"leader {j}" for j in range(xL.shape[1] if xL is not None else 0)],
+                "hovertemplate": "%{text}<br>(%{x:.4g}, %{y:.4g})<extra></extra>",
+            },
         ]
+        xy = [(_num(x[m, :shown, cols[0]]), _num(x[m, :shown, cols[1]]))]
         if xL is not None:
-            hx, hy = _hull_polygon(xL[m][:, cols])
-            out.append(
-                go.Scatter(
-                    x=hx,
-                    y=hy,
-                    mode="lines",
-                    fill="toself",
-                    name="leaders' hull",
-                    line={"color": "rgba(31,119,180,0.8)"},
-                    fillcolor="rgba(31,119,180,0.15)",
-                    hoverinfo="skip",
-                )
-            )
-            out.append(
-                go.Scatter(
-                    x=_num(xL[m, :, cols[0]]),
-                    y=_num(xL[m, :, cols[1]]),
-                    mode="markers",
-                    marker={"symbol": "square", "size": 9, "color": "#333"},
-                    name="leaders",
-                    text=[f"leader {j}" for j in range(xL.shape[1])],
-                    hovertemplate="%{text}<br>(%{x:.4g}, %{y:.4g})<extra></extra>",
-                )
-            )
-        return out
+            xy.append(_hull_polygon(xL[m][:, cols]))
+            xy.append((_num(xL[m, :, cols[0]]), _num(xL[m, :, cols[1]])))
+        return [
+            go.Scatter(x=px, y=py, **(style[k] if full else {})) for k, (px, py) in enumerate(xy)
+        ]
 
     fixed = len(fig.data)
-    first = moving(frames_at[-1])
+    first = moving(frames_at[-1], full=True)
     for tr in first:
         fig.add_trace(tr)
     moving_idx = list(range(fixed, fixed + len(first)))
@@ -333,6 +337,8 @@ def _fig_trajectories(ds: Any) -> Figure | None:
         f"Shown: {plane}markers and the leaders' convex hull at the time on the slider "
         f"({len(frames_at)} times from 0 to {t[-1]:g} s), trails over the whole run"
     )
+    if shown < nf:
+        note += f"; markers of the first {shown} of {nf} followers"
     if drawn < nf:
         note += f"; trails of the first {drawn} of {nf} followers"
     if k > 1:
@@ -755,6 +761,7 @@ def _sweep_report(root: Path) -> tuple[str, str, list[Figure]]:
             labels.append(", ".join(f"{k}={_fmt(v)}" for k, v in zip(keys, vals, strict=True)))
         else:
             labels.append("all")
+    many = ds.sizes.get("realization", 0) > MAX_BOX_POINTS
     for v in scalar:
         fig = go.Figure()
         for g in range(n_points):
@@ -765,17 +772,35 @@ def _sweep_report(root: Path) -> tuple[str, str, list[Figure]]:
             a = a[np.isfinite(a)]
             if a.size:
                 fig.add_trace(
-                    go.Box(y=_num(a), name=labels[g], boxpoints="all", marker={"color": _color(g)})
+                    go.Box(
+                        y=_num(a),
+                        name=labels[g],
+                        boxpoints="all" if a.size <= MAX_BOX_POINTS else "outliers",
+                        marker={"color": _color(g)},
+                    )
                 )
         if fig.data:
             _layout(fig, "grid point" if keys else "", v, showlegend=False, height=340)
             figs.append(
-                Figure(f"metric-{v}", v.replace("_", " "), fig, "One point per realization.")
+                Figure(
+                    f"metric-{v}",
+                    v.replace("_", " "),
+                    fig,
+                    "One point per realization"
+                    + (
+                        f" (only the outliers where a grid point has more than {MAX_BOX_POINTS})."
+                        if many
+                        else "."
+                    ),
+                )
             )
     table = ""
     csv = root / "summary.csv"
     if csv.exists():
-        lines = [ln.split(",") for ln in csv.read_text(encoding="utf-8").splitlines() if ln]
+        import csv as _csv
+        import io
+
+        lines = [r for r in _csv.reader(io.StringIO(csv.read_text(encoding="utf-8"))) if r]
         if lines:
             table = '<table class="compare"><tr>'
             table += "".join(f"<th>{html.escape(c)}</th>" for c in lines[0]) + "</tr>"
@@ -1005,7 +1030,18 @@ def write_report(root: str | Path, max_bytes: int = MAX_BYTES) -> Path:
     root = Path(root)
     kind = report_kind(root)
     target = root / "report.html"
+    if kind == "sweep" and not (root / "metrics.nc").exists():
+        raise ConfigError(
+            f"DIR {root}: the sweep has not finished (no metrics.nc); run the same "
+            "fomas sweep command again to complete it, then write its report"
+        )
     mine = owned(root)
+    parent = owned(root.parent) if mine is None else None
+    if parent is not None and root.name in parent:
+        raise ConfigError(
+            f"DIR {root}: one part of the output in {root.parent}; write the report of "
+            f"the whole: fomas report {root.parent}"
+        )
     if mine is None:
         raise ConfigError(
             f"DIR {root}: not an output fomas wrote (no {'.fomas-output'} marker); "
@@ -1023,9 +1059,11 @@ def write_report(root: str | Path, max_bytes: int = MAX_BYTES) -> Path:
             f"{target}: the report would take {len(data) / 2**20:.1f} MiB, above the "
             f"{max_bytes / 2**20:.0f} MiB limit; nothing was written"
         )
+    # listed first: an interrupt between the two steps leaves fomas's own name in the
+    # marker (a listed file that is missing is harmless), never a report it disowns
+    adopt(root, [target])
     try:
         atomic_write(target, lambda p: p.write_bytes(data))
     except OSError as exc:
         raise OutputError(f"could not write {target}: {exc}") from None
-    adopt(root, [target])
     return target

@@ -88,12 +88,15 @@ class SimResult:
         otherwise).
     event_step : numpy.ndarray of int32 (int64 beyond 2**31 - 1 steps), shape (n_events,)
         The step of each event, in order of step, then realization, then follower.
-    event_realization : numpy.ndarray of the smallest signed integer type that holds R - 1
-        The realization of each event, shape (n_events,).
-    event_follower : numpy.ndarray of the smallest signed integer type that holds N - 1
+    event_realization : numpy.ndarray of int16 (int32 beyond 32767 realizations)
+        The realization of each event, shape (n_events,); with one realization a
+        read-only view of zeros that takes no memory.
+    event_follower : numpy.ndarray of int16 (int32 beyond 32767 followers)
         The follower of each event, shape (n_events,). The event lists are the bulk of a
         long run's memory (a follower fires at most steps): compact types keep 1000
-        followers over 1e5 steps (83 million events) at 581 MB instead of 2 GB.
+        followers over 1e5 steps (83 million events) at 0.5 GB instead of 2 GB. Cast
+        them (``.astype(np.int64)``) before arithmetic that can leave their range, such
+        as ``event_realization * N + event_follower``: NumPy keeps the narrow type.
     alpha : numpy.ndarray, shape (N, M)
         The containment weights used (explicit, or the graph's).
     rho : numpy.ndarray, shape (R, N, m)
@@ -511,9 +514,9 @@ def unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):
     event_step, event_realization, event_follower : numpy.ndarray
         One entry per event, shape ``(n_events,)``, in the order by step, then
         realization, then follower: steps as int32 (int64 beyond ``2**31 - 1``), the
-        realization and the follower in the smallest signed integer type that holds
-        ``R - 1`` and ``N - 1``. They are counted first and filled in place, so no
-        piece is copied twice.
+        realization and the follower as int16 (int32 beyond 32767); with ``R = 1`` the
+        realizations are a read-only view of zeros. They are counted first and filled
+        in place, so no piece is copied twice.
 
     Examples
     --------
@@ -522,13 +525,15 @@ def unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):
     >>> fire = [np.array([[True, False, True]]), np.array([[False, True, False]])]
     >>> s, r, f = unpack_events([0, 4], [np.packbits(f) for f in fire], 1, 3)
     >>> s.tolist(), r.tolist(), f.tolist(), s.dtype.name, f.dtype.name
-    ([0, 0, 4], [0, 0, 0], [0, 2, 1], 'int32', 'int8')
+    ([0, 0, 4], [0, 0, 0], [0, 2, 1], 'int32', 'int16')
     """
     count = R * N
     n_steps = max(steps) if steps else 0
     st_t = np.int32 if n_steps < 2**31 - 1 else np.int64
     out_s = np.empty(_popcount(bits, chunk), dtype=st_t)
-    out_r = np.empty(out_s.size, dtype=_index_type(R))
+    # one realization: all zeros, as a read-only view that takes no memory
+    one = R == 1
+    out_r = np.empty(0 if one else out_s.size, dtype=_index_type(R))
     out_f = np.empty(out_s.size, dtype=_index_type(N))
     at = 0
     for k in range(0, len(steps), chunk):  # filled in place: no list of pieces to join
@@ -536,9 +541,12 @@ def unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):
         j, rf = np.nonzero(flags.reshape(-1, count))
         stop = at + j.size
         np.take(np.asarray(steps[k : k + chunk], dtype=st_t), j, out=out_s[at:stop])
-        np.floor_divide(rf, N, out=out_r[at:stop], casting="unsafe")
+        if not one:
+            np.floor_divide(rf, N, out=out_r[at:stop], casting="unsafe")
         np.remainder(rf, N, out=out_f[at:stop], casting="unsafe")
         at = stop
+    if one:
+        out_r = np.broadcast_to(np.zeros(1, dtype=out_r.dtype), out_s.shape)
     return out_s, out_r, out_f
 
 
@@ -552,8 +560,8 @@ def _popcount(bits: list, chunk: int = 1024) -> int:
 
 
 def _index_type(n: int) -> type:
-    """The smallest signed integer type that holds ``0 .. n - 1``."""
-    for t in (np.int8, np.int16, np.int32):
+    """The smallest signed integer type from int16 up that holds ``0 .. n - 1``."""
+    for t in (np.int16, np.int32):
         if n - 1 <= np.iinfo(t).max:
             return t
     return np.int64

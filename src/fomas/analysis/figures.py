@@ -872,15 +872,25 @@ def _figure_workers(n_jobs: int) -> int:
 
 
 def _draw_forked(data: _Data, jobs: list, workers: int) -> list[Path | None]:
+    """The figures drawn by ``workers`` forked processes, the slowest first.
+
+    A worker that dies (killed, out of memory) breaks the pool: the figures are then
+    drawn in this process, so the command never waits on a lost worker.
+    """
     import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
     global _FORK_DATA
+    order = sorted(range(len(jobs)), key=lambda k: _COST.get(jobs[k][0], 1.0), reverse=True)
     _FORK_DATA = data
     try:
-        with mp.get_context("fork").Pool(workers, initializer=_ignore_sigint) as pool:
-            # the slowest figures first: the two workers finish together
-            order = sorted(range(len(jobs)), key=lambda k: _COST.get(jobs[k][0], 1.0), reverse=True)
-            res = pool.map(_forked, [jobs[k] for k in order], chunksize=1)
+        with ProcessPoolExecutor(
+            workers, mp_context=mp.get_context("fork"), initializer=_ignore_sigint
+        ) as pool:
+            res = list(pool.map(_forked, [jobs[k] for k in order]))
+    except BrokenProcessPool:
+        return [_draw_one(data, job) for job in jobs]
     finally:
         _FORK_DATA = None
     out: list[Path | None] = [None] * len(jobs)

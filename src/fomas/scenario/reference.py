@@ -16,8 +16,11 @@ from __future__ import annotations
 
 import inspect
 import math
+import re
 from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
 
 __all__ = ["KEY_DOCS", "Key", "keys", "reference_rst"]
 
@@ -207,8 +210,13 @@ class Key:
 
 
 def _text(v: Any) -> str:
+    """A default as it is written in a scenario file (TOML)."""
     if v is None:
         return ""
+    if isinstance(v, bool | np.bool_):
+        return "true" if v else "false"
+    if isinstance(v, tuple | list):
+        return "[" + ", ".join(_text(x) for x in v) + "]"
     if isinstance(v, float) and math.isinf(v):
         return "inf" if v > 0 else "-inf"
     if isinstance(v, str):
@@ -217,19 +225,39 @@ def _text(v: Any) -> str:
 
 
 def _part_docs(obj: Any) -> dict[str, str]:
-    """Each parameter's description from a part's numpydoc docstring."""
-    from numpydoc.docscrape import NumpyDocString
+    """Each parameter's description from the Parameters section of a numpydoc docstring.
 
-    doc = inspect.getdoc(obj) or ""
+    Entries are ``name : type`` lines at the section's indentation, each followed by
+    its indented description; a line underlined with dashes starts the next section.
+    """
+    lines = (inspect.getdoc(obj) or "").splitlines()
+    out: dict[str, str] = {}
     try:
-        parsed = NumpyDocString(doc)
-    except Exception:  # a docstring numpydoc cannot parse documents nothing
-        return {}
-    out = {}
-    for p in parsed["Parameters"]:
-        text = " ".join(" ".join(p.desc).split())
-        for name in p.name.split(","):
-            out[name.strip()] = text
+        k = next(
+            i
+            for i in range(len(lines) - 1)
+            if lines[i].strip() == "Parameters" and set(lines[i + 1].strip()) == {"-"}
+        )
+    except StopIteration:
+        return out
+    names: list[str] = []
+    desc: list[str] = []
+
+    def flush() -> None:
+        for name in names:
+            out[name] = " ".join(" ".join(desc).split())
+
+    for i in range(k + 2, len(lines)):
+        line = lines[i]
+        if i + 1 < len(lines) and line.strip() and set(lines[i + 1].strip()) == {"-"}:
+            break  # the next section
+        if line and not line[0].isspace():
+            flush()
+            names = [n.strip() for n in line.split(" : ")[0].split(",") if n.strip()]
+            desc = []
+        elif line.strip():
+            desc.append(line.strip())
+    flush()
     return out
 
 
@@ -322,7 +350,11 @@ def _part_keys(table: str, registry: Any, S: Any) -> list[Key]:
 
 
 def _cell(s: str) -> str:
-    return s.replace("|", "\\|").replace("*", "\\*").replace("`", "'") or " "
+    """A table cell: reStructuredText, inline literals kept, stray ``*`` and ``|`` escaped."""
+    parts = re.split(r"(``[^`]+``)", s)
+    for i in range(0, len(parts), 2):  # the text between the literals
+        parts[i] = parts[i].replace("*", "\\*").replace("|", "\\|")
+    return "".join(parts) or " "
 
 
 def reference_rst() -> str:

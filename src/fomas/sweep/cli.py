@@ -202,9 +202,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     p.add_argument(
         "--format",
         choices=("netcdf3", "netcdf4"),
-        default="netcdf3",
-        help="the store's files as NetCDF-3 (default, any tool reads them) or NetCDF-4/HDF5, "
-        "compressed, 64-bit attributes kept (needs fomas[netcdf4]); a store resumes in its own",
+        default=None,
+        help="the store's files as NetCDF-3 (any tool reads them) or NetCDF-4/HDF5, compressed, "
+        "64-bit attributes kept (needs fomas[netcdf4]); default: the store's own when it is "
+        "resumed, NetCDF-3 for a new one",
     )
     p.add_argument(
         "--report", action="store_true",

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import logging
 import math
 import os
@@ -36,7 +37,7 @@ from fomas.files import write_marker, write_netcdf
 from fomas.sweep.batch import Batch, BatchResult, run_batch
 from fomas.sweep.grid import Grid
 from fomas.sweep.interrupts import Interrupts
-from fomas.sweep.store import FORMAT, Store, write_text
+from fomas.sweep.store import FORMAT, Store, store_marker_filter, write_text
 
 __all__ = [
     "BATCH_BYTES",
@@ -153,6 +154,16 @@ def _check_int(name: str, value: Any, low: int, allow_none: bool = False) -> int
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
         raise InputError(f"`{name}` must be an integer >= {low}, got {value!r}")
     return int(value)
+
+
+def _store_format(out: Path) -> str:
+    """The format of the store at ``out`` (NetCDF-3 for a new store or an old manifest)."""
+    try:
+        have = json.loads((out / "sweep.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return "netcdf3"
+    fmt = have.get("results_format", "netcdf3") if isinstance(have, dict) else "netcdf3"
+    return fmt if isinstance(fmt, str) else "netcdf3"
 
 
 def _manifest(
@@ -557,7 +568,7 @@ def _finish(store, sc, sets, g_spec, runs, manifest, figures):
         write_text(files[3], to_markdown(st))
         if figures:
             files += _figures(metrics, st, root / "figures")
-        write_marker(root, "sweep")
+        write_marker(root, "sweep", keep=store_marker_filter(root, files))
     except OSError as exc:
         raise OutputError(
             f"could not write the sweep's results in {root} ({exc}); every batch is committed "
@@ -585,7 +596,7 @@ def sweep(
     hull_tol: float = 1e-6,
     on_commit: Callable[[Batch, int, int], None] | None = None,
     security: Any = None,
-    results_format: str = "netcdf3",
+    results_format: str | None = None,
 ) -> SweepResult:
     """Run ``runs`` realizations at every grid point into the store ``out``; resume it.
 
@@ -633,8 +644,9 @@ def sweep(
         The store's files (batches, series, ``metrics.nc``, ``stats.nc``): NetCDF-3
         (scipy's engine, readable by every tool) or NetCDF-4/HDF5 through h5netcdf,
         gzip-compressed, with 64-bit integer attributes kept as integers (needs
-        ``fomas[netcdf4]``). Part of the store's identity: a store is resumed only in
-        its own format.
+        ``fomas[netcdf4]``). Part of the store's identity: by default a store is
+        resumed in its own format, and a new one is NetCDF-3; another format than the
+        store's is refused.
     progress : bool, optional
         Show a progress bar on stderr.
     band : float, optional
@@ -718,6 +730,8 @@ def sweep(
     sets = list(sets)
     from fomas.files import check_format
 
+    if results_format is None:
+        results_format = _store_format(Path(out))
     results_format = check_format(results_format)
     sc = scenario if isinstance(scenario, Scenario) else load(str(scenario))
     g_spec = Grid.parse(list(grid))

@@ -38,7 +38,7 @@ import json
 import os
 import re
 import shutil
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +48,14 @@ import xarray as xr
 from fomas.errors import ConfigError, InputError
 from fomas.files import MARKER, atomic_write, check_out, foreign, netcdf_engine, write_netcdf
 
-__all__ = ["FORMAT", "IDENTITY", "Store", "consolidate", "store_foreign"]
+__all__ = [
+    "FORMAT",
+    "IDENTITY",
+    "Store",
+    "consolidate",
+    "store_foreign",
+    "store_marker_filter",
+]
 
 FORMAT = "fomas-sweep/1"
 #: Manifest fields that must match for a store to be resumed.
@@ -87,7 +94,6 @@ _TOP = {
     "stats.nc",
     "summary.csv",
     "summary.md",
-    "report.html",
     MARKER,
 }
 
@@ -101,6 +107,47 @@ def _store_file(rel: str) -> bool:
     if len(parts) == 2 and parts[0] == "series":
         return bool(_SERIES.match(parts[1]) or _TMP.match(parts[1]))
     return False
+
+
+def store_marker_filter(root: Path, made: list[Path]) -> Callable[[str], bool]:
+    """What a store's marker lists: its own files, what this call made, what it listed.
+
+    A store is written in place, so a file a user put there must not become fomas's
+    by being present when the marker is written (``--force`` would remove it, and
+    ``fomas report`` would overwrite a ``report.html``).
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        The store.
+    made : list of pathlib.Path
+        Files this call wrote under ``root`` (the figures, the results).
+
+    Returns
+    -------
+    callable
+        ``keep(relative_path)`` for :func:`fomas.files.write_marker`.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     root = pathlib.Path(d)
+    ...     keep = store_marker_filter(root, [root / "figures" / "a.png"])
+    ...     [p for p in ("metrics.nc", "figures", "figures/a.png", "notes.txt") if keep(p)]
+    ['metrics.nc', 'figures', 'figures/a.png']
+    """
+    from fomas.files import owned
+
+    listed = set(owned(root) or ())
+    mine = set()
+    for p in made:
+        try:
+            parts = Path(p).resolve().relative_to(Path(root).resolve()).parts
+        except ValueError:
+            continue
+        mine.update("/".join(parts[: k + 1]) for k in range(len(parts)))
+    return lambda rel: _store_file(rel) or rel in listed or rel in mine
 
 
 def store_foreign(root: Path) -> list[str]:
@@ -249,9 +296,14 @@ class Store:
                     f"`{k}`: store has {field(have, k)!r}, this sweep {field(manifest, k)!r}"
                     for k in diff
                 )
+                hint = (
+                    f"; to resume it, add --format {field(have, 'results_format')}"
+                    if diff == ["results_format"]
+                    else ""
+                )
                 raise ConfigError(
                     f"--out {root}: the store was made by a different sweep ({lines}); "
-                    f"use another --out, or --force to replace it"
+                    f"use another --out, or --force to replace it{hint}"
                 )
         lock = cls._acquire(root)
         st = cls(root, have, lock)
