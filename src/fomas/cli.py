@@ -606,6 +606,8 @@ def main(argv: list[str] | None = None) -> int:
     (0, ['.fomas-output', 'figures', 'results.nc', 'summary.json'])
     """
     args = argparse.Namespace(interrupt_note="nothing was written")
+    before = sys.unraisablehook
+    sys.unraisablehook = _interrupt_unraisable(before)
     try:
         args = build_parser().parse_args(argv, namespace=args)
         return int(args.func(args) or 0)
@@ -625,6 +627,29 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    finally:
+        sys.unraisablehook = before
+
+
+def _interrupt_unraisable(fallback):
+    """An unraisable-exception hook that hands a Ctrl-C back to the main flow.
+
+    A Ctrl-C that lands in a callback Python cannot raise from (a weak reference's,
+    such as the import system's module locks, while the command imports its modules)
+    would be printed as "Exception ignored ..." with a traceback and then dropped, so
+    the command would go on. It is delivered again instead, where :func:`main` handles
+    it (exit 130 with its message, or the sweep's own handler).
+    """
+
+    def hook(unraisable):
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            import _thread
+
+            _thread.interrupt_main()
+            return
+        fallback(unraisable)
+
+    return hook
 
 
 def _end_line() -> None:
