@@ -376,16 +376,7 @@ def _fig_positions_1d(ds: Any, t: np.ndarray, x: np.ndarray, xL: np.ndarray | No
             )
         )
     drawn = min(xs.shape[1], MAX_TRACES)
-    for i in range(drawn):
-        fig.add_trace(
-            go.Scatter(
-                x=_num(tt),
-                y=_num(xs[:, i]),
-                mode="lines",
-                line={"color": _color(i), "width": 1},
-                name=f"follower {i}",
-            )
-        )
+    _follower_lines(fig, tt, xs, drawn)
     _layout(fig, "time [s]", "position [m]")
     note = "The hull of one-dimensional leaders is the band between the lowest and highest."
     if k > 1:
@@ -415,18 +406,7 @@ def _fig_error(ds: Any, band: float) -> Figure | None:
                 name="max over followers",
             )
         )
-    for i in range(drawn):
-        fig.add_trace(
-            go.Scatter(
-                x=_num(tt),
-                y=_num(ns[:, i]),
-                mode="lines",
-                name=f"follower {i}",
-                line={"color": _color(i), "width": 1},
-                hovertemplate=f"follower {i}<br>t = %{{x:.4g}} s<br>|e| = %{{y:.4g}}"
-                "<extra></extra>",
-            )
-        )
+    _follower_lines(fig, tt, ns, drawn, quantity="|e|")
     fig.add_trace(
         go.Scatter(
             x=_num(tt),
@@ -441,12 +421,40 @@ def _fig_error(ds: Any, band: float) -> Figure | None:
             y=band, line={"color": "#d62728", "dash": "dash"}, annotation_text=f"band {band:g}"
         )
     _layout(fig, "time [s]", "tracking error ||e_i(t)||", yaxis_type="log")
-    note = "Euclidean norm of each follower's tracking error (log scale)"
+    note = _thinned("Euclidean norm of each follower's tracking error (log scale)", drawn, nf, k)
+    return Figure("error", "Tracking error per follower", fig, note)
+
+
+def _follower_lines(fig: Any, tt: np.ndarray, ys: np.ndarray, drawn: int, quantity: str = ""):
+    """One line per follower for the first ``drawn`` columns of ``ys`` (time, follower),
+    hovering the follower, the time and ``quantity`` when it is given."""
+    import plotly.graph_objects as go
+
+    for i in range(drawn):
+        hover = {}
+        if quantity:
+            hover["hovertemplate"] = (
+                f"follower {i}<br>t = %{{x:.4g}} s<br>{quantity} = %{{y:.4g}}<extra></extra>"
+            )
+        fig.add_trace(
+            go.Scatter(
+                x=_num(tt),
+                y=_num(ys[:, i]),
+                mode="lines",
+                name=f"follower {i}",
+                line={"color": _color(i), "width": 1},
+                **hover,
+            )
+        )
+
+
+def _thinned(what: str, drawn: int, nf: int, k: int) -> str:
+    """A per-follower figure's note: what it shows, then what was thinned."""
     if drawn < nf:
-        note += f"; the first {drawn} of {nf} followers one by one, and the max over all"
+        what += f"; the first {drawn} of {nf} followers one by one, and the max over all"
     if k > 1:
-        note += f"; each point is the maximum of {k} saved samples"
-    return Figure("error", "Tracking error per follower", fig, note + ".")
+        what += f"; each point is the maximum of {k} saved samples"
+    return what + "."
 
 
 def _fig_hull_distance(ds: Any) -> Figure | None:
@@ -460,16 +468,7 @@ def _fig_hull_distance(ds: Any) -> Figure | None:
     fig = go.Figure()
     nf = d.shape[1]
     drawn = min(nf, MAX_TRACES)
-    for i in range(drawn):
-        fig.add_trace(
-            go.Scatter(
-                x=_num(tt),
-                y=_num(ds_[:, i]),
-                mode="lines",
-                line={"color": _color(i), "width": 1},
-                name=f"follower {i}",
-            )
-        )
+    _follower_lines(fig, tt, ds_, drawn, quantity="distance")
     fig.add_trace(
         go.Scatter(
             x=_num(tt),
@@ -480,12 +479,8 @@ def _fig_hull_distance(ds: Any) -> Figure | None:
         )
     )
     _layout(fig, "time [s]", "distance to the leaders' hull")
-    note = "Distance of each follower's state to the convex hull of the leaders' states"
-    if drawn < nf:
-        note += f"; the first {drawn} of {nf} followers, and the max over all"
-    if k > 1:
-        note += f"; each point is the maximum of {k} saved samples"
-    return Figure("hull-distance", "Distance to the convex hull", fig, note + ".")
+    what = "Distance of each follower's state to the convex hull of the leaders' states"
+    return Figure("hull-distance", "Distance to the convex hull", fig, _thinned(what, drawn, nf, k))
 
 
 def _fig_events(ds: Any) -> Figure | None:
