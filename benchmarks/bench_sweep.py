@@ -13,8 +13,8 @@
 (c) 1000 realizations of example2 through ``sweep`` with the defaults (one worker per
     core, automatic batches), statistics and figures included.
 
-Targets (issue 5): batch 100 >= 20x the per-realization throughput of batch 1;
-2 workers >= 1.7x one; 1000 realizations <= 180 s on this 2-core machine.
+Targets: batch 100 >= 20x the per-realization throughput of batch 1;
+2 workers >= 1.7x one; 1000 realizations <= 150 s on a 2-core machine.
 """
 
 from __future__ import annotations
