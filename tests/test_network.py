@@ -460,3 +460,11 @@ def test_gl_weights_of_no_steps_is_empty():
     from fomas.fractional.weights import gl_weights
 
     assert gl_weights(0.5, 0).shape == (0,)
+
+
+def test_one_input_matrix_per_leader_is_refused():
+    from fomas.agents import Constant, Leaders
+
+    with pytest.raises(InputError, match="one input matrix per leader is not supported"):
+        Leaders(np.zeros((2, 2)), B=np.ones((3, 2, 1)), reference=Constant(1.0))
+    assert Leaders(np.zeros((2, 2)), B=[0.0, 1.0], reference=Constant(1.0)).B.shape == (2, 1)

@@ -305,6 +305,13 @@ class Leaders:
         elif self.B is not None:
             B = finite_array("B_L", self.B)
             object.__setattr__(self, "B", _matrix("B_L", B[:, None] if B.ndim == 1 else B, n))
+        if self.B is not None and np.ndim(self.B) != 2:
+            # the engine applies one B_L r(t) to every leader: a stack of them would be
+            # reshaped across the leaders, silently
+            raise InputError(
+                f"`B_L` must be one (n, k) matrix shared by the leaders, got shape "
+                f"{np.shape(self.B)}; one input matrix per leader is not supported"
+            )
 
     @property
     def n(self) -> int:
