@@ -1,6 +1,7 @@
 """Scenario files reach every part of the engine, and refuse bad input by its key path."""
 
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -242,3 +243,17 @@ def test_history_tolerance_reaches_the_stepper():
     assert b.attrs["history_tol"] == 1e-9
     d = float(np.abs(a.x - b.x).max())
     assert 0 < d < 1e-8
+
+
+def test_a_per_follower_delta_must_have_one_matrix_per_follower():
+    # 2 matrices for 18 followers: the compiled fault would read past the array
+    from fomas.errors import ConfigError
+    from fomas.scenario import load
+
+    sc = load("example2").with_overrides(["fault.Delta=[[[0.1, 0.0]], [[0.2, 0.0]]]"])
+    ok = "[" + ", ".join(["[[0.1, 0.0]]"] * 18) + "]"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Lemma 5's warning on example2's trigger
+        with pytest.raises(ConfigError, match=r"\(N, m, n\) = \(18, 1, 2\) one per follower"):
+            sc.swarm()
+        load("example2").with_overrides([f"fault.Delta={ok}"]).swarm()

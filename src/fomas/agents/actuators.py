@@ -197,7 +197,7 @@ class ActuatorFault(Part):
         ------
         InputError
             If a fixed ``rho`` or ``bias``, or ``bias_signal(0)``, does not broadcast to
-            ``(N, m)``, or the last two axes of ``Delta`` are not ``(m, n)``.
+            ``(N, m)``, or ``Delta`` is neither ``(m, n)`` nor ``(N, m, n)``.
         """
         m = ctx.m
         for name, v in (("fault.rho", self.rho), ("fault.bias", self.bias)):
@@ -207,9 +207,14 @@ class ActuatorFault(Part):
             fits(
                 "fault.bias_signal", self.bias_signal(0.0), (ctx.N, m), "one value or one per input"
             )
-        if self.Delta is not None and self.Delta.shape[-2:] != (ctx.m, ctx.n):
+        if self.Delta is not None and (
+            self.Delta.shape[-2:] != (ctx.m, ctx.n)
+            or self.Delta.ndim > 3
+            or (self.Delta.ndim == 3 and self.Delta.shape[0] not in (1, ctx.N))
+        ):
             raise InputError(
-                f"`Delta` must have shape (m, n) = ({ctx.m}, {ctx.n}), got {self.Delta.shape}"
+                f"`Delta` must have shape (m, n) = ({ctx.m}, {ctx.n}), or (N, m, n) = "
+                f"({ctx.N}, {ctx.m}, {ctx.n}) one per follower, got {self.Delta.shape}"
             )
 
     def pack(self, ctx: Context) -> FaultParams:
