@@ -438,17 +438,39 @@ def adopt(root: Path, paths: Iterable[Path]) -> None:
     doc = read_marker(root)
     if doc is None:
         return
+    doc["files"] = sorted(set(doc["files"]) | entries(root, paths))
+    atomic_write(Path(root) / MARKER, lambda p: p.write_text(json.dumps(doc, indent=1) + "\n"))
+
+
+def entries(root: Path, paths: Iterable[Path]) -> set[str]:
+    """The marker entries of ``paths`` under ``root``: each path and its parent folders.
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        A directory.
+    paths : iterable of pathlib.Path
+        Paths under ``root`` (others are left out).
+
+    Returns
+    -------
+    set of str
+        ``/``-separated paths relative to ``root``.
+
+    Examples
+    --------
+    >>> sorted(entries(Path("/out"), [Path("/out/figures/a.png"), Path("/elsewhere")]))
+    ['figures', 'figures/a.png']
+    """
     root = Path(root).resolve()
-    have = set(doc["files"])
+    out: set[str] = set()
     for p in paths:
         try:
-            rel = Path(p).resolve().relative_to(root)
+            parts = Path(p).resolve().relative_to(root).parts
         except ValueError:
             continue
-        parts = rel.parts
-        have.update("/".join(parts[: k + 1]) for k in range(len(parts)))
-    doc["files"] = sorted(have)
-    atomic_write(root / MARKER, lambda p: p.write_text(json.dumps(doc, indent=1) + "\n"))
+        out.update("/".join(parts[: k + 1]) for k in range(len(parts)))
+    return out
 
 
 def owned(root: Path) -> list[str] | None:

@@ -137,17 +137,10 @@ def store_marker_filter(root: Path, made: list[Path]) -> Callable[[str], bool]:
     ...     [p for p in ("metrics.nc", "figures", "figures/a.png", "notes.txt") if keep(p)]
     ['metrics.nc', 'figures', 'figures/a.png']
     """
-    from fomas.files import owned
+    from fomas.files import entries, owned
 
-    listed = set(owned(root) or ())
-    mine = set()
-    for p in made:
-        try:
-            parts = Path(p).resolve().relative_to(Path(root).resolve()).parts
-        except ValueError:
-            continue
-        mine.update("/".join(parts[: k + 1]) for k in range(len(parts)))
-    return lambda rel: _store_file(rel) or rel in listed or rel in mine
+    known = set(owned(root) or ()) | entries(root, made)
+    return lambda rel: _store_file(rel) or rel in known
 
 
 def store_foreign(root: Path) -> list[str]:
