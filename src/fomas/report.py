@@ -734,9 +734,7 @@ def _sweep_report(root: Path) -> tuple[str, str, list[Figure]]:
     from fomas.files import netcdf_engine
 
     man = _read_json(root / "sweep.json")
-    path = root / "metrics.nc"
-    if not path.exists():
-        raise InputError(f"{root}: the sweep has no metrics.nc yet (it has not finished)")
+    path = root / "metrics.nc"  # present: write_report checked it
     with xr.open_dataset(path, engine=netcdf_engine(path)) as ds:
         ds = ds.load()
     keys = [d for d in ds.dims if d not in ("realization", "follower")]
