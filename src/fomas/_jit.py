@@ -20,6 +20,7 @@ __all__ = [
     "NJIT",
     "NJIT_ALLOC",
     "Bound",
+    "driver",
     "kernel",
     "mn",
     "mx",
@@ -50,6 +51,16 @@ NJIT_ALLOC = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck
 def kernel(fn):
     """``numba.njit`` with :data:`NJIT` (a decorator)."""
     return nb.njit(**NJIT)(fn)
+
+
+def driver(fn):
+    """``numba.njit`` with :data:`NJIT` but never inlined (a decorator).
+
+    For the composed step's drivers: each compiles (and is cached) once as its own
+    function, and a caller that runs them many times (the compiled block) calls them
+    rather than compiling their whole bodies again inside its own.
+    """
+    return nb.njit(**{**NJIT, "inline": "never"})(fn)
 
 
 @kernel

@@ -33,7 +33,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-__all__ = ["SLOTS", "cache_dir", "compose"]
+__all__ = ["SLOTS", "cache_dir", "compose", "compose_block"]
 
 #: The templates' names, by slot and kernel (see :mod:`fomas.parts`).
 SLOTS = {
@@ -129,7 +129,7 @@ def _compose_module(template: str, bindings: Mapping[str, Callable[..., Any]]) -
     from fomas.sim import step
 
     body = inspect.getsource(getattr(getattr(step, template), "py_func", getattr(step, template)))
-    lines = ["from fomas._jit import kernel", "from fomas.sim.step import *  # noqa: F403"]
+    lines = ["from fomas._jit import driver, kernel", "from fomas.sim.step import *  # noqa: F403"]
     digest = hashlib.sha256(f"{__version__} {numba.__version__} {NJIT}\n{body}".encode())
     for name in sorted(bindings):
         mod, attr = _where(bindings[name])
@@ -216,3 +216,36 @@ def compose(bindings: Mapping[str, Callable[..., Any]]) -> tuple[Callable, Calla
     return tuple(
         getattr(_module(d, {st: stages[st] for st in names}), d) for d, names in _DRIVERS.items()
     )
+
+
+def compose_block(bindings: Mapping[str, Callable[..., Any]]) -> Callable:
+    """The compiled :func:`~fomas.sim.step.block` of the step's templates with their names bound.
+
+    The block driver runs many steps of the closed loop and of the PECE stepper in one
+    call; it binds the composed :func:`~fomas.sim.step.step` and
+    :func:`~fomas.sim.step.rhs` of :func:`compose` and PECE's predictor and corrector,
+    and is cached on disk like them.
+
+    Parameters
+    ----------
+    bindings : mapping of str to callable
+        As for :func:`compose`.
+
+    Returns
+    -------
+    callable
+        The numba dispatcher of :func:`fomas.sim.step.block` with these kernels.
+
+    Examples
+    --------
+    >>> from fomas.compose import compose_block
+    >>> from fomas.sim import step
+    >>> names = {name: getattr(step, name) for name in set().union(*STAGES.values())}
+    >>> compose_block(names).py_func.__name__
+    'block'
+    """
+    from fomas.fractional.methods.pece import correct_step, predict_step
+
+    step, rhs = compose(bindings)
+    names = {"step": step, "rhs": rhs, "predict_step": predict_step, "correct_step": correct_step}
+    return _module("block", names).block

@@ -352,6 +352,10 @@ class Part:
         callable or None
             A function ``hook(t, nstep)`` (``t`` the time in seconds, ``nstep`` the
             step's index) the engine calls before each step, or None (the default)
-            when nothing changes during a run.
+            when nothing changes during a run. A hook may also carry ``target`` (the
+            float64 array of ``p`` it writes) and ``table(c0, c1)`` (what it would
+            write at steps ``c0 .. c1 - 1``, one row each, the same numbers in the
+            same order): then the engine runs the loop in compiled blocks
+            (:mod:`fomas.sim.blocks`), which a hook without them keeps step by step.
         """
         return None

@@ -296,6 +296,20 @@ class Recorder:
         self.steps.append(nstep)
         self.bits.append(np.packbits(fire))
 
+    def fired_block(self, steps: np.ndarray, fire: np.ndarray) -> None:
+        """Record who fired at several steps at once (as :meth:`fired` step by step).
+
+        Parameters
+        ----------
+        steps : numpy.ndarray of int, shape (K,)
+            The steps, in order.
+        fire : numpy.ndarray of bool, shape (K, R, N)
+            Which followers fired at each of them.
+        """
+        if len(steps):
+            self.steps.extend(steps.tolist())
+            self.bits.extend(np.packbits(fire.reshape(len(steps), -1), axis=1))
+
     def result(self, *, h: float, alpha, rho, bias, estimates, **outcome) -> SimResult:
         """The :class:`SimResult` of what was recorded.
 

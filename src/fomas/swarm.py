@@ -88,6 +88,34 @@ class Disturbance:
         a = np.asarray(self.signal(t), dtype=float)
         return a if a.ndim == 2 else (a.reshape(1, -1) if a.ndim == 1 else a.reshape(1, 1))
 
+    def table(self, ts) -> np.ndarray:
+        """``zeta`` at each of the times ``ts``: ``table(ts)[k]`` is ``at(ts[k])``, bit for bit.
+
+        Parameters
+        ----------
+        ts : array_like of float, shape (K,)
+            Times (s).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(K, rows, columns)``, C-contiguous: each time's value as :meth:`at`
+            gives it.
+
+        Examples
+        --------
+        >>> from fomas.agents import Sinusoid
+        >>> d = Disturbance(Sinusoid(amplitude=[0.0, 0.2], omega=2.0))
+        >>> d.table([0.0, np.pi / 4]).round(6)
+        array([[[0. , 0. ]],
+        <BLANKLINE>
+               [[0. , 0.2]]])
+        """
+        a = np.asarray(self.signal.table(ts), dtype=float)
+        k = a.shape[0]
+        shape = a.shape[1:] if a.ndim == 3 else ((1, a.shape[1]) if a.ndim == 2 else (1, 1))
+        return np.ascontiguousarray(a.reshape(k, *shape))
+
 
 @dataclass(frozen=True)
 class Swarm:

@@ -188,3 +188,62 @@ class Measurement:
         if self.std is not None:
             vm = vm + self.std * self.noise.next().reshape(self.shape)
         return vm
+
+    def table(self, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """What ``len(ts)`` calls ``self(t, v)`` at the times ``ts`` would add to ``v``.
+
+        The spoofing offsets are listed entry by entry in the order the calls add them
+        (spoofer by spoofer, agent by agent, position by position), the sensor noise
+        as the product the calls add last; the noise draws are consumed as those calls
+        would consume them. So ``v`` plus the entries, in that order, then plus the
+        noise, is what the calls return, bit for bit.
+
+        Parameters
+        ----------
+        ts : array_like of float, shape (K,)
+            The times (s) of the next ``K`` measurements.
+
+        Returns
+        -------
+        index : numpy.ndarray of int64, shape (E, 2)
+            The ``(follower, state)`` of each spoofed entry.
+        offsets : numpy.ndarray, shape (K, E)
+            The offset of each entry at each time.
+        noise : numpy.ndarray, shape (K, R * N * n), or None
+            The sensor noise added at each time (C order of ``(R, N, n)``); None
+            without sensor noise.
+
+        Examples
+        --------
+        >>> from fomas.agents import Leaders, LinearAgents
+        >>> from fomas.control import LinearProtocol
+        >>> from fomas.network import Topology
+        >>> from fomas.swarm import Swarm
+        >>> sw = Swarm(
+        ...     agents=LinearAgents([[0.0]], [1.0]), leaders=Leaders([[0.0]]),
+        ...     topology=Topology.chain(2, 1), controller=LinearProtocol(K=[[1.0]]),
+        ...     gps_spoofing=(GPSSpoofing(agents=(1,), bias=0.5, onset=1.0),),
+        ... )
+        >>> index, offsets, noise = Measurement(sw, np.random.SeedSequence(0).spawn(1)).table(
+        ...     [0.5, 1.5])
+        >>> index.tolist(), offsets.tolist(), noise
+        ([[1, 0]], [[0.0], [0.5]], None)
+        """
+        t = np.asarray(ts, dtype=float).reshape(-1, 1)
+        k, p = t.shape[0], self.pos.size
+        index, cols = [], []
+        for g in self.spoofing:
+            shape = np.broadcast(g.bias, g.drift).shape
+            tt = t.reshape(k, *([1] * len(shape)))
+            on = np.broadcast_to(g.bias + g.drift * (tt - g.onset), (k, *shape))
+            off = np.where(tt < g.onset, 0.0, on)
+            off = np.broadcast_to(off.reshape(k, -1), (k, p))
+            for a in g.agents:
+                index += [(a, int(j)) for j in self.pos]
+                cols.append(off)
+        offsets = np.concatenate(cols, axis=1) if cols else np.zeros((k, 0))
+        noise = None
+        if self.std is not None:
+            draws = self.noise.take(k).reshape(k, *self.shape)
+            noise = (self.std * draws).reshape(k, -1)
+        return np.asarray(index, dtype=np.int64).reshape(-1, 2), offsets, noise

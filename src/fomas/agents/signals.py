@@ -36,6 +36,35 @@ class Signal:
     def __call__(self, t: float) -> np.ndarray:
         raise NotImplementedError
 
+    def table(self, ts) -> np.ndarray:
+        """The signal at each of the times ``ts``, stacked: ``table(ts)[k] == self(ts[k])``.
+
+        The values are those of ``self(t)`` bit for bit (the built-in signals evaluate
+        the same elementwise formula over all the times at once; any other signal is
+        called time by time).
+
+        Parameters
+        ----------
+        ts : array_like of float, shape (K,)
+            The times (s).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(K, *shape)``, ``shape`` the shape of ``self(t)``.
+
+        Examples
+        --------
+        >>> Sinusoid(amplitude=[1.0, 2.0], omega=2.0).table([0.0, 0.25]).round(4)
+        array([[0.    , 0.    ],
+               [0.4794, 0.9589]])
+        """
+        return np.stack([np.asarray(self(float(t)), dtype=float) for t in np.ravel(ts)])
+
+    def _own(self, cls: type) -> bool:
+        """Whether ``self`` is evaluated by ``cls.__call__`` (a subclass may override it)."""
+        return type(self).__call__ is cls.__call__
+
     def __add__(self, other: Signal) -> Sum:
         return Sum((self, other))
 
@@ -67,6 +96,12 @@ class Constant(Signal):
 
     def __call__(self, t: float) -> np.ndarray:
         return self.value
+
+    def table(self, ts) -> np.ndarray:
+        if not self._own(Constant):
+            return super().table(ts)
+        k = np.size(ts)
+        return np.ascontiguousarray(np.broadcast_to(self.value, (k, *np.shape(self.value))))
 
 
 @dataclass(frozen=True)
@@ -110,6 +145,16 @@ class Sinusoid(Signal):
     def __call__(self, t: float) -> np.ndarray:
         return self.offset + self.amplitude * np.sin(self.omega * t + self.phase)
 
+    def table(self, ts) -> np.ndarray:
+        if not self._own(Sinusoid):
+            return super().table(ts)
+        nd = max(np.ndim(self.offset), np.ndim(self.amplitude), np.ndim(self.phase))
+        t = np.asarray(ts, dtype=float).reshape(-1, *([1] * nd))
+        out = self.offset + self.amplitude * np.sin(self.omega * t + self.phase)
+        shape = np.broadcast_shapes(np.shape(self.offset), np.shape(self.amplitude),
+                                    np.shape(self.phase))  # fmt: skip
+        return np.ascontiguousarray(np.broadcast_to(out, (t.shape[0], *shape)))
+
 
 @dataclass(frozen=True)
 class Step(Signal):
@@ -142,6 +187,12 @@ class Step(Signal):
 
     def __call__(self, t: float) -> np.ndarray:
         return self.value if t >= self.t0 else np.zeros_like(self.value)
+
+    def table(self, ts) -> np.ndarray:
+        if not self._own(Step):
+            return super().table(ts)
+        t = np.asarray(ts, dtype=float).reshape(-1, *([1] * np.ndim(self.value)))
+        return np.where(t >= self.t0, self.value, np.zeros_like(self.value)).astype(float)
 
 
 @dataclass(frozen=True)
@@ -183,6 +234,17 @@ class Sum(Signal):
         out = np.asarray(0.0)
         for s in self.terms:
             out = out + s(t)
+        return out
+
+    def table(self, ts) -> np.ndarray:
+        if not self._own(Sum):
+            return super().table(ts)
+        k = np.size(ts)
+        tabs = [s.table(ts) for s in self.terms]
+        nd = max([tab.ndim - 1 for tab in tabs], default=0)
+        out = np.zeros((k, *([1] * nd)))  # the times first, each term's shape right-aligned
+        for tab in tabs:
+            out = out + tab.reshape(k, *([1] * (nd + 1 - tab.ndim)), *tab.shape[1:])
         return out
 
 

@@ -412,14 +412,23 @@ class Stepper:
         """
         if not isinstance(self.noise_hist, SingleHistory):
             return self.noise_hist.push(self._draw())
+        block, pos = self.noise_block()
+        self._nz_pos += 1
+        return block[pos]
+
+    def noise_block(self) -> tuple[np.ndarray, int]:
+        """The pending block of noise sums and the row of step ``n`` (computed if need be).
+
+        A caller that takes ``k`` rows at once (the engine's compiled block) adds ``k``
+        to ``_nz_pos`` itself; rows are computed ahead exactly as :meth:`_noise_sum`
+        computes them, so the sums are the same whoever takes them.
+        """
         if self._nz_pos >= self._nz_block.shape[0]:
             B = max(1, min(NOISE_BLOCK_STEPS, self.n_steps - self.n))
             G = self.g_scale * self.noise.take(B)
             self._nz_block = self.noise_hist.push_block(G)
             self._nz_pos = 0
-        out = self._nz_block[self._nz_pos]
-        self._nz_pos += 1
-        return out
+        return self._nz_block, self._nz_pos
 
     # -- stepping -----------------------------------------------------------------
     def step(self, rhs: RHS, fn: np.ndarray | None = None, jac: JAC | None = None) -> np.ndarray:

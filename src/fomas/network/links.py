@@ -274,4 +274,14 @@ class LinkModel(Part):
             if nstep > 0:
                 p.draws[...] = draw.next().reshape(ctx.R, ctx.E)
 
+        def table(c0: int, c1: int) -> np.ndarray:
+            # what ``at`` writes at steps c0 .. c1 - 1, the same draws in the same order
+            rows = np.empty((c1 - c0, p.draws.size))
+            first = 1 if c0 == 0 else 0
+            rows[:first] = p.draws.reshape(1, -1)
+            if c1 - c0 > first:
+                rows[first:] = draw.take(c1 - c0 - first)
+            return rows
+
+        at.target, at.table = p.draws, table
         return at

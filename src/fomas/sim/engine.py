@@ -31,7 +31,7 @@ from fomas.results import SimResult
 from fomas.seeds import realization_seeds
 from fomas.swarm import Swarm
 
-__all__ = ["RhsIO", "StepIO", "simulate"]
+__all__ = ["BlockIO", "BlockTables", "RecordIO", "RhsIO", "StepIO", "simulate"]
 
 
 def simulate(
@@ -383,6 +383,177 @@ class RhsIO(NamedTuple):
     yh_off: int
     est_off: int
     n_est: int
+
+
+class BlockIO(NamedTuple):
+    """The arrays of the compiled block (:func:`fomas.sim.step.block`), made once per run.
+
+    Built by :class:`fomas.sim.loop.Run` when its loop runs in blocks. Sizes as in
+    :class:`StepIO`; ``D`` is the size of a realization's state, ``K`` the most steps
+    a block takes.
+
+    Parameters
+    ----------
+    vm : numpy.ndarray, shape (R, N, n)
+        The measured follower states of the current step.
+    yh : numpy.ndarray, shape (R, N, n)
+        The references in use at the current step.
+    F, FP : numpy.ndarray, shape (R * D,)
+        ``D^q y`` at ``(t_n, y_n)`` and at the predictor ``(t_{n+1}, y^P)``.
+    F2, FP2 : numpy.ndarray, shape (R, D)
+        The same memory as ``F`` and ``FP``.
+    yp : numpy.ndarray, shape (R * D,)
+        The predictor.
+    yp2 : numpy.ndarray, shape (R, D)
+        The same memory as ``yp``.
+    Rs, Ts : numpy.ndarray, shape (R * D,)
+        PECE's rectangle and trapezoid sums of the step.
+    y0 : numpy.ndarray, shape (R * D,)
+        The initial state.
+    fire : numpy.ndarray of bool, shape (K, R, N)
+        Who fired at each step of the block (rows with ``nfire > 0``).
+    nfire : numpy.ndarray of int64, shape (K,)
+        How many followers fired at each step of the block.
+    sp_idx : numpy.ndarray of int64, shape (E, 2)
+        The ``(follower, state)`` of each spoofed measurement entry.
+    has_sn : bool
+        Whether sensor noise is added to the measurements.
+    has_noise : bool
+        Whether the plant has Brownian noise (its sums in the block's tables).
+    distributed : bool
+        Whether the references are the followers' estimates, else ``alpha v_L``.
+    alpha : numpy.ndarray, shape (N, M)
+        The containment weights.
+    yh_off, leaders_off : int
+        Where the estimates and the leaders' states start in a realization's state.
+    limit : float
+        The divergence limit.
+    t0, h : float
+        The stepper's start time and step (s).
+    check : bool
+        Whether PECE's kernels check ``f`` for finiteness (False: the divergence check
+        at the next step catches a non-finite state, as in the Python loop).
+    hk : tuple of numpy.ndarray
+        The parts' hook targets, flattened (one placeholder of size 0 without hooks).
+    hk_off : numpy.ndarray of int64
+        Where each target's values start in a row of the hooks' table.
+    """
+
+    vm: np.ndarray
+    yh: np.ndarray
+    F: np.ndarray
+    F2: np.ndarray
+    FP: np.ndarray
+    FP2: np.ndarray
+    yp: np.ndarray
+    yp2: np.ndarray
+    Rs: np.ndarray
+    Ts: np.ndarray
+    y0: np.ndarray
+    fire: np.ndarray
+    nfire: np.ndarray
+    sp_idx: np.ndarray
+    has_sn: bool
+    has_noise: bool
+    distributed: bool
+    alpha: np.ndarray
+    yh_off: int
+    leaders_off: int
+    limit: float
+    t0: float
+    h: float
+    check: bool
+    hk: tuple
+    hk_off: np.ndarray
+
+
+class BlockTables(NamedTuple):
+    """What one call of the compiled block reads, time by time.
+
+    The time tables cover a chunk of steps ``c0 .. c1 - 1`` (row ``k`` is step
+    ``c0 + k``, and the disturbance and the leaders' input have one more row, time
+    ``t_{c1}``); a call reads them from row ``k0``.
+
+    Parameters
+    ----------
+    Z : numpy.ndarray, shape (K + 1, rows, columns)
+        The disturbance at ``t_{c0 + k}`` (:meth:`fomas.swarm.Disturbance.table`).
+    L : numpy.ndarray, shape (K + 1, k)
+        The leaders' known input at ``t_{c0 + k}``.
+    SP : numpy.ndarray, shape (K, E)
+        The spoofing offsets (:meth:`fomas.agents.sensors.Measurement.table`).
+    SN : numpy.ndarray, shape (K, R * N * n)
+        The sensor noise.
+    HK : numpy.ndarray, shape (K, S)
+        What the parts' hooks write before each step (their targets one after the
+        other).
+    k0 : int
+        The row of the call's first step.
+    NZ : numpy.ndarray, shape (rows, R * D)
+        The plant noise's sums (the stepper's pending block).
+    nz0 : int
+        The row of ``NZ`` of the block's first PECE step.
+    H : fomas.fractional._kernels.PeceState
+        The stepper's history.
+    order : numpy.ndarray of int64
+        The history's column order (read when ``use_order``).
+    use_order : bool
+        Whether the history stores the states in ``order``.
+    newest : numpy.ndarray, shape (R * D,)
+        The corrector's weight of the newest node.
+    """
+
+    Z: np.ndarray
+    L: np.ndarray
+    SP: np.ndarray
+    SN: np.ndarray
+    HK: np.ndarray
+    k0: int
+    NZ: np.ndarray
+    nz0: int
+    H: Any
+    order: np.ndarray
+    use_order: bool
+    newest: np.ndarray
+
+
+class RecordIO(NamedTuple):
+    """The recorder's arrays, written by the compiled block at each recorded step.
+
+    The arrays of :class:`fomas.results.Recorder` (``T`` recorded steps); sizes as in
+    :class:`StepIO`.
+
+    Parameters
+    ----------
+    x, yhat : numpy.ndarray, shape (T, R, N, n)
+        The followers' states and the references in use.
+    xL : numpy.ndarray, shape (T, R, M, n)
+        The leaders' states.
+    s, u_raw, u_sat : numpy.ndarray, shape (T, R, N, m)
+        The surfaces, the control samples and the delayed, saturated inputs.
+    est : numpy.ndarray, shape (T, R, N, n_est)
+        The law's states (a placeholder when ``has_est`` is false).
+    has_est : bool
+        Whether the law has states.
+    est_off : int
+        Where the law's states start in a realization's state.
+    idx : numpy.ndarray of int64, shape (T,)
+        The recorded steps.
+    k : numpy.ndarray of int64, shape (1,)
+        The next row to write (shared with the recorder).
+    """
+
+    x: np.ndarray
+    yhat: np.ndarray
+    xL: np.ndarray  # noqa: N815 - the leaders, as in A_L
+    s: np.ndarray
+    u_raw: np.ndarray
+    u_sat: np.ndarray
+    est: np.ndarray
+    has_est: bool
+    est_off: int
+    idx: np.ndarray
+    k: np.ndarray
 
 
 @nb.njit(**NJIT)

@@ -8,6 +8,7 @@ whole state and the work arrays of the compiled step, and :meth:`Run.loop` advan
 
 from __future__ import annotations
 
+import os
 import time as _time
 from typing import Any, NamedTuple
 
@@ -26,6 +27,8 @@ from fomas.seeds import stream
 __all__ = ["Run"]
 
 _EMPTY = np.zeros(0)
+#: Run the loop step by step in Python even where the compiled blocks could take it.
+_STEPWISE = os.environ.get("FOMAS_STEPWISE", "") not in ("", "0")
 
 
 class _Parts(NamedTuple):
@@ -171,6 +174,7 @@ class Run:
                 bind.update({SLOTS[(slot, k)]: fn for k, fn in p.kernel_map().items()})
         step, rhs = compose(bind)
         self._step, self._rhs = Bound(step), Bound(rhs)
+        self._bind = bind
 
     def _layout(self, ctx, parts, x0, x0_leaders, seeds, solver) -> None:
         """The state: followers, leaders, then the parts' own states; the stepper over it."""
@@ -316,11 +320,57 @@ class Run:
             When the initial state is already beyond ``divergence_limit``.
         """
         from fomas.results import Recorder
+
+        R, N, M, n, h, n_steps = self.R, self.N, self.M, self.n, self.h, self.n_steps
+        st = self.stepper
+        rec = Recorder(n_steps, save_every, (R, N, M, n, self.m, self.n_est))
+        from fomas.sim.blocks import Blocks
+
+        if Blocks.usable(self) and not _STEPWISE:
+            status, message, nstep = self._loop_blocks(rec, progress)
+        else:
+            status, message, nstep = self._loop_steps(rec, progress)
+        if progress is not None:
+            progress(n_steps if status == "ok" else nstep, n_steps)
+        return rec.result(
+            h=h, alpha=self.alpha, rho=self.rho, bias=self.bias, estimates=self.law.estimates,
+            status=status, message=message, wall_time=_time.perf_counter() - t_wall,
+            info={
+                "state_size": st.yflat.size // R,
+                "n_realizations": R,
+                "method": st.method.name,
+                "history": st.hist.strategy,
+                "start": "lubich" if st.corr is not None else "none",
+                "history_tol": st.tol,
+            },
+        )  # fmt: skip
+
+    def _loop_blocks(self, rec, progress) -> tuple[str, str, int]:
+        """The loop in compiled blocks (:mod:`fomas.sim.blocks`): same steps, same bits."""
+        from fomas.compose import compose_block
+        from fomas.sim.blocks import Blocks
+
+        blocks = Blocks(self, Bound(compose_block(self._bind)), rec)
+        nstep, n_steps = 0, self.n_steps
+        next_progress = _time.perf_counter() + 0.5
+        while True:
+            nstep, code = blocks.run_to(nstep, rec)
+            if code == 2:
+                v = self.stepper.y[:, self.sl["v"]].reshape(self.R, self.N, self.n)
+                status, message = self._diverged(nstep, nstep * self.h, v)
+                return status, message, nstep
+            if code == 1:
+                return "ok", "", nstep
+            if progress is not None and _time.perf_counter() >= next_progress:
+                progress(nstep, n_steps)
+                next_progress = _time.perf_counter() + 0.5
+
+    def _loop_steps(self, rec, progress) -> tuple[str, str, int]:
+        """The loop step by step in Python, around the compiled step."""
         from fomas.sim.engine import _any_beyond
 
         R, N, M, n, h, n_steps = self.R, self.N, self.M, self.n, self.h, self.n_steps
         st, sl, io = self.stepper, self.sl, self.io
-        rec = Recorder(n_steps, save_every, (R, N, M, n, self.m, self.n_est))
         f = self.rhs_function()
         status, message, nstep = "ok", "", 0
         limit = self.sw.divergence_limit
@@ -352,20 +402,7 @@ class Run:
             if progress is not None and _time.perf_counter() >= next_progress:
                 progress(nstep + 1, n_steps)
                 next_progress = _time.perf_counter() + 0.5
-        if progress is not None:
-            progress(n_steps if status == "ok" else nstep, n_steps)
-        return rec.result(
-            h=h, alpha=self.alpha, rho=self.rho, bias=self.bias, estimates=self.law.estimates,
-            status=status, message=message, wall_time=_time.perf_counter() - t_wall,
-            info={
-                "state_size": st.yflat.size // R,
-                "n_realizations": R,
-                "method": st.method.name,
-                "history": st.hist.strategy,
-                "start": "lubich" if st.corr is not None else "none",
-                "history_tol": st.tol,
-            },
-        )  # fmt: skip
+        return status, message, nstep
 
     def _diverged(self, nstep: int, t: float, v: np.ndarray) -> tuple[str, str]:
         lim = self.sw.divergence_limit

@@ -24,7 +24,7 @@ states. Every sum runs in a fixed order, entry by entry, so a realization's resu
 never depends on the batch it runs in.
 """
 
-from fomas._jit import kernel, row_dot
+from fomas._jit import driver, kernel, row_dot
 
 # --- bindings: fomas.compose binds these names in each composed stage ---
 from fomas.agents.actuators import fault_stage as fault
@@ -38,13 +38,17 @@ from fomas.control.laws import no_rates as law_rates
 from fomas.control.laws import plain_control as law_control
 from fomas.control.triggers import eq4_fire as trig_fire
 from fomas.control.triggers import gate_dwell as trig_gate
+from fomas.fractional.methods.pece import correct_step, predict_step
 from fomas.network.links import links_stage as links
 
 __all__ = [
     "apply_B",
+    "beyond",
     "disagreement",
     "followers_rhs",
     "leaders_rhs",
+    "observe",
+    "record",
     "surfaces",
 ]
 
@@ -200,6 +204,118 @@ def leaders_rhs(ro, r, y, lin, out):
         out[r, ro.est_off + j] = ro.adapt[r, j]
 
 
+@kernel
+def beyond(y, limit):
+    """Whether an entry of ``y`` is beyond ``limit`` in magnitude, or not a number.
+
+    Parameters
+    ----------
+    y : numpy.ndarray
+        The state, C-contiguous, any shape.
+    limit : float
+        The divergence limit.
+
+    Returns
+    -------
+    bool
+        True at the first entry with ``not |y| <= limit`` (NaN included).
+    """
+    for k in range(y.size):  # noqa: SIM110 - a compiled early exit, no generator
+        if not abs(y.flat[k]) <= limit:
+            return True
+    return False
+
+
+@kernel
+def observe(bk, tb, y, k):
+    """The measured states and the references in use at the ``k``-th step of a block.
+
+    ``bk.vm = v + spoofing offsets (entry by entry) + sensor noise``, as
+    :class:`fomas.agents.sensors.Measurement` adds them (the same operations, so the
+    same bits), and ``bk.yh`` the estimates (a distributed reference) or ``alpha v_L``
+    summed over the leaders in order (an ideal one).
+
+    Parameters
+    ----------
+    bk : fomas.sim.engine.BlockIO
+        The block's arrays; ``bk.vm`` and ``bk.yh`` ``(R, N, n)`` are written.
+    tb : fomas.sim.engine.BlockTables
+        The block's tables: ``tb.SP[k]`` the spoofing offsets, ``tb.SN[k]`` the sensor
+        noise of the step.
+    y : numpy.ndarray, shape (R, D)
+        The state.
+    k : int
+        The step's index in the block.
+    """
+    vm, yh = bk.vm, bk.yh
+    R, N, n = vm.shape[0], vm.shape[1], vm.shape[2]
+    for r in range(R):
+        for i in range(N):
+            for j in range(n):
+                vm[r, i, j] = y[r, i * n + j]
+    for e in range(bk.sp_idx.shape[0]):
+        a, j = bk.sp_idx[e, 0], bk.sp_idx[e, 1]
+        for r in range(R):
+            vm[r, a, j] = vm[r, a, j] + tb.SP[k, e]
+    if bk.has_sn:
+        for r in range(R):
+            for i in range(N):
+                for j in range(n):
+                    vm[r, i, j] = vm[r, i, j] + tb.SN[k, (r * N + i) * n + j]
+    for r in range(R):
+        for i in range(N):
+            for j in range(n):
+                if bk.distributed:
+                    yh[r, i, j] = y[r, bk.yh_off + i * n + j]
+                else:
+                    acc = 0.0
+                    for l in range(bk.alpha.shape[1]):  # noqa: E741 - the leader
+                        acc = acc + bk.alpha[i, l] * y[r, bk.leaders_off + l * n + j]
+                    yh[r, i, j] = acc
+
+
+@kernel
+def record(rc, bk, y, io):
+    """Record the current step into the recorder's arrays, row ``rc.k[0]`` (then ``+ 1``).
+
+    The same values :meth:`fomas.results.Recorder.save` stores: the followers' and the
+    leaders' states, the references in use, the surfaces, the control samples, the
+    saturated inputs and the law's states.
+
+    Parameters
+    ----------
+    rc : fomas.sim.engine.RecordIO
+        The recorder's arrays and its next row.
+    bk : fomas.sim.engine.BlockIO
+        The block's arrays (``bk.yh``, the references in use).
+    y : numpy.ndarray, shape (R, D)
+        The state.
+    io : fomas.sim.engine.StepIO
+        The step's arrays (``s``, ``u_held``, ``u_sat``).
+    """
+    k = rc.k[0]
+    R, N, n = rc.x.shape[1], rc.x.shape[2], rc.x.shape[3]
+    m, M = rc.s.shape[3], rc.xL.shape[2]
+    for r in range(R):
+        for i in range(N):
+            for j in range(n):
+                rc.x[k, r, i, j] = y[r, i * n + j]
+                rc.yhat[k, r, i, j] = bk.yh[r, i, j]
+            for j in range(m):
+                rc.s[k, r, i, j] = io.s[r, i, j]
+                rc.u_raw[k, r, i, j] = io.u_held[r, i, j]
+                rc.u_sat[k, r, i, j] = io.u_sat[r, i, j]
+        for i in range(M):
+            for j in range(n):
+                rc.xL[k, r, i, j] = y[r, bk.leaders_off + i * n + j]
+        if rc.has_est:
+            ne = rc.est.shape[3]
+            for i in range(N):
+                for j in range(ne):
+                    rc.est[k, r, i, j] = y[r, rc.est_off + i * ne + j]
+    rc.k[0] = k + 1
+
+
 # -- the stages: composed per combination of the kernels they call ------------------
 @kernel
 def trigger_stage(io, pt, pg, r, t, nstep, all_fire, vm, yh):
@@ -276,7 +392,7 @@ def rhs_stage(ro, pf, pr, r, t, y, zeta, lin, out):
             ref_rhs(pr, y[r, b : b + n], ro.rate[r, i], lin, out[r, b : b + n])
 
 
-@kernel
+@driver
 def step(y, vm, yh, lin, t, nstep, all_fire, io, pk):
     """One step from the measurement to ``B w`` and the rates (module docstring).
 
@@ -295,7 +411,7 @@ def step(y, vm, yh, lin, t, nstep, all_fire, io, pk):
     return nfire
 
 
-@kernel
+@driver
 def rhs(y, out, t, zeta, lin, ro, pf, pr):
     """``D^q`` of the whole state at ``t`` into ``out`` (R, D) (module docstring).
 
@@ -306,3 +422,53 @@ def rhs(y, out, t, zeta, lin, ro, pf, pr):
     for r in range(y.shape[0]):
         rhs_stage(ro, pf, pr, r, t, y, zeta, lin, out)
         leaders_rhs(ro, r, y, lin, out)
+
+
+@kernel
+def block(y, y2, n0, n1, n_steps, bk, tb, rc, io, pk, ro):
+    """Steps ``n0 .. n1 - 1`` of the closed loop and of PECE, in one call (module docstring).
+
+    Each step ``n``: the divergence check, :func:`observe`, :func:`step` (its events
+    kept in ``bk.fire``, row ``n - n0``), :func:`record` when ``n`` is recorded, then
+    (before ``n_steps``) the PECE step of the whole state from ``t_n`` to ``t_{n+1}``
+    with :func:`rhs`: the same kernels, in the same order, as the Python loop, so the
+    same bits. ``y`` ``(R D,)`` is the stepper's state (``y2`` its ``(R, D)`` view),
+    advanced in place; ``tb`` holds the time tables, row ``tb.k0 + n - n0`` for step
+    ``n``.
+
+    Returns ``(n, code, pece_steps)``: ``code`` 0 when all the steps were taken (``n``
+    is ``n1``), 1 when step ``n_steps`` was taken (the run is done), 2 when the state
+    at step ``n`` is beyond ``bk.limit`` (nothing of step ``n`` is taken).
+    """
+    done = 0
+    t0, h = bk.t0, bk.h
+    for nstep in range(n0, n1):
+        k = tb.k0 + nstep - n0
+        if beyond(y, bk.limit):
+            return nstep, 2, done
+        observe(bk, tb, y2, k)
+        for j in range(len(bk.hk)):
+            tgt, o = bk.hk[j], bk.hk_off[j]
+            for e in range(tgt.size):
+                tgt[e] = tb.HK[k, o + e]
+        nf = step(y2, bk.vm, bk.yh, tb.L[k], nstep * h, nstep, nstep == 0, io, pk)
+        bk.nfire[nstep - n0] = nf
+        if nf:
+            for r in range(io.fire.shape[0]):
+                for i in range(io.fire.shape[1]):
+                    bk.fire[nstep - n0, r, i] = io.fire[r, i]
+        if rc.k[0] < rc.idx.shape[0] and rc.idx[rc.k[0]] == nstep:
+            record(rc, bk, y2, io)
+        if nstep == n_steps:
+            return nstep, 1, done
+        rhs(y2, bk.F2, t0 + nstep * h, tb.Z[k], tb.L[k], ro, pk.fault, pk.reference)
+        Nz = tb.NZ[tb.nz0 + done] if bk.has_noise else bk.y0
+        predict_step(
+            nstep, bk.F, tb.H, tb.order, tb.use_order, Nz, bk.has_noise, bk.y0, bk.Rs, bk.Ts,
+            bk.yp, bk.check,
+        )  # fmt: skip
+        t1 = t0 + (nstep + 1) * h
+        rhs(bk.yp2, bk.FP2, t1, tb.Z[k + 1], tb.L[k + 1], ro, pk.fault, pk.reference)
+        correct_step(bk.FP, bk.y0, bk.Ts, tb.newest, Nz, bk.has_noise, y, bk.check)
+        done += 1
+    return n1, 0, done

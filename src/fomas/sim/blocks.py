@@ -1,0 +1,208 @@
+"""The closed loop in compiled blocks: many steps of the loop and of PECE per call.
+
+:class:`Blocks` drives :func:`fomas.sim.step.block` for a :class:`fomas.sim.loop.Run`:
+everything the Python loop evaluates step by step that depends on time only (the
+disturbance, the leaders' input, the spoofing offsets, the sensor noise, the plant
+noise's sums) is tabulated for the block first, and the block stops at each recorded
+step, so the Python side records exactly what the step-by-step loop records. The
+kernels and their order are those of the step-by-step loop, so the results are the
+same bits. A run takes this path when it can (:meth:`Blocks.usable`): the PECE method
+without the start correction, and every part's per-step hook able to tabulate what it
+writes (the links' packet-loss draws do; see :meth:`fomas.parts.Part.hook`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fomas.fractional.history import SingleHistory
+from fomas.fractional.methods.pece import _NO_ORDER, PECE
+
+__all__ = ["Blocks"]
+
+#: The most steps one call takes (its events' rows), the most steps tabulated at once,
+#: and the most numbers the tables hold.
+MAX_STEPS, MAX_CHUNK, MAX_TABLE = 1024, 8192, 1 << 21
+
+
+def _own(a: np.ndarray) -> np.ndarray:
+    """``a`` as a C-contiguous, writable float array (the compiled call's types never vary)."""
+    if a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.array(a, dtype=np.float64, order="C")
+
+
+def _compile_pece(st, bk) -> None:
+    """Compile PECE's predictor and corrector for the block's types first: the block
+    calls them, and a callee compiled inside the block's own compilation would be
+    compiled without numba's runtime (the block runs without it)."""
+    from numba import typeof
+
+    from fomas.fractional.methods.pece import correct_step, predict_step
+
+    if not hasattr(predict_step, "compile"):  # NUMBA_DISABLE_JIT: plain Python
+        return
+    hist = st.hist
+    order = hist.order if hist.order is not None else _NO_ORDER
+    vec, flag = typeof(bk.F), typeof(True)
+    predict_step.compile(
+        (typeof(0), vec, typeof(hist.state), typeof(order), flag, vec, flag, vec, vec, vec, vec,
+         flag)
+    )  # fmt: skip
+    correct_step.compile((vec, vec, vec, vec, vec, flag, vec, flag))
+
+
+def _record_io(run, rec):
+    """The recorder's arrays as the compiled block writes them."""
+    from fomas.sim.engine import RecordIO
+
+    r = rec.rec
+    est = rec.est if rec.est is not None else np.zeros((1, 1, 1, 1))
+    return RecordIO(
+        x=r["x"], yhat=r["yhat"], xL=r["x_leaders"], s=r["s"], u_raw=r["u_raw"],
+        u_sat=r["u_sat"], est=est, has_est=rec.est is not None,
+        est_off=run.sl["est"].start if run.n_est else 0,
+        idx=np.ascontiguousarray(rec.idx, dtype=np.int64), k=np.zeros(1, dtype=np.int64),
+    )  # fmt: skip
+
+
+class Blocks:
+    """The compiled blocks of one run (internal; see the module docstring).
+
+    Parameters
+    ----------
+    run : fomas.sim.loop.Run
+        The run, before its loop.
+    block : fomas._jit.Bound
+        The composed :func:`fomas.sim.step.block`.
+    rec : fomas.results.Recorder
+        The run's recorder (the block writes into its arrays).
+    """
+
+    def __init__(self, run, block, rec) -> None:
+        from fomas.sim.engine import BlockIO
+
+        self.run, self.block = run, block
+        st = run.stepper
+        R, N, n, d = run.R, run.N, run.n, st.yflat.size
+        per_step = R * N * (n + 1) + d
+        self.cap = int(max(1, min(MAX_STEPS, MAX_TABLE // max(1, per_step))))
+        F, FP, yp = np.empty(d), np.empty(d), np.empty(d)
+        # the hooks' targets, written from their tables before each step
+        targets = [hk.target for hk in run.hooks]
+        if any(t.dtype != np.float64 or not t.flags.c_contiguous for t in targets):
+            raise TypeError("a hook's target must be a C-contiguous float64 array")
+        hk = tuple(t.reshape(-1) for t in targets) or (np.zeros(0),)
+        hk_off = np.cumsum([0, *(t.size for t in targets)]).astype(np.int64)
+        if not targets:
+            hk_off = np.zeros(2, dtype=np.int64)
+        shape = st.shape
+        self.bk = BlockIO(
+            vm=np.empty((R, N, n)), yh=np.empty((R, N, n)), F=F, F2=F.reshape(shape), FP=FP,
+            FP2=FP.reshape(shape), yp=yp, yp2=yp.reshape(shape), Rs=np.empty(d), Ts=np.empty(d),
+            y0=st.y0, fire=np.zeros((self.cap, R, N), dtype=bool),
+            nfire=np.zeros(self.cap, dtype=np.int64), sp_idx=np.zeros((0, 2), dtype=np.int64),
+            has_sn=run.measure.std is not None,
+            has_noise=bool(st.has_noise), distributed=run.distributed,
+            alpha=np.ascontiguousarray(run.alpha, dtype=float),
+            yh_off=max(run.sl["yhat"].start if "yhat" in run.sl else 0, 0),
+            leaders_off=run.sl["vL"].start, limit=float(run.sw.divergence_limit),
+            t0=float(st.t0), h=float(st.h), check=bool(st.check), hk=hk, hk_off=hk_off,
+        )  # fmt: skip
+        self._no_noise = np.zeros((1, d))
+        self._no_sn = np.zeros((1, 1))
+        # the time tables: a chunk of steps at a time
+        row = R * N * n + 2 * n + 8 + (run.ro.BL.shape[1] if run.lref is not None else 0)
+        self.chunk = int(max(2, min(MAX_CHUNK, MAX_TABLE // max(1, row))))
+        self.c0 = self.c1 = 0
+        self.tabs = ()
+        self.rc = _record_io(run, rec)
+        _compile_pece(st, self.bk)
+
+    @staticmethod
+    def usable(run) -> bool:
+        """Whether ``run`` can run in blocks: PECE without the start correction, its
+        history's pushes compiled, and no per-step Python hook."""
+        st = run.stepper
+        noise_ok = not st.has_noise or isinstance(st.noise_hist, SingleHistory)
+        return (
+            isinstance(st.method, PECE)
+            and bool(st._kernel_checks)
+            and not st.check
+            and noise_ok
+            and all(hasattr(hk, "table") and hasattr(hk, "target") for hk in run.hooks)
+            and st.t0 == 0.0
+        )
+
+    def _chunk(self, c0: int) -> None:
+        """Tabulate steps ``c0 .. c1 - 1`` (times ``t_{c0} .. t_{c1}``)."""
+        run, st = self.run, self.run.stepper
+        c1 = min(run.n_steps + 1, c0 + self.chunk)
+        K = c1 - c0
+        ts = st.t0 + np.arange(c0, c1 + 1) * st.h
+        Z = np.zeros((K + 1, 1, 1)) if run.dist is None else run.dist.table(ts)
+        k = run.ro.BL.shape[1]
+        if run.lref is None:
+            L = np.zeros((K + 1, 0))
+        else:
+            lt = np.asarray(run.lref.table(ts), dtype=float).reshape(K + 1, -1)
+            L = np.broadcast_to(lt, (K + 1, k))
+        # each step's measurement once, in order: its draws are those of the step's call
+        idx, SP, SN = run.measure.table(ts[:K])
+        if not np.array_equal(idx, self.bk.sp_idx):
+            self.bk = self.bk._replace(sp_idx=np.ascontiguousarray(idx, dtype=np.int64))
+        self.c0, self.c1 = c0, c1
+        hooks = [hk.table(c0, c1) for hk in run.hooks]
+        HK = np.concatenate(hooks, axis=1) if hooks else np.zeros((K, 0))
+        self.tabs = (_own(Z), _own(L), _own(SP), self._no_sn if SN is None else _own(SN), _own(HK))
+
+    def run_to(self, nstep: int, rec) -> tuple[int, int]:
+        """Run from step ``nstep`` as far as the tables and the buffers reach.
+
+        Parameters
+        ----------
+        nstep : int
+            The first step; the stepper is at it.
+        rec : fomas.results.Recorder
+            Where the recorded steps and the events go.
+
+        Returns
+        -------
+        tuple of int
+            ``(n, code)`` as :func:`fomas.sim.step.block` returns them.
+        """
+        from fomas.sim.engine import BlockTables
+
+        run, st = self.run, self.run.stepper
+        if nstep >= self.c1:
+            self._chunk(nstep)
+        n1 = min(self.c1, nstep + self.cap)
+        NZ, nz0 = self._no_noise, 0
+        if st.has_noise:
+            NZ, nz0 = st.noise_block()
+            n1 = min(n1, nstep + NZ.shape[0] - nz0)
+        hist = st.hist
+        use = hist.order is not None
+        Z, L, SP, SN, HK = self.tabs
+        tb = BlockTables(
+            Z=Z, L=L, SP=SP, SN=SN, HK=HK, k0=nstep - self.c0, NZ=NZ, nz0=nz0, H=hist.state,
+            order=hist.order if use else _NO_ORDER, use_order=use, newest=hist.newest,
+        )  # fmt: skip
+        bk = self.bk
+        K = n1 - nstep
+        bk.nfire[:K] = 0
+        self.rc.k[0] = rec.k
+        y = st.yflat
+        n_at, code, done = self.block.call(
+            y, y.reshape(st.shape), nstep, n1, run.n_steps, bk, tb, self.rc, run.io, run.pk,
+            run.ro,
+        )  # fmt: skip
+        rec.k = int(self.rc.k[0])
+        st.n = nstep + done
+        st.n_rhs += 2 * done
+        if st.has_noise:
+            st._nz_pos += done
+        ks = np.flatnonzero(bk.nfire[:K])
+        if ks.size:
+            rec.fired_block(nstep + ks, bk.fire[ks])
+        return n_at, code

@@ -1,0 +1,198 @@
+"""The closed loop in compiled blocks (fomas.sim.blocks) against the step-by-step loop.
+
+The blocks tabulate what depends on time only (signals, spoofing, sensor noise, the
+plant noise's sums) and run many steps per compiled call; every result must be the
+bits of the Python loop around the compiled step.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import fomas.sim.loop as loop_mod
+from fomas.agents import Constant, Sinusoid, Step
+from fomas.agents.sensors import GPSSpoofing, Measurement, SensorNoise
+from fomas.agents.signals import Signal, Sum
+from fomas.errors import FomasWarning
+from fomas.results import Recorder
+from fomas.sim import simulate
+from fomas.sim.blocks import Blocks
+from fomas.swarm import Disturbance
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_engine import _compiled_cases, _more_cases
+
+
+def _bits(a) -> bytes:
+    a = np.ascontiguousarray(a)
+    return a.dtype.str.encode() + str(a.shape).encode() + a.tobytes()
+
+
+class _Doubled(Sinusoid):
+    """A subclass with its own formula: its table must come from its own calls."""
+
+    def __call__(self, t):
+        return 2.0 * super().__call__(t)
+
+
+SIGNALS = {
+    "sinusoid": Sinusoid(0.1, 0.5),
+    "sinusoid-vector": Sinusoid(amplitude=[0.0, 0.3], omega=0.4, phase=1.5708),
+    "sinusoid-matrix": Sinusoid([[1.0, 2.0], [3.0, 4.0]], 1.3, phase=[0.1, 0.2], offset=0.5),
+    "constant": Constant([1.0, -2.0]),
+    "step": Step([1.0, -1.0], t0=3.3),
+    "sum": Constant(1.0) + Step([2.0, 3.0], t0=1.0) + Sinusoid(0.2, 3.0),
+    "empty-sum": Sum(()),
+    "subclass": _Doubled(0.3, 2.0),
+}
+
+
+@pytest.mark.parametrize("name", SIGNALS)
+def test_signal_table_is_its_calls_bit_for_bit(name):
+    sig = SIGNALS[name]
+    ts = np.arange(0, 20001) * 0.001 + 0.0
+    ref = np.stack([np.asarray(sig(float(t)), dtype=float) for t in ts])
+    assert _bits(sig.table(ts)) == _bits(ref)
+
+
+def test_a_signal_of_its_own_is_called_time_by_time():
+    class Ramp(Signal):
+        def __call__(self, t):
+            return np.array([t, -t])
+
+    tab = Ramp().table([0.0, 0.5, 2.0])
+    assert tab.tolist() == [[0.0, -0.0], [0.5, -0.5], [2.0, -2.0]]
+    d = Disturbance(Ramp())
+    assert _bits(d.table([0.5, 1.0])) == _bits(np.stack([d.at(0.5), d.at(1.0)]))
+
+
+@pytest.mark.parametrize("name", ["sinusoid", "sinusoid-vector", "sinusoid-matrix", "sum"])
+def test_disturbance_table_is_at(name):
+    d = Disturbance(SIGNALS[name])
+    ts = np.arange(0, 500) * 0.01
+    assert _bits(d.table(ts)) == _bits(np.stack([d.at(float(t)) for t in ts]))
+
+
+def test_measurement_table_adds_what_the_calls_add():
+    sw = replace(
+        _compiled_cases()["plain-eq4-delay-noise"],
+        sensor_noise=SensorNoise(0.02),
+        gps_spoofing=(
+            GPSSpoofing(agents=(0, 3), bias=0.2, drift=0.05, onset=0.2),
+            GPSSpoofing(agents=(3,), bias=[-0.3], onset=0.0),
+        ),
+    )
+    seeds = np.random.SeedSequence(8).spawn(3)
+    calls, table = Measurement(sw, seeds), Measurement(sw, seeds)
+    ts = np.arange(0, 300) * 0.002
+    index, offsets, noise = table.table(ts)
+    rng = np.random.default_rng(0)
+    for k, t in enumerate(ts):
+        v = rng.standard_normal((3, sw.N, sw.agents.n))
+        vm = v.copy()
+        for e, (a, j) in enumerate(index):
+            vm[:, a, j] = vm[:, a, j] + offsets[k, e]
+        vm = vm + noise[k].reshape(v.shape)
+        assert _bits(vm) == _bits(calls(float(t), v))
+
+
+def test_fired_block_records_what_fired_records():
+    rng = np.random.default_rng(3)
+    fire = rng.random((9, 2, 5)) < 0.3
+    fire[4] = False
+    one, many = Recorder(8, 1, (2, 5, 1, 2, 1, 0)), Recorder(8, 1, (2, 5, 1, 2, 1, 0))
+    for k in range(9):
+        if fire[k].any():
+            one.fired(k, fire[k])
+    ks = np.flatnonzero(fire.reshape(9, -1).any(axis=1))
+    many.fired_block(ks, fire[ks])
+    assert one.steps == many.steps
+    assert all(np.array_equal(a, b) for a, b in zip(one.bits, many.bits, strict=True))
+
+
+CASES = {**_compiled_cases(), **_more_cases()}
+
+
+def _run(sw, stepwise: bool, monkeypatch, **kw):
+    monkeypatch.setattr(loop_mod, "_STEPWISE", stepwise)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FomasWarning)
+        return simulate(sw, kw.pop("t_end", 0.3), 1e-3, **kw)
+
+
+def _same(a, b):
+    assert a.status == b.status
+    assert a.message == b.message
+    for name in ("t", "x", "x_leaders", "yhat", "s", "u_raw", "u_sat", "est"):
+        assert _bits(getattr(a, name)) == _bits(getattr(b, name)), name
+    for name in ("event_step", "event_realization", "event_follower"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert a.info == b.info
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_blocks_give_the_bits_of_the_step_by_step_loop(case, monkeypatch):
+    """Every engine configuration: in blocks where it can, step by step otherwise."""
+    sw = CASES[case]
+    kw = {"seed": 11, "n_realizations": 2, "save_every": 7}
+    _same(_run(sw, True, monkeypatch, **kw), _run(sw, False, monkeypatch, **kw))
+
+
+@pytest.mark.parametrize("save_every", [1, 3, 1000])
+def test_blocks_record_every_step_asked_for(save_every, monkeypatch):
+    sw = CASES["ideal-theorem3-dwell-sensors"]
+    kw = {"seed": 2, "n_realizations": 3, "save_every": save_every, "t_end": 0.5}
+    _same(_run(sw, True, monkeypatch, **kw), _run(sw, False, monkeypatch, **kw))
+
+
+def test_blocks_cross_their_tables_and_noise_sums(monkeypatch):
+    """Runs longer than a chunk of tables and many noise blocks (64 steps each)."""
+    import fomas.sim.blocks as blocks_mod
+
+    monkeypatch.setattr(blocks_mod, "MAX_CHUNK", 37)
+    monkeypatch.setattr(blocks_mod, "MAX_STEPS", 11)
+    sw = replace(
+        CASES["leader-input"],
+        sensor_noise=SensorNoise(0.01),
+        gps_spoofing=(GPSSpoofing(agents=(1,), bias=0.1, drift=0.2, onset=0.1),),
+    )
+    kw = {"seed": 4, "n_realizations": 2, "save_every": 5, "t_end": 0.6}
+    _same(_run(sw, True, monkeypatch, **kw), _run(sw, False, monkeypatch, **kw))
+
+
+def test_a_divergence_in_a_block_is_reported_as_step_by_step(monkeypatch):
+    sw = replace(
+        CASES["plain-eq4-delay-noise"], disturbance=Disturbance(Step(50.0, t0=0.1)), sigma=0.0
+    )
+    sw = replace(sw, divergence_limit=3.0)
+    kw = {"seed": 1, "n_realizations": 2, "save_every": 4, "t_end": 1.0}
+    a, b = _run(sw, True, monkeypatch, **kw), _run(sw, False, monkeypatch, **kw)
+    assert a.status == "diverged"
+    _same(a, b)
+
+
+def test_which_runs_take_the_blocks():
+    from fomas.scenario import load
+    from fomas.seeds import realization_seeds
+    from fomas.sim.loop import Run
+
+    def run_of(sc, start="auto", method="pece"):
+        sw = sc if not hasattr(sc, "swarm") else sc.swarm()
+        return Run(sw, 0.002, 20, realization_seeds(7, 1), (method, "auto", start, 1e-12))
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FomasWarning)
+        for name in ("example1", "example2", "platoon", "surveillance-2d", "surveillance-3d"):
+            assert Blocks.usable(run_of(load(name))), name
+        sc = load("example2")
+        assert not Blocks.usable(run_of(sc, start="lubich"))
+        assert not Blocks.usable(run_of(sc, method="trap"))
+        # packet loss: its hook tabulates its draws; a varying delay's hook does not
+        assert Blocks.usable(run_of(sc.with_overrides(["links.packet_loss=0.1"])))
+        assert not Blocks.usable(run_of(CASES["varying-delay"]))
