@@ -59,7 +59,14 @@ class Signal:
         array([[0.    , 0.    ],
                [0.4794, 0.9589]])
         """
+        fast = self._table(ts)
+        if fast is not None:
+            return fast
         return np.stack([np.asarray(self(float(t)), dtype=float) for t in np.ravel(ts)])
+
+    def _table(self, ts) -> np.ndarray | None:
+        """The table in one elementwise evaluation, or None (then time by time)."""
+        return None
 
     def _own(self, cls: type) -> bool:
         """Whether ``self`` is evaluated by ``cls.__call__`` (a subclass may override it)."""
@@ -97,9 +104,9 @@ class Constant(Signal):
     def __call__(self, t: float) -> np.ndarray:
         return self.value
 
-    def table(self, ts) -> np.ndarray:
+    def _table(self, ts) -> np.ndarray | None:
         if not self._own(Constant):
-            return super().table(ts)
+            return None
         k = np.size(ts)
         return np.ascontiguousarray(np.broadcast_to(self.value, (k, *np.shape(self.value))))
 
@@ -145,9 +152,9 @@ class Sinusoid(Signal):
     def __call__(self, t: float) -> np.ndarray:
         return self.offset + self.amplitude * np.sin(self.omega * t + self.phase)
 
-    def table(self, ts) -> np.ndarray:
+    def _table(self, ts) -> np.ndarray | None:
         if not self._own(Sinusoid):
-            return super().table(ts)
+            return None
         nd = max(np.ndim(self.offset), np.ndim(self.amplitude), np.ndim(self.phase))
         t = np.asarray(ts, dtype=float).reshape(-1, *([1] * nd))
         out = self.offset + self.amplitude * np.sin(self.omega * t + self.phase)
@@ -188,9 +195,9 @@ class Step(Signal):
     def __call__(self, t: float) -> np.ndarray:
         return self.value if t >= self.t0 else np.zeros_like(self.value)
 
-    def table(self, ts) -> np.ndarray:
+    def _table(self, ts) -> np.ndarray | None:
         if not self._own(Step):
-            return super().table(ts)
+            return None
         t = np.asarray(ts, dtype=float).reshape(-1, *([1] * np.ndim(self.value)))
         return np.where(t >= self.t0, self.value, np.zeros_like(self.value)).astype(float)
 
@@ -236,9 +243,9 @@ class Sum(Signal):
             out = out + s(t)
         return out
 
-    def table(self, ts) -> np.ndarray:
+    def _table(self, ts) -> np.ndarray | None:
         if not self._own(Sum):
-            return super().table(ts)
+            return None
         k = np.size(ts)
         tabs = [s.table(ts) for s in self.terms]
         nd = max([tab.ndim - 1 for tab in tabs], default=0)

@@ -422,6 +422,13 @@ class Stepper:
         A caller that takes ``k`` rows at once (the engine's compiled block) adds ``k``
         to ``_nz_pos`` itself; rows are computed ahead exactly as :meth:`_noise_sum`
         computes them, so the sums are the same whoever takes them.
+
+        Returns
+        -------
+        block : numpy.ndarray, shape (rows, D)
+            The noise history's sums of the pending steps, one row each.
+        pos : int
+            The row of step ``n``.
         """
         if self._nz_pos >= self._nz_block.shape[0]:
             B = max(1, min(NOISE_BLOCK_STEPS, self.n_steps - self.n))

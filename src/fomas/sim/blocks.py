@@ -77,6 +77,16 @@ class Blocks:
         The composed :func:`fomas.sim.step.block`.
     rec : fomas.results.Recorder
         The run's recorder (the block writes into its arrays).
+
+    Examples
+    --------
+    >>> from fomas.scenario import load
+    >>> from fomas.seeds import realization_seeds
+    >>> from fomas.sim.loop import Run
+    >>> run = Run(load("platoon").swarm(), 0.002, 20, realization_seeds(7, 1),
+    ...           ("pece", "auto", "auto", 1e-12))
+    >>> Blocks.usable(run), run.loop(10, None, 0.0).status
+    (True, 'ok')
     """
 
     def __init__(self, run, block, rec) -> None:
@@ -121,8 +131,19 @@ class Blocks:
 
     @staticmethod
     def usable(run) -> bool:
-        """Whether ``run`` can run in blocks: PECE without the start correction, its
-        history's pushes compiled, and no per-step Python hook."""
+        """Whether ``run`` can run in blocks.
+
+        Parameters
+        ----------
+        run : fomas.sim.loop.Run
+            The run, before its loop.
+
+        Returns
+        -------
+        bool
+            True for PECE without the start correction, its history's pushes compiled,
+            and every per-step hook able to tabulate what it writes.
+        """
         st = run.stepper
         noise_ok = not st.has_noise or isinstance(st.noise_hist, SingleHistory)
         return (

@@ -437,6 +437,11 @@ class BlockIO(NamedTuple):
         The parts' hook targets, flattened (one placeholder of size 0 without hooks).
     hk_off : numpy.ndarray of int64
         Where each target's values start in a row of the hooks' table.
+
+    Examples
+    --------
+    >>> BlockIO._fields[:4]
+    ('vm', 'yh', 'F', 'F2')
     """
 
     vm: np.ndarray
@@ -501,6 +506,11 @@ class BlockTables(NamedTuple):
         Whether the history stores the states in ``order``.
     newest : numpy.ndarray, shape (R * D,)
         The corrector's weight of the newest node.
+
+    Examples
+    --------
+    >>> BlockTables._fields[:5]
+    ('Z', 'L', 'SP', 'SN', 'HK')
     """
 
     Z: np.ndarray
@@ -541,6 +551,11 @@ class RecordIO(NamedTuple):
         The recorded steps.
     k : numpy.ndarray of int64, shape (1,)
         The next row to write (shared with the recorder).
+
+    Examples
+    --------
+    >>> RecordIO._fields[-2:]
+    ('idx', 'k')
     """
 
     x: np.ndarray
