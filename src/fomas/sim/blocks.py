@@ -123,6 +123,7 @@ class Blocks:
         self._no_sn = np.zeros((1, 1))
         # the time tables: a chunk of steps at a time
         row = R * N * n + 2 * n + 8 + (run.ro.BL.shape[1] if run.lref is not None else 0)
+        row += sum(hk.target.size for hk in run.hooks)
         self.chunk = int(max(2, min(MAX_CHUNK, MAX_TABLE // max(1, row))))
         self.c0 = self.c1 = 0
         self.tabs = ()
