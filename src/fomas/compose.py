@@ -131,6 +131,7 @@ def _compose_module(template: str, bindings: Mapping[str, Callable[..., Any]]) -
     body = inspect.getsource(getattr(getattr(step, template), "py_func", getattr(step, template)))
     lines = ["from fomas._jit import driver, kernel", "from fomas.sim.step import *  # noqa: F403"]
     digest = hashlib.sha256(f"{__version__} {numba.__version__} {NJIT}\n{body}".encode())
+    digest.update(inspect.getsource(step).encode())  # the helpers the star import brings in
     for name in sorted(bindings):
         mod, attr = _where(bindings[name])
         lines.append(f"from {mod} import {attr} as {name}")
