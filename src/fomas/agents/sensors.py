@@ -74,9 +74,31 @@ class GPSSpoofing:
             ``bias + drift * (t - onset)`` from ``onset`` on, zeros before; of the
             broadcast shape of ``bias`` and ``drift``.
         """
-        if t < self.onset:
-            return np.zeros(np.broadcast(self.bias, self.drift).shape)
-        return self.bias + self.drift * (t - self.onset)
+        return self.offsets([t])[0]
+
+    def offsets(self, ts) -> np.ndarray:
+        """:meth:`offset` at each of the times ``ts``, stacked.
+
+        Parameters
+        ----------
+        ts : array_like of float, shape (K,)
+            Times (s).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(K, *shape)``, ``shape`` the broadcast shape of ``bias`` and
+            ``drift``.
+
+        Examples
+        --------
+        >>> GPSSpoofing(agents=(0,), bias=0.5, drift=0.1, onset=2.0).offsets([1.0, 3.0]).round(12)
+        array([0. , 0.6])
+        """
+        shape = np.broadcast(self.bias, self.drift).shape
+        t = np.asarray(ts, dtype=float).reshape(-1, *([1] * len(shape)))
+        on = np.broadcast_to(self.bias + self.drift * (t - self.onset), (t.shape[0], *shape))
+        return np.where(t < self.onset, 0.0, on)
 
     def check(self, N: int) -> None:
         """Refuse spoofed agents that are not followers.
@@ -229,15 +251,11 @@ class Measurement:
         >>> index.tolist(), offsets.tolist(), noise
         ([[1, 0]], [[0.0], [0.5]], None)
         """
-        t = np.asarray(ts, dtype=float).reshape(-1, 1)
-        k, p = t.shape[0], self.pos.size
+        t = np.asarray(ts, dtype=float).ravel()
+        k, p = t.size, self.pos.size
         index, cols = [], []
         for g in self.spoofing:
-            shape = np.broadcast(g.bias, g.drift).shape
-            tt = t.reshape(k, *([1] * len(shape)))
-            on = np.broadcast_to(g.bias + g.drift * (tt - g.onset), (k, *shape))
-            off = np.where(tt < g.onset, 0.0, on)
-            off = np.broadcast_to(off.reshape(k, -1), (k, p))
+            off = np.broadcast_to(g.offsets(t).reshape(k, -1), (k, p))
             for a in g.agents:
                 index += [(a, int(j)) for j in self.pos]
                 cols.append(off)

@@ -3,11 +3,11 @@
 :class:`Blocks` drives :func:`fomas.sim.step.block` for a :class:`fomas.sim.loop.Run`:
 everything the Python loop evaluates step by step that depends on time only (the
 disturbance, the leaders' input, the spoofing offsets, the sensor noise, the plant
-noise's sums) is tabulated for the block first, and the block stops at each recorded
-step, so the Python side records exactly what the step-by-step loop records. The
-kernels and their order are those of the step-by-step loop, so the results are the
-same bits. A run takes this path when it can (:meth:`Blocks.usable`): the PECE method
-without the start correction, and every part's per-step hook able to tabulate what it
+noise's sums, the hooks' values) is tabulated a chunk of steps at a time, and the block
+writes the recorded steps into the recorder's arrays and keeps who fired. The kernels
+and their order are those of the step-by-step loop, so the results are the same bits.
+A run takes this path when it can (:meth:`Blocks.usable`): the PECE method without the
+start correction, and every part's per-step hook able to tabulate what it
 writes (the links' packet-loss draws do; see :meth:`fomas.parts.Part.hook`).
 """
 
@@ -95,8 +95,7 @@ class Blocks:
         self.run, self.block = run, block
         st = run.stepper
         R, N, n, d = run.R, run.N, run.n, st.yflat.size
-        per_step = R * N * (n + 1) + d
-        self.cap = int(max(1, min(MAX_STEPS, MAX_TABLE // max(1, per_step))))
+        self.cap = int(max(1, min(MAX_STEPS, MAX_TABLE // max(1, R * N))))  # rows of `fire`
         F, FP, yp = np.empty(d), np.empty(d), np.empty(d)
         # the hooks' targets, written from their tables before each step
         targets = [hk.target for hk in run.hooks]
@@ -104,8 +103,6 @@ class Blocks:
             raise TypeError("a hook's target must be a C-contiguous float64 array")
         hk = tuple(t.reshape(-1) for t in targets) or (np.zeros(0),)
         hk_off = np.cumsum([0, *(t.size for t in targets)]).astype(np.int64)
-        if not targets:
-            hk_off = np.zeros(2, dtype=np.int64)
         shape = st.shape
         self.bk = BlockIO(
             vm=np.empty((R, N, n)), yh=np.empty((R, N, n)), F=F, F2=F.reshape(shape), FP=FP,
@@ -115,7 +112,7 @@ class Blocks:
             has_sn=run.measure.std is not None,
             has_noise=bool(st.has_noise), distributed=run.distributed,
             alpha=np.ascontiguousarray(run.alpha, dtype=float),
-            yh_off=max(run.sl["yhat"].start if "yhat" in run.sl else 0, 0),
+            yh_off=run.sl["yhat"].start if "yhat" in run.sl else 0,
             leaders_off=run.sl["vL"].start, limit=float(run.sw.divergence_limit),
             t0=float(st.t0), h=float(st.h), check=bool(st.check), hk=hk, hk_off=hk_off,
         )  # fmt: skip

@@ -20,11 +20,9 @@ from __future__ import annotations
 import time as _time
 from typing import Any, NamedTuple
 
-import numba as nb
 import numpy as np
 
 from fomas._checks import positive_float
-from fomas._jit import NJIT
 from fomas.errors import InputError
 from fomas.footprint import check, steps
 from fomas.results import SimResult
@@ -570,10 +568,3 @@ class RecordIO(NamedTuple):
     idx: np.ndarray
     k: np.ndarray
 
-
-@nb.njit(**NJIT)
-def _any_beyond(y, limit):
-    for k in range(y.size):  # noqa: SIM110 - a compiled early exit, no generator
-        if not abs(y.flat[k]) <= limit:
-            return True
-    return False

@@ -320,12 +320,11 @@ class Run:
             When the initial state is already beyond ``divergence_limit``.
         """
         from fomas.results import Recorder
+        from fomas.sim.blocks import Blocks
 
         R, N, M, n, h, n_steps = self.R, self.N, self.M, self.n, self.h, self.n_steps
         st = self.stepper
         rec = Recorder(n_steps, save_every, (R, N, M, n, self.m, self.n_est))
-        from fomas.sim.blocks import Blocks
-
         if Blocks.usable(self) and not _STEPWISE:
             status, message, nstep = self._loop_blocks(rec, progress)
         else:
@@ -367,7 +366,7 @@ class Run:
 
     def _loop_steps(self, rec, progress) -> tuple[str, str, int]:
         """The loop step by step in Python, around the compiled step."""
-        from fomas.sim.engine import _any_beyond
+        from fomas.sim.step import beyond
 
         R, N, M, n, h, n_steps = self.R, self.N, self.M, self.n, self.h, self.n_steps
         st, sl, io = self.stepper, self.sl, self.io
@@ -380,7 +379,7 @@ class Run:
             y = st.y
             v = y[:, sl["v"]].reshape(R, N, n)
             vL = y[:, sl["vL"]].reshape(R, M, n)
-            if _any_beyond(y, limit):  # also catches NaN
+            if beyond(y, limit):  # also catches NaN
                 status, message = self._diverged(nstep, t, v)
                 break
             vm = self.measure(t, v)
