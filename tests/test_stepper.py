@@ -288,3 +288,44 @@ def test_the_compiled_loop_is_cached_across_processes(tmp_path):
     ]
     hits, misses = map(int, runs[1].stdout.split())
     assert (hits, misses) == (1, 0)
+
+
+@pytest.mark.parametrize("sigma", [0.0, 0.1])
+def test_pece_python_loop_equals_stepping(sigma):
+    """``solve``'s own PECE loop for a Python ``f`` gives the bits of ``Stepper.step``.
+
+    The loop takes what ``f`` returns as it is only when it is a C-contiguous float
+    array of the state's shape: a transposed view, a list and an integer array go
+    through the checks and conversion, with the same result.
+    """
+    y0 = np.array([[1.0, 0.0], [0.5, -0.5]])
+    kinds = iter(range(10**6))
+
+    def f(t, y):
+        out = y @ A.T + np.sin(t)
+        k = next(kinds) % 4
+        if k == 1:
+            return np.asfortranarray(out.T).T  # not C-contiguous, same values
+        if k == 2:
+            return out.tolist()
+        return out
+
+    kw = {"q": 0.7, "h": 1e-2, "n_steps": 150, "sigma": sigma}
+    st = Stepper("pece", **kw).init(y0, rng=np.random.default_rng(3))
+    ys = [st.y.copy()] + [st.step(f).copy() for _ in range(150)]
+    kinds = iter(range(10**6))
+    sol = solve(f, y0, 1.5, 1e-2, 0.7, sigma=sigma, rng=np.random.default_rng(3), save_every=7)
+    assert np.array_equal(sol.y, np.array(ys)[[*range(0, 151, 7), 150]])
+    assert sol.stats["n_rhs"] == 300
+
+
+def test_pece_python_loop_divergence_keeps_saved_rows():
+    def f(t, y):
+        return -y if t < 0.55 else y * np.inf
+
+    with pytest.raises(DivergenceError, match=r"at step 6 \(t = 0.6\)") as info:
+        solve(f, np.ones(2), 1.0, 0.1, 0.5, save_every=2)
+    sol = info.value.solution
+    assert list(sol.t) == pytest.approx([0.0, 0.2, 0.4])
+    ref = solve(lambda t, y: -y, np.ones(2), 0.4, 0.1, 0.5, save_every=2)
+    assert np.array_equal(sol.y, ref.y)

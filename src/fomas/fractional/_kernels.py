@@ -114,6 +114,19 @@ def _runs(group):
 
 
 @nb.njit(**_JIT)
+def _run_end(group, s, single):
+    """The end of the run of equal group ids that starts at state ``s`` (all states when
+    ``single``): the per-step kernels walk the runs without allocating them."""
+    d = group.size
+    if single:
+        return d
+    e = s + 1
+    while e < d and group[e] == group[s]:
+        e += 1
+    return e
+
+
+@nb.njit(**_JIT)
 def _window_cols(ring, base, k, w, s, o):
     """``o[i] = Σ_{j<k} w[j] ring[base + j, s + i]``, sequential in ``j``, for ``i < o.size``."""
     n = o.size
@@ -161,11 +174,12 @@ def _window(ring, base, k, off, L, group, single, out):
     loop runs over contiguous views, so it vectorizes (the per-state arithmetic is the
     same either way).
     """
-    st, en, gr = _runs(group)
-    for r in range(st.size):
-        s, e = st[r], en[r]
-        g = 0 if single else gr[r]
+    s, d = 0, group.size
+    while s < d:
+        e = _run_end(group, s, single)
+        g = 0 if single else group[s]
         _window_cols(ring, base, k, L[g, off : off + k], s, out[s:e])
+        s = e
 
 
 @nb.njit(**_JIT)
@@ -189,11 +203,12 @@ def push_single(x, count, H, out):
             _modes_cols(modes, dec, c0, om, nmodes[0], 0, ring[xo], 0, True, out)
             return
         # per run of equal order, the modes in order into each state's accumulator
-        st, en, gr = _runs(group)
-        for r in range(st.size):
-            s, e2 = st[r], en[r]
-            g = 0 if single else gr[r]
+        s = 0
+        while s < d:
+            e2 = _run_end(group, s, single)
+            g = 0 if single else group[s]
             _modes_cols(modes, dec, c0, om, nmodes[g], g, ring[xo, s:e2], s, False, out[s:e2])
+            s = e2
 
 
 @nb.njit(**_JIT)
@@ -216,10 +231,10 @@ def push_pece(x, count, H, out_r, out_t):
     off = K - k
     base = e - k + 1
     single = Lr.shape[0] == 1
-    st, en, gr = _runs(group)
-    for r in range(st.size):
-        s, e2 = st[r], en[r]
-        g = 0 if single else gr[r]
+    s = 0
+    while s < d:
+        e2 = _run_end(group, s, single)
+        g = 0 if single else group[s]
         ln = e2 - s
         o_r = out_r[s:e2]
         o_t = out_t[s:e2]
@@ -239,6 +254,7 @@ def push_pece(x, count, H, out_r, out_t):
                 xi = row[i]
                 o_r[i] += wr * xi
                 o_t[i] += wt * xi
+        s = e2
     if n >= K:
         xa = e - K
         xb = e - K + 1
@@ -260,9 +276,10 @@ def push_pece(x, count, H, out_r, out_t):
                 out_r[i] = acc_r
                 out_t[i] = acc_t
             return
-        for r in range(st.size):
-            s, e2 = st[r], en[r]
-            g = 0 if single else gr[r]
+        s = 0
+        while s < d:
+            e2 = _run_end(group, s, single)
+            g = 0 if single else group[s]
             ln = e2 - s
             o_r = out_r[s:e2]
             o_t = out_t[s:e2]
@@ -281,6 +298,7 @@ def push_pece(x, count, H, out_r, out_t):
                     mt[i] = vt
                     o_r[i] += wr * vr
                     o_t[i] += wt * vt
+            s = e2
 
 
 _CHUNK = 512  # states per chunk of a block push (their ring columns and modes stay in cache)
@@ -294,6 +312,8 @@ def push_single_block(X, count, H, OUT, order, use_order):
     columns and modes stay in cache over the block's steps. Every state sees exactly the
     per-step arithmetic of :func:`push_single`, so the sums have the same bits.
     ``use_order``: internal column ``j`` holds state ``order[j]`` (see ``push_single_p``).
+    A silent group (no modes, zero weights: the noise-free states of a noise history,
+    whose nodes are all zero) gets its sums, +0.0, without touching its ring columns.
     """
     ring, R, wrap, K, Lr, group, modes, dec, c0, om, nmodes = H
     B = X.shape[0]
@@ -304,6 +324,17 @@ def push_single_block(X, count, H, OUT, order, use_order):
     for r in range(st.size):
         g = 0 if single else gr[r]
         nm = nmodes[g]
+        if nm == 0 and Lr[g, K - 1] == 0.0:
+            # the newest node's weight is nonzero for every order: only a silent group
+            # has a zero one. Its sums are 0.0 + 0.0 * (+-0.0) + ... = +0.0.
+            for b in range(B):
+                orow = OUT[b]
+                for col in range(st[r], en[r]):
+                    if use_order:
+                        orow[order[col]] = 0.0
+                    else:
+                        orow[col] = 0.0
+            continue
         for c_s in range(st[r], en[r], _CHUNK):
             c_e = min(c_s + _CHUNK, en[r])
             ln = c_e - c_s

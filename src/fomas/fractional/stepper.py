@@ -372,7 +372,14 @@ class Stepper:
         """``rhs(t, y)`` flattened, checked (with :attr:`check`) for type and shape, and for
         finiteness unless ``finite`` is false (the caller's kernel checks it)."""
         self.n_rhs += 1
-        out = rhs(t, yflat.reshape(self.shape))
+        out = self._as_rhs(rhs(t, yflat.reshape(self.shape)), t, n)
+        if finite and self.check and not np.isfinite(out).all():
+            raise self._nonfinite(out, int(np.flatnonzero(~np.isfinite(out))[0]), n)
+        return out
+
+    def _as_rhs(self, out: Any, t: float, n: int) -> np.ndarray:
+        """What ``rhs`` returned at step ``n`` as a flat float array, its type and (with
+        :attr:`check`) its shape checked."""
         try:
             out = np.asarray(out, dtype=float)
         except (TypeError, ValueError) as exc:
@@ -380,17 +387,12 @@ class Stepper:
                 f"`f` returned {type(out).__name__} {_short(out)} at step {n} (t = {t:.6g}), "
                 f"not an array of numbers of the state's shape {self.shape} ({exc})"
             ) from None
-        if not self.check:
-            return out.reshape(-1)
-        if out.shape != self.shape:
+        if self.check and out.shape != self.shape:
             raise SolverError(
                 f"`f` returned an array of shape {out.shape} at step {n} (t = {t:.6g}); "
                 f"it must return the state's shape {self.shape}"
             )
-        out = out.reshape(-1)
-        if finite and not np.isfinite(out).all():
-            raise self._nonfinite(out, int(np.flatnonzero(~np.isfinite(out))[0]), n)
-        return out
+        return out.reshape(-1)
 
     def _nonfinite(self, out: np.ndarray, i: int, n: int) -> DivergenceError:
         """The error for the non-finite entry ``i`` of a right-hand side at step ``n``."""
@@ -500,6 +502,30 @@ class Stepper:
         self.yflat = y
         self.n = n + 1
         return y.reshape(self.shape)
+
+    # -- whole runs ---------------------------------------------------------------
+    def _run_python(
+        self, f, n_total: int, save_every: int, out: np.ndarray, k_out: int, jac=None
+    ) -> int:
+        """Advance ``n_total`` steps with a Python ``f``, saving every ``save_every``-th
+        state (and the last) into ``out`` from row ``k_out``; return the next row.
+
+        The method's own loop where it has one (:meth:`PECE.python_loop`), else one
+        :meth:`step` at a time. :attr:`_rows` follows the rows written, so that a
+        failure mid-run knows what was saved.
+        """
+        self._rows = k_out
+        loop = getattr(self.method, "python_loop", None)
+        if loop is not None and self._kernel_checks:
+            return loop(self, f, n_total, save_every, out, k_out)
+        n_end = self.n + n_total
+        for n in range(self.n, n_end):
+            self.step(f, jac=jac)
+            if (n + 1) % save_every == 0 or n + 1 == n_end:
+                out[k_out] = self.yflat
+                k_out += 1
+                self._rows = k_out
+        return k_out
 
     # -- whole runs in compiled code ---------------------------------------------
     def _run_compiled(
@@ -729,15 +755,11 @@ def solve(
                 k = st._run_compiled(f, n_steps - st.n, save_every, out, k, jac=jac)
             assert k == idx.size
         else:
-            for n in range(n_steps):
-                st.step(f, jac=jac)
-                if (n + 1) % save_every == 0 or n + 1 == n_steps:
-                    out[k] = st.yflat
-                    k += 1
+            k = st._run_python(f, n_steps, save_every, out, k, jac=jac)
     except DivergenceError as exc:
-        # keep the saved steps before the blow-up: the Python loop has written k rows,
-        # the compiled loop every saved step before the one that failed
-        kept = max(1, int(np.searchsorted(idx, st.n, side="left"))) if compiled else k
+        # keep the saved steps before the blow-up: the Python loop has written
+        # ``_rows`` rows, the compiled loop every saved step before the one that failed
+        kept = max(1, int(np.searchsorted(idx, st.n, side="left"))) if compiled else st._rows
         exc.solution = Solution(
             t=st.t0 + idx[:kept] * h_used,
             y=out[:kept].reshape((kept, *st.shape)).copy(),

@@ -85,7 +85,42 @@ def correct_step(fp, y0, T, newest, Nz, has_noise, y, check):
     return -1
 
 
-_PREDICT, _CORRECT = Bound(predict_step), Bound(correct_step)
+_NO_NRT = {**NJIT_ALLOC, "_nrt": False}
+
+
+@nb.njit(**_NO_NRT)
+def predict_entry(n, f, H, order, use_order, Nz, has_noise, y0, R, T, yp, check):
+    """:func:`predict_step` called from Python without numba's runtime.
+
+    Its arguments are only read and written, never kept, so they cross without the
+    runtime's bookkeeping (about 45 ns per array otherwise, which is most of a small
+    state's step); the callee allocates its scratch with the runtime as before.
+    """
+    return predict_step(n, f, H, order, use_order, Nz, has_noise, y0, R, T, yp, check)
+
+
+@nb.njit(**_NO_NRT)
+def correct_entry(fp, y0, T, newest, Nz, has_noise, y, check):
+    """:func:`correct_step` called from Python without numba's runtime."""
+    return correct_step(fp, y0, T, newest, Nz, has_noise, y, check)
+
+
+class _Entry(Bound):
+    """A :class:`~fomas._jit.Bound` runtime-free entry whose runtime callee is compiled
+    first, for the same types, as its own function (compiled inside the entry's
+    compilation, it would be compiled without the runtime it needs)."""
+
+    def __init__(self, fn, callee) -> None:
+        super().__init__(fn)
+        self.callee = callee
+
+    def _first(self, *args):
+        if hasattr(self.callee, "compile"):
+            self.callee.compile(tuple(self.callee.typeof_pyval(a) for a in args))
+        return super()._first(*args)
+
+
+_PREDICT, _CORRECT = _Entry(predict_entry, predict_step), _Entry(correct_entry, correct_step)
 _NO_ORDER = np.zeros(1, dtype=np.int64)  # typed placeholder for the column order, never read
 
 
@@ -278,6 +313,76 @@ class PECE(Method):
             y = np.empty_like(R)
             correct(st.y0, Tc, st.hist.newest, fp, Nz, st.has_noise, y)
         return y
+
+    @staticmethod
+    def python_loop(st, rhs, n_total, save_every, out, k_out):
+        """:meth:`Stepper._run_python <fomas.fractional.Stepper._run_python>` for PECE
+        without the start correction: :meth:`_plain_step`'s kernels in the same order,
+        with everything that does not change hoisted out of the loop.
+
+        An ``rhs`` that returns a C-contiguous float array of the state's shape is taken
+        as it is; anything else goes through the stepper's checks and conversion. Each
+        state handed to ``rhs`` (and each one returned) is a new array.
+        """
+        hist, d, shape = st.hist, st.yflat.size, st.shape
+        H, newest, y0, noisy, check = hist.state, hist.newest, st.y0, st.has_noise, st.check
+        order = hist.order
+        use = order is not None
+        order = order if use else _NO_ORDER
+        flat = len(shape) == 1
+        t0, h = st.t0, st.h
+        pred, corr = _PREDICT.call, _CORRECT.call
+        R, T = np.empty(d), np.empty(d)
+        Nz = y0  # unread without noise
+        n, n_end, y, calls = st.n, st.n + n_total, st.yflat, 0
+        ndarray, f64 = np.ndarray, np.dtype(np.float64)
+        try:
+            while n < n_end:
+                t = t0 + n * h
+                fn = rhs(t, y if flat else y.reshape(shape))
+                calls += 1
+                if (
+                    type(fn) is not ndarray
+                    or fn.dtype is not f64
+                    or fn.shape != shape
+                    or not fn.flags.c_contiguous
+                ):
+                    fn = _contiguous(st._as_rhs(fn, t, n))
+                elif not flat:
+                    fn = fn.reshape(-1)
+                if noisy:
+                    block, pos = st.noise_block()
+                    st._nz_pos += 1
+                    Nz = block[pos]
+                yp = np.empty(d)
+                bad = pred(n, fn, H, order, use, Nz, noisy, y0, R, T, yp, check)
+                if bad >= 0:
+                    raise st._nonfinite(fn, bad, n)
+                t1 = t0 + (n + 1) * h
+                fp = rhs(t1, yp if flat else yp.reshape(shape))
+                calls += 1
+                if (
+                    type(fp) is not ndarray
+                    or fp.dtype is not f64
+                    or fp.shape != shape
+                    or not fp.flags.c_contiguous
+                ):
+                    fp = _contiguous(st._as_rhs(fp, t1, n + 1))
+                elif not flat:
+                    fp = fp.reshape(-1)
+                y = np.empty(d)
+                bad = corr(fp, y0, T, newest, Nz, noisy, y, check)
+                if bad >= 0:
+                    raise st._nonfinite(fp, bad, n + 1)
+                n += 1
+                if n % save_every == 0 or n == n_end:
+                    out[k_out] = y
+                    k_out += 1
+                    st._rows = k_out
+        finally:
+            st.n, st.yflat, hist.count = n, y, n
+            st.n_rhs += calls
+        return k_out
 
     @staticmethod
     def _plain_step(st, rhs, f, n):
