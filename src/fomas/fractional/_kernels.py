@@ -232,6 +232,20 @@ def push_pece(x, count, H, out_r, out_t):
     base = e - k + 1
     single = Lr.shape[0] == 1
     s = 0
+    if single and d <= _SMALL:  # few states: two at a time, their four sums in registers
+        w0, w1 = Lr[0, off], A0[0, k - 1]
+        while s + 1 < d:
+            x0, x1 = ring[base, s], ring[base, s + 1]
+            ar0, at0, ar1, at1 = 0.0 + w0 * x0, w1 * x0, 0.0 + w0 * x1, w1 * x1
+            for j in range(1, k):
+                wr, wt = Lr[0, off + j], Cr[0, off + j]
+                x0, x1 = ring[base + j, s], ring[base + j, s + 1]
+                ar0 += wr * x0
+                at0 += wt * x0
+                ar1 += wr * x1
+                at1 += wt * x1
+            out_r[s], out_t[s], out_r[s + 1], out_t[s + 1] = ar0, at0, ar1, at1
+            s += 2
     while s < d:
         e2 = _run_end(group, s, single)
         g = 0 if single else group[s]
@@ -260,7 +274,29 @@ def push_pece(x, count, H, out_r, out_t):
         xb = e - K + 1
         if single and d <= _SMALL:
             nm = nmodes[0]
-            for i in range(d):
+            i0 = 0
+            while i0 + 1 < d:  # two states at once: four independent sums in flight
+                i1 = i0 + 1
+                ar0, at0, ar1, at1 = out_r[i0], out_t[i0], out_r[i1], out_t[i1]
+                fa0, fb0, fa1, fb1 = ring[xa, i0], ring[xb, i0], ring[xa, i1], ring[xb, i1]
+                for m in range(nm):
+                    a, b0, c0_, c1_ = dec[0, m], rc0[0, m], tc0[0, m], tc1[0, m]
+                    wr, wt = rom[0, m], tom[0, m]
+                    vr0 = a * modes_r[m, i0] + b0 * fa0
+                    vt0 = a * modes_t[m, i0] + c0_ * fa0 + c1_ * fb0
+                    vr1 = a * modes_r[m, i1] + b0 * fa1
+                    vt1 = a * modes_t[m, i1] + c0_ * fa1 + c1_ * fb1
+                    modes_r[m, i0] = vr0
+                    modes_t[m, i0] = vt0
+                    modes_r[m, i1] = vr1
+                    modes_t[m, i1] = vt1
+                    ar0 += wr * vr0
+                    at0 += wt * vt0
+                    ar1 += wr * vr1
+                    at1 += wt * vt1
+                out_r[i0], out_t[i0], out_r[i1], out_t[i1] = ar0, at0, ar1, at1
+                i0 += 2
+            for i in range(i0, d):
                 acc_r = out_r[i]
                 acc_t = out_t[i]
                 fa = ring[xa, i]

@@ -100,9 +100,15 @@ def predict_entry(n, f, H, order, use_order, Nz, has_noise, y0, R, T, yp, check)
 
 
 @nb.njit(**_NO_NRT)
-def correct_entry(fp, y0, T, newest, Nz, has_noise, y, check):
-    """:func:`correct_step` called from Python without numba's runtime."""
-    return correct_step(fp, y0, T, newest, Nz, has_noise, y, check)
+def correct_entry(fp, y0, T, newest, Nz, has_noise, y, check, out, k):
+    """:func:`correct_step` called from Python without numba's runtime; ``y`` is also
+    written to row ``k`` of ``out`` (the saved states, ``(rows, D)``) when ``k >= 0``."""
+    bad = correct_step(fp, y0, T, newest, Nz, has_noise, y, check)
+    if bad < 0 and k >= 0:
+        row = out[k]
+        for i in range(y.size):
+            row[i] = y[i]
+    return bad
 
 
 class _Entry(Bound):
@@ -116,12 +122,14 @@ class _Entry(Bound):
 
     def _first(self, *args):
         if hasattr(self.callee, "compile"):
-            self.callee.compile(tuple(self.callee.typeof_pyval(a) for a in args))
+            n = self.callee.py_func.__code__.co_argcount  # its arguments come first
+            self.callee.compile(tuple(self.callee.typeof_pyval(a) for a in args[:n]))
         return super()._first(*args)
 
 
 _PREDICT, _CORRECT = _Entry(predict_entry, predict_step), _Entry(correct_entry, correct_step)
 _NO_ORDER = np.zeros(1, dtype=np.int64)  # typed placeholder for the column order, never read
+_NO_ROWS = np.zeros((1, 1))  # typed placeholder for the saved states, never written
 
 
 def iterations(corr, n: int) -> int:
@@ -334,11 +342,13 @@ class PECE(Method):
         pred, corr = _PREDICT.call, _CORRECT.call
         R, T = np.empty(d), np.empty(d)
         Nz = y0  # unread without noise
-        n, n_end, y, calls = st.n, st.n + n_total, st.yflat, 0
+        n0, y, calls = st.n, st.yflat, 0
+        n_end, done = n0 + n_total, n0
+        save = (n0 // save_every + 1) * save_every  # the next step whose state is kept
         ndarray, f64 = np.ndarray, np.dtype(np.float64)
+        t = t0 + n0 * h
         try:
-            while n < n_end:
-                t = t0 + n * h
+            for n in range(n0, n_end):
                 fn = rhs(t, y if flat else y.reshape(shape))
                 calls += 1
                 if (
@@ -358,8 +368,8 @@ class PECE(Method):
                 bad = pred(n, fn, H, order, use, Nz, noisy, y0, R, T, yp, check)
                 if bad >= 0:
                     raise st._nonfinite(fn, bad, n)
-                t1 = t0 + (n + 1) * h
-                fp = rhs(t1, yp if flat else yp.reshape(shape))
+                t = t0 + (n + 1) * h
+                fp = rhs(t, yp if flat else yp.reshape(shape))
                 calls += 1
                 if (
                     type(fp) is not ndarray
@@ -367,20 +377,24 @@ class PECE(Method):
                     or fp.shape != shape
                     or not fp.flags.c_contiguous
                 ):
-                    fp = _contiguous(st._as_rhs(fp, t1, n + 1))
+                    fp = _contiguous(st._as_rhs(fp, t, n + 1))
                 elif not flat:
                     fp = fp.reshape(-1)
-                y = np.empty(d)
-                bad = corr(fp, y0, T, newest, Nz, noisy, y, check)
+                y1 = np.empty(d)
+                done = n + 1
+                keep = done == save or done == n_end
+                bad = corr(fp, y0, T, newest, Nz, noisy, y1, check, out, k_out if keep else -1)
                 if bad >= 0:
+                    done = n
                     raise st._nonfinite(fp, bad, n + 1)
-                n += 1
-                if n % save_every == 0 or n == n_end:
-                    out[k_out] = y
+                y = y1
+                if keep:
                     k_out += 1
                     st._rows = k_out
+                    if done == save:
+                        save += save_every
         finally:
-            st.n, st.yflat, hist.count = n, y, n
+            st.n, st.yflat, hist.count = done, y, done
             st.n_rhs += calls
         return k_out
 
@@ -405,7 +419,7 @@ class PECE(Method):
             raise st._nonfinite(f, bad, n)
         t1 = st.t0 + (n + 1) * st.h
         fp = _contiguous(st._eval(rhs, t1, yp, n + 1, finite=False))
-        bad = _CORRECT.call(fp, st.y0, T, hist.newest, Nz, st.has_noise, y, st.check)
+        bad = _CORRECT.call(fp, st.y0, T, hist.newest, Nz, st.has_noise, y, st.check, _NO_ROWS, -1)
         if bad >= 0:
             raise st._nonfinite(fp, bad, n + 1)
         return y
