@@ -253,3 +253,31 @@ def test_results_as_compressed_netcdf4(tmp_path):
     assert s3 == s4
     assert main(["plot", str(n4), "--out", str(tmp_path / "figs")]) == 0  # read back
     assert (tmp_path / "figs").is_dir()
+
+
+def test_run_in_a_fresh_process_writes_without_importing_dask(tmp_path):
+    """``fomas run`` never uses Dask: xarray, told so, imports none of it (half a second
+    of the command), the results are those of a process where xarray knows Dask; and
+    ``import dask`` works again after the command."""
+    import subprocess
+    import sys
+
+    import xarray as xr
+
+    code = (
+        "import sys\n"
+        "from fomas.cli import main\n"
+        f"rc = main(['run', 'platoon', '--out', {str(tmp_path / 'a')!r}, '--quiet',\n"
+        "           '--set', 'simulation.t_end=0.2'])\n"
+        "print(rc, sys.modules.get('dask') is not None, sys.modules.get('distributed') is not None)\n"
+        "import dask\n"
+        "print(dask.__name__)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.split() == ["0", "False", "False", "dask"]
+    assert main(["run", "platoon", "--out", str(tmp_path / "b"), "--quiet",
+                 "--set", "simulation.t_end=0.2"]) == 0  # fmt: skip
+    with xr.open_dataset(tmp_path / "a" / "results.nc", engine="scipy") as a, xr.open_dataset(
+        tmp_path / "b" / "results.nc", engine="scipy"
+    ) as b:
+        xr.testing.assert_identical(a.drop_attrs(), b.drop_attrs())

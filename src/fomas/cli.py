@@ -56,6 +56,44 @@ def _live_warnings():
         yield
 
 
+@contextlib.contextmanager
+def _hidden(*names: str):
+    """While the block runs, ``import`` finds none of the top-level packages ``names``
+    (``sys.modules[name] = None``); afterwards they import as usual."""
+    for n in names:
+        sys.modules[n] = None  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        for n in names:
+            if sys.modules.get(n, 0) is None:
+                del sys.modules[n]
+
+
+_NO_DASK = ("dask", "distributed")
+
+
+def _xarray_without_dask() -> bool:
+    """Tell xarray, in a command that never uses Dask, that Dask is absent.
+
+    xarray imports ``dask.array`` the first time it builds a dataset, and ``dask`` and
+    ``distributed`` each time it writes one (to pick a write lock), only to learn that
+    fomas's numpy arrays are not Dask arrays: about half a second of ``fomas run``.
+    Imported and first used while Dask is hidden, xarray records Dask as absent for
+    the rest of the process; writing with :func:`_hidden` keeps it so. Nothing is done
+    (False) where xarray or Dask was imported before, as in a process that also runs
+    other commands: there xarray already knows Dask is installed.
+    """
+    if any(n in sys.modules for n in ("xarray", *_NO_DASK)):
+        return False
+    with _hidden(*_NO_DASK):
+        import numpy as np
+        import xarray as xr
+
+        xr.Dataset({"x": ("t", np.zeros(1))}, coords={"t": [0.0]})  # xarray's Dask checks
+    return True
+
+
 def _refuse_store(out: Path) -> str | None:
     if (out / "sweep.json").exists():
         return (
@@ -104,6 +142,7 @@ def _interrupt_note(args, text: str) -> None:
 
 
 def cmd_run(args) -> int:
+    no_dask = _xarray_without_dask()
     from fomas.analysis import format_table, make_figures
     from fomas.files import OutputDir, check_format, check_out, write_netcdf
 
@@ -136,14 +175,15 @@ def cmd_run(args) -> int:
             if not args.quiet:
                 print(format_table(summ))
                 print(f"wall time {res.wall_time:.2f} s for {res.n_steps} steps")
-            stage.write_all(
-                [
-                    ("results.nc", lambda p: write_netcdf(ds, p, fmt)),
-                    ("summary.json", lambda p: p.write_text(_json(summ))),
-                    ("figures", lambda p: make_figures(ds, p)),
-                ],
-                required=2,
-            )
+            with _hidden(*_NO_DASK) if no_dask else contextlib.nullcontext():
+                stage.write_all(
+                    [
+                        ("results.nc", lambda p: write_netcdf(ds, p, fmt)),
+                        ("summary.json", lambda p: p.write_text(_json(summ))),
+                        ("figures", lambda p: make_figures(ds, p)),
+                    ],
+                    required=2,
+                )
     if not args.quiet:
         print(f"wrote {out}/results.nc, {out}/summary.json, {out}/figures/")
     if res.status != "ok":
