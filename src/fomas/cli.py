@@ -700,15 +700,31 @@ def _end_line() -> None:
 
 def entry() -> int:
     """The console script: :func:`main`, then an interpreter exit that a late Ctrl-C
-    cannot turn into a traceback (the command's work and message are done by then)."""
+    cannot turn into a traceback (the command's work and message are done by then).
+
+    The exit skips the interpreter's teardown, which only frees every module's objects
+    (a third of a second after a run, with numba, xarray and matplotlib loaded): the
+    exit handlers run and the standard streams are flushed first. Where another thread
+    still runs, the usual exit waits for it instead.
+    """
+    import atexit
     import os
     import signal
+    import threading
+
+    def flush() -> None:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):  # a closed pipe, a closed stream
+                stream.flush()
 
     rc = main()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if rc == 130:  # interrupted: said what was kept, cleaned up; no finalization to await
-        sys.stdout.flush()
-        sys.stderr.flush()
+        flush()
+        os._exit(rc)
+    if threading.active_count() == 1:
+        atexit._run_exitfuncs()
+        flush()
         os._exit(rc)
     return rc
 
