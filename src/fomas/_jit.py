@@ -41,11 +41,20 @@ NJIT = {
     "_nrt": False,
     # every kernel inlined where it is called: a composed step is one function
     "inline": "always",
+    # no C-callable wrapper: fomas never takes a kernel's address as a first-class
+    # function, and the wrapper of a function of many arrays is a third of its compile
+    "no_cfunc_wrapper": True,
 }
 
 
 #: Options of the compiled functions that allocate (the fractional histories' kernels).
-NJIT_ALLOC = {"cache": True, "nogil": True, "error_model": "numpy", "boundscheck": False}
+NJIT_ALLOC = {
+    "cache": True,
+    "nogil": True,
+    "error_model": "numpy",
+    "boundscheck": False,
+    "no_cfunc_wrapper": True,
+}
 
 
 def kernel(fn):

@@ -37,7 +37,7 @@ except ImportError:  # pragma: no cover - a numba without it: dispatchers, compi
 __all__ = ["LOOP_JIT", "FirstClass", "Loop", "eval_rhs", "finish", "first_class"]
 
 #: Options of the loops that take ``f`` as a first-class function (cached on disk).
-LOOP_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+LOOP_JIT = {"cache": True, "nogil": True, "error_model": "numpy", "no_cfunc_wrapper": True}
 
 
 class FirstClass(WrapperAddressProtocol):
