@@ -171,7 +171,16 @@ def settling_time(t: Any, values: Any, band: Any) -> np.ndarray:
     return out.reshape(v.shape[1:])
 
 
-def _follower_metrics(run: _Run, band: float) -> list[dict[str, Any]]:
+def _event_gaps(run: _Run) -> list[np.ndarray]:
+    """Each follower's inter-event times (its events' times sorted, differenced)."""
+    return [np.diff(np.sort(run.event_time[run.event_index == i])) for i in range(run.ids.size)]
+
+
+def _follower_metrics(
+    run: _Run, band: float, gaps: list[np.ndarray] | None = None
+) -> list[dict[str, Any]]:
+    """The metrics of each follower; ``gaps``: :func:`_event_gaps` when already known."""
+    gaps = _event_gaps(run) if gaps is None else gaps
     t, err = run.t, run.err
     e0 = err[0]
     st_abs = settling_time(t, err, band)
@@ -186,8 +195,6 @@ def _follower_metrics(run: _Run, band: float) -> list[dict[str, Any]]:
     counts = np.bincount(run.event_index, minlength=n_f)
     out = []
     for i in range(n_f):
-        times = np.sort(run.event_time[run.event_index == i])
-        gaps = np.diff(times)
         out.append(
             {
                 "id": int(_scalar(run.ids[i])),
@@ -203,7 +210,7 @@ def _follower_metrics(run: _Run, band: float) -> list[dict[str, Any]]:
                 "saturated_fraction": float(sat[i]),
                 "final_hull_distance": _num(run.hull_final[i]),
                 "control_effort": float(effort[i]),
-                "min_inter_event_time": _num(gaps.min()) if gaps.size else None,
+                "min_inter_event_time": _num(gaps[i].min()) if gaps[i].size else None,
             }
         )
     return out
@@ -215,13 +222,18 @@ def _latest(times: list[float | None]) -> float | None:
 
 
 def _swarm_metrics(
-    run: _Run, followers: list[dict[str, Any]], band: float, hull_tol: float
+    run: _Run,
+    followers: list[dict[str, Any]],
+    band: float,
+    hull_tol: float,
+    gaps: list[np.ndarray] | None = None,
 ) -> dict[str, Any]:
+    """The swarm's metrics; ``gaps``: :func:`_event_gaps` when already known."""
     final = np.array([f["final_error"] for f in followers])
     settle = [f["settling_time"] for f in followers]
     total = int(sum(f["events"] for f in followers))
     periodic = int(run.n_steps_periodic * len(followers))
-    gaps = [np.diff(np.sort(run.event_time[run.event_index == i])) for i in range(len(followers))]
+    gaps = _event_gaps(run) if gaps is None else gaps
     all_gaps = np.concatenate(gaps) if gaps else np.zeros(0)
     hull = np.array(
         [
@@ -381,7 +393,9 @@ def swarm_metrics(
     """
     band = _check_band(band)
     run = _run(_check_dataset(ds), realization)
-    return _swarm_metrics(run, _follower_metrics(run, band), band, _check_tol(hull_tol))
+    gaps = _event_gaps(run)
+    followers = _follower_metrics(run, band, gaps)
+    return _swarm_metrics(run, followers, band, _check_tol(hull_tol), gaps)
 
 
 def summary(
@@ -449,8 +463,9 @@ def summary(
     band = _check_band(band)
     hull_tol = _check_tol(hull_tol)
     run = _run(ds, realization)
-    followers = _follower_metrics(run, band)
-    swarm = _swarm_metrics(run, followers, band, hull_tol)
+    gaps = _event_gaps(run)
+    followers = _follower_metrics(run, band, gaps)
+    swarm = _swarm_metrics(run, followers, band, hull_tol, gaps)
 
     def attr(name: str) -> Any:
         return _scalar(_attr(ds, name, "the summary"))

@@ -188,9 +188,10 @@ def _metrics(ds: xr.Dataset, r0: int, n: int, band: float, hull_tol: float) -> x
     order = np.argsort(ev, kind="stable")
     cuts = np.searchsorted(ev[order], labels, side="left")
     ends = np.searchsorted(ev[order], labels, side="right")
+    ds = ds.isel(event=order)  # the events by realization, once: each one's is a slice
     parts = []
     for i in range(n):
-        sub = ds.isel(realization=i, event=order[cuts[i] : ends[i]])
+        sub = ds.isel(realization=i, event=slice(cuts[i], ends[i]))
         parts.append(per_realization_metrics(sub, band, hull_tol=hull_tol))
     m = xr.concat(parts, "realization", data_vars="all", coords="minimal", compat="override")
     return m.assign_coords(realization=np.arange(r0, r0 + n))
