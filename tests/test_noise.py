@@ -109,3 +109,26 @@ def test_rng_count_must_match_batch():
         solve(
             lambda t, y: -y, np.ones((3, 2)), 1.0, 1e-2, 0.8, sigma=0.1, rng=spawn_generators(0, 2)
         )
+
+
+def test_take_none_and_bad_counts():
+    """``take(0)`` draws nothing (the next draws are unchanged); a bad count is refused."""
+    from fomas.fractional.noise import BrownianIncrements
+
+    a = BrownianIncrements(spawn_generators(4, 2), (2, 3))
+    b = BrownianIncrements(spawn_generators(4, 2), (2, 3))
+    assert a.take(0).shape == (0, 6)
+    assert np.array_equal(a.take(5), b.take(5))
+    for bad in (-1, 1.5, True):
+        with pytest.raises(InputError, match="`m` must be an integer >= 0"):
+            a.take(bad)
+
+
+def test_mittag_leffler_near_zero_for_q_one():
+    """``E_{1,beta}`` near 0 from the series (the closed form cancels; NaN at 0)."""
+    from fomas.fractional import mittag_leffler
+
+    z = np.array([0.0, 1e-300, 1e-8, -1e-5, 5e-3])
+    exact = np.r_[1.0, 1.0, np.expm1(z[2:]) / z[2:]]  # E_{1,2}(z) = (e^z - 1) / z
+    assert np.allclose(mittag_leffler(z, 1.0, beta=2.0), exact, rtol=1e-15, atol=0)
+    assert float(mittag_leffler(0.0, 1.0, beta=3.0)) == 0.5  # 1 / Gamma(3)

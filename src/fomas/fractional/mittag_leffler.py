@@ -12,6 +12,21 @@ from fomas.errors import InputError
 __all__ = ["linear_solution", "mittag_leffler"]
 
 
+_SERIES_RADIUS = 1e-2  # |z| below which 12 terms of the series are exact to rounding
+
+
+def _series(z: np.ndarray, q: float, beta: float) -> np.ndarray:
+    """``Σ_{k<12} z^k / Γ(q k + beta)`` (``|z| < 1e-2``: the rest is below 1e-24)."""
+    from scipy.special import rgamma
+
+    out = np.zeros(z.shape, dtype=complex)
+    zk = np.ones(z.shape, dtype=complex)
+    for k in range(12):
+        out += zk * rgamma(q * k + beta)
+        zk = zk * z
+    return out
+
+
 def mittag_leffler(z: Any, q: float, beta: float = 1.0) -> np.ndarray:
     """Two-parameter Mittag-Leffler function ``E_{q,beta}(z)`` (real or complex ``z``).
 
@@ -48,11 +63,23 @@ def mittag_leffler(z: Any, q: float, beta: float = 1.0) -> np.ndarray:
     >>> import numpy as np
     >>> np.round(mittag_leffler(np.array([-1.0, -2.0]), 0.5), 8)  # E_1/2(-x) = erfcx(x)
     array([0.42758358, 0.25539568])
+    >>> float(mittag_leffler(0.0, 1.0, beta=2.0))  # E_{1,2}(z) = (e^z - 1) / z -> 1
+    1.0
     """
     from pymittagleffler import mittag_leffler as _ml
 
     z = np.asarray(z)
-    out = np.asarray(_ml(np.asarray(z, dtype=complex).ravel(), float(q), float(beta)))
+    zc = np.asarray(z, dtype=complex).ravel()
+    out = np.array(_ml(zc, float(q), float(beta)), dtype=complex)
+    # near z = 0 the library's closed form for q = 1 is (e^z - 1 - ...) / z^k: it loses
+    # digits and gives NaN at 0 (E_{1,2}(0) = 1). There the series is exact to rounding.
+    small = np.abs(zc) < _SERIES_RADIUS
+    if q == 1.0 and beta != 1.0:
+        fix = small
+    else:
+        fix = small & ~np.isfinite(out)
+    if fix.any():
+        out[fix] = _series(zc[fix], float(q), float(beta))
     out = out.reshape(z.shape)
     if not np.iscomplexobj(z):
         out = out.real

@@ -156,13 +156,23 @@ class BrownianIncrements:
         Parameters
         ----------
         m : int
-            Number of steps, >= 1.
+            Number of steps, >= 0 (none: an empty array, nothing drawn).
 
         Returns
         -------
         numpy.ndarray
             Shape ``(m, prod(shape))``; row ``k`` holds the draws of the ``k``-th step.
+
+        Raises
+        ------
+        fomas.errors.InputError
+            When ``m`` is not an integer >= 0.
         """
+        if isinstance(m, bool) or not isinstance(m, int | np.integer) or m < 0:
+            raise InputError(f"`m` must be an integer >= 0 (a number of steps), got {m!r}")
+        m = int(m)
+        if m == 0:
+            return np.zeros((0, int(np.prod(self.shape, dtype=np.int64))))
         parts = []
         while m > 0:
             if self._pos >= self._buf.shape[1]:
