@@ -245,9 +245,14 @@ def _run(ds: xr.Dataset, realization: int | None) -> _Run:
             f"got {ev_t.size} and {ev_f.size}"
         )
     order = np.argsort(ids)
-    pos = np.searchsorted(ids[order], ev_f)
-    pos = np.clip(pos, 0, n_f - 1)
-    unknown = ids[order][pos] != ev_f
+    if ids.dtype.kind in "iu" and np.array_equal(ids, np.arange(n_f)):
+        # the usual ids 0 .. N-1: an event's follower is its own position
+        unknown = (ev_f < 0) | (ev_f >= n_f)
+        pos = np.where(unknown, 0, ev_f)
+    else:
+        pos = np.searchsorted(ids[order], ev_f)
+        pos = np.clip(pos, 0, n_f - 1)
+        unknown = ids[order][pos] != ev_f
     if unknown.any():
         raise InputError(
             f"`event_follower` holds ids that are not followers: {np.unique(ev_f[unknown])}"
