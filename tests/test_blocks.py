@@ -196,3 +196,35 @@ def test_which_runs_take_the_blocks():
         # packet loss: its hook tabulates its draws; a varying delay's hook does not
         assert Blocks.usable(run_of(sc.with_overrides(["links.packet_loss=0.1"])))
         assert not Blocks.usable(run_of(CASES["varying-delay"]))
+
+
+@pytest.mark.parametrize("diverge", [False, True])
+def test_the_noise_thread_gives_the_same_bits_and_ends(diverge, monkeypatch):
+    """The plant noise's sums computed in a thread beside the blocks (forced here on a
+    small state) are the bits of the step-by-step loop, and the thread is gone after
+    the run, also when the run stops early (the block being computed is dropped)."""
+    import os
+    import threading
+
+    import fomas.sim.blocks as blocks_mod
+
+    monkeypatch.setattr(blocks_mod, "NOISE_THREAD_STATES", 1)
+    monkeypatch.setenv("FOMAS_NOISE_THREAD", "1")
+    started = []
+    orig = Blocks.start
+
+    def start(self):
+        orig(self)
+        started.append(self.pool is not None)
+
+    monkeypatch.setattr(Blocks, "start", start)
+    sw = CASES["plain-eq4-delay-noise"]
+    if diverge:
+        sw = replace(sw, disturbance=Disturbance(Step(50.0, t0=0.3)), divergence_limit=3.0)
+    kw = {"seed": 3, "n_realizations": 2, "save_every": 3, "t_end": 0.7}
+    a, b = _run(sw, False, monkeypatch, **kw), _run(sw, True, monkeypatch, **kw)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    assert started == [cores > 1]  # the stepwise run has no blocks to start
+    assert (a.status == "diverged") == diverge
+    _same(a, b)
+    assert not [t for t in threading.enumerate() if t.name.startswith("fomas-noise")]

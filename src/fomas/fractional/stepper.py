@@ -315,6 +315,7 @@ class Stepper:
         self.noise_hist = None
         self._nz_block = np.zeros((0, self.yflat.size))
         self._nz_pos = 0
+        self._nz_next = None  # the next block of noise sums, being computed (a Future)
         if self.has_noise:
             if rng is None:
                 raise InputError("`rng` is required when `sigma` > 0: pass a numpy Generator")
@@ -433,11 +434,44 @@ class Stepper:
             The row of step ``n``.
         """
         if self._nz_pos >= self._nz_block.shape[0]:
-            B = max(1, min(NOISE_BLOCK_STEPS, self.n_steps - self.n))
-            G = self.g_scale * self.noise.take(B)
-            self._nz_block = self.noise_hist.push_block(G)
+            if self._nz_next is not None:
+                nxt, self._nz_next = self._nz_next, None
+                self._nz_block = nxt.result()
+            else:
+                self._nz_block = self._noise_rows(self.n)
             self._nz_pos = 0
         return self._nz_block, self._nz_pos
+
+    def _noise_rows(self, n: int) -> np.ndarray:
+        """The noise history's sums of the block of steps from ``n``: the next draws,
+        pushed (the draws and the history are used by nothing else)."""
+        B = max(1, min(NOISE_BLOCK_STEPS, self.n_steps - n))
+        G = self.g_scale * self.noise.take(B)
+        return self.noise_hist.push_block(G)
+
+    def prefetch_noise(self, pool: Any) -> None:
+        """Start computing the block of noise sums after the pending one in ``pool``
+        (a ``concurrent.futures`` executor of one thread), unless it is started already
+        or there is none.
+
+        The draws and the noise history release the GIL, so a caller that runs the
+        pending block's steps meanwhile (the engine's compiled blocks) has the next
+        block at no cost on a free core. The blocks are computed in the same order,
+        with the same draws, so the sums have the same bits.
+        """
+        if not self.has_noise or self._nz_next is not None:
+            return
+        n_next = self.n + self._nz_block.shape[0] - self._nz_pos
+        if self._nz_block.shape[0] == 0 or n_next >= self.n_steps:
+            return
+        self._nz_next = pool.submit(self._noise_rows, n_next)
+
+    def drop_prefetch(self) -> None:
+        """Wait for the block of noise sums being computed, if any, and forget it (a run
+        that ends early: its draws are not used)."""
+        if self._nz_next is not None:
+            nxt, self._nz_next = self._nz_next, None
+            nxt.exception()  # waits; an error there means nothing for an ended run
 
     # -- stepping -----------------------------------------------------------------
     def step(self, rhs: RHS, fn: np.ndarray | None = None, jac: JAC | None = None) -> np.ndarray:

@@ -23,6 +23,9 @@ __all__ = ["Blocks"]
 #: The most steps one call takes (its events' rows), the most steps tabulated at once,
 #: and the most numbers the tables hold.
 MAX_STEPS, MAX_CHUNK, MAX_TABLE = 1024, 8192, 1 << 21
+#: From this many states, the plant noise's sums are computed in a thread (see
+#: :meth:`Blocks.start`).
+NOISE_THREAD_STATES = 1024
 
 
 def _own(a: np.ndarray) -> np.ndarray:
@@ -125,7 +128,36 @@ class Blocks:
         self.c0 = self.c1 = 0
         self.tabs = ()
         self.rc = _record_io(run, rec)
+        self.pool = None
         _compile_pece(st, self.bk)
+
+    def start(self) -> None:
+        """Compute the plant noise's sums in a thread beside the blocks, where that can
+        help: with plant noise on at least :data:`NOISE_THREAD_STATES` states, on a
+        machine with a free core, in a process that is not one of a sweep's workers
+        (they take a core each); ``FOMAS_NOISE_THREAD=0`` never does. Same bits either
+        way."""
+        import multiprocessing as mp
+        import os
+
+        st = self.run.stepper
+        if not st.has_noise or st.yflat.size < NOISE_THREAD_STATES:
+            return  # a small block of sums costs less than handing it to a thread
+        if os.environ.get("FOMAS_NOISE_THREAD") == "0":
+            return
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+        if cores < 2 or mp.current_process().daemon:
+            return
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.pool = ThreadPoolExecutor(1, thread_name_prefix="fomas-noise")
+
+    def stop(self) -> None:
+        """Wait for the noise thread's work and end it (call once the loop ends)."""
+        if self.pool is not None:
+            self.run.stepper.drop_prefetch()
+            self.pool.shutdown(wait=True)
+            self.pool = None
 
     @staticmethod
     def usable(run) -> bool:
@@ -200,6 +232,8 @@ class Blocks:
         if st.has_noise:
             NZ, nz0 = st.noise_block()
             n1 = min(n1, nstep + NZ.shape[0] - nz0)
+            if self.pool is not None:
+                st.prefetch_noise(self.pool)  # the next block's sums, while these steps run
         hist = st.hist
         use = hist.order is not None
         Z, L, SP, SN, HK = self.tabs

@@ -352,17 +352,21 @@ class Run:
         blocks = Blocks(self, Bound(compose_block(self._bind)), rec)
         nstep, n_steps = 0, self.n_steps
         next_progress = _time.perf_counter() + 0.5
-        while True:
-            nstep, code = blocks.run_to(nstep, rec)
-            if code == 2:
-                v = self.stepper.y[:, self.sl["v"]].reshape(self.R, self.N, self.n)
-                status, message = self._diverged(nstep, nstep * self.h, v)
-                return status, message, nstep
-            if code == 1:
-                return "ok", "", nstep
-            if progress is not None and _time.perf_counter() >= next_progress:
-                progress(nstep, n_steps)
-                next_progress = _time.perf_counter() + 0.5
+        blocks.start()
+        try:
+            while True:
+                nstep, code = blocks.run_to(nstep, rec)
+                if code == 2:
+                    v = self.stepper.y[:, self.sl["v"]].reshape(self.R, self.N, self.n)
+                    status, message = self._diverged(nstep, nstep * self.h, v)
+                    return status, message, nstep
+                if code == 1:
+                    return "ok", "", nstep
+                if progress is not None and _time.perf_counter() >= next_progress:
+                    progress(nstep, n_steps)
+                    next_progress = _time.perf_counter() + 0.5
+        finally:
+            blocks.stop()
 
     def _loop_steps(self, rec, progress) -> tuple[str, str, int]:
         """The loop step by step in Python, around the compiled step."""
