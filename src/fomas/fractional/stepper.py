@@ -458,6 +458,12 @@ class Stepper:
         pending block's steps meanwhile (the engine's compiled blocks) has the next
         block at no cost on a free core. The blocks are computed in the same order,
         with the same draws, so the sums have the same bits.
+
+        Parameters
+        ----------
+        pool : concurrent.futures.Executor
+            Where the block is computed (one worker thread: the blocks must follow
+            each other).
         """
         if not self.has_noise or self._nz_next is not None:
             return

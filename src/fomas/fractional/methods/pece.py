@@ -331,6 +331,27 @@ class PECE(Method):
         An ``rhs`` that returns a C-contiguous float array of the state's shape is taken
         as it is; anything else goes through the stepper's checks and conversion. Each
         state handed to ``rhs`` (and each one returned) is a new array.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``, without the start correction.
+        rhs : callable
+            ``rhs(t, y)``, ``y`` of the state's shape.
+        n_total : int
+            The number of steps to take.
+        save_every : int
+            Every ``save_every``-th state (and the last) is kept.
+        out : numpy.ndarray, shape (rows, D)
+            Where the kept states go (C-contiguous), from row ``k_out``.
+        k_out : int
+            The first row to write.
+
+        Returns
+        -------
+        int
+            The next row of ``out`` to write. ``st`` is left at the step reached (also
+            when a right-hand side fails: the error says where).
         """
         hist, d, shape = st.hist, st.yflat.size, st.shape
         H, newest, y0, noisy, check = hist.state, hist.newest, st.y0, st.has_noise, st.check
