@@ -372,6 +372,8 @@ class PECE(Method):
             for n in range(n0, n_end):
                 fn = rhs(t, y if flat else y.reshape(shape))
                 calls += 1
+                # the check is written out for both calls of rhs: a helper's call would
+                # cost a tenth of the step
                 if (
                     type(fn) is not ndarray
                     or fn.dtype is not f64
