@@ -45,7 +45,9 @@ RHS = Callable[[float, np.ndarray], Any]
 JAC = Callable[[float, np.ndarray], Any] | np.ndarray  # or a constant Jacobian
 
 AUTO_DIRECT_MAX_STEPS = 512  # "auto" history: the direct sum up to this many steps
-NOISE_BLOCK_STEPS = 64  # noise-history sums computed ahead per compiled call (see _noise_sum)
+#: Noise-history sums computed ahead per compiled call (see _noise_sum): at most this
+#: many steps, and at most this many numbers a block (any size gives the same sums).
+NOISE_BLOCK_STEPS, NOISE_BLOCK_NUMBERS = 256, 1 << 20
 
 
 @dataclass
@@ -445,7 +447,8 @@ class Stepper:
     def _noise_rows(self, n: int) -> np.ndarray:
         """The noise history's sums of the block of steps from ``n``: the next draws,
         pushed (the draws and the history are used by nothing else)."""
-        B = max(1, min(NOISE_BLOCK_STEPS, self.n_steps - n))
+        D = self.yflat.size
+        B = max(1, min(NOISE_BLOCK_STEPS, NOISE_BLOCK_NUMBERS // D, self.n_steps - n))
         G = self.g_scale * self.noise.take(B)
         return self.noise_hist.push_block(G)
 
