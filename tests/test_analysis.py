@@ -275,6 +275,13 @@ def test_events_and_communication_saving():
     none = ds.isel(event=slice(0, 0))
     assert swarm_metrics(none)["events_total"] == 0
     assert swarm_metrics(none)["communication_saving"] == 1.0
+    # followers given as floats (a dataset built by hand), or no events of any type
+    as_float = ds.assign(event_follower=ds["event_follower"].astype(float))
+    assert follower_metrics(as_float) == fm
+    empty = ds.drop_vars(["event_time", "event_follower"]).assign(
+        event_time=("event", []), event_follower=("event", [])
+    )
+    assert swarm_metrics(empty)["events_total"] == 0
 
 
 def test_saturated_fraction_and_control_effort():

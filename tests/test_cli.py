@@ -266,15 +266,28 @@ def test_run_in_a_fresh_process_writes_without_importing_dask(tmp_path):
 
     code = (
         "import sys\n"
-        "from fomas.cli import main\n"
-        f"rc = main(['run', 'platoon', '--out', {str(tmp_path / 'a')!r}, '--quiet',\n"
-        "           '--set', 'simulation.t_end=0.2'])\n"
+        "import fomas.cli as cli\n"
+        "cli._CONSOLE = True  # as in the console script, whose process ends with the command\n"
+        f"rc = cli.main(['run', 'platoon', '--out', {str(tmp_path / 'a')!r}, '--quiet',\n"
+        "               '--set', 'simulation.t_end=0.2'])\n"
         "print(rc, sys.modules.get('dask') is not None, sys.modules.get('distributed') is not None)\n"
         "import dask\n"
         "print(dask.__name__)\n"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.split() == ["0", "False", "False", "dask"]
+    # called from Python, main leaves xarray knowing Dask (its later work may need it)
+    code = (
+        "import numpy as np\n"
+        "from fomas.cli import main\n"
+        f"rc = main(['run', 'platoon', '--out', {str(tmp_path / 'c')!r}, '--quiet',\n"
+        "           '--set', 'simulation.t_end=0.2'])\n"
+        "import xarray as xr\n"
+        "ds = xr.Dataset({'x': ('t', np.arange(4.0))}).chunk({'t': 2})\n"
+        "print(rc, float(ds['x'].sum().compute()))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.split() == ["0", "6.0"]
     assert main(["run", "platoon", "--out", str(tmp_path / "b"), "--quiet",
                  "--set", "simulation.t_end=0.2"]) == 0  # fmt: skip
     with xr.open_dataset(tmp_path / "a" / "results.nc", engine="scipy") as a, xr.open_dataset(

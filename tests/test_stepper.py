@@ -329,3 +329,24 @@ def test_pece_python_loop_divergence_keeps_saved_rows():
     assert list(sol.t) == pytest.approx([0.0, 0.2, 0.4])
     ref = solve(lambda t, y: -y, np.ones(2), 0.4, 0.1, 0.5, save_every=2)
     assert np.array_equal(sol.y, ref.y)
+
+
+def test_pece_python_loop_enters_its_kernels_typed_once(monkeypatch):
+    """As in a fresh process (the entries not yet bound), the loop binds its compiled
+    entries once before the steps: none of them is typed again at a step."""
+    from fomas._jit import Bound
+    from fomas.fractional.methods import pece
+
+    for entry in (pece._PREDICT, pece._CORRECT):
+        monkeypatch.setattr(entry, "call", entry._first)
+    typed = []
+    first = Bound._first
+
+    def counting(self, *args):
+        typed.append(self.fn)
+        return first(self, *args)
+
+    monkeypatch.setattr(Bound, "_first", counting)
+    sol = solve(f_py, np.array([1.0, 0.0]), 0.5, 1e-2, 0.7)
+    assert sol.stats["n_rhs"] == 100
+    assert typed == []

@@ -163,3 +163,20 @@ class Bound:
             return out
         self.call = ov.entry_point
         return self.call(*args)
+
+    def resolve(self, *args: Any) -> Callable[..., Any]:
+        """The callable for arguments of the types of ``args`` (compiled, or loaded from
+        the cache, if need be), without calling it: for a loop that keeps it in a local
+        name (``self.call`` rebinds itself only at the first call)."""
+        sigs = getattr(self.fn, "signatures", None)
+        if sigs is None:  # under NUMBA_DISABLE_JIT: the Python function itself
+            self.call = self.fn
+            return self.fn
+        sig = tuple(self.fn.typeof_pyval(a) for a in args)
+        if sig not in self.fn.overloads:
+            self._compile(sig, args)
+        self.call = self.fn.overloads[sig].entry_point
+        return self.call
+
+    def _compile(self, sig: tuple, args: tuple) -> None:
+        self.fn.compile(sig)

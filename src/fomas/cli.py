@@ -59,18 +59,21 @@ def _live_warnings():
 @contextlib.contextmanager
 def _hidden(*names: str):
     """While the block runs, ``import`` finds none of the top-level packages ``names``
-    (``sys.modules[name] = None``); afterwards they import as usual."""
-    for n in names:
+    (``sys.modules[name] = None``) that is not imported already; afterwards they import
+    as usual."""
+    hide = [n for n in names if n not in sys.modules]
+    for n in hide:
         sys.modules[n] = None  # type: ignore[assignment]
     try:
         yield
     finally:
-        for n in names:
+        for n in hide:
             if sys.modules.get(n, 0) is None:
                 del sys.modules[n]
 
 
 _NO_DASK = ("dask", "distributed")
+_CONSOLE = False  # set by entry(): this process is the fomas command and ends with it
 
 
 def _xarray_without_dask() -> bool:
@@ -80,11 +83,11 @@ def _xarray_without_dask() -> bool:
     ``distributed`` each time it writes one (to pick a write lock), only to learn that
     fomas's numpy arrays are not Dask arrays: about half a second of ``fomas run``.
     Imported and first used while Dask is hidden, xarray records Dask as absent for
-    the rest of the process; writing with :func:`_hidden` keeps it so. Nothing is done
-    (False) where xarray or Dask was imported before, as in a process that also runs
-    other commands: there xarray already knows Dask is installed.
+    the rest of the process; writing with :func:`_hidden` keeps it so. So this is done
+    only in the console script (:func:`entry`, whose process ends with the command), and
+    not (False) where xarray or Dask was imported before.
     """
-    if any(n in sys.modules for n in ("xarray", *_NO_DASK)):
+    if not _CONSOLE or any(n in sys.modules for n in ("xarray", *_NO_DASK)):
         return False
     with _hidden(*_NO_DASK):
         import numpy as np
@@ -717,6 +720,8 @@ def entry() -> int:
             with contextlib.suppress(OSError, ValueError):  # a closed pipe, a closed stream
                 stream.flush()
 
+    global _CONSOLE
+    _CONSOLE = True
     rc = main()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if rc == 130:  # interrupted: said what was kept, cleaned up; no finalization to await

@@ -245,7 +245,7 @@ def _run(ds: xr.Dataset, realization: int | None) -> _Run:
             f"got {ev_t.size} and {ev_f.size}"
         )
     order = np.argsort(ids)
-    if ids.dtype.kind in "iu" and np.array_equal(ids, np.arange(n_f)):
+    if ids.dtype.kind in "iu" and ev_f.dtype.kind in "iu" and np.array_equal(ids, np.arange(n_f)):
         # the usual ids 0 .. N-1: an event's follower is its own position
         unknown = (ev_f < 0) | (ev_f >= n_f)
         pos = np.where(unknown, 0, ev_f)

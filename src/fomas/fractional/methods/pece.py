@@ -120,11 +120,18 @@ class _Entry(Bound):
         super().__init__(fn)
         self.callee = callee
 
-    def _first(self, *args):
+    def _callee_first(self, args) -> None:
         if hasattr(self.callee, "compile"):
             n = self.callee.py_func.__code__.co_argcount  # its arguments come first
             self.callee.compile(tuple(self.callee.typeof_pyval(a) for a in args[:n]))
+
+    def _first(self, *args):
+        self._callee_first(args)
         return super()._first(*args)
+
+    def _compile(self, sig, args) -> None:
+        self._callee_first(args)
+        super()._compile(sig, args)
 
 
 _PREDICT, _CORRECT = _Entry(predict_entry, predict_step), _Entry(correct_entry, correct_step)
@@ -360,9 +367,11 @@ class PECE(Method):
         order = order if use else _NO_ORDER
         flat = len(shape) == 1
         t0, h = st.t0, st.h
-        pred, corr = _PREDICT.call, _CORRECT.call
         R, T = np.empty(d), np.empty(d)
         Nz = y0  # unread without noise
+        # the compiled entries, kept in local names (typed on arrays like the loop's)
+        pred = _PREDICT.resolve(0, R, H, order, use, R, noisy, y0, R, T, R, check)
+        corr = _CORRECT.resolve(R, y0, T, newest, R, noisy, R, check, out, 0)
         n0, y, calls = st.n, st.yflat, 0
         n_end, done = n0 + n_total, n0
         save = (n0 // save_every + 1) * save_every  # the next step whose state is kept
