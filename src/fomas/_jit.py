@@ -149,20 +149,7 @@ class Bound:
         self.call = self._first
 
     def _first(self, *args: Any) -> Any:
-        sigs = getattr(self.fn, "signatures", None)
-        if sigs is None:  # under NUMBA_DISABLE_JIT: the Python function itself
-            self.call = self.fn
-            return self.fn(*args)
-        sig = tuple(self.fn.typeof_pyval(a) for a in args)
-        ov = self.fn.overloads.get(sig)
-        if ov is None:
-            out = self.fn(*args)  # compiles (or loads from the cache)
-            ov = self.fn.overloads.get(sig)
-            if ov is not None:
-                self.call = ov.entry_point
-            return out
-        self.call = ov.entry_point
-        return self.call(*args)
+        return self.resolve(*args)(*args)
 
     def resolve(self, *args: Any) -> Callable[..., Any]:
         """The callable for arguments of the types of ``args`` (compiled, or loaded from

@@ -120,17 +120,10 @@ class _Entry(Bound):
         super().__init__(fn)
         self.callee = callee
 
-    def _callee_first(self, args) -> None:
+    def _compile(self, sig, args) -> None:
         if hasattr(self.callee, "compile"):
             n = self.callee.py_func.__code__.co_argcount  # its arguments come first
             self.callee.compile(tuple(self.callee.typeof_pyval(a) for a in args[:n]))
-
-    def _first(self, *args):
-        self._callee_first(args)
-        return super()._first(*args)
-
-    def _compile(self, sig, args) -> None:
-        self._callee_first(args)
         super()._compile(sig, args)
 
 
@@ -393,9 +386,7 @@ class PECE(Method):
                 elif not flat:
                     fn = fn.reshape(-1)
                 if noisy:
-                    block, pos = st.noise_block()
-                    st._nz_pos += 1
-                    Nz = block[pos]
+                    Nz = st._noise_sum()
                 yp = np.empty(d)
                 bad = pred(n, fn, H, order, use, Nz, noisy, y0, R, T, yp, check)
                 if bad >= 0:
