@@ -71,3 +71,43 @@ def test_bad_keys_are_refused():
         load("example2").with_overrides(
             ['controller={ law = "mpc", horizon = 0.1, block = 0.5 }']
         ).swarm()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_interior_point_solver_matches_highs(seed):
+    # the minimax cost's solver on min s subject to |base + M x| <= s and a box, the
+    # law's program with gamma = lam = 0, against scipy's HiGHS on the same LP
+    from scipy.optimize import linprog
+
+    from fomas.control.mpc import _ipm
+
+    rng = np.random.default_rng(seed)
+    nx, ne = 12, 40
+    M, base = rng.normal(size=(ne, nx)), 3.0 * rng.normal(size=ne)
+    lo, hi = -0.3 * np.ones(nx), 0.5 * np.ones(nx)
+    one = -np.ones((ne, 1))
+    G = np.vstack([np.hstack([M, one]), np.hstack([-M, one])])
+    hv = np.concatenate([-base, base])
+    ref = linprog(
+        np.r_[np.zeros(nx), 1.0], A_ub=G, b_ub=hv, bounds=[*zip(lo, hi, strict=True), (0, None)],
+        method="highs",
+    )  # fmt: skip
+    box = np.hstack([np.vstack([np.eye(nx), -np.eye(nx)]), np.zeros((2 * nx, 1))])
+    Ga = np.ascontiguousarray(np.vstack([G, box]))
+    ha = np.concatenate([hv, hi, -lo])
+    nz, rows = nx + 1, Ga.shape[0]
+    z, w = np.zeros(nz), [np.zeros(rows) for _ in range(5)]
+    it = _ipm(
+        np.zeros((nz, nz)), np.r_[np.zeros(nx), 1.0], Ga, ha, rows, z, *w[:2], np.zeros(nz),
+        *w[2:], np.zeros((nz, nz)), np.zeros(nz), 60,
+    )  # fmt: skip
+    assert 0 <= it < 60  # converged
+    assert z[-1] == pytest.approx(ref.fun, rel=1e-7)
+    assert (Ga @ z <= ha + 1e-8).all()  # feasible
+
+
+def test_the_cost_is_checked():
+    from fomas.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"cost.*'minimax' or 'quadratic'.*'lp'"):
+        load("example2").with_overrides(['controller={ law = "mpc", cost = "lp" }']).swarm()

@@ -18,21 +18,27 @@ so ``y(t_k) = y_hat(t) + (Phi_L(t_k) - Phi_L(t)) y0_hat``.
 
 The decision is the command on ``P`` blocks of the horizon; its effect on the predicted
 error is ``M x`` with ``M`` built once from the step response (the model is
-time-invariant), so the problem ``min |e + M x|^2 + lam |D x|^2`` subject to the
-saturation box is one condensed QP whose Hessian is built once. Its only constraints are
-bounds, so it is solved in the compiled loop by accelerated projected gradient (FISTA,
-warm-started from the previous plan, step ``1 / L`` with ``L`` the Hessian's largest
-eigenvalue): no solver call leaves the compiled step. The law runs at the events, like
-every law, and recomputes at most every ``every`` seconds (else it holds its command).
+time-invariant). The default cost is the bound's own (``fomas bound``): the largest
+max-norm error over the horizon, ``min s`` subject to ``|e_j + (M x)_j| <= s`` at every
+horizon point and state, plus ``gamma / 2`` times the squared errors (so the plan also
+lowers the errors below the peak) and ``lam / 2`` times the squared block-to-block moves,
+inside the saturation box. It is a small dense convex QP (``P + 1`` variables, ``6 P``
+rows for Example 2), solved in the compiled step by a primal-dual interior point method
+(Mehrotra's predictor-corrector on the normal equations, about 15 iterations): no solver
+call leaves the compiled loop, which scipy's HiGHS or OSQP would need at every update
+(7200 of them in Example 2), and the problem is too small for a sparse solver to pay.
+``cost = "quadratic"`` keeps the older least-squares cost, solved by accelerated
+projected gradient (FISTA, warm-started). The law runs at its updates (every ``every``
+seconds at least, at events; between, it holds its command).
 
 The prediction is exact: with the plant's own ``rho`` and a constant input it equals the
 engine's trajectory to rounding (``tests/test_mpc.py``), for the engine's default start
 (a Lubich start correction is not shift-invariant, so with it the superposition is
-approximate). The law is not yet a good one: on Example 2 with noise and delay off its
-mean gap to the bound (``fomas bound``) is 2.1 on [5, 20] s and 2.4 on [15, 20] s, where
-the sliding-mode law's is 1.8 and 2.5; with the file's noise it is 4.6 (sliding mode
-3.5). Its quadratic cost and one-second horizon do not see what the bound's minimax over
-the whole run does, and the lumped-input fit is held constant over the horizon.
+approximate). The law does not reach the bound's figures: on Example 2 with noise and
+delay off, sampled at its updates, its mean gap to the bound is 1.71 on [5, 20] s and
+2.37 on [15, 20] s (the sliding-mode law's 1.77 and 2.49); with the file's noise and
+delay 3.77 (3.49). The bound knows the disturbance's future; a causal law sees its
+present only (see the README, "Is the spec reachable?").
 """
 
 from __future__ import annotations
@@ -44,7 +50,7 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 
 from fomas._checks import finite_array
-from fomas._jit import kernel
+from fomas._jit import driver, kernel
 from fomas.control.laws import Law, no_rates
 from fomas.errors import InputError
 from fomas.parts import Context
@@ -99,6 +105,24 @@ class MPCParams(NamedTuple):
     th: np.ndarray  # (m + n,): rho, then delta
     U: np.ndarray  # (n, m)
     Hq: np.ndarray  # (P m, P m)
+    # the minimax cost (cost = 1): min s + gamma/2 |e|_Q^2 + lam/2 |D x|^2, |w e_j| <= s
+    cost: int  # 0: quadratic (FISTA), 1: minimax (interior point)
+    gamma: float
+    wq: np.ndarray  # (n,) the states' weights in the max
+    ipm_iters: int
+    Gm: np.ndarray  # (2 P n + 2 P m, P m + 1) the inequalities
+    hv: np.ndarray  # (2 P n + 2 P m,)
+    Hz: np.ndarray  # (P m + 1, P m + 1)
+    cz: np.ndarray  # (P m + 1,)
+    zz: np.ndarray  # (P m + 1,) the solution: x, then s
+    lm: np.ndarray  # (rows,) multipliers
+    sl: np.ndarray  # (rows,) slacks
+    dz: np.ndarray  # (P m + 1,)
+    dla: np.ndarray  # (rows,)
+    dsa: np.ndarray  # (rows,)
+    dsv: np.ndarray  # (rows,) the primal residual
+    Kc: np.ndarray  # (P m + 1, P m + 1) the normal matrix's Cholesky factor
+    rz: np.ndarray  # (P m + 1,) the dual residual
 
 
 @kernel
@@ -277,6 +301,166 @@ def _qp(p, i, u, x):
         tk = t1
 
 
+@driver
+def _ipm(H, c, G, hv, nrow, z, lam, sl, dz, ds, dla, dsa, K, rhs, iters):
+    """``min 1/2 z^T H z + c^T z`` subject to ``G[:nrow] z <= hv[:nrow]``: a dense
+    primal-dual interior point method (Mehrotra's predictor-corrector on the normal
+    equations, from an infeasible start), the solution into ``z``. Returns the number of
+    iterations, or ``-1`` when the normal equations broke down (``z`` then holds the last
+    iterate)."""
+    nz = z.shape[0]
+    for a in range(nz):
+        z[a] = 0.0
+    for r in range(nrow):
+        sl[r] = max(hv[r], 1.0)
+        lam[r] = 1.0
+    for it in range(iters):
+        # residuals: dual rd = H z + c + G^T lam (into rhs), primal rp = G z + sl - hv (ds)
+        mu = 0.0
+        for r in range(nrow):
+            mu += sl[r] * lam[r]
+        mu /= max(nrow, 1)
+        gap_ok = mu < 1e-11
+        dual = 0.0
+        for a in range(nz):
+            s = c[a]
+            for b in range(nz):
+                s += H[a, b] * z[b]
+            for r in range(nrow):
+                s += G[r, a] * lam[r]
+            rhs[a] = s
+            dual = max(dual, abs(s))
+        prim = 0.0
+        for r in range(nrow):
+            s = sl[r] - hv[r]
+            for a in range(nz):
+                s += G[r, a] * z[a]
+            ds[r] = s
+            prim = max(prim, abs(s))
+        if gap_ok and dual < 1e-9 and prim < 1e-9:
+            return it
+        # normal matrix K = H + G^T diag(lam / sl) G, Cholesky in place
+        for a in range(nz):
+            for b in range(a + 1):
+                s = H[a, b]
+                for r in range(nrow):
+                    s += G[r, a] * (lam[r] / sl[r]) * G[r, b]
+                K[a, b] = s
+            K[a, a] += 1e-12
+        for a in range(nz):
+            s = K[a, a]
+            for b in range(a):
+                s -= K[a, b] * K[a, b]
+            if s <= 0.0:
+                return -1
+            K[a, a] = math.sqrt(s)
+            for b in range(a + 1, nz):
+                s = K[b, a]
+                for e in range(a):
+                    s -= K[b, e] * K[a, e]
+                K[b, a] = s / K[a, a]
+        sigma_mu = 0.0
+        for phase in range(2):  # 0: the affine (predictor) step, 1: the corrected one
+            # rc = lam sl (+ dsa dla - sigma mu); dz from K dz = -rd - G^T ((lam rp - rc) / sl)
+            for a in range(nz):
+                s = -rhs[a]
+                for r in range(nrow):
+                    rc = lam[r] * sl[r]
+                    if phase == 1:
+                        rc += dsa[r] * dla[r] - sigma_mu
+                    s -= G[r, a] * ((lam[r] * ds[r] - rc) / sl[r])
+                dz[a] = s
+            for a in range(nz):  # forward, then backward substitution
+                s = dz[a]
+                for b in range(a):
+                    s -= K[a, b] * dz[b]
+                dz[a] = s / K[a, a]
+            for a in range(nz - 1, -1, -1):
+                s = dz[a]
+                for b in range(a + 1, nz):
+                    s -= K[b, a] * dz[b]
+                dz[a] = s / K[a, a]
+            amax = 1.0
+            for r in range(nrow):
+                rc = lam[r] * sl[r]
+                if phase == 1:
+                    rc += dsa[r] * dla[r] - sigma_mu
+                gdz = 0.0
+                for a in range(nz):
+                    gdz += G[r, a] * dz[a]
+                dsr = -ds[r] - gdz
+                dlr = (-rc - lam[r] * dsr) / sl[r]
+                dsa[r], dla[r] = dsr, dlr  # the corrector's replace the predictor's
+                if dsr < 0.0:
+                    amax = min(amax, -sl[r] / dsr)
+                if dlr < 0.0:
+                    amax = min(amax, -lam[r] / dlr)
+            if phase == 0:
+                mua = 0.0
+                for r in range(nrow):
+                    mua += (sl[r] + amax * dsa[r]) * (lam[r] + amax * dla[r])
+                mua /= max(nrow, 1)
+                sigma = (mua / mu) ** 3 if mu > 0.0 else 0.0
+                sigma_mu = sigma * mu
+        step = min(1.0, 0.99 * amax)
+        for a in range(nz):
+            z[a] += step * dz[a]
+        for r in range(nrow):
+            sl[r] = max(sl[r] + step * dsa[r], 1e-300)
+            lam[r] = max(lam[r] + step * dla[r], 1e-300)
+    return iters
+
+
+@driver
+def _minimax(p, i, u, rho, x):
+    """The minimax plan: with ``e = base + M (rho x)`` the predicted error at the
+    horizon points, ``min s + gamma/2 e^T Q e + lam/2 |D x|^2`` subject to ``|w_a e_ja| <=
+    s`` and the saturation box ``lo - u <= x <= hi - u``; into ``x`` (unchanged when the
+    solver breaks down)."""
+    nx, n = x.shape[0], p.wq.shape[0]
+    m = u.shape[0]
+    nz = nx + 1
+    G, hv, H, c = p.Gm, p.hv, p.Hz, p.cz
+    for a in range(nz):
+        for b in range(nz):
+            H[a, b] = 0.0
+        c[a] = 0.0
+    for a in range(nx):
+        c[a] = p.gamma * p.g[a]
+        for b in range(nx):
+            H[a, b] = p.gamma * (p.Hq[a, b] - p.lam * p.DtD[a, b]) + p.lam * p.DtD[a, b]
+    c[nx] = 1.0
+    nrow = 0
+    for j in range(p.base.shape[0]):
+        w = p.wq[j % n]
+        for sign in (1.0, -1.0):
+            for b in range(nx):
+                G[nrow, b] = sign * w * p.M[j, b] * rho[b % m]
+            G[nrow, nx] = -1.0
+            hv[nrow] = -sign * w * p.base[j]
+            nrow += 1
+    for a in range(nx):
+        cc = a % m
+        lo, hi = p.lo[i, cc] - u[cc], p.hi[i, cc] - u[cc]
+        for sign, bnd in ((1.0, hi), (-1.0, -lo)):
+            if math.isfinite(bnd):
+                for b in range(nz):
+                    G[nrow, b] = 0.0
+                G[nrow, a] = sign
+                hv[nrow] = bnd
+                nrow += 1
+    done = _ipm(
+        H, c, G, hv, nrow, p.zz, p.lm, p.sl, p.dz, p.dsv, p.dla, p.dsa, p.Kc, p.rz,
+        p.ipm_iters,
+    )  # fmt: skip
+    if done < 0:
+        return
+    for a in range(nx):
+        cc = a % m
+        lo, hi = p.lo[i, cc] - u[cc], p.hi[i, cc] - u[cc]
+        x[a] = min(max(p.zz[a], lo), hi)
+
+
 @kernel
 def mpc_args(io, r, i, vm, yh, est, lin):
     """The law's ``x`` with the realization's index appended (its memory is per ``r``)."""
@@ -320,7 +504,10 @@ def mpc_control(p, t, i, x, out):
     for a in range(nx):  # warm start: the last plan, one block on, against the command now
         b = a + m if a + m < nx else a
         p.xk[a] = plan[b]
-    _qp(p, i, u, p.xk)
+    if p.cost == 1:
+        _minimax(p, i, u, rho, p.xk)
+    else:
+        _qp(p, i, u, p.xk)
     changed = False
     for c in range(m):
         du = p.xk[c]
@@ -386,7 +573,7 @@ class MPCLaw(Law):
     """Receding-horizon control with the exact Caputo memory (module docstring).
 
     At an update the law predicts each follower's error over the horizon if its command
-    stays, and solves one box-constrained QP for the command's changes on the horizon's
+    stays, and solves one small convex program for the command's changes on the horizon's
     blocks; it applies the first block's and holds it until the next update. The law
     needs one shared follower model and one shared leader model, and leaders without a
     reference input. Its response tables are computed when it is packed, by the run's
@@ -394,9 +581,9 @@ class MPCLaw(Law):
 
     Parameters
     ----------
-    horizon : float, default 1.0
+    horizon : float, default 6.0
         Seconds ahead the error is predicted and weighed, ``> 0``.
-    block : float, default 0.05
+    block : float, default 0.25
         Seconds per decision block of the horizon (the horizon holds ``horizon /
         block``), ``> 0`` and at most ``horizon``; rounded to whole steps.
     every : float, default 0.05
@@ -408,7 +595,7 @@ class MPCLaw(Law):
         Weight of the non-position states' error (positions weigh 1), ``>= 0``.
     iters : int, default 60
         FISTA iterations per update, ``>= 1``.
-    forget : float, default 0.95
+    forget : float, default 0.995
         Forgetting factor of the fits, per update, in (0, 1].
     t_fit : float, default 0.5
         The target fit starts here (s), ``>= 0``: before, the reference estimate
@@ -424,6 +611,13 @@ class MPCLaw(Law):
         Upper bound, shapes as for ``u_min``.
     tau : float, default 0.0
         The input delay, in seconds, ``>= 0`` (the scenario's delay).
+    cost : {"minimax", "quadratic"}, default "minimax"
+        The plan's cost: the largest max-norm error over the horizon (the bound's
+        measure; interior point), or the sum of squared errors (FISTA).
+    gamma : float, default 0.1
+        Weight of the squared errors beside the largest one (minimax cost), ``>= 0``.
+    ipm_iters : int, default 30
+        Interior-point iterations per update at most (minimax cost), ``>= 1``.
     name : str, default "mpc"
         The law's name in results and tables.
 
@@ -431,8 +625,9 @@ class MPCLaw(Law):
     ------
     fomas.errors.InputError
         When a time is not positive (``horizon``, ``block``, ``every``) or negative
-        (``t_fit``, ``tau``), ``lam`` or ``Qv`` is negative, ``forget`` is not in
-        (0, 1], ``iters < 1``, or ``block > horizon``.
+        (``t_fit``, ``tau``), ``lam``, ``Qv`` or ``gamma`` is negative, ``forget`` is
+        not in (0, 1], ``iters < 1`` or ``ipm_iters < 1``, ``cost`` is unknown, or
+        ``block > horizon``.
 
     Examples
     --------
@@ -456,25 +651,29 @@ class MPCLaw(Law):
     (10, 5)
     """
 
-    horizon: float = 1.0
-    block: float = 0.05
+    horizon: float = 6.0
+    block: float = 0.25
     every: float = 0.05
     lam: float = 0.01
     Qv: float = 1.0
     iters: int = 60
-    forget: float = 0.95
+    forget: float = 0.995
     t_fit: float = 0.5
     rho_min: float = 0.1
     prior: float = 1e-3
     u_min: Any = -np.inf
     u_max: Any = np.inf
     tau: float = 0.0
+    cost: str = "minimax"
+    gamma: float = 0.1
+    ipm_iters: int = 30
     name: str = "mpc"
     kernels: ClassVar = {"control": mpc_control, "rates": no_rates, "args": mpc_args}
     keys: ClassVar = {
         "horizon": "number", "block": "number", "every": "number", "lam": "number",
         "Qv": "number", "iters": "integer", "forget": "number", "t_fit": "number",
-        "rho_min": "number", "prior": "number",
+        "rho_min": "number", "prior": "number", "cost": "string", "gamma": "number",
+        "ipm_iters": "integer",
     }  # fmt: skip
 
     @classmethod
@@ -524,7 +723,13 @@ class MPCLaw(Law):
             v = float(finite_array(nm, getattr(self, nm)))
             if v <= 0:
                 raise InputError(f"`controller.{nm}` must be > 0 s, got {v!r}")
-        for nm in ("lam", "Qv", "tau", "t_fit"):
+        if self.cost not in ("minimax", "quadratic"):
+            raise InputError(
+                f"`controller.cost` must be 'minimax' or 'quadratic', got {self.cost!r}"
+            )
+        if int(self.ipm_iters) < 1:
+            raise InputError(f"`controller.ipm_iters` must be >= 1, got {self.ipm_iters!r}")
+        for nm in ("lam", "Qv", "tau", "t_fit", "gamma"):
             if float(finite_array(nm, getattr(self, nm))) < 0:
                 raise InputError(f"`controller.{nm}` must be >= 0, got {getattr(self, nm)!r}")
         if not 0 < float(self.forget) <= 1:
@@ -604,6 +809,7 @@ class MPCLaw(Law):
         MQM = M.T @ Q @ M
         f64 = lambda a: np.ascontiguousarray(np.broadcast_to(a, (N, m)), dtype=float)  # noqa: E731
         C = ctx.n_steps // max(1, round(self.every / h)) + 2  # at most one change per update
+        rows, nz = 2 * P * n + 2 * P * m, P * m + 1
         return MPCParams(
             h=float(h), every=max(1, round(self.every / h)), P=P, Bs=Bs, lag=lag,
             Phi=Phi, S0=S0, S=S, Sd=Sd, PhiL=PhiL, M=M, MtQ=np.ascontiguousarray(M.T @ Q),
@@ -621,4 +827,9 @@ class MPCLaw(Law):
             xo=np.zeros(P * m), y0=np.zeros(n), W=np.zeros((m + n, m + n + 1)),
             th=np.concatenate([np.ones(m), np.zeros(n)]), U=np.zeros((n, m)),
             Hq=np.zeros((P * m, P * m)),
+            cost=1 if self.cost == "minimax" else 0, gamma=float(self.gamma), wq=w,
+            ipm_iters=int(self.ipm_iters), Gm=np.zeros((rows, nz)), hv=np.zeros(rows),
+            Hz=np.zeros((nz, nz)), cz=np.zeros(nz), zz=np.zeros(nz), lm=np.zeros(rows),
+            sl=np.zeros(rows), dz=np.zeros(nz), dla=np.zeros(rows), dsa=np.zeros(rows),
+            dsv=np.zeros(rows), Kc=np.zeros((nz, nz)), rz=np.zeros(nz),
         )  # fmt: skip

@@ -19,6 +19,12 @@ row                                 controller and trigger
 ``scenario law``                    only when the scenario's own law is not the sliding-mode
                                     law (the paper's examples use ``u = -K C e``): that law
                                     with the scenario's trigger, as written in the file
+``memory-aware MPC``                fomas's receding-horizon law (``controller.law = "mpc"``,
+                                    its defaults, the scenario's saturation and delay),
+                                    measuring and sending at its own updates only (a
+                                    periodic trigger at its ``every``, 0.05 s); only where
+                                    the law applies (one shared follower and leader model,
+                                    no leader reference)
 ==================================  ========================================================
 
 The sliding-mode rows need ``C B`` invertible. The surface, gains and adaptation rates
@@ -35,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from fomas.control.laws import surface_matrix
+from fomas.control.mpc import MPCLaw
 from fomas.errors import ConfigError, InputError
 
 __all__ = ["BASELINES", "baseline_overrides", "table1_claims"]
@@ -46,6 +53,7 @@ BASELINES = (
     "proposed (event-triggered)",
 )
 SCENARIO_LAW = "scenario law"
+MPC_ROW = "memory-aware MPC"
 
 _SMC_KEYS = ("eta", "gamma_rho", "gamma_f", "gamma_d", "rho_min", "boundary_layer", "H")
 
@@ -121,7 +129,8 @@ def baseline_overrides(sc) -> dict[str, list[str]]:
         each a list of ``key=value`` items for
         :meth:`fomas.scenario.Scenario.with_overrides` (or ``--set``); plus
         ``"scenario law"`` with no overrides when the scenario's law is not the
-        sliding-mode law.
+        sliding-mode law, and ``"memory-aware MPC"`` (the ``"mpc"`` law
+        with its defaults, sampled at its updates) where that law applies.
 
     Raises
     ------
@@ -135,7 +144,7 @@ def baseline_overrides(sc) -> dict[str, list[str]]:
     >>> rows = baseline_overrides(load("example2"))
     >>> list(rows)  # doctest: +NORMALIZE_WHITESPACE
     ['no fault tolerance', 'fault tolerance only', 'fault tolerance + saturation',
-     'proposed (event-triggered)', 'scenario law']
+     'proposed (event-triggered)', 'scenario law', 'memory-aware MPC']
     >>> print(rows["proposed (event-triggered)"][0])
     controller={ law = "smc", C = [[1.0, 1.0]], K = 2.5, eta = 0.1, adaptive = true, anti_windup = true }
     >>> rows["no fault tolerance"][1]
@@ -167,7 +176,26 @@ def baseline_overrides(sc) -> dict[str, list[str]]:
     }
     if ctrl["law"] != "smc":
         rows[SCENARIO_LAW] = []
+    if _mpc_applies(sc):
+        every = _toml(MPCLaw.every)
+        rows[MPC_ROW] = [
+            'controller={ law = "mpc" }',
+            f'trigger={{ kind = "periodic", period = {every} }}',
+        ]
     return rows
+
+
+def _mpc_applies(sc) -> bool:
+    """Whether the ``"mpc"`` law can predict the scenario's followers (its ``check``)."""
+    import warnings
+
+    try:
+        with warnings.catch_warnings():  # the rows' own build reports the scenario's warnings
+            warnings.simplefilter("ignore")
+            MPCLaw().check(sc.swarm().context())
+    except InputError:
+        return False
+    return True
 
 
 def _settle(row: dict) -> float:
