@@ -139,7 +139,7 @@ def test_compare_table1(tmp_path, capsys):
         "fault tolerance + saturation",
         "proposed (event-triggered)",
         "scenario law",  # example2's own law is the plain u = -K C e
-        "memory-aware MPC",  # fomas's law, at its own 0.05 s updates
+        "memory-aware MPC",  # fomas's law, at its own updates
     ]
     assert {c["source"] for c in doc["claims"]} == {"table 1"}
     assert all(isinstance(c["holds"], bool) for c in doc["claims"])
@@ -149,7 +149,9 @@ def test_compare_table1(tmp_path, capsys):
     periodic = doc["rows"][0]["events"]
     assert doc["rows"][1]["events"] == doc["rows"][2]["events"] == periodic
     assert doc["rows"][3]["events"] < periodic
-    assert doc["rows"][5]["events"] == 18 * (round(0.6 / 0.05) + 1)  # one per update
+    from fomas.control.mpc import MPCLaw
+
+    assert doc["rows"][5]["events"] == 18 * (round(0.6 / MPCLaw.every) + 1)  # one per update
     assert sorted(p.name for p in (out / "figures").iterdir()) == [
         "compare_error.png",
         "compare_events.png",

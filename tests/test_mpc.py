@@ -42,7 +42,7 @@ def test_the_prediction_is_the_simulated_response(tau):
             out = np.zeros(p.P * r.n)
             delta = 0.1 * B
             mpc_predict(p, 0, i, k, x[k, i].copy(), np.zeros(r.n), np.array([0.85]), delta, out)
-            ks = k + (np.arange(p.P) + 1) * p.Bs
+            ks = k + p.ends
             ok = ks <= n_steps
             pred = out.reshape(p.P, r.n)[ok]
             worst = max(worst, np.abs(pred - x[ks[ok], i]).max())

@@ -26,7 +26,7 @@ inside the saturation box. It is a small dense convex QP (``P + 1`` variables, `
 rows for Example 2), solved in the compiled step by a primal-dual interior point method
 (Mehrotra's predictor-corrector on the normal equations, about 15 iterations): no solver
 call leaves the compiled loop, which scipy's HiGHS or OSQP would need at every update
-(7200 of them in Example 2), and the problem is too small for a sparse solver to pay.
+(18 000 of them in Example 2), and the problem is too small for a sparse solver to pay.
 ``cost = "quadratic"`` keeps the older least-squares cost, solved by accelerated
 projected gradient (FISTA, warm-started). The law runs at its updates (every ``every``
 seconds at least, at events; between, it holds its command).
@@ -35,9 +35,9 @@ The prediction is exact: with the plant's own ``rho`` and a constant input it eq
 engine's trajectory to rounding (``tests/test_mpc.py``), for the engine's default start
 (a Lubich start correction is not shift-invariant, so with it the superposition is
 approximate). The law does not reach the bound's figures: on Example 2 with noise and
-delay off, sampled at its updates, its mean gap to the bound is 1.71 on [5, 20] s and
-2.37 on [15, 20] s (the sliding-mode law's 1.77 and 2.49); with the file's noise and
-delay 3.77 (3.49). The bound knows the disturbance's future; a causal law sees its
+delay off, sampled at its updates, its mean gap to the bound is 1.49 on [5, 20] s and
+2.35 on [15, 20] s (the sliding-mode law's 1.77 and 2.49); with the file's noise and
+delay 3.17 (3.49). The bound knows the disturbance's future; a causal law sees its
 present only (see the README, "Is the spec reachable?").
 """
 
@@ -62,7 +62,8 @@ class MPCParams(NamedTuple):
     h: float
     every: int  # steps between updates, at least
     P: int  # blocks of the horizon
-    Bs: int  # steps per block
+    Bs: int  # steps of the first block
+    ends: np.ndarray  # (P,) the blocks' ends, in steps from the update (the horizon points)
     lag: int  # input delay, steps
     Phi: np.ndarray  # (T, n, n): v(t) = Phi(t) v(0) with no input
     S0: np.ndarray  # (T, n, m): the response to a unit command set at step 0
@@ -137,11 +138,11 @@ def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
     the effectiveness ``rho`` (m,) and the lumped input ``delta`` (n,); ``vm``, ``yh`` the
     measured state and the reference at step ``k``."""
     n, m = vm.shape[0], p.S.shape[2]
-    P, Bs, lag = p.P, p.Bs, p.lag
+    P, lag = p.P, p.lag
     nj = p.nj[r, i]
     fitted = p.FA[r, i, 0, 0] > 0.0
     for kk in range(P):
-        tk = k + (kk + 1) * Bs
+        tk = k + p.ends[kk]
         Pk, P0 = _at(p.Phi, tk), _at(p.Phi, k)
         Lk, L0 = _at(p.PhiL, tk), _at(p.PhiL, k)
         Dk, D0 = _at(p.Sd, tk), _at(p.Sd, k)
@@ -583,10 +584,14 @@ class MPCLaw(Law):
     ----------
     horizon : float, default 6.0
         Seconds ahead the error is predicted and weighed, ``> 0``.
-    block : float, default 0.25
-        Seconds per decision block of the horizon (the horizon holds ``horizon /
-        block``), ``> 0`` and at most ``horizon``; rounded to whole steps.
-    every : float, default 0.05
+    block : float, default 0.02
+        Seconds of the horizon's first decision block, ``> 0`` and at most
+        ``horizon``; rounded to whole steps.
+    growth : float, default 1.5
+        Each block is ``growth`` times longer than the one before, ``>= 1`` (1: equal
+        blocks), to the horizon's end: fine blocks for the near future, where the
+        command acts on the noise, and few for the far one, where the plan looks ahead.
+    every : float, default 0.02
         Seconds between two updates at least (between, the command is held), ``> 0``.
     lam : float, default 0.01
         Weight of the command's block-to-block changes against the squared error,
@@ -626,8 +631,8 @@ class MPCLaw(Law):
     fomas.errors.InputError
         When a time is not positive (``horizon``, ``block``, ``every``) or negative
         (``t_fit``, ``tau``), ``lam``, ``Qv`` or ``gamma`` is negative, ``forget`` is
-        not in (0, 1], ``iters < 1`` or ``ipm_iters < 1``, ``cost`` is unknown, or
-        ``block > horizon``.
+        not in (0, 1], ``growth < 1``, ``iters < 1`` or ``ipm_iters < 1``, ``cost`` is
+        unknown, or ``block > horizon``.
 
     Examples
     --------
@@ -645,15 +650,17 @@ class MPCLaw(Law):
     >>> ctx = sw.context(h=0.05, n_steps=20)  # 1 s at h = 0.05 s
     >>> law.check(ctx)
     >>> p = law.pack(ctx)
-    >>> p.P, p.Bs, p.every  # 5 blocks of 2 steps, an update every 2 steps
-    (5, 2, 2)
+    >>> p.P, p.Bs, p.every  # 3 blocks, the first of 2 steps; an update every 2 steps
+    (3, 2, 2)
+    >>> p.ends.tolist()  # the blocks' ends (steps ahead): 2, then 3 and 5 steps long
+    [2, 5, 10]
     >>> p.M.shape  # the blocks' effect on the error: (P n, P m)
-    (10, 5)
+    (6, 3)
     """
 
     horizon: float = 6.0
-    block: float = 0.25
-    every: float = 0.05
+    block: float = 0.02
+    every: float = 0.02
     lam: float = 0.01
     Qv: float = 1.0
     iters: int = 60
@@ -664,6 +671,7 @@ class MPCLaw(Law):
     u_min: Any = -np.inf
     u_max: Any = np.inf
     tau: float = 0.0
+    growth: float = 1.5
     cost: str = "minimax"
     gamma: float = 0.1
     ipm_iters: int = 30
@@ -673,7 +681,7 @@ class MPCLaw(Law):
         "horizon": "number", "block": "number", "every": "number", "lam": "number",
         "Qv": "number", "iters": "integer", "forget": "number", "t_fit": "number",
         "rho_min": "number", "prior": "number", "cost": "string", "gamma": "number",
-        "ipm_iters": "integer",
+        "growth": "number", "ipm_iters": "integer",
     }  # fmt: skip
 
     @classmethod
@@ -727,6 +735,8 @@ class MPCLaw(Law):
             raise InputError(
                 f"`controller.cost` must be 'minimax' or 'quadratic', got {self.cost!r}"
             )
+        if not (math.isfinite(float(self.growth)) and float(self.growth) >= 1.0):
+            raise InputError(f"`controller.growth` must be >= 1, got {self.growth!r}")
         if int(self.ipm_iters) < 1:
             raise InputError(f"`controller.ipm_iters` must be >= 1, got {self.ipm_iters!r}")
         for nm in ("lam", "Qv", "tau", "t_fit", "gamma"):
@@ -786,9 +796,18 @@ class MPCLaw(Law):
         """
         h, n, m, R, N = ctx.h, ctx.n, ctx.m, ctx.R, ctx.N
         Bs = max(1, round(self.block / h))
-        P = max(1, round(self.horizon / (Bs * h)))
+        ends, size, end = [], float(Bs), 0  # blocks growing by `growth`, to the horizon
+        H = max(Bs, round(self.horizon / h))
+        while end < H:
+            end = min(H, end + max(1, round(size)))
+            ends.append(end)
+            size *= float(self.growth)
+        if len(ends) > 1 and 2 * (ends[-1] - ends[-2]) < ends[-2] - ([0, 0, *ends])[-3]:
+            ends.pop(-2)  # no sliver of a last block: it joins the one before
+        P = len(ends)
+        starts = [0, *ends[:-1]]
         lag = math.ceil(self.tau / h - 1e-9)
-        steps = ctx.n_steps + (P + 1) * Bs + lag + 2
+        steps = ctx.n_steps + ends[-1] + Bs + lag + 2
         A, B, AL = ctx.A[0], ctx.B[0], ctx.AL[0]
         Phi, S0, S, PhiL, Sd = _tables(A, B, AL, ctx.q, h, steps, ctx.solver)
         M = np.zeros((P * n, P * m))
@@ -796,11 +815,11 @@ class MPCLaw(Law):
         def s_at(d):
             return S[min(d, S.shape[0] - 1)] if d > 0 else np.zeros((n, m))
 
-        for kk in range(P):  # the error at (kk + 1) Bs steps ahead
-            tk = (kk + 1) * Bs
-            for pp in range(P):  # block pp holds x_pp from pp Bs (delivered lag later)
-                d = tk - pp * Bs - lag
-                end = s_at(d - Bs) if pp < P - 1 else np.zeros((n, m))
+        for kk in range(P):  # the error at the end of block kk
+            tk = ends[kk]
+            for pp in range(P):  # block pp holds x_pp from its start (delivered lag later)
+                d = tk - starts[pp] - lag
+                end = s_at(tk - ends[pp] - lag) if pp < P - 1 else np.zeros((n, m))
                 M[kk * n : (kk + 1) * n, pp * m : (pp + 1) * m] = s_at(d) - end
         w = np.full(n, float(self.Qv))
         w[list(ctx.position_index)] = 1.0
@@ -811,7 +830,8 @@ class MPCLaw(Law):
         C = ctx.n_steps // max(1, round(self.every / h)) + 2  # at most one change per update
         rows, nz = 2 * P * n + 2 * P * m, P * m + 1
         return MPCParams(
-            h=float(h), every=max(1, round(self.every / h)), P=P, Bs=Bs, lag=lag,
+            h=float(h), every=max(1, round(self.every / h)), P=P, Bs=Bs,
+            ends=np.asarray(ends, dtype=np.int64), lag=lag,
             Phi=Phi, S0=S0, S=S, Sd=Sd, PhiL=PhiL, M=M, MtQ=np.ascontiguousarray(M.T @ Q),
             MQM=np.ascontiguousarray(MQM), DtD=np.ascontiguousarray(D.T @ D),
             lam=float(self.lam), L1=float(np.linalg.eigvalsh(MQM).max()),

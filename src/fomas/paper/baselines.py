@@ -22,7 +22,7 @@ row                                 controller and trigger
 ``memory-aware MPC``                fomas's receding-horizon law (``controller.law = "mpc"``,
                                     its defaults, the scenario's saturation and delay),
                                     measuring and sending at its own updates only (a
-                                    periodic trigger at its ``every``, 0.05 s); only where
+                                    periodic trigger at its ``every``, 0.02 s); only where
                                     the law applies (one shared follower and leader model,
                                     no leader reference)
 ==================================  ========================================================
