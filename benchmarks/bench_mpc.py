@@ -1,0 +1,121 @@
+"""The memory-aware MPC against the bound and the sliding-mode law on Example 2.
+
+    python benchmarks/bench_mpc.py           (Example 2, T = 20 s; about 2 minutes)
+
+For Example 2 with noise and delay off (faults and disturbance as in the file, unknown to
+the laws), and for Example 2 as in the file, it prints each law's mean gap to the bound
+(a follower's max inf-norm error on the window over its bound, ``fomas bound``) on
+``[5, 20]`` and ``[15, 20]`` s, its max error on ``[5, 20]``, its final error and its
+events, beside the issue's targets; and what an input path that knows the whole run
+(the disturbance's future included) reaches on both windows at once: the smallest gap on
+``[15, 20]`` among the paths whose gap on ``[5, 20]`` is at most 1.3 (one linear
+program per follower). Last, the file's noise alone, every law's model exact: the
+spread of each state's error after 10 s, which no law in the comparison escapes. Times
+are the runs' wall times on this machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from fomas.bound import _bounds, _follower, _sub, reach, window_errors
+from fomas.scenario import load
+from fomas.scenario.run import run
+
+ROWS = {
+    "proposed (sliding mode, eq. 4)": [
+        "controller={ law = 'smc', C = [[1.0, 1.0]], K = 2.5, eta = 0.1, adaptive = true, "
+        "anti_windup = true }"
+    ],
+    "memory-aware MPC (sampled)": [
+        "controller={ law = 'mpc' }", "trigger={ kind = 'periodic', period = 0.02 }"
+    ],
+}  # fmt: skip
+QUIET = ["noise.sigma=0", "delay.tau=0"]
+
+
+def joint_gap(P, bounds5, keep15, r5: float) -> np.ndarray:
+    """Per follower: the smallest max error on the late window over its bound, among the
+    input paths whose max error on the whole window is at most ``r5`` times its bound."""
+    from scipy.optimize import linprog
+
+    out = []
+    for i, b5 in enumerate(bounds5):
+        b15 = _follower(_sub(P, keep15), i)[0]
+        ef, G = P.e_free[:, i], P.G(i)
+        K, n, J = G.shape
+        Gs, es = G.reshape(-1, J), ef.ravel()
+        late = np.repeat(keep15, n)
+        z = np.zeros((K * n, 1))
+        one = -np.ones((int(late.sum()), 1))
+        A = np.vstack([
+            np.hstack([Gs, z]), np.hstack([-Gs, z]),
+            np.hstack([Gs[late], one]), np.hstack([-Gs[late], one]),
+        ])  # fmt: skip
+        b = np.concatenate([r5 * b5 - es, r5 * b5 + es, -es[late], es[late]])
+        c = np.zeros(J + 1)
+        c[-1] = 1.0
+        bnds = [*map(tuple, _bounds(P.lo[i], P.hi[i])), (0.0, None)]
+        sol = linprog(c, A_ub=A, b_ub=b, bounds=bnds, method="highs")
+        out.append(sol.x[-1] / b15 if sol.status == 0 and b15 > 0 else np.inf)
+    return np.asarray(out)
+
+
+def measure(label: str, base: list[str]) -> None:
+    sc = load("example2").with_overrides(base)
+    t = time.perf_counter()
+    b = reach(sc, t0=5.0, swarm=False, hull=False)
+    P = b.problem
+    times = P.out_steps * P.h
+    keep15 = times >= 15.0 - 1e-9
+    b15 = np.array([_follower(_sub(P, keep15), i)[0] for i in range(len(b.bounds))])
+    print(f"\n== Example 2, {label} (bound: {time.perf_counter() - t:.1f} s)")
+    print(f"bound: mean {b.bounds.mean():.4f} on [5, 20] s, {b15.mean():.4f} on [15, 20] s")
+    print(f"{'law':34s} {'gap 5-20':>9s} {'gap 15-20':>10s} {'max 5-20':>9s} "
+          f"{'final':>7s} {'events':>8s} {'wall':>7s}")  # fmt: skip
+    for name, sets in ROWS.items():
+        t = time.perf_counter()
+        ds, _ = run(sc.with_overrides(sets))
+        wall = time.perf_counter() - t
+        e5, e15 = window_errors(ds, 5.0), window_errors(ds, 15.0)
+        en = np.linalg.norm(ds["e"].transpose("time", "follower", "state").values, axis=2)
+        print(f"{name:34s} {np.mean(e5 / b.bounds):9.3f} {np.mean(e15 / b15):10.3f} "
+              f"{e5.max():9.4f} {en[-1].mean():7.4f} {ds.sizes['event']:8d} "
+              f"{wall:6.1f}s")  # fmt: skip
+    if base == QUIET:
+        g = joint_gap(P, b.bounds, keep15, 1.3)
+        print(f"{'the whole run known (one LP)':34s} {'<= 1.3':>9s} {np.mean(g):10.3f}")
+
+
+def noise_floor() -> None:
+    """The noise alone: no fault, disturbance or delay, every law's model exact."""
+    sc = load("example2").with_overrides([
+        "delay.tau=0", "fault={ rho = { uniform = [1.0, 1.0] }, bias = { normal = [0.0, 0.0] } }",
+        "disturbance={ kind = 'none' }",
+    ])  # fmt: skip
+    print("\n== Example 2, the file's noise alone (no fault, disturbance or delay)")
+    print(f"{'law':34s} {'std e1, e2 after 10 s':>22s} {'max after 10 s':>15s}")
+    for name, sets in ROWS.items():
+        ds, _ = run(sc.with_overrides(sets))
+        e = ds["e"].transpose("time", "follower", "state").values
+        late = e[ds["time"].values >= 10.0]
+        sd = late.std(axis=0).mean(axis=0)
+        peak = np.abs(late).max(axis=(0, 2)).mean()
+        print(f"{name:34s} {sd[0]:10.4f} {sd[1]:10.4f} {peak:15.4f}")
+
+
+def main() -> None:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
+    measure("noise and delay off", QUIET)
+    print("targets: mpc gap <= 1.3 on [5, 20] and <= 1.5 on [15, 20]")
+    measure("as in the file", [])
+    print("target: mpc max error on [5, 20] and final error each <= half the proposed row's,")
+    print("        with fewer events than periodic (18 followers x 20001 steps)")
+    noise_floor()
+
+
+if __name__ == "__main__":
+    main()
