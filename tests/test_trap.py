@@ -200,3 +200,56 @@ def test_bad_options_and_jacobian_shape():
         solve(lambda t, y: A @ y, Y0, 1.0, 0.1, 0.9, method="trap", jac=lambda t, y: np.ones(3))
     tight = solve(lambda t, y: A @ y, Y0, 1.0, 0.1, 0.9, method=Trap(tol=1e-14), jac=jac_lin)
     assert tight.stats["method"] == "trap"
+
+
+def _jac_blocks(t, y):
+    J = np.broadcast_to(A, (*y.shape[:-1], 2, 2)).copy()
+    J[..., 1, 1] -= 0.3 * y[..., 1] ** 2
+    return J
+
+
+@pytest.mark.parametrize("jac", [None, _jac_blocks, "list", "constant"])
+@pytest.mark.parametrize("start", ["none", "lubich"])
+@pytest.mark.parametrize("sigma", [0.0, 0.1])
+def test_python_loop_equals_stepping(jac, start, sigma):
+    """``solve``'s own trap loop for a Python ``f`` gives the bits and the count of
+    evaluations of ``Stepper.step``: fixed-point and Newton (a Jacobian per iteration,
+    as a list through the checks, or a constant array), with the start correction (and
+    its first-step substeps) and noise, on a 2-D state."""
+    y0 = np.array([[1.0, 0.0], [0.5, -0.5]])
+    if jac == "list":
+        jac = lambda t, y: _jac_blocks(t, y).tolist()  # noqa: E731
+    elif jac == "constant":
+        jac = np.broadcast_to(A, (2, 2, 2)).copy()
+
+    def f(t, y):
+        return y @ A.T + np.sin(t) - 0.1 * y**3
+
+    kw = {"q": 0.7, "h": 1e-2, "n_steps": 150, "sigma": sigma, "start": start}
+    st = Stepper("trap", **kw).init(y0, rng=np.random.default_rng(3))
+    ys = [st.y.copy()] + [st.step(f, jac=jac).copy() for _ in range(150)]
+    kw.pop("n_steps")
+    sol = solve(
+        f, y0, 1.5, method="trap", jac=jac, rng=np.random.default_rng(3), save_every=7, **kw
+    )
+    assert np.array_equal(sol.y, np.array(ys)[[*range(0, 151, 7), 150]])
+    assert sol.stats["n_rhs"] == st.n_rhs
+
+
+def test_python_loop_failures_keep_saved_rows_and_say_why():
+    def f(t, y):
+        return -y if t < 0.55 else y * np.inf
+
+    with pytest.raises(DivergenceError, match=r"at step 6 \(t = 0.6\)") as info:
+        solve(f, np.ones(2), 1.0, 0.1, 0.5, method="trap", start="none", save_every=2)
+    sol = info.value.solution
+    assert list(sol.t) == pytest.approx([0.0, 0.2, 0.4])
+    ref = solve(lambda t, y: -y, np.ones(2), 0.4, 0.1, 0.5, method="trap", start="none",
+                save_every=2)  # fmt: skip
+    assert np.array_equal(sol.y, ref.y)
+    with pytest.raises(SolverError, match="did not converge in 2 fixed-point"):
+        solve(lambda t, y: -50.0 * y, np.ones(2), 1.0, 0.1, 0.9, method=Trap(max_iter=2))
+    c = 0.1**0.9 / math.gamma(2.9)  # the newest node's weight: I - c J = 0
+    with pytest.raises(SolverError, match="singular Newton matrix"):
+        solve(lambda t, y: y / c, np.ones(1), 1.0, 0.1, 0.9, method="trap", start="none",
+              jac=lambda t, y: np.full((1, 1), 1.0 / c))  # fmt: skip

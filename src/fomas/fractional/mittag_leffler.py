@@ -74,10 +74,7 @@ def mittag_leffler(z: Any, q: float, beta: float = 1.0) -> np.ndarray:
     # near z = 0 the library's closed form for q = 1 is (e^z - 1 - ...) / z^k: it loses
     # digits and gives NaN at 0 (E_{1,2}(0) = 1). There the series is exact to rounding.
     small = np.abs(zc) < _SERIES_RADIUS
-    if q == 1.0 and beta != 1.0:
-        fix = small
-    else:
-        fix = small & ~np.isfinite(out)
+    fix = small if q == 1.0 and beta != 1.0 else small & ~np.isfinite(out)
     if fix.any():
         out[fix] = _series(zc[fix], float(q), float(beta))
     out = out.reshape(z.shape)

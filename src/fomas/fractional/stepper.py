@@ -553,14 +553,15 @@ class Stepper:
         """Advance ``n_total`` steps with a Python ``f``, saving every ``save_every``-th
         state (and the last) into ``out`` from row ``k_out``; return the next row.
 
-        The method's own loop where it has one (:meth:`PECE.python_loop`), else one
+        The method's own loop where it has one and may take it (:meth:`PECE.python_loop`,
+        :meth:`Trap.python_loop`), else one
         :meth:`step` at a time. :attr:`_rows` follows the rows written, so that a
         failure mid-run knows what was saved.
         """
         self._rows = k_out
         loop = getattr(self.method, "python_loop", None)
-        if loop is not None and self._kernel_checks:
-            return loop(self, f, n_total, save_every, out, k_out)
+        if loop is not None and self.method.lean(self, jac):
+            return loop(self, f, n_total, save_every, out, k_out, jac)
         n_end = self.n + n_total
         for n in range(self.n, n_end):
             self.step(f, jac=jac)

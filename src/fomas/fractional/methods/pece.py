@@ -322,8 +322,26 @@ class PECE(Method):
             correct(st.y0, Tc, st.hist.newest, fp, Nz, st.has_noise, y)
         return y
 
+    def lean(self, st, jac) -> bool:
+        """Whether ``solve``'s Python-``f`` run may take :meth:`python_loop`: without the
+        start correction, on the compiled history (:meth:`checks_finite`).
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``.
+        jac : callable or numpy.ndarray or None
+            Unused.
+
+        Returns
+        -------
+        bool
+            Whether :meth:`python_loop` may run ``st``.
+        """
+        return st._kernel_checks
+
     @staticmethod
-    def python_loop(st, rhs, n_total, save_every, out, k_out):
+    def python_loop(st, rhs, n_total, save_every, out, k_out, jac=None):
         """:meth:`Stepper._run_python <fomas.fractional.Stepper._run_python>` for PECE
         without the start correction: :meth:`_plain_step`'s kernels in the same order,
         with everything that does not change hoisted out of the loop.
@@ -346,6 +364,8 @@ class PECE(Method):
             Where the kept states go (C-contiguous), from row ``k_out``.
         k_out : int
             The first row to write.
+        jac : None
+            Unused.
 
         Returns
         -------
@@ -405,7 +425,7 @@ class PECE(Method):
                     fp = fp.reshape(-1)
                 y1 = np.empty(d)
                 done = n + 1
-                keep = done == save or done == n_end
+                keep = done in (save, n_end)
                 bad = corr(fp, y0, T, newest, Nz, noisy, y1, check, out, k_out if keep else -1)
                 if bad >= 0:
                     done = n

@@ -17,9 +17,17 @@ from fomas._checks import positive_float
 from fomas._jit import NJIT_ALLOC
 from fomas.errors import InputError, SolverError
 from fomas.fractional._drivers import LOOP_JIT, eval_rhs, finish
-from fomas.fractional._kernels import push_pece, push_single
+from fomas.fractional._kernels import first_nonfinite, push_pece, push_pece_p, push_single
+from fomas.fractional.history import PeceHistory, _contiguous
 from fomas.fractional.methods.base import Method
-from fomas.fractional.methods.pece import Sums, make_sums, python_sums
+from fomas.fractional.methods.pece import (
+    _NO_NRT,
+    _NO_ORDER,
+    Sums,
+    _Entry,
+    make_sums,
+    python_sums,
+)
 from fomas.fractional.start import corr_add, corr_begin
 
 __all__ = ["Trap"]
@@ -71,6 +79,85 @@ def update(y, dy, tol, out):
             big_dy = abs(dy[i]) if np.isfinite(dy[i]) else np.inf
         big_y = max(big_y, abs(v))
     return big_dy <= tol * (1.0 + big_y)
+
+
+@nb.njit(**NJIT_ALLOC)
+def begin_step(
+    n, f, H, order, use_order, Nz, has_noise, y0, R, T, newest, C, corr_on, base, c, y, check
+):
+    """Step ``n``'s start in one call from Python, for the fixed-point loop: ``f``
+    checked (with ``check``: the index of its first non-finite entry is returned,
+    nothing done), the start correction's step begun (``corr_on``), ``f`` pushed as node
+    ``n`` (``order``: the history's column order), then :func:`prepare`; else -1."""
+    if check:
+        bad = first_nonfinite(f)
+        if bad >= 0:
+            return bad
+    if corr_on:
+        corr_begin(n, f, C)
+    if use_order:
+        push_pece_p(order, f, n, H, R, T)
+    else:
+        push_pece(f, n, H, R, T)
+    prepare(n, y0, R, T, newest, Nz, has_noise, C, corr_on, base, c, y)
+    return -1
+
+
+@nb.njit(**_NO_NRT)
+def begin_entry(
+    n, f, H, order, use_order, Nz, has_noise, y0, R, T, newest, C, corr_on, base, c, y, check
+):
+    """:func:`begin_step` called from Python without numba's runtime (its arguments are
+    only read and written, never kept)."""
+    return begin_step(n, f, H, order, use_order, Nz, has_noise, y0, R, T, newest, C, corr_on,
+                      base, c, y, check)  # fmt: skip
+
+
+@nb.njit(**_NO_NRT)
+def iterate_entry(y, base, c, F, tol, out, check):
+    """One fixed-point iteration in one call from Python: ``F = rhs(t_{n+1}, y)``
+    checked (as in :func:`begin_step`), then :func:`residual` and :func:`update` fused,
+    with their arithmetic: -1 converged, -2 not yet."""
+    if check:
+        bad = first_nonfinite(F)
+        if bad >= 0:
+            return bad
+    big_dy = 0.0
+    big_y = 0.0
+    for i in range(y.size):
+        dy = y[i] - base[i] - c[i] * F[i]
+        v = y[i] - dy
+        out[i] = v
+        if not abs(dy) <= big_dy:  # also catches NaN
+            big_dy = abs(dy) if np.isfinite(dy) else np.inf
+        big_y = max(big_y, abs(v))
+    return -1 if big_dy <= tol * (1.0 + big_y) else -2
+
+
+@nb.njit(**NJIT_ALLOC)
+def newton_step(y, base, c, F, J, b, tol, r, dy, out, check):
+    """One Newton iteration in one call from Python: ``F`` checked (as in
+    :func:`begin_step`), then :func:`residual`, :func:`newton_blocks` with the flattened
+    Jacobian ``J`` in blocks of ``b`` and :func:`update`: -1 converged, -2 not yet, -3 a
+    singular Newton matrix."""
+    if check:
+        bad = first_nonfinite(F)
+        if bad >= 0:
+            return bad
+    residual(y, base, c, F, r)
+    if newton_blocks(J, c, r, b, dy):
+        return -3
+    return -1 if update(y, dy, tol, out) else -2
+
+
+@nb.njit(**_NO_NRT)
+def newton_entry(y, base, c, F, J, b, tol, r, dy, out, check):
+    """:func:`newton_step` called from Python without numba's runtime."""
+    return newton_step(y, base, c, F, J, b, tol, r, dy, out, check)
+
+
+_BEGIN = _Entry(begin_entry, begin_step)
+_NEWTON = _Entry(newton_entry, newton_step)
 
 
 @nb.njit(**NJIT_ALLOC)
@@ -377,8 +464,183 @@ class Trap(Method):
         st.n_rhs += sub.n_rhs
         return sub.yflat.copy()
 
+    def lean(self, st, jac) -> bool:
+        """Whether ``solve``'s Python-``f`` run may take :meth:`python_loop`: on the
+        compiled history.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``.
+        jac : callable or numpy.ndarray or None
+            The Jacobian (any kind: the loop takes them all).
+
+        Returns
+        -------
+        bool
+            Whether :meth:`python_loop` may run ``st``.
+        """
+        return isinstance(st.hist, PeceHistory)
+
+    def python_loop(self, st, rhs, n_total, save_every, out, k_out, jac=None):
+        """:meth:`Stepper._run_python <fomas.fractional.Stepper._run_python>`:
+        :meth:`step`'s arithmetic in the same order, in compiled calls (the step's start,
+        then one per iteration, fixed-point or Newton), with everything that does not
+        change hoisted out of the loop (a constant ``jac`` is read once).
+
+        An ``rhs`` that returns a C-contiguous float array of the state's shape is taken
+        as it is; anything else goes through the stepper's checks and conversion. The
+        first step takes its substeps as :meth:`step` does.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``, with the compiled history.
+        rhs : callable
+            ``rhs(t, y)``, ``y`` of the state's shape.
+        n_total : int
+            The number of steps to take.
+        save_every : int
+            Every ``save_every``-th state (and the last) is kept.
+        out : numpy.ndarray, shape (rows, D)
+            Where the kept states go, from row ``k_out``.
+        k_out : int
+            The first row to write.
+        jac : callable or numpy.ndarray or None
+            As for :meth:`step`: Newton's method with it, fixed-point iteration without.
+
+        Returns
+        -------
+        int
+            The next row of ``out`` to write. ``st`` is left at the step reached.
+
+        Raises
+        ------
+        fomas.errors.SolverError
+            When a step does not converge in ``max_iter`` iterations, or ``jac`` has a
+            wrong shape or gives a singular Newton matrix.
+        """
+        hist, d, shape = st.hist, st.yflat.size, st.shape
+        H, newest, y0, noisy, check = hist.state, hist.newest, st.y0, st.has_noise, st.check
+        C, corr = st.corr_state, st.corr
+        on = corr is not None
+        order = hist.order
+        use = order is not None
+        order = order if use else _NO_ORDER
+        flat = len(shape) == 1
+        t0, h, tol, max_iter = st.t0, st.h, self.tol, self.max_iter
+        subs = self.substeps_first(st)
+        R, T, base, c = np.empty(d), np.empty(d), np.empty(d), np.empty(d)
+        Nz = y0  # unread without noise
+        begin = _BEGIN.resolve(
+            0, R, H, order, use, R, noisy, y0, R, T, newest, C, on, base, c, R, check
+        )  # fmt: skip
+        newton, called = None, callable(jac)
+        if jac is not None:
+            r, dy = np.empty(d), np.empty(d)
+            J, b = (None, 0) if called else self._jacobian(st, jac, t0, y0)
+            newton = _NEWTON.resolve(R, base, c, R, R, 1, tol, r, dy, R, check)
+            # the Jacobian's accepted shapes and their blocks (block_size's, read once)
+            blocks = {(d, d): d, shape: 1, (*shape, shape[-1]): shape[-1]}
+        n0, y, calls = st.n, st.yflat, 0
+        n_end, done, begun = n0 + n_total, n0, n0
+        save = (n0 // save_every + 1) * save_every
+        ndarray, f64 = np.ndarray, np.dtype(np.float64)
+        t = t0 + n0 * h
+        try:
+            for n in range(n0, n_end):
+                fn = rhs(t, y if flat else y.reshape(shape))
+                calls += 1
+                # the check is written out for each call of rhs, as in PECE's loop
+                if (
+                    type(fn) is not ndarray
+                    or fn.dtype is not f64
+                    or fn.shape != shape
+                    or not fn.flags.c_contiguous
+                ):
+                    fn = _contiguous(st._as_rhs(fn, t, n))
+                elif not flat:
+                    fn = fn.reshape(-1)
+                if noisy:
+                    Nz = st._noise_sum()
+                yk = np.empty(d)
+                bad = begin(n, fn, H, order, use, Nz, noisy, y0, R, T, newest, C, on, base, c,
+                            yk, check)  # fmt: skip
+                if bad >= 0:
+                    raise st._nonfinite(fn, bad, n)
+                begun = n + 1
+                t = t0 + (n + 1) * h
+                if n == 0 and subs:
+                    st.n_rhs += calls
+                    calls = 0
+                    y1 = self.first_step_substeps(st, rhs, jac)
+                else:
+                    for _ in range(max_iter):
+                        F = rhs(t, yk if flat else yk.reshape(shape))
+                        calls += 1
+                        if (
+                            type(F) is not ndarray
+                            or F.dtype is not f64
+                            or F.shape != shape
+                            or not F.flags.c_contiguous
+                        ):
+                            F = _contiguous(st._as_rhs(F, t, n + 1))
+                        elif not flat:
+                            F = F.reshape(-1)
+                        y1 = np.empty(d)
+                        if newton is None:
+                            status = iterate_entry(yk, base, c, F, tol, y1, check)
+                        else:
+                            if called:
+                                J = jac(t, yk if flat else yk.reshape(shape))
+                                b = blocks.get(getattr(J, "shape", None), 0)
+                                if (
+                                    type(J) is ndarray
+                                    and J.dtype is f64
+                                    and J.flags.c_contiguous
+                                    and b
+                                ):
+                                    J = J.reshape(-1)
+                                else:
+                                    J, b = self._jacobian(st, lambda *_, J=J: J, t, yk)
+                            status = newton(yk, base, c, F, J, b, tol, r, dy, y1, check)
+                            if status == -3:
+                                raise SolverError(
+                                    f"singular Newton matrix I - c ∂f/∂y at t = {t:.6g}"
+                                )
+                        if status >= 0:
+                            raise st._nonfinite(F, status, n + 1)
+                        last, yk = yk, y1
+                        if status == -1:
+                            break
+                    else:
+                        how = (
+                            "Newton" if jac is not None
+                            else "fixed-point (pass `jac` for Newton's method)"
+                        )  # fmt: skip
+                        raise SolverError(
+                            f"the implicit step to t = {t:.6g} (step {n + 1}) did not "
+                            f"converge in {max_iter} {how} iterations; last correction "
+                            f"{np.max(np.abs(last - y1)):.3g}"
+                        )
+                done = n + 1
+                y = y1
+                if done in (save, n_end):
+                    out[k_out] = y
+                    k_out += 1
+                    st._rows = k_out
+                    if done == save:
+                        save += save_every
+        finally:
+            st.n, st.yflat, hist.count = done, y, done
+            if on:
+                corr.hist.count = begun
+            st.n_rhs += calls
+        return k_out
+
     @staticmethod
-    def _newton(st, jac, t1, y, c, r):
+    def _jacobian(st, jac, t1, y) -> tuple[np.ndarray, int]:
+        """``jac`` at ``(t1, y)`` flattened (C order), and its Newton block size."""
         # a callable, or a constant Jacobian (an array), as scipy's solve_ivp takes
         J = np.asarray(jac(t1, y.reshape(st.shape)) if callable(jac) else jac, dtype=float)
         b = block_size(J.shape, st.shape)
@@ -389,8 +651,13 @@ class Trap(Method):
                 f"{(*st.shape, st.shape[-1])} (blocks over the last axis) or {st.shape} "
                 "(diagonal)"
             )
+        return np.ascontiguousarray(J).reshape(-1), b
+
+    @staticmethod
+    def _newton(st, jac, t1, y, c, r):
+        J, b = Trap._jacobian(st, jac, t1, y)
         dy = np.empty(y.size)
-        if newton_blocks(np.ascontiguousarray(J).reshape(-1), c, r, b, dy):
+        if newton_blocks(J, c, r, b, dy):
             raise SolverError(f"singular Newton matrix I - c ∂f/∂y at t = {t1:.6g}")
         return dy
 
