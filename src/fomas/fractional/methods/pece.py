@@ -425,7 +425,7 @@ class PECE(Method):
                     fp = fp.reshape(-1)
                 y1 = np.empty(d)
                 done = n + 1
-                keep = done in (save, n_end)
+                keep = (done == save) | (done == n_end)  # no tuple built at each step
                 bad = corr(fp, y0, T, newest, Nz, noisy, y1, check, out, k_out if keep else -1)
                 if bad >= 0:
                     done = n

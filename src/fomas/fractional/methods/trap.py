@@ -625,7 +625,7 @@ class Trap(Method):
                         )
                 done = n + 1
                 y = y1
-                if done in (save, n_end):
+                if (done == save) | (done == n_end):  # no tuple built at each step
                     out[k_out] = y
                     k_out += 1
                     st._rows = k_out
