@@ -259,6 +259,24 @@ def test_results_as_compressed_netcdf4(tmp_path):
     assert (tmp_path / "figs").is_dir()
 
 
+def test_compare_in_a_fresh_process_writes_without_importing_dask(tmp_path):
+    """``fomas compare`` never uses Dask either: its rows are written with xarray told so."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import fomas.cli as cli\n"
+        "cli._CONSOLE = True\n"
+        f"rc = cli.main(['compare', 'platoon', '--out', {str(tmp_path / 'a')!r}, '--quiet',\n"
+        "               '--no-bound', '--set', 'simulation.t_end=0.1'])\n"
+        "print(rc, *(sys.modules.get(m) is not None for m in ('dask', 'distributed')))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.split() == ["0", "False", "False"]
+    assert (tmp_path / "a" / "memory-aware-MPC" / "results.nc").stat().st_size > 0
+
+
 def test_run_in_a_fresh_process_writes_without_importing_dask(tmp_path):
     """``fomas run`` never uses Dask: xarray, told so, imports none of it (half a second
     of the command), the results are those of a process where xarray knows Dask; and
@@ -274,7 +292,7 @@ def test_run_in_a_fresh_process_writes_without_importing_dask(tmp_path):
         "cli._CONSOLE = True  # as in the console script, whose process ends with the command\n"
         f"rc = cli.main(['run', 'platoon', '--out', {str(tmp_path / 'a')!r}, '--quiet',\n"
         "               '--set', 'simulation.t_end=0.2'])\n"
-        "print(rc, sys.modules.get('dask') is not None, sys.modules.get('distributed') is not None)\n"
+        "print(rc, *(sys.modules.get(m) is not None for m in ('dask', 'distributed')))\n"
         "import dask\n"
         "print(dask.__name__)\n"
     )

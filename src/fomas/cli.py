@@ -83,8 +83,8 @@ def _xarray_without_dask() -> bool:
     ``distributed`` each time it writes one (to pick a write lock), only to learn that
     fomas's numpy arrays are not Dask arrays: about half a second of ``fomas run``.
     Imported and first used while Dask is hidden, xarray records Dask as absent for
-    the rest of the process; writing with :func:`_hidden` keeps it so. So this is done
-    only in the console script (:func:`entry`, whose process ends with the command), and
+    the rest of the process; writing with :func:`_hidden` keeps it so (``fomas run``
+    and ``fomas compare`` do). So this is done only in the console script (:func:`entry`, whose process ends with the command), and
     not (False) where xarray or Dask was imported before.
     """
     if not _CONSOLE or any(n in sys.modules for n in ("xarray", *_NO_DASK)):
@@ -284,6 +284,7 @@ def _compare_outputs(
 
 
 def cmd_compare(args) -> int:
+    no_dask = _xarray_without_dask()
     from fomas.files import OutputDir, check_format, check_out
     from fomas.footprint import check
     from fomas.paper.baselines import baseline_overrides
@@ -336,10 +337,11 @@ def cmd_compare(args) -> int:
                 if not args.quiet:
                     print("bound: what any controller can reach (fomas bound)", file=sys.stderr)
                 bound = reach(sc, t0=t0, swarm=False)
-            _compare_outputs(
-                stage, sc, rows, results, summaries, args.quiet, bound=bound, baseline=baseline,
-                fmt=fmt,
-            )  # fmt: skip
+            with _hidden(*_NO_DASK) if no_dask else contextlib.nullcontext():
+                _compare_outputs(
+                    stage, sc, rows, results, summaries, args.quiet, bound=bound,
+                    baseline=baseline, fmt=fmt,
+                )  # fmt: skip
     if not args.quiet:
         print(f"wrote {out}/compare.csv, compare.md, compare.tex, compare.json, figures/")
     _maybe_report(args, out)
