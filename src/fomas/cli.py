@@ -84,8 +84,9 @@ def _xarray_without_dask() -> bool:
     fomas's numpy arrays are not Dask arrays: about half a second of ``fomas run``.
     Imported and first used while Dask is hidden, xarray records Dask as absent for
     the rest of the process; writing with :func:`_hidden` keeps it so (``fomas run``
-    and ``fomas compare`` do). So this is done only in the console script (:func:`entry`, whose process ends with the command), and
-    not (False) where xarray or Dask was imported before.
+    and ``fomas compare`` do). So this is done only in the console script
+    (:func:`entry`, whose process ends with the command), and not (False) where xarray
+    or Dask was imported before.
     """
     if not _CONSOLE or any(n in sys.modules for n in ("xarray", *_NO_DASK)):
         return False
