@@ -352,12 +352,14 @@ def test_pece_python_loop_enters_its_kernels_typed_once(monkeypatch):
     assert typed == []
 
 
-@pytest.mark.parametrize("start", ["none", "lubich"])
+@pytest.mark.parametrize(
+    ("method", "start"), [("rect", "none"), ("rect", "lubich"), ("gl", "none")]
+)
 @pytest.mark.parametrize("sigma", [0.0, 0.1])
-def test_rect_python_loop_equals_stepping(start, sigma):
-    """``solve``'s own rectangle loop for a Python ``f`` gives the bits and the count of
-    evaluations of ``Stepper.step``, with the start correction and noise, on a 2-D state
-    and through the checks (a list)."""
+def test_rect_and_gl_python_loops_equal_stepping(method, start, sigma):
+    """``solve``'s own rectangle and Grünwald–Letnikov loops for a Python ``f`` give the
+    bits and the count of evaluations of ``Stepper.step``, with the start correction
+    and noise, on a 2-D state and through the checks (a list)."""
     y0 = np.array([[1.0, 0.0], [0.5, -0.5]])
     kinds = iter(range(10**6))
 
@@ -366,22 +368,23 @@ def test_rect_python_loop_equals_stepping(start, sigma):
         return out.tolist() if next(kinds) % 3 == 1 else out
 
     kw = {"q": 0.7, "h": 1e-2, "n_steps": 150, "sigma": sigma, "start": start}
-    st = Stepper("rect", **kw).init(y0, rng=np.random.default_rng(3))
+    st = Stepper(method, **kw).init(y0, rng=np.random.default_rng(3))
     ys = [st.y.copy()] + [st.step(f).copy() for _ in range(150)]
     kinds = iter(range(10**6))
     kw.pop("n_steps")
-    sol = solve(f, y0, 1.5, method="rect", rng=np.random.default_rng(3), save_every=7, **kw)
+    sol = solve(f, y0, 1.5, method=method, rng=np.random.default_rng(3), save_every=7, **kw)
     assert np.array_equal(sol.y, np.array(ys)[[*range(0, 151, 7), 150]])
     assert sol.stats["n_rhs"] == st.n_rhs == 150
 
 
-def test_rect_python_loop_divergence_keeps_saved_rows():
+@pytest.mark.parametrize("method", ["rect", "gl"])
+def test_rect_and_gl_python_loops_keep_saved_rows_at_a_divergence(method):
     def f(t, y):
         return -y if t < 0.55 else y * np.inf
 
     with pytest.raises(DivergenceError, match=r"at step 6 \(t = 0.6\)") as info:
-        solve(f, np.ones(2), 1.0, 0.1, 0.5, method="rect", save_every=2)
+        solve(f, np.ones(2), 1.0, 0.1, 0.5, method=method, save_every=2)
     sol = info.value.solution  # explicit: the state at t = 0.6 was reached, and kept
     assert list(sol.t) == pytest.approx([0.0, 0.2, 0.4, 0.6])
-    ref = solve(lambda t, y: -y, np.ones(2), 0.6, 0.1, 0.5, method="rect", save_every=2)
+    ref = solve(lambda t, y: -y, np.ones(2), 0.6, 0.1, 0.5, method=method, save_every=2)
     assert np.array_equal(sol.y, ref.y)

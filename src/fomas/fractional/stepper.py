@@ -554,8 +554,8 @@ class Stepper:
         state (and the last) into ``out`` from row ``k_out``; return the next row.
 
         The method's own loop where it has one and may take it (:meth:`PECE.python_loop`,
-        :meth:`Trap.python_loop`, :meth:`Rect.python_loop`), else one
-        :meth:`step` at a time. :attr:`_rows` follows the rows written, so that a
+        :meth:`Trap.python_loop`, :meth:`Rect.python_loop`, :meth:`GL.python_loop`),
+        else one :meth:`step` at a time. :attr:`_rows` follows the rows written, so that a
         failure mid-run knows what was saved.
         """
         self._rows = k_out
