@@ -14,9 +14,8 @@ import numpy as np
 from fomas._jit import NJIT_ALLOC
 from fomas.fractional._drivers import LOOP_JIT, finish
 from fomas.fractional._kernels import SingleState, first_nonfinite, push_single, push_single_p
-from fomas.fractional.history import SingleHistory, _contiguous
-from fomas.fractional.methods.base import Method
-from fomas.fractional.methods.pece import _NO_NRT, _NO_ORDER, _Entry
+from fomas.fractional.methods.base import Method, explicit_loop
+from fomas.fractional.methods.pece import _NO_NRT, _Entry
 
 __all__ = ["GL"]
 
@@ -37,10 +36,12 @@ def value(y0, hq, f, g, has_noise, S, y):
 
 
 @nb.njit(**NJIT_ALLOC)
-def gl_step(n, f, g, yn, H, order, use_order, hq, has_noise, x, S, y0, y, check):
+def gl_step(n, f, g, yn, H, order, use_order, W, has_noise, x, S, y0, y, check):
     """A step in one call from Python: ``f`` checked (with ``check``: the index of its
     first non-finite entry is returned, nothing done), the node ``y_n - y0`` pushed as
-    node ``n`` (``order``: the history's column order), then :func:`value`; else -1."""
+    node ``n`` (``order``: the history's column order), then :func:`value` with
+    ``W = (hq,)``; else -1."""
+    hq = W[0]
     if check:
         bad = first_nonfinite(f)
         if bad >= 0:
@@ -55,9 +56,9 @@ def gl_step(n, f, g, yn, H, order, use_order, hq, has_noise, x, S, y0, y, check)
 
 
 @nb.njit(**_NO_NRT)
-def gl_entry(n, f, g, yn, H, order, use_order, hq, has_noise, x, S, y0, y, check):
+def gl_entry(n, f, g, yn, H, order, use_order, W, has_noise, x, S, y0, y, check):
     """:func:`gl_step` called from Python without numba's runtime."""
-    return gl_step(n, f, g, yn, H, order, use_order, hq, has_noise, x, S, y0, y, check)
+    return gl_step(n, f, g, yn, H, order, use_order, W, has_noise, x, S, y0, y, check)
 
 
 _STEP = _Entry(gl_entry, gl_step)
@@ -147,31 +148,11 @@ class GL(Method):
         value(st.y0, st.hq, f, st._draw() if st.has_noise else f, st.has_noise, S, y)
         return y
 
-    def lean(self, st, jac) -> bool:
-        """Whether ``solve``'s Python-``f`` run may take :meth:`python_loop`: on the
-        compiled history.
-
-        Parameters
-        ----------
-        st : fomas.fractional.Stepper
-            The stepper, after ``init``.
-        jac : callable or numpy.ndarray or None
-            Unused.
-
-        Returns
-        -------
-        bool
-            Whether :meth:`python_loop` may run ``st``.
-        """
-        return isinstance(st.hist, SingleHistory)
-
     def python_loop(self, st, rhs, n_total, save_every, out, k_out, jac=None):
         """:meth:`Stepper._run_python <fomas.fractional.Stepper._run_python>`:
-        :meth:`step`'s arithmetic in the same order, in one compiled call a step, with
-        everything that does not change hoisted out of the loop.
-
-        An ``rhs`` that returns a C-contiguous float array of the state's shape is taken
-        as it is; anything else goes through the stepper's checks and conversion.
+        :func:`~fomas.fractional.methods.base.explicit_loop` with this method's step:
+        one compiled call a step (the node, the push, the value), with :meth:`step`'s
+        arithmetic in its order.
 
         Parameters
         ----------
@@ -195,51 +176,7 @@ class GL(Method):
         int
             The next row of ``out`` to write. ``st`` is left at the step reached.
         """
-        hist, d, shape = st.hist, st.yflat.size, st.shape
-        H, y0, hq, noisy, check = hist.state, st.y0, st.hq, st.has_noise, st.check
-        order = hist.order
-        use = order is not None
-        order = order if use else _NO_ORDER
-        flat = len(shape) == 1
-        t0, h = st.t0, st.h
-        x, S = np.empty(d), np.empty(d)
-        step = _STEP.resolve(0, x, x, x, H, order, use, hq, noisy, x, S, y0, x, check)
-        n0, y, calls = st.n, st.yflat, 0
-        n_end, done = n0 + n_total, n0
-        save = (n0 // save_every + 1) * save_every
-        ndarray, f64 = np.ndarray, np.dtype(np.float64)
-        try:
-            for n in range(n0, n_end):
-                t = t0 + n * h
-                fn = rhs(t, y if flat else y.reshape(shape))
-                calls += 1
-                # the check is written out, as in PECE's loop
-                if (
-                    type(fn) is not ndarray
-                    or fn.dtype is not f64
-                    or fn.shape != shape
-                    or not fn.flags.c_contiguous
-                ):
-                    fn = _contiguous(st._as_rhs(fn, t, n))
-                elif not flat:
-                    fn = fn.reshape(-1)
-                g = _contiguous(st._draw()) if noisy else fn
-                y1 = np.empty(d)
-                bad = step(n, fn, g, y, H, order, use, hq, noisy, x, S, y0, y1, check)
-                if bad >= 0:
-                    raise st._nonfinite(fn, bad, n)
-                done = n + 1
-                y = y1
-                if (done == save) | (done == n_end):  # no tuple built at each step
-                    out[k_out] = y
-                    k_out += 1
-                    st._rows = k_out
-                    if done == save:
-                        save += save_every
-        finally:
-            st.n, st.yflat, hist.count = done, y, done
-            st.n_rhs += calls
-        return k_out
+        return explicit_loop(st, rhs, n_total, save_every, out, k_out, _STEP, (st.hq,))
 
     def work(self, st, jac):
         """The typed tuple ``W`` that the compiled loop ``run`` takes for stepper ``st``.

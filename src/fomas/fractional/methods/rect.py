@@ -14,9 +14,8 @@ import numpy as np
 from fomas._jit import NJIT_ALLOC
 from fomas.fractional._drivers import LOOP_JIT, finish
 from fomas.fractional._kernels import SingleState, first_nonfinite, push_single, push_single_p
-from fomas.fractional.history import SingleHistory, _contiguous
-from fomas.fractional.methods.base import Method
-from fomas.fractional.methods.pece import _NO_NRT, _NO_ORDER, _Entry
+from fomas.fractional.methods.base import Method, explicit_loop
+from fomas.fractional.methods.pece import _NO_NRT, _Entry
 from fomas.fractional.start import CorrState, corr_add, corr_begin
 
 __all__ = ["Rect"]
@@ -37,11 +36,14 @@ def value(y0, S, y):
 
 
 @nb.njit(**NJIT_ALLOC)
-def rect_step(n, f, g, H, order, use_order, C, corr_on, has_noise, x, S, y0, y, check):
+def rect_step(n, f, g, yn, H, order, use_order, W, has_noise, x, S, y0, y, check):
     """A step in one call from Python: ``f`` checked (with ``check``: the index of its
     first non-finite entry is returned, nothing done), the start correction's step
-    begun (``corr_on``), the node ``f (+ g)`` pushed as node ``n`` (``order``: the
-    history's column order), the correction added, ``y = y0 + S``; else -1."""
+    begun (``W = (C, corr_on)``), the node ``f (+ g)`` pushed as node ``n`` (``order``:
+    the history's column order), the correction added, ``y = y0 + S``; else -1. ``yn``
+    is unread (the arguments are :func:`~fomas.fractional.methods.base.explicit_loop`'s).
+    """
+    C, corr_on = W
     if check:
         bad = first_nonfinite(f)
         if bad >= 0:
@@ -60,9 +62,9 @@ def rect_step(n, f, g, H, order, use_order, C, corr_on, has_noise, x, S, y0, y, 
 
 
 @nb.njit(**_NO_NRT)
-def rect_entry(n, f, g, H, order, use_order, C, corr_on, has_noise, x, S, y0, y, check):
+def rect_entry(n, f, g, yn, H, order, use_order, W, has_noise, x, S, y0, y, check):
     """:func:`rect_step` called from Python without numba's runtime."""
-    return rect_step(n, f, g, H, order, use_order, C, corr_on, has_noise, x, S, y0, y, check)
+    return rect_step(n, f, g, yn, H, order, use_order, W, has_noise, x, S, y0, y, check)
 
 
 _STEP = _Entry(rect_entry, rect_step)
@@ -162,32 +164,11 @@ class Rect(Method):
         value(st.y0, S, y)
         return y
 
-    def lean(self, st, jac) -> bool:
-        """Whether ``solve``'s Python-``f`` run may take :meth:`python_loop`: on the
-        compiled history.
-
-        Parameters
-        ----------
-        st : fomas.fractional.Stepper
-            The stepper, after ``init``.
-        jac : callable or numpy.ndarray or None
-            Unused.
-
-        Returns
-        -------
-        bool
-            Whether :meth:`python_loop` may run ``st``.
-        """
-        return isinstance(st.hist, SingleHistory)
-
     def python_loop(self, st, rhs, n_total, save_every, out, k_out, jac=None):
         """:meth:`Stepper._run_python <fomas.fractional.Stepper._run_python>`:
-        :meth:`step`'s arithmetic in the same order, in one compiled call a step (the
-        start correction's step, the node, the push, the correction, the value), with
-        everything that does not change hoisted out of the loop.
-
-        An ``rhs`` that returns a C-contiguous float array of the state's shape is taken
-        as it is; anything else goes through the stepper's checks and conversion.
+        :func:`~fomas.fractional.methods.base.explicit_loop` with this method's step:
+        one compiled call a step (the start correction's step, the node, the push, the
+        correction, the value), with :meth:`step`'s arithmetic in its order.
 
         Parameters
         ----------
@@ -211,55 +192,8 @@ class Rect(Method):
         int
             The next row of ``out`` to write. ``st`` is left at the step reached.
         """
-        hist, d, shape = st.hist, st.yflat.size, st.shape
-        H, y0, noisy, check = hist.state, st.y0, st.has_noise, st.check
-        C, corr = st.corr_state, st.corr
-        on = corr is not None
-        order = hist.order
-        use = order is not None
-        order = order if use else _NO_ORDER
-        flat = len(shape) == 1
-        t0, h = st.t0, st.h
-        x, S = np.empty(d), np.empty(d)
-        step = _STEP.resolve(0, x, x, H, order, use, C, on, noisy, x, S, y0, x, check)
-        n0, y, calls = st.n, st.yflat, 0
-        n_end, done, begun = n0 + n_total, n0, n0
-        save = (n0 // save_every + 1) * save_every
-        ndarray, f64 = np.ndarray, np.dtype(np.float64)
-        try:
-            for n in range(n0, n_end):
-                t = t0 + n * h
-                fn = rhs(t, y if flat else y.reshape(shape))
-                calls += 1
-                # the check is written out, as in PECE's loop
-                if (
-                    type(fn) is not ndarray
-                    or fn.dtype is not f64
-                    or fn.shape != shape
-                    or not fn.flags.c_contiguous
-                ):
-                    fn = _contiguous(st._as_rhs(fn, t, n))
-                elif not flat:
-                    fn = fn.reshape(-1)
-                g = _contiguous(st._draw()) if noisy else fn
-                y1 = np.empty(d)
-                bad = step(n, fn, g, H, order, use, C, on, noisy, x, S, y0, y1, check)
-                if bad >= 0:
-                    raise st._nonfinite(fn, bad, n)
-                begun = done = n + 1
-                y = y1
-                if (done == save) | (done == n_end):  # no tuple built at each step
-                    out[k_out] = y
-                    k_out += 1
-                    st._rows = k_out
-                    if done == save:
-                        save += save_every
-        finally:
-            st.n, st.yflat, hist.count = done, y, done
-            if on:
-                corr.hist.count = begun
-            st.n_rhs += calls
-        return k_out
+        W = (st.corr_state, st.corr is not None)
+        return explicit_loop(st, rhs, n_total, save_every, out, k_out, _STEP, W)
 
     def work(self, st, jac):
         """The typed tuple ``W`` that the compiled loop ``run`` takes for stepper ``st``.

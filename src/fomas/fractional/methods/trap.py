@@ -18,7 +18,7 @@ from fomas._jit import NJIT_ALLOC
 from fomas.errors import InputError, SolverError
 from fomas.fractional._drivers import LOOP_JIT, eval_rhs, finish
 from fomas.fractional._kernels import first_nonfinite, push_pece, push_pece_p, push_single
-from fomas.fractional.history import PeceHistory, _contiguous
+from fomas.fractional.history import _contiguous
 from fomas.fractional.methods.base import Method
 from fomas.fractional.methods.pece import (
     _NO_NRT,
@@ -463,24 +463,6 @@ class Trap(Method):
             sub.step(rhs, jac=jac)
         st.n_rhs += sub.n_rhs
         return sub.yflat.copy()
-
-    def lean(self, st, jac) -> bool:
-        """Whether ``solve``'s Python-``f`` run may take :meth:`python_loop`: on the
-        compiled history.
-
-        Parameters
-        ----------
-        st : fomas.fractional.Stepper
-            The stepper, after ``init``.
-        jac : callable or numpy.ndarray or None
-            The Jacobian (any kind: the loop takes them all).
-
-        Returns
-        -------
-        bool
-            Whether :meth:`python_loop` may run ``st``.
-        """
-        return isinstance(st.hist, PeceHistory)
 
     def python_loop(self, st, rhs, n_total, save_every, out, k_out, jac=None):
         """:meth:`Stepper._run_python <fomas.fractional.Stepper._run_python>`:
