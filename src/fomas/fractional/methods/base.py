@@ -250,86 +250,108 @@ class Method:
         return DivergenceError(f"`f` returned a non-finite value at step {n} (t = {t:.6g})")
 
 
-def explicit_loop(st, rhs, n_total, save_every, out, k_out, entry, W):
-    """:meth:`Stepper._run_python <fomas.fractional.Stepper._run_python>` for the explicit
-    methods on one history (``rect``, ``gl``): per step one call of ``rhs`` and one
-    compiled call, ``entry(n, f, g, y_n, H, order, use_order, W, has_noise, x, S, y0,
-    y, check)`` (a :class:`~fomas._jit.Bound`), with everything that does not change
-    hoisted out of the loop; ``W`` is the method's own part of the arguments.
+class OneCallMethod(Method):
+    """An explicit method on one history whose step, from Python, is one compiled call.
 
-    The entry checks ``f`` (with ``check``: the index of its first non-finite entry is
-    returned, nothing done) and writes ``y_{n+1}`` into ``y``; else it returns -1. An
-    ``rhs`` that returns a C-contiguous float array of the state's shape is taken as it
-    is; anything else goes through the stepper's checks and conversion.
-
-    Parameters
-    ----------
-    st : fomas.fractional.Stepper
-        The stepper, after ``init``, with the compiled history.
-    rhs : callable
-        ``rhs(t, y)``, ``y`` of the state's shape.
-    n_total : int
-        The number of steps to take.
-    save_every : int
-        Every ``save_every``-th state (and the last) is kept.
-    out : numpy.ndarray, shape (rows, D)
-        Where the kept states go, from row ``k_out``.
-    k_out : int
-        The first row to write.
-    entry : fomas._jit.Bound
-        The method's compiled step.
-    W : tuple
-        The method's own arguments of ``entry``.
-
-    Returns
-    -------
-    int
-        The next row of ``out`` to write. ``st`` is left at the step reached.
+    :attr:`entry` is that call (a :class:`~fomas._jit.Bound`),
+    ``entry(n, f, g, y_n, H, order, use_order, W, has_noise, x, S, y0, y, check)``, with
+    ``W = entry_args(st)`` the method's own arguments; it checks ``f`` (with ``check``:
+    the index of its first non-finite entry is returned, nothing done) and writes
+    ``y_{n+1}`` into ``y``, else it returns -1.
     """
-    hist, d, shape = st.hist, st.yflat.size, st.shape
-    H, y0, noisy, check, corr = hist.state, st.y0, st.has_noise, st.check, st.corr
-    order = hist.order
-    use = order is not None
-    order = order if use else np.zeros(1, dtype=np.int64)  # typed, never read
-    flat = len(shape) == 1
-    t0, h = st.t0, st.h
-    x, S = np.empty(d), np.empty(d)
-    step = entry.resolve(0, x, x, x, H, order, use, W, noisy, x, S, y0, x, check)
-    n0, y, calls = st.n, st.yflat, 0
-    n_end, done = n0 + n_total, n0
-    save = (n0 // save_every + 1) * save_every
-    ndarray, f64 = np.ndarray, np.dtype(np.float64)
-    try:
-        for n in range(n0, n_end):
-            t = t0 + n * h
-            fn = rhs(t, y if flat else y.reshape(shape))
-            calls += 1
-            # the check is written out, as in PECE's loop
-            if (
-                type(fn) is not ndarray
-                or fn.dtype is not f64
-                or fn.shape != shape
-                or not fn.flags.c_contiguous
-            ):
-                fn = _contiguous(st._as_rhs(fn, t, n))
-            elif not flat:
-                fn = fn.reshape(-1)
-            g = _contiguous(st._draw()) if noisy else fn
-            y1 = np.empty(d)
-            bad = step(n, fn, g, y, H, order, use, W, noisy, x, S, y0, y1, check)
-            if bad >= 0:  # nothing was done: the correction's step did not begin
-                raise st._nonfinite(fn, bad, n)
-            done = n + 1
-            y = y1
-            if (done == save) | (done == n_end):  # no tuple built at each step
-                out[k_out] = y
-                k_out += 1
-                st._rows = k_out
-                if done == save:
-                    save += save_every
-    finally:
-        st.n, st.yflat, hist.count = done, y, done
-        if corr is not None:
-            corr.hist.count = done
-        st.n_rhs += calls
-    return k_out
+
+    entry: ClassVar[Any] = None
+
+    def entry_args(self, st) -> tuple:
+        """The method's own arguments ``W`` of :attr:`entry` for stepper ``st``.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``.
+
+        Returns
+        -------
+        tuple
+            ``W``.
+        """
+        raise NotImplementedError
+
+    def python_loop(self, st, rhs, n_total, save_every, out, k_out, jac=None):
+        """:meth:`Stepper._run_python <fomas.fractional.Stepper._run_python>`: per step one
+        call of ``rhs`` and one of :attr:`entry`, with :meth:`step`'s arithmetic in its
+        order and everything that does not change hoisted out of the loop.
+
+        An ``rhs`` that returns a C-contiguous float array of the state's shape is taken
+        as it is; anything else goes through the stepper's checks and conversion.
+
+        Parameters
+        ----------
+        st : fomas.fractional.Stepper
+            The stepper, after ``init``, with the compiled history.
+        rhs : callable
+            ``rhs(t, y)``, ``y`` of the state's shape.
+        n_total : int
+            The number of steps to take.
+        save_every : int
+            Every ``save_every``-th state (and the last) is kept.
+        out : numpy.ndarray, shape (rows, D)
+            Where the kept states go, from row ``k_out``.
+        k_out : int
+            The first row to write.
+        jac : None
+            Unused.
+
+        Returns
+        -------
+        int
+            The next row of ``out`` to write. ``st`` is left at the step reached.
+        """
+        W = self.entry_args(st)
+        hist, d, shape = st.hist, st.yflat.size, st.shape
+        H, y0, noisy, check, corr = hist.state, st.y0, st.has_noise, st.check, st.corr
+        order = hist.order
+        use = order is not None
+        order = order if use else np.zeros(1, dtype=np.int64)  # typed, never read
+        flat = len(shape) == 1
+        t0, h = st.t0, st.h
+        x, S = np.empty(d), np.empty(d)
+        step = self.entry.resolve(0, x, x, x, H, order, use, W, noisy, x, S, y0, x, check)
+        n0, y, calls = st.n, st.yflat, 0
+        n_end, done = n0 + n_total, n0
+        save = (n0 // save_every + 1) * save_every
+        ndarray, f64 = np.ndarray, np.dtype(np.float64)
+        try:
+            for n in range(n0, n_end):
+                t = t0 + n * h
+                fn = rhs(t, y if flat else y.reshape(shape))
+                calls += 1
+                # the check is written out, as in PECE's loop
+                if (
+                    type(fn) is not ndarray
+                    or fn.dtype is not f64
+                    or fn.shape != shape
+                    or not fn.flags.c_contiguous
+                ):
+                    fn = _contiguous(st._as_rhs(fn, t, n))
+                elif not flat:
+                    fn = fn.reshape(-1)
+                g = _contiguous(st._draw()) if noisy else fn
+                y1 = np.empty(d)
+                bad = step(n, fn, g, y, H, order, use, W, noisy, x, S, y0, y1, check)
+                if bad >= 0:  # nothing was done: the correction's step did not begin
+                    raise st._nonfinite(fn, bad, n)
+                done = n + 1
+                y = y1
+                if (done == save) | (done == n_end):  # no tuple built at each step
+                    out[k_out] = y
+                    k_out += 1
+                    st._rows = k_out
+                    if done == save:
+                        save += save_every
+        finally:
+            st.n, st.yflat, hist.count = done, y, done
+            if corr is not None:
+                corr.hist.count = done
+            st.n_rhs += calls
+        return k_out

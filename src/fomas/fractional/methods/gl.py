@@ -14,7 +14,7 @@ import numpy as np
 from fomas._jit import NJIT_ALLOC
 from fomas.fractional._drivers import LOOP_JIT, finish
 from fomas.fractional._kernels import SingleState, first_nonfinite, push_single, push_single_p
-from fomas.fractional.methods.base import Method, explicit_loop
+from fomas.fractional.methods.base import OneCallMethod
 from fomas.fractional.methods.pece import _NO_NRT, _Entry
 
 __all__ = ["GL"]
@@ -85,7 +85,7 @@ def run(f, jac, L, W, n0, n1, y, fn, g, k_out):
     return 0, n1, k_out
 
 
-class GL(Method):
+class GL(OneCallMethod):
     """Explicit Grünwald–Letnikov scheme for ``D^q (y - y_0) = F(t, y)``, order 1.
 
     ``y_{n+1} = y_0 + h^q F(t_n, y_n) - Σ_{j=1}^{n+1} w_j (y_{n+1-j} - y_0)``, with
@@ -116,6 +116,7 @@ class GL(Method):
     rhs_per_step = 1
     history = "gl"
     run = run
+    entry = _STEP
 
     def step(self, st, rhs, f, n, jac):
         """``y_{n+1} = y_0 + h^q F(t_n, y_n) - Σ_j w_j (y_{n+1-j} - y_0)``.
@@ -148,35 +149,20 @@ class GL(Method):
         value(st.y0, st.hq, f, st._draw() if st.has_noise else f, st.has_noise, S, y)
         return y
 
-    def python_loop(self, st, rhs, n_total, save_every, out, k_out, jac=None):
-        """:meth:`Stepper._run_python <fomas.fractional.Stepper._run_python>`:
-        :func:`~fomas.fractional.methods.base.explicit_loop` with this method's step:
-        one compiled call a step (the node, the push, the value), with :meth:`step`'s
-        arithmetic in its order.
+    def entry_args(self, st) -> tuple:
+        """The arguments of :attr:`entry` of this method: the weight ``h^q`` per state.
 
         Parameters
         ----------
         st : fomas.fractional.Stepper
-            The stepper, after ``init``, with the compiled history.
-        rhs : callable
-            ``rhs(t, y)``, ``y`` of the state's shape.
-        n_total : int
-            The number of steps to take.
-        save_every : int
-            Every ``save_every``-th state (and the last) is kept.
-        out : numpy.ndarray, shape (rows, D)
-            Where the kept states go, from row ``k_out``.
-        k_out : int
-            The first row to write.
-        jac : None
-            Unused.
+            The stepper, after ``init``.
 
         Returns
         -------
-        int
-            The next row of ``out`` to write. ``st`` is left at the step reached.
+        tuple
+            ``(st.hq,)``.
         """
-        return explicit_loop(st, rhs, n_total, save_every, out, k_out, _STEP, (st.hq,))
+        return (st.hq,)
 
     def work(self, st, jac):
         """The typed tuple ``W`` that the compiled loop ``run`` takes for stepper ``st``.

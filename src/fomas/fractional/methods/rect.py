@@ -14,7 +14,7 @@ import numpy as np
 from fomas._jit import NJIT_ALLOC
 from fomas.fractional._drivers import LOOP_JIT, finish
 from fomas.fractional._kernels import SingleState, first_nonfinite, push_single, push_single_p
-from fomas.fractional.methods.base import Method, explicit_loop
+from fomas.fractional.methods.base import OneCallMethod
 from fomas.fractional.methods.pece import _NO_NRT, _Entry
 from fomas.fractional.start import CorrState, corr_add, corr_begin
 
@@ -41,7 +41,7 @@ def rect_step(n, f, g, yn, H, order, use_order, W, has_noise, x, S, y0, y, check
     first non-finite entry is returned, nothing done), the start correction's step
     begun (``W = (C, corr_on)``), the node ``f (+ g)`` pushed as node ``n`` (``order``:
     the history's column order), the correction added, ``y = y0 + S``; else -1. ``yn``
-    is unread (the arguments are :func:`~fomas.fractional.methods.base.explicit_loop`'s).
+    is unread (the arguments are those of :class:`~fomas.fractional.methods.base.OneCallMethod`).
     """
     C, corr_on = W
     if check:
@@ -97,7 +97,7 @@ def run(f, jac, L, W, n0, n1, y, fn, g, k_out):
     return 0, n1, k_out
 
 
-class Rect(Method):
+class Rect(OneCallMethod):
     """Product-integration explicit rectangle rule (fractional forward Euler), order 1.
 
     ``y_{n+1} = y_0 + h^q/Γ(q+1) Σ_{j<=n} b_{n-j} (F_j + σ ΔW_j / h)`` with
@@ -130,6 +130,7 @@ class Rect(Method):
     start_kind = "rect"
     history = "rect"
     run = run
+    entry = _STEP
 
     def step(self, st, rhs, f, n, jac):
         """``y_{n+1} = y_0 + R_n`` (``R_n`` the rectangle sum, with its start correction).
@@ -164,36 +165,21 @@ class Rect(Method):
         value(st.y0, S, y)
         return y
 
-    def python_loop(self, st, rhs, n_total, save_every, out, k_out, jac=None):
-        """:meth:`Stepper._run_python <fomas.fractional.Stepper._run_python>`:
-        :func:`~fomas.fractional.methods.base.explicit_loop` with this method's step:
-        one compiled call a step (the start correction's step, the node, the push, the
-        correction, the value), with :meth:`step`'s arithmetic in its order.
+    def entry_args(self, st) -> tuple:
+        """The arguments of :attr:`entry` of this method: the start correction's state
+        and whether it is on.
 
         Parameters
         ----------
         st : fomas.fractional.Stepper
-            The stepper, after ``init``, with the compiled history.
-        rhs : callable
-            ``rhs(t, y)``, ``y`` of the state's shape.
-        n_total : int
-            The number of steps to take.
-        save_every : int
-            Every ``save_every``-th state (and the last) is kept.
-        out : numpy.ndarray, shape (rows, D)
-            Where the kept states go, from row ``k_out``.
-        k_out : int
-            The first row to write.
-        jac : None
-            Unused.
+            The stepper, after ``init``.
 
         Returns
         -------
-        int
-            The next row of ``out`` to write. ``st`` is left at the step reached.
+        tuple
+            ``(st.corr_state, st.corr is not None)``.
         """
-        W = (st.corr_state, st.corr is not None)
-        return explicit_loop(st, rhs, n_total, save_every, out, k_out, _STEP, W)
+        return (st.corr_state, st.corr is not None)
 
     def work(self, st, jac):
         """The typed tuple ``W`` that the compiled loop ``run`` takes for stepper ``st``.
