@@ -113,51 +113,33 @@ def begin_entry(
                       base, c, y, check)  # fmt: skip
 
 
-@nb.njit(**_NO_NRT)
-def iterate_entry(y, base, c, F, tol, out, check):
-    """One fixed-point iteration in one call from Python: ``F = rhs(t_{n+1}, y)``
-    checked (as in :func:`begin_step`), then :func:`residual` and :func:`update` fused,
-    with their arithmetic: -1 converged, -2 not yet."""
-    if check:
-        bad = first_nonfinite(F)
-        if bad >= 0:
-            return bad
-    big_dy = 0.0
-    big_y = 0.0
-    for i in range(y.size):
-        dy = y[i] - base[i] - c[i] * F[i]
-        v = y[i] - dy
-        out[i] = v
-        if not abs(dy) <= big_dy:  # also catches NaN
-            big_dy = abs(dy) if np.isfinite(dy) else np.inf
-        big_y = max(big_y, abs(v))
-    return -1 if big_dy <= tol * (1.0 + big_y) else -2
-
-
 @nb.njit(**NJIT_ALLOC)
-def newton_step(y, base, c, F, J, b, tol, r, dy, out, check):
-    """One Newton iteration in one call from Python: ``F`` checked (as in
-    :func:`begin_step`), then :func:`residual`, :func:`newton_blocks` with the flattened
-    Jacobian ``J`` in blocks of ``b`` and :func:`update`: -1 converged, -2 not yet, -3 a
+def iteration_step(y, base, c, F, use_jac, J, b, tol, r, dy, out, check):
+    """One iteration in one call from Python: ``F = rhs(t_{n+1}, y)`` checked (as in
+    :func:`begin_step`), then :func:`residual`, with ``use_jac`` Newton's correction by
+    :func:`newton_blocks` (the flattened Jacobian ``J`` in blocks of ``b``; else the
+    residual itself, fixed-point), and :func:`update`: -1 converged, -2 not yet, -3 a
     singular Newton matrix."""
     if check:
         bad = first_nonfinite(F)
         if bad >= 0:
             return bad
     residual(y, base, c, F, r)
+    if not use_jac:
+        return -1 if update(y, r, tol, out) else -2
     if newton_blocks(J, c, r, b, dy):
         return -3
     return -1 if update(y, dy, tol, out) else -2
 
 
 @nb.njit(**_NO_NRT)
-def newton_entry(y, base, c, F, J, b, tol, r, dy, out, check):
-    """:func:`newton_step` called from Python without numba's runtime."""
-    return newton_step(y, base, c, F, J, b, tol, r, dy, out, check)
+def iteration_entry(y, base, c, F, use_jac, J, b, tol, r, dy, out, check):
+    """:func:`iteration_step` called from Python without numba's runtime."""
+    return iteration_step(y, base, c, F, use_jac, J, b, tol, r, dy, out, check)
 
 
 _BEGIN = _Entry(begin_entry, begin_step)
-_NEWTON = _Entry(newton_entry, newton_step)
+_ITERATE = _Entry(iteration_entry, iteration_step)
 
 
 @nb.njit(**NJIT_ALLOC)
@@ -517,13 +499,12 @@ class Trap(Method):
         begin = _BEGIN.resolve(
             0, R, H, order, use, R, noisy, y0, R, T, newest, C, on, base, c, R, check
         )  # fmt: skip
-        newton, called = None, callable(jac)
-        if jac is not None:
-            r, dy = np.empty(d), np.empty(d)
-            J, b = (None, 0) if called else self._jacobian(st, jac, t0, y0)
-            newton = _NEWTON.resolve(R, base, c, R, R, 1, tol, r, dy, R, check)
-            # the Jacobian's accepted shapes and their blocks (block_size's, read once)
-            blocks = {(d, d): d, shape: 1, (*shape, shape[-1]): shape[-1]}
+        use_jac, called = jac is not None, callable(jac)
+        r, dy = np.empty(d), np.empty(d)
+        J, b = (R, 1) if called or not use_jac else self._jacobian(st, jac, t0, y0)
+        iterate = _ITERATE.resolve(R, base, c, R, use_jac, R, 1, tol, r, dy, R, check)
+        # the Jacobian's accepted shapes and their blocks (block_size's, read once)
+        blocks = {(d, d): d, shape: 1, (*shape, shape[-1]): shape[-1]}
         n0, y, calls = st.n, st.yflat, 0
         n_end, done, begun = n0 + n_total, n0, n0
         save = (n0 // save_every + 1) * save_every
@@ -570,26 +551,16 @@ class Trap(Method):
                         elif not flat:
                             F = F.reshape(-1)
                         y1 = np.empty(d)
-                        if newton is None:
-                            status = iterate_entry(yk, base, c, F, tol, y1, check)
-                        else:
-                            if called:
-                                J = jac(t, yk if flat else yk.reshape(shape))
-                                b = blocks.get(getattr(J, "shape", None), 0)
-                                if (
-                                    type(J) is ndarray
-                                    and J.dtype is f64
-                                    and J.flags.c_contiguous
-                                    and b
-                                ):
-                                    J = J.reshape(-1)
-                                else:
-                                    J, b = self._jacobian(st, lambda *_, J=J: J, t, yk)
-                            status = newton(yk, base, c, F, J, b, tol, r, dy, y1, check)
-                            if status == -3:
-                                raise SolverError(
-                                    f"singular Newton matrix I - c ∂f/∂y at t = {t:.6g}"
-                                )
+                        if called:
+                            J = jac(t, yk if flat else yk.reshape(shape))
+                            b = blocks.get(getattr(J, "shape", None), 0)
+                            if type(J) is ndarray and J.dtype is f64 and J.flags.c_contiguous and b:
+                                J = J.reshape(-1)
+                            else:
+                                J, b = self._jacobian(st, lambda *_, J=J: J, t, yk)
+                        status = iterate(yk, base, c, F, use_jac, J, b, tol, r, dy, y1, check)
+                        if status == -3:
+                            raise SolverError(f"singular Newton matrix I - c ∂f/∂y at t = {t:.6g}")
                         if status >= 0:
                             raise st._nonfinite(F, status, n + 1)
                         last, yk = yk, y1
@@ -597,9 +568,8 @@ class Trap(Method):
                             break
                     else:
                         how = (
-                            "Newton" if jac is not None
-                            else "fixed-point (pass `jac` for Newton's method)"
-                        )  # fmt: skip
+                            "Newton" if use_jac else "fixed-point (pass `jac` for Newton's method)"
+                        )
                         raise SolverError(
                             f"the implicit step to t = {t:.6g} (step {n + 1}) did not "
                             f"converge in {max_iter} {how} iterations; last correction "
