@@ -643,7 +643,7 @@ def test_events_figure_with_every_gap_equal(tmp_path):
 def test_figures_drawn_in_forked_workers_are_the_same_bytes(tmp_path, monkeypatch):
     import multiprocessing as mp
 
-    from fomas.analysis import figures as figmod
+    from fomas.figure_process import figure_workers
     from fomas.cli import main
 
     if "fork" not in mp.get_all_start_methods():
@@ -661,7 +661,7 @@ def test_figures_drawn_in_forked_workers_are_the_same_bytes(tmp_path, monkeypatc
     for workers in ("1", "2"):
         monkeypatch.setenv("FOMAS_FIGURE_WORKERS", workers)
         if threading.active_count() == 1:  # a thread left by another test: no fork
-            assert figmod._figure_workers(7) == int(workers)
+            assert figure_workers(7) == int(workers)
         paths[workers] = make_figures(ds, tmp_path / f"w{workers}")
     assert [p.name for p in paths["1"]] == [p.name for p in paths["2"]]
     assert len(paths["1"]) >= 6

@@ -136,6 +136,15 @@ def _simulate(sc, sw, progress, **kw):
     return ds, summary(ds), res
 
 
+def _figures(figures, ds, path):
+    """The run's figures in ``path``: the figure process's, or drawn here."""
+    if figures is not None:
+        return figures.result(path)
+    from fomas.analysis import make_figures
+
+    return make_figures(ds, path)
+
+
 def _json(obj) -> str:
     return json.dumps(obj, indent=2, allow_nan=False)
 
@@ -145,9 +154,23 @@ def _interrupt_note(args, text: str) -> None:
     args.interrupt_note = text
 
 
-def cmd_run(args) -> int:
+def _figure_setup():
+    """In the figure process: xarray told that Dask is absent, as in the command's."""
     no_dask = _xarray_without_dask()
-    from fomas.analysis import format_table, make_figures
+    return (lambda: _hidden(*_NO_DASK)) if no_dask else contextlib.nullcontext
+
+
+def cmd_run(args) -> int:
+    from fomas.figure_process import FigureProcess
+
+    # forked first: it imports matplotlib on another core while this process works
+    with FigureProcess.start(_figure_setup) or contextlib.nullcontext() as figures:
+        return _run(args, figures)
+
+
+def _run(args, figures) -> int:
+    no_dask = _xarray_without_dask()
+    from fomas.analysis import format_table
     from fomas.files import OutputDir, check_format, check_out, write_netcdf
 
     sc = _scenario(args)
@@ -161,11 +184,15 @@ def cmd_run(args) -> int:
         with OutputDir(
             out, command="run", force=args.force, need_bytes=need, refuse=_refuse_store
         ) as stage:
+            if figures is not None:  # stopped before a failed output is removed
+                stage.on_discard(figures.close)
             _interrupt_note(args, f"nothing was written and {out} is as it was")
             ds, summ, res = _simulate(
                 sc, sw, _progress(args.quiet), realization=args.realization,
                 grid_point=args.grid_point,
             )  # fmt: skip
+            if figures is not None:  # drawn while the rest is computed and written
+                figures.submit(ds, stage.path / "figures")
             if args.bound and res.status == "ok":
                 from fomas.bound import annotate, bound_claims, reach
 
@@ -184,7 +211,7 @@ def cmd_run(args) -> int:
                     [
                         ("results.nc", lambda p: write_netcdf(ds, p, fmt)),
                         ("summary.json", lambda p: p.write_text(_json(summ))),
-                        ("figures", lambda p: make_figures(ds, p)),
+                        ("figures", lambda p: _figures(figures, ds, p)),
                     ],
                     required=2,
                 )

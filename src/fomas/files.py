@@ -780,6 +780,7 @@ class OutputDir:
         self.real = check_out(self.out, flag=flag)
         self._lock: Any = None
         self._made: list[Path] = []
+        self._before_discard: list[Callable[[], Any]] = []
         self.committed = False
         if self.real.exists():
             why = refuse(self.real) if refuse is not None else None
@@ -966,8 +967,15 @@ class OutputDir:
         _fsync_dir(self.real.parent)
         return self.out
 
+    def on_discard(self, stop: Callable[[], Any]) -> None:
+        """Call ``stop()`` before the staging directory is removed (:meth:`discard`): for
+        a process that may still write into it, which ``stop`` ends and waits for."""
+        self._before_discard.append(stop)
+
     def discard(self) -> None:
         """Remove the staging directory and the parents this created (if still empty)."""
+        while self._before_discard:
+            self._before_discard.pop()()
         self._release()
         for p in reversed(self._made):
             if p == getattr(self, "path", None):

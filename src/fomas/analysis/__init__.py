@@ -8,7 +8,6 @@ of several controllers (Markdown, LaTeX, CSV) and the terminal table;
 """
 
 from fomas.analysis.data import select_realization
-from fomas.analysis.figures import FIGURES, make_figures
 from fomas.analysis.metrics import (
     FOLLOWER_METRICS,
     SWARM_METRICS,
@@ -29,6 +28,11 @@ from fomas.analysis.tables import (
 
 
 def __getattr__(name: str):
+    # the figures import matplotlib (a third of a second): only when asked for
+    if name in ("FIGURES", "make_figures"):
+        from fomas.analysis import figures
+
+        return getattr(figures, name)
     # fomas.paper.claims reads runs through fomas.analysis.data: imported here eagerly, a
     # fresh `import fomas.paper.claims` would find this package half-initialised
     if name == "claims":

@@ -40,6 +40,7 @@ from scipy.spatial import ConvexHull
 
 from fomas._checks import positive_float
 from fomas.analysis.data import select_realization
+from fomas.figure_process import figure_workers
 from fomas.errors import InputError
 from fomas.network import hull_distance as _distance_to_hull
 
@@ -789,6 +790,26 @@ def make_figures(
     ...     [p.name for p in make_figures(ds, out, figures=["hull_distance", "events"], dpi=72)]
     ['hull_distance.png']
     """
+    data, jobs = _plan(ds, out_dir, realization=realization, band=band, dpi=dpi, figures=figures)
+    workers = figure_workers(len(jobs))
+    if workers <= 1:
+        done = [_draw_one(data, job) for job in jobs]
+    else:
+        done = _draw_forked(data, jobs, workers)
+    return [p for p in done if p is not None]
+
+
+def _plan(
+    ds: xr.Dataset,
+    out_dir: str | os.PathLike[str],
+    *,
+    realization: int = 0,
+    band: float = 0.02,
+    dpi: float = 150,
+    figures: Iterable[str] | None = None,
+) -> tuple[_Data, list[tuple[str, Path, float]]]:
+    """:func:`make_figures`'s checks, its data and its jobs ``(name, path, dpi)``; creates
+    ``out_dir``."""
     if not isinstance(ds, xr.Dataset):
         raise InputError(f"`ds` must be an xarray.Dataset, got {type(ds).__name__}")
     band = positive_float("band", band)
@@ -808,13 +829,19 @@ def make_figures(
     data = _Data(sub, band)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(name, out / f"{name}.png", float(dpi)) for name in FIGURES if name in names]
-    workers = _figure_workers(len(jobs))
-    if workers <= 1:
-        done = [_draw_one(data, job) for job in jobs]
-    else:
-        done = _draw_forked(data, jobs, workers)
-    return [p for p in done if p is not None]
+    return data, [(name, out / f"{name}.png", float(dpi)) for name in FIGURES if name in names]
+
+
+def _warm_up() -> None:
+    """Draw a small figure into memory: the font cache and the text layout are loaded
+    (for the figure process, before its job arrives)."""
+    import io
+
+    fig = _figure(1.0, 1.0)
+    ax = fig.subplots()
+    _style(ax, "t", "e")
+    ax.plot([0.0, 1.0], [0.0, 1.0])
+    fig.savefig(io.BytesIO(), format="png", dpi=20)
 
 
 def _draw_one(data: _Data, job: tuple[str, Path, float]) -> Path | None:
@@ -839,36 +866,6 @@ def _ignore_sigint() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and stops us
-
-
-def _figure_workers(n_jobs: int) -> int:
-    """How many processes draw the figures: one per core up to the figures' number.
-
-    Drawing and PNG compression hold the GIL, so the figures are drawn in forked
-    processes (they share the run's arrays, copy on write). Only where forking is safe:
-    the ``fork`` start method exists, this process runs no other thread and is not a
-    daemon (a Dask worker). ``FOMAS_FIGURE_WORKERS`` sets the number (1: in this
-    process). The files are the same bytes either way.
-    """
-    import multiprocessing as mp
-    import os
-    import threading
-
-    env = os.environ.get("FOMAS_FIGURE_WORKERS")
-    if env is not None:
-        try:
-            want = int(env)
-        except ValueError:
-            raise InputError(f"FOMAS_FIGURE_WORKERS must be an integer, got {env!r}") from None
-    else:
-        want = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    if want <= 1 or n_jobs <= 1:
-        return 1
-    if "fork" not in mp.get_all_start_methods() or threading.active_count() > 1:
-        return 1
-    if mp.current_process().daemon:
-        return 1
-    return min(want, n_jobs)
 
 
 def _draw_forked(data: _Data, jobs: list, workers: int) -> list[Path | None]:

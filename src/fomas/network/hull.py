@@ -35,7 +35,6 @@ from math import comb
 from typing import Any, Literal
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
 
 from fomas._checks import finite_array, one_of
 from fomas.errors import InputError
@@ -337,6 +336,8 @@ def _qhull_dist2(P: np.ndarray, V: np.ndarray) -> np.ndarray:
         x = Yr[:, 0]
         gap = np.maximum(np.maximum(Xr.min() - x, x - Xr.max()), 0.0)
         return perp2 + gap * gap
+    from scipy.spatial import ConvexHull, QhullError  # here: its import costs 0.2 s
+
     try:
         hull = ConvexHull(Xr)
     except QhullError:  # pragma: no cover - qhull refusing a rank-checked set is rare

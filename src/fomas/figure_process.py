@@ -1,0 +1,341 @@
+"""Figures drawn by a process forked when a command starts, while the run computes.
+
+``fomas run`` needs matplotlib only for its figures, at the end; importing it (and the
+figures' other modules) takes about a third of a second. :class:`FigureProcess` forks
+a process first, before the command's own imports: it imports what drawing needs on
+another core while the command simulates, then waits. :meth:`FigureProcess.submit`
+hands it the run's dataset (the command goes on writing its other files);
+:meth:`FigureProcess.result` waits for the PNG files, drawn by the process and one
+worker it forks (the same bytes as :func:`fomas.analysis.make_figures` in this
+process). Anything that goes wrong there (the process dies, a figure fails) is done
+again in this process, so the command sees the errors and files it would have seen
+without it. :meth:`FigureProcess.close` stops the process and its worker and waits for
+both, so nothing writes into an output being removed.
+
+This module imports nothing but the standard library: the command that starts the
+process has imported nothing heavy yet.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pickle
+import signal
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+__all__ = ["MAX_DATASET_BYTES", "FigureProcess", "figure_workers"]
+
+#: The largest dataset handed to the figure process (it is pickled to a file in the
+#: command's staging directory); larger ones are drawn in the command's own process.
+MAX_DATASET_BYTES = 256 * 2**20
+
+#: The name of the job's file in the folder the figures go to (removed before it is done).
+JOB_FILE = ".figures-job.pickle"
+
+
+def figure_workers(n_jobs: int) -> int:
+    """How many processes draw the figures: one per core up to the figures' number.
+
+    Drawing and PNG compression hold the GIL, so the figures are drawn in forked
+    processes (they share the run's arrays, copy on write). Only where forking is safe:
+    the ``fork`` start method exists, this process runs no other thread and is not a
+    daemon (a Dask worker). ``FOMAS_FIGURE_WORKERS`` sets the number (1: in this
+    process). The files are the same bytes either way.
+
+    Parameters
+    ----------
+    n_jobs : int
+        The number of figures to draw.
+
+    Returns
+    -------
+    int
+        The number of processes (1: draw in this process).
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``FOMAS_FIGURE_WORKERS`` is not an integer.
+    """
+    import multiprocessing as mp
+    import threading
+
+    env = os.environ.get("FOMAS_FIGURE_WORKERS")
+    if env is not None:
+        try:
+            want = int(env)
+        except ValueError:
+            from fomas.errors import InputError
+
+            raise InputError(f"FOMAS_FIGURE_WORKERS must be an integer, got {env!r}") from None
+    else:
+        want = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    if want <= 1 or n_jobs <= 1:
+        return 1
+    if "fork" not in mp.get_all_start_methods() or threading.active_count() > 1:
+        return 1
+    if mp.current_process().daemon:
+        return 1
+    return min(want, n_jobs)
+
+
+class FigureProcess:
+    """A process forked to draw a run's figures (module docstring).
+
+    Use :meth:`start` (None where forking is not safe or one process is asked for), then
+    :meth:`submit` and :meth:`result`, and :meth:`close` in every case (a context
+    manager closes it).
+    """
+
+    def __init__(self, pid: int, result_fd: int) -> None:
+        self.pid: int | None = pid
+        self._result_fd: int | None = result_fd
+        self._job: tuple[Any, Path, dict] | None = None
+        self._job_file: Path | None = None
+        self._done: list[Path] | None = None
+        self._job_w: int | None = None
+
+    @classmethod
+    def start(cls, setup: Callable[[], Callable[[], Any]] | None = None) -> FigureProcess | None:
+        """Fork the figure process, which imports what drawing needs and waits.
+
+        Parameters
+        ----------
+        setup : callable, optional
+            Called first in the new process; returns a factory of the context manager
+            the process imports and draws in (e.g. xarray told that Dask is absent).
+
+        Returns
+        -------
+        FigureProcess or None
+            None where the figures are drawn in this process (:func:`figure_workers`
+            gives 1: one core, ``FOMAS_FIGURE_WORKERS=1``, no ``fork``, other threads).
+        """
+        if figure_workers(2) <= 1:
+            return None
+        job_r, job_w = os.pipe()
+        res_r, res_w = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - the child's side (its effects are tested)
+            code = 1
+            try:
+                os.close(job_w)
+                os.close(res_r)
+                code = _serve(job_r, res_w, setup)
+            finally:
+                os._exit(code)
+        os.close(job_r)
+        os.close(res_w)
+        proc = cls(pid, res_r)
+        proc._job_w = job_w
+        return proc
+
+    # -- the command's side ---------------------------------------------------------------
+    def submit(
+        self,
+        ds: Any,
+        out_dir: str | os.PathLike[str],
+        *,
+        realization: int = 0,
+        band: float = 0.02,
+        dpi: float = 150,
+        figures: Iterable[str] | None = None,
+    ) -> None:
+        """Hand the process the job of :func:`fomas.analysis.make_figures` (the same
+        arguments); returns at once.
+
+        The dataset goes through a file (``.figures-job.pickle`` in ``out_dir``, removed
+        by :meth:`result`), so this never waits for the process. A dataset over
+        :data:`MAX_DATASET_BYTES` is kept for :meth:`result` to draw in this process.
+        """
+        out = Path(out_dir)
+        kw = {"realization": realization, "band": band, "dpi": dpi, "figures": figures}
+        self._job = (ds, out, kw)
+        if self._job_w is None:
+            return
+        try:
+            if getattr(ds, "nbytes", 0) > MAX_DATASET_BYTES:
+                raise OSError("too large a dataset to hand over")
+            out.mkdir(parents=True, exist_ok=True)
+            self._job_file = out / JOB_FILE
+            with open(self._job_file, "wb") as f:
+                pickle.dump((ds, out, kw), f, protocol=pickle.HIGHEST_PROTOCOL)
+            os.write(self._job_w, os.fsencode(str(self._job_file)))
+        except (OSError, pickle.PicklingError, TypeError, AttributeError):
+            self._remove_job_file()
+            self.close()  # the figures are drawn here, by result()
+        else:
+            os.close(self._job_w)
+            self._job_w = None
+
+    def result(self, out_dir: str | os.PathLike[str] | None = None) -> list[Path]:
+        """The paths of the figures, as :func:`fomas.analysis.make_figures` returns them.
+
+        Waits for the process; where it failed in any way (or never got the job), the
+        figures are drawn here, so its errors are raised here as they would be without
+        it. ``out_dir``, when given, must be the job's.
+        """
+        if self._done is not None:
+            return self._done
+        if self._job is None:
+            raise RuntimeError("FigureProcess.result before submit")
+        ds, out, kw = self._job
+        if out_dir is not None and Path(out_dir) != out:
+            raise ValueError(f"the figures were submitted for {out}, not {out_dir}")
+        paths = None
+        if self._result_fd is not None:
+            try:
+                payload = _read_all(self._result_fd)
+                status, value = pickle.loads(payload) if payload else ("failed", None)
+                if status == "ok":
+                    paths = value
+            finally:
+                self._remove_job_file()
+                self.close()
+        self._remove_job_file()
+        if paths is None:
+            from fomas.analysis.figures import make_figures
+
+            paths = make_figures(ds, out, **kw)
+        self._done = paths
+        return paths
+
+    def close(self) -> None:
+        """Stop the process (and its worker) unless it is done, and wait for it."""
+        for name in ("_job_w", "_result_fd"):
+            fd = getattr(self, name, None)
+            if fd is not None:
+                setattr(self, name, None)
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        if self.pid is None:
+            return
+        pid, self.pid = self.pid, None
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGTERM)  # its handler stops its worker first
+        with contextlib.suppress(ChildProcessError):
+            os.waitpid(pid, 0)
+
+    def _remove_job_file(self) -> None:
+        if self._job_file is not None:
+            with contextlib.suppress(OSError):
+                self._job_file.unlink()
+            self._job_file = None
+
+    def __enter__(self) -> FigureProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# -- the figure process's side ----------------------------------------------------------
+
+#: The worker the figure process forked (0: none), stopped by its SIGTERM handler.
+_WORKER = [0]
+
+
+def _on_term(signum, frame) -> None:  # pragma: no cover - runs in the figure process
+    pid = _WORKER[0]
+    if pid:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(OSError):
+            os.waitpid(pid, 0)
+    os._exit(1)
+
+
+def _read_all(fd: int) -> bytes:
+    chunks = []
+    while True:
+        b = os.read(fd, 1 << 20)
+        if not b:
+            return b"".join(chunks)
+        chunks.append(b)
+
+
+def _serve(job_fd: int, res_fd: int, setup) -> int:  # pragma: no cover - the child
+    """The figure process: import, wait for the job, draw it with one worker, report."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the command handles Ctrl-C, stops us
+    signal.signal(signal.SIGTERM, _on_term)
+    context = setup() if setup is not None else contextlib.nullcontext
+    with context():
+        from fomas.analysis import figures as F
+
+        F._warm_up()
+    name = _read_all(job_fd)
+    os.close(job_fd)
+    if not name:
+        return 0  # the command ended without figures
+    status, value = "failed", None
+    try:
+        with open(os.fsdecode(name), "rb") as f:
+            ds, out, kw = pickle.load(f)
+        with context():
+            data, jobs = F._plan(ds, out, **kw)
+            value = _draw_split(F, data, jobs)
+        status = "ok"
+    except Exception:
+        value = None
+    os.write(res_fd, pickle.dumps((status, value)))
+    os.close(res_fd)
+    return 0
+
+
+def _draw_split(F, data, jobs: list) -> list[Path]:  # pragma: no cover - the child
+    """The jobs drawn by this process and one worker it forks.
+
+    The two take the next job from a pipe of job numbers (the costliest first) until it
+    is empty, so neither waits on the other's share.
+    """
+    order = sorted(range(len(jobs)), key=lambda k: F._COST.get(jobs[k][0], 1.0), reverse=True)
+    queue_r, queue_w = os.pipe()
+    os.write(queue_w, bytes(order))  # fewer than 256 jobs, each one byte
+    os.close(queue_w)
+    res_r, res_w = os.pipe()
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
+    try:
+        pid = os.fork()
+        if pid == 0:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            payload = ("failed", None)
+            try:
+                os.close(res_r)
+                payload = ("ok", _take(F, data, jobs, queue_r))
+            except BaseException:
+                pass
+            finally:
+                with contextlib.suppress(BaseException):
+                    os.write(res_w, pickle.dumps(payload))
+                os._exit(0)
+        _WORKER[0] = pid
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    os.close(res_w)
+    try:
+        mine = _take(F, data, jobs, queue_r)
+    finally:
+        raw = _read_all(res_r)
+        os.close(res_r)
+        os.close(queue_r)
+        os.waitpid(_WORKER[0], 0)
+        _WORKER[0] = 0
+    status, theirs = pickle.loads(raw) if raw else ("failed", None)
+    if status != "ok":  # the worker died or failed: everything here (the same files)
+        return [p for p in (F._draw_one(data, job) for job in jobs) if p is not None]
+    out: dict[int, Path | None] = dict(mine + theirs)
+    return [p for k in range(len(jobs)) if (p := out.get(k)) is not None]
+
+
+def _take(F, data, jobs: list, queue_fd: int) -> list[tuple[int, Path | None]]:
+    """Draw the jobs whose numbers this process reads from the queue, until it is empty."""
+    done = []
+    while True:
+        b = os.read(queue_fd, 1)  # one byte: a pipe read that small is atomic
+        if not b:
+            return done
+        done.append((b[0], F._draw_one(data, jobs[b[0]])))
