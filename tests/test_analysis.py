@@ -643,7 +643,7 @@ def test_events_figure_with_every_gap_equal(tmp_path):
 def test_figures_drawn_in_forked_workers_are_the_same_bytes(tmp_path, monkeypatch):
     import multiprocessing as mp
 
-    from fomas.figure_process import figure_workers
+    from fomas._figure_process import figure_workers
     from fomas.cli import main
 
     if "fork" not in mp.get_all_start_methods():
@@ -698,3 +698,101 @@ def test_a_figure_worker_that_dies_does_not_hang_the_run(tmp_path, monkeypatch):
     monkeypatch.setenv("FOMAS_FIGURE_WORKERS", "2")
     paths = make_figures(ds, tmp_path / "figs")  # drawn again in this process
     assert "events.png" in [p.name for p in paths]
+
+
+_FIGURE_PROCESS_SCRIPT = r"""
+import os, signal, sys, warnings
+from pathlib import Path
+warnings.simplefilter("ignore")
+import xarray as xr
+import fomas._figure_process as fp
+from fomas.errors import InputError
+
+tmp = Path(sys.argv[1])
+with xr.open_dataset(sys.argv[2], engine="scipy") as ds:
+    ds = ds.load()
+os.environ["FOMAS_FIGURE_WORKERS"] = "1"
+assert fp.FigureProcess.start() is None  # one process asked for: drawn in this one
+from fomas.analysis import make_figures
+here = {p.name: p.read_bytes() for p in make_figures(ds, tmp / "here")}
+assert len(here) >= 6, sorted(here)
+os.environ["FOMAS_FIGURE_WORKERS"] = "2"
+
+def same(paths, where):
+    assert [p.parent for p in paths] == [tmp / where] * len(paths), paths
+    got = {p.name: p.read_bytes() for p in paths}
+    assert got == here, sorted(got)
+    assert sorted(p.name for p in (tmp / where).iterdir()) == sorted(here)  # no job file
+
+def gone(pid):
+    try:
+        os.waitpid(pid, os.WNOHANG)
+    except ChildProcessError:
+        return True
+    return False
+
+# drawn by the process and its worker: the same bytes
+with fp.FigureProcess.start() as proc:
+    pid = proc.pid
+    proc.submit(ds, tmp / "forked")
+    same(proc.result(tmp / "forked"), "forked")
+assert gone(pid)
+
+# the process killed before the job: drawn here, the same files
+proc = fp.FigureProcess.start()
+os.kill(proc.pid, signal.SIGKILL)
+proc.submit(ds, tmp / "killed")
+same(proc.result(), "killed")
+proc.close()
+
+# a job the process cannot draw: the error make_figures gives, raised here
+with fp.FigureProcess.start() as proc:
+    proc.submit(ds, tmp / "bad", figures=["no_such_figure"])
+    try:
+        proc.result()
+    except InputError as exc:
+        assert "no_such_figure" in str(exc)
+    else:
+        raise AssertionError("no error")
+    assert proc.pid is None
+
+# a dataset too large to hand over: drawn here
+fp.MAX_DATASET_BYTES = 0
+with fp.FigureProcess.start() as proc:
+    proc.submit(ds, tmp / "large")
+    assert proc.pid is None  # stopped at once
+    same(proc.result(), "large")
+
+# closed before any job: stopped and waited for
+proc = fp.FigureProcess.start()
+pid = proc.pid
+proc.close()
+assert gone(pid) and proc.pid is None
+print("ok")
+"""
+
+
+def test_figures_from_the_figure_process_are_those_drawn_here(tmp_path):
+    # in a fresh process: the figure process forks, which a test process running other
+    # threads must not do
+    import multiprocessing as mp
+    import subprocess
+    import sys
+
+    from fomas.cli import main
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork start method on this platform")
+    out = tmp_path / "run"
+    args = ["run", "example1", "--out", str(out), "--quiet", "--set", "simulation.t_end=1"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main(args) == 0
+    r = subprocess.run(
+        [sys.executable, "-c", _FIGURE_PROCESS_SCRIPT, str(tmp_path), str(out / "results.nc")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.strip() == "ok", r.stderr[-3000:]

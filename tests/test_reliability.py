@@ -485,6 +485,56 @@ def test_ctrl_c_on_run_prints_one_line_and_exits_130(command, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def _descendants(pid: int) -> list[int]:
+    """The live descendants of ``pid`` (Linux's /proc children lists)."""
+    found, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        for task in Path(f"/proc/{p}/task").glob("*"):
+            with contextlib.suppress(OSError):
+                kids = [int(k) for k in (task / "children").read_text().split()]
+                found += kids
+                todo += kids
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
+def test_ctrl_c_while_the_figures_are_drawn_stops_their_processes(tmp_path):
+    # fomas run draws its figures in a process it forked (and that process's worker):
+    # a Ctrl-C then stops both before the output is removed, so nothing is written after
+    import multiprocessing as mp
+
+    if "fork" not in mp.get_all_start_methods() or not Path("/proc/self/task").exists():
+        pytest.skip("needs fork and Linux's /proc")
+    out = tmp_path / "o"
+    env = {**os.environ, "FOMAS_FIGURE_WORKERS": "2"}
+    p = _fomas("run", "example2", "--out", str(out), "--quiet", env=env)
+    deadline = time.monotonic() + 300
+    while p.poll() is None and time.monotonic() < deadline:
+        if list(tmp_path.glob(".fomas-*/figures/*.png")):  # the figures are being drawn
+            break
+        time.sleep(0.002)
+    else:
+        p.kill()
+        pytest.fail(f"no figure was drawn: {p.communicate()[1][-2000:]}")
+    kids = _descendants(p.pid)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert list(tmp_path.iterdir()) == []
+    assert kids, "no figure process"
+    assert not [k for k in kids if _alive(k)]
+    time.sleep(0.5)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_refused_scheduler_leaves_nothing(tmp_path, capsys):
     out = tmp_path / "store"
     assert (

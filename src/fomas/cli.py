@@ -161,7 +161,7 @@ def _figure_setup():
 
 
 def cmd_run(args) -> int:
-    from fomas.figure_process import FigureProcess
+    from fomas._figure_process import FigureProcess
 
     # forked first: it imports matplotlib on another core while this process works
     with FigureProcess.start(_figure_setup) or contextlib.nullcontext() as figures:

@@ -968,22 +968,30 @@ class OutputDir:
         return self.out
 
     def on_discard(self, stop: Callable[[], Any]) -> None:
-        """Call ``stop()`` before the staging directory is removed (:meth:`discard`): for
-        a process that may still write into it, which ``stop`` ends and waits for."""
+        """Call ``stop()`` before the staging directory is removed (:meth:`discard`).
+
+        Parameters
+        ----------
+        stop : callable
+            Ends a process that may still write into the staging directory, and waits
+            for it (the directory is removed even if ``stop`` raises).
+        """
         self._before_discard.append(stop)
 
     def discard(self) -> None:
         """Remove the staging directory and the parents this created (if still empty)."""
-        while self._before_discard:
-            self._before_discard.pop()()
-        self._release()
-        for p in reversed(self._made):
-            if p == getattr(self, "path", None):
-                shutil.rmtree(p, ignore_errors=True)
-            else:
-                with contextlib.suppress(OSError):
-                    p.rmdir()
-        self._made.clear()
+        try:
+            while self._before_discard:
+                self._before_discard.pop()()
+        finally:
+            self._release()
+            for p in reversed(self._made):
+                if p == getattr(self, "path", None):
+                    shutil.rmtree(p, ignore_errors=True)
+                else:
+                    with contextlib.suppress(OSError):
+                        p.rmdir()
+            self._made.clear()
 
     def _release(self) -> None:
         if self._lock is not None:

@@ -39,8 +39,8 @@ from matplotlib.ticker import MaxNLocator
 from scipy.spatial import ConvexHull
 
 from fomas._checks import positive_float
+from fomas._figure_process import figure_workers
 from fomas.analysis.data import select_realization
-from fomas.figure_process import figure_workers
 from fomas.errors import InputError
 from fomas.network import hull_distance as _distance_to_hull
 

@@ -22,18 +22,20 @@ import contextlib
 import os
 import pickle
 import signal
+import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 __all__ = ["MAX_DATASET_BYTES", "FigureProcess", "figure_workers"]
 
-#: The largest dataset handed to the figure process (it is pickled to a file in the
-#: command's staging directory); larger ones are drawn in the command's own process.
-MAX_DATASET_BYTES = 256 * 2**20
+#: The largest dataset handed to the figure process (pickled, in memory, through a pipe);
+#: larger ones are drawn in the command's own process.
+MAX_DATASET_BYTES = 128 * 2**20
 
-#: The name of the job's file in the folder the figures go to (removed before it is done).
-JOB_FILE = ".figures-job.pickle"
+#: The longest :meth:`FigureProcess.submit` waits for the process to take the dataset
+#: (it is then still importing; the figures are then drawn in the command's process).
+HANDOVER_S = 30.0
 
 
 def figure_workers(n_jobs: int) -> int:
@@ -94,7 +96,6 @@ class FigureProcess:
         self.pid: int | None = pid
         self._result_fd: int | None = result_fd
         self._job: tuple[Any, Path, dict] | None = None
-        self._job_file: Path | None = None
         self._done: list[Path] | None = None
         self._job_w: int | None = None
 
@@ -145,12 +146,15 @@ class FigureProcess:
         figures: Iterable[str] | None = None,
     ) -> None:
         """Hand the process the job of :func:`fomas.analysis.make_figures` (the same
-        arguments); returns at once.
+        arguments).
 
-        The dataset goes through a file (``.figures-job.pickle`` in ``out_dir``, removed
-        by :meth:`result`), so this never waits for the process. A dataset over
-        :data:`MAX_DATASET_BYTES` is kept for :meth:`result` to draw in this process.
+        The dataset is pickled through a pipe (nothing is written to disk); this waits
+        only while the process reads it, at most :data:`HANDOVER_S` seconds. A dataset
+        over :data:`MAX_DATASET_BYTES`, or one the process does not take, is kept for
+        :meth:`result` to draw in this process.
         """
+        import select
+
         out = Path(out_dir)
         kw = {"realization": realization, "band": band, "dpi": dpi, "figures": figures}
         self._job = (ds, out, kw)
@@ -159,13 +163,16 @@ class FigureProcess:
         try:
             if getattr(ds, "nbytes", 0) > MAX_DATASET_BYTES:
                 raise OSError("too large a dataset to hand over")
-            out.mkdir(parents=True, exist_ok=True)
-            self._job_file = out / JOB_FILE
-            with open(self._job_file, "wb") as f:
-                pickle.dump((ds, out, kw), f, protocol=pickle.HIGHEST_PROTOCOL)
-            os.write(self._job_w, os.fsencode(str(self._job_file)))
+            view = memoryview(pickle.dumps((ds, out, kw), protocol=pickle.HIGHEST_PROTOCOL))
+            os.set_blocking(self._job_w, False)
+            deadline = time.monotonic() + HANDOVER_S
+            while view:
+                left = deadline - time.monotonic()
+                if left <= 0 or not select.select([], [self._job_w], [], left)[1]:
+                    raise OSError("the figure process did not take the job")
+                with contextlib.suppress(BlockingIOError):
+                    view = view[os.write(self._job_w, view) :]
         except (OSError, pickle.PicklingError, TypeError, AttributeError):
-            self._remove_job_file()
             self.close()  # the figures are drawn here, by result()
         else:
             os.close(self._job_w)
@@ -176,7 +183,17 @@ class FigureProcess:
 
         Waits for the process; where it failed in any way (or never got the job), the
         figures are drawn here, so its errors are raised here as they would be without
-        it. ``out_dir``, when given, must be the job's.
+        it.
+
+        Parameters
+        ----------
+        out_dir : str or os.PathLike, optional
+            The folder given to :meth:`submit` (checked when given).
+
+        Returns
+        -------
+        list of pathlib.Path
+            The PNG files written, in :data:`fomas.analysis.FIGURES` order.
         """
         if self._done is not None:
             return self._done
@@ -193,9 +210,7 @@ class FigureProcess:
                 if status == "ok":
                     paths = value
             finally:
-                self._remove_job_file()
                 self.close()
-        self._remove_job_file()
         if paths is None:
             from fomas.analysis.figures import make_figures
 
@@ -214,16 +229,16 @@ class FigureProcess:
         if self.pid is None:
             return
         pid, self.pid = self.pid, None
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(pid, signal.SIGTERM)  # its handler stops its worker first
-        with contextlib.suppress(ChildProcessError):
-            os.waitpid(pid, 0)
-
-    def _remove_job_file(self) -> None:
-        if self._job_file is not None:
-            with contextlib.suppress(OSError):
-                self._job_file.unlink()
-            self._job_file = None
+        # a second Ctrl-C must not cut the wait short: the output is removed after it
+        mask = threading_main() and signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGTERM)  # its handler stops its worker first
+            with contextlib.suppress(ChildProcessError):
+                os.waitpid(pid, 0)
+        finally:
+            if mask is not False:
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
     def __enter__(self) -> FigureProcess:
         return self
@@ -248,6 +263,13 @@ def _on_term(signum, frame) -> None:  # pragma: no cover - runs in the figure pr
     os._exit(1)
 
 
+def threading_main() -> bool:
+    """Whether this is the main thread (where the command's signals are handled)."""
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
 def _read_all(fd: int) -> bytes:
     chunks = []
     while True:
@@ -263,20 +285,20 @@ def _serve(job_fd: int, res_fd: int, setup) -> int:  # pragma: no cover - the ch
     signal.signal(signal.SIGTERM, _on_term)
     context = setup() if setup is not None else contextlib.nullcontext
     with context():
-        from fomas.analysis import figures as F
+        from fomas.analysis import figures as fig_mod
 
-        F._warm_up()
-    name = _read_all(job_fd)
+        fig_mod._warm_up()
+    job = _read_all(job_fd)
     os.close(job_fd)
-    if not name:
+    if not job:
         return 0  # the command ended without figures
     status, value = "failed", None
     try:
-        with open(os.fsdecode(name), "rb") as f:
-            ds, out, kw = pickle.load(f)
+        ds, out, kw = pickle.loads(job)
+        del job
         with context():
-            data, jobs = F._plan(ds, out, **kw)
-            value = _draw_split(F, data, jobs)
+            data, jobs = fig_mod._plan(ds, out, **kw)
+            value = _draw_split(fig_mod, data, jobs)
         status = "ok"
     except Exception:
         value = None
@@ -285,13 +307,13 @@ def _serve(job_fd: int, res_fd: int, setup) -> int:  # pragma: no cover - the ch
     return 0
 
 
-def _draw_split(F, data, jobs: list) -> list[Path]:  # pragma: no cover - the child
+def _draw_split(fig_mod, data, jobs: list) -> list[Path]:  # pragma: no cover - the child
     """The jobs drawn by this process and one worker it forks.
 
     The two take the next job from a pipe of job numbers (the costliest first) until it
     is empty, so neither waits on the other's share.
     """
-    order = sorted(range(len(jobs)), key=lambda k: F._COST.get(jobs[k][0], 1.0), reverse=True)
+    order = sorted(range(len(jobs)), key=lambda k: fig_mod._COST.get(jobs[k][0], 1.0), reverse=True)
     queue_r, queue_w = os.pipe()
     os.write(queue_w, bytes(order))  # fewer than 256 jobs, each one byte
     os.close(queue_w)
@@ -305,7 +327,7 @@ def _draw_split(F, data, jobs: list) -> list[Path]:  # pragma: no cover - the ch
             payload = ("failed", None)
             try:
                 os.close(res_r)
-                payload = ("ok", _take(F, data, jobs, queue_r))
+                payload = ("ok", _take(fig_mod, data, jobs, queue_r))
             except BaseException:
                 pass
             finally:
@@ -317,7 +339,7 @@ def _draw_split(F, data, jobs: list) -> list[Path]:  # pragma: no cover - the ch
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
     os.close(res_w)
     try:
-        mine = _take(F, data, jobs, queue_r)
+        mine = _take(fig_mod, data, jobs, queue_r)
     finally:
         raw = _read_all(res_r)
         os.close(res_r)
@@ -326,16 +348,16 @@ def _draw_split(F, data, jobs: list) -> list[Path]:  # pragma: no cover - the ch
         _WORKER[0] = 0
     status, theirs = pickle.loads(raw) if raw else ("failed", None)
     if status != "ok":  # the worker died or failed: everything here (the same files)
-        return [p for p in (F._draw_one(data, job) for job in jobs) if p is not None]
+        return [p for p in (fig_mod._draw_one(data, job) for job in jobs) if p is not None]
     out: dict[int, Path | None] = dict(mine + theirs)
     return [p for k in range(len(jobs)) if (p := out.get(k)) is not None]
 
 
-def _take(F, data, jobs: list, queue_fd: int) -> list[tuple[int, Path | None]]:
+def _take(fig_mod, data, jobs: list, queue_fd: int) -> list[tuple[int, Path | None]]:
     """Draw the jobs whose numbers this process reads from the queue, until it is empty."""
     done = []
     while True:
         b = os.read(queue_fd, 1)  # one byte: a pipe read that small is atomic
         if not b:
             return done
-        done.append((b[0], F._draw_one(data, jobs[b[0]])))
+        done.append((b[0], fig_mod._draw_one(data, jobs[b[0]])))
