@@ -206,20 +206,24 @@ def targets(measured: dict, reps: int) -> None:
     import tempfile
     from pathlib import Path
 
-    fomas = [sys.executable, "-m", "fomas.cli"]
+    # the console script a user runs (``python -m fomas.cli`` compiles cli.py each time)
+    script = Path(sys.executable).parent / "fomas"
+    fomas = [str(script)] if script.exists() else [sys.executable, "-m", "fomas.cli"]
+    # as an installed package runs: Python's bytecode cached (pip writes it at install)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
         cmd = [*fomas, "run", "example2", "--out", str(out), "--force", "--quiet"]
-        cold = {**os.environ, "FOMAS_CACHE_DIR": f"{tmp}/fc", "NUMBA_CACHE_DIR": f"{tmp}/nc"}
+        cold = {**env, "FOMAS_CACHE_DIR": f"{tmp}/fc", "NUMBA_CACHE_DIR": f"{tmp}/nc"}
         t_cold = _wall(cmd, cold)
-        _wall(cmd)  # the warm caches
-        t_warm = statistics.median(_wall(cmd) for _ in range(reps))
+        _wall(cmd, env)  # the warm caches
+        t_warm = statistics.median(_wall(cmd, env) for _ in range(max(reps, 5)))
         shutil.rmtree(out, ignore_errors=True)
     line("fomas run example2, warm (figures included)", t_warm, 2.0, "s")
     line("fomas run example2, cold (empty kernel caches)", t_cold, 6.0, "s")
-    t_imp = statistics.median(_wall([sys.executable, "-c", "import fomas"]) for _ in range(3))
+    t_imp = statistics.median(_wall([sys.executable, "-c", "import fomas"], env) for _ in range(3))
     line("import fomas", t_imp, 0.15, "s")
-    t_help = statistics.median(_wall([*fomas, "--help"]) for _ in range(3))
+    t_help = statistics.median(_wall([*fomas, "--help"], env) for _ in range(3))
     line("fomas --help", t_help, 0.3, "s")
 
 

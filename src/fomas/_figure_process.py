@@ -100,14 +100,17 @@ class FigureProcess:
         self._job_w: int | None = None
 
     @classmethod
-    def start(cls, setup: Callable[[], Callable[[], Any]] | None = None) -> FigureProcess | None:
+    def start(
+        cls, setup: Callable[[], tuple[Callable[[], Any], Callable[[], Any]]] | None = None
+    ) -> FigureProcess | None:
         """Fork the figure process, which imports what drawing needs and waits.
 
         Parameters
         ----------
         setup : callable, optional
-            Called first in the new process; returns a factory of the context manager
-            the process imports and draws in (e.g. xarray told that Dask is absent).
+            Called first in the new process; returns two factories of context managers:
+            the one the process imports in (e.g. xarray told that Dask is absent) and
+            the one it draws in (e.g. the command's way of printing warnings).
 
         Returns
         -------
@@ -283,7 +286,8 @@ def _serve(job_fd: int, res_fd: int, setup) -> int:  # pragma: no cover - the ch
     """The figure process: import, wait for the job, draw it with one worker, report."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the command handles Ctrl-C, stops us
     signal.signal(signal.SIGTERM, _on_term)
-    context = setup() if setup is not None else contextlib.nullcontext
+    nothing = contextlib.nullcontext
+    context, drawing = setup() if setup is not None else (nothing, nothing)
     with context():
         from fomas.analysis import figures as fig_mod
 
@@ -296,7 +300,7 @@ def _serve(job_fd: int, res_fd: int, setup) -> int:  # pragma: no cover - the ch
     try:
         ds, out, kw = pickle.loads(job)
         del job
-        with context():
+        with context(), drawing():
             data, jobs = fig_mod._plan(ds, out, **kw)
             value = _draw_split(fig_mod, data, jobs)
         status = "ok"

@@ -155,9 +155,10 @@ def _interrupt_note(args, text: str) -> None:
 
 
 def _figure_setup():
-    """In the figure process: xarray told that Dask is absent, as in the command's."""
+    """In the figure process: xarray told that Dask is absent, as in the command's, and
+    the command's ``warning: ...`` lines while drawing."""
     no_dask = _xarray_without_dask()
-    return (lambda: _hidden(*_NO_DASK)) if no_dask else contextlib.nullcontext
+    return ((lambda: _hidden(*_NO_DASK)) if no_dask else contextlib.nullcontext), _live_warnings
 
 
 def cmd_run(args) -> int:
