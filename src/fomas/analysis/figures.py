@@ -839,9 +839,9 @@ def _warm_up() -> None:
 
     fig = _figure(1.0, 1.0)
     ax = fig.subplots()
-    _style(ax, "t", "e")
-    ax.plot([0.0, 1.0], [0.0, 1.0])
-    fig.savefig(io.BytesIO(), format="png", dpi=20)
+    _style(ax, "t", "$e$")  # mathtext's parser is built at its first use (40 ms)
+    ax.semilogy([0.0, 1.0], [1e-3, 1.0])  # log ticks: mathtext too
+    fig.savefig(io.BytesIO(), format="png", dpi=150)
 
 
 def _draw_one(data: _Data, job: tuple[str, Path, float]) -> Path | None:
