@@ -73,37 +73,72 @@ def test_bad_keys_are_refused():
         ).swarm()
 
 
+def _minimax_program(seed, nx=12, nb=40, gamma=0.0):
+    rng = np.random.default_rng(seed)
+    g, b = rng.normal(size=(nb, nx)), 3.0 * rng.normal(size=nb)
+    lo, hi = -0.3 * np.ones(nx), 0.5 * np.ones(nx)
+    if seed == 2:  # some bounds absent
+        lo[::3], hi[1::4] = -np.inf, np.inf
+    nz = nx + 1
+    H = np.zeros((nz, nz))
+    A = rng.normal(size=(nx, nx))
+    H[:nx, :nx] = gamma * (A @ A.T)
+    c = np.r_[gamma * rng.normal(size=nx), 1.0]
+    return g, b, lo, hi, H, c
+
+
+def _solve(g, b, lo, hi, H, c, iters=60):
+    from fomas.control.mpc import _ipm
+
+    nb, nx = g.shape
+    nz, rows = nx + 1, 2 * nb + 2 * nx
+    z, w = np.zeros(nz), [np.zeros(rows) for _ in range(6)]
+    it = _ipm(
+        H, c, g, b, lo, hi, nb, z, *w[:2], np.zeros(nz), *w[2:5], np.zeros((nz, nz)),
+        np.zeros(nz), w[5], iters,
+    )  # fmt: skip
+    return it, z, w[0]
+
+
+def _dense(g, b, lo, hi):
+    """The program's rows as one dense ``G z <= h`` (finite bounds only)."""
+    nb, nx = g.shape
+    one = -np.ones((nb, 1))
+    box = np.hstack([np.vstack([np.eye(nx), -np.eye(nx)]), np.zeros((2 * nx, 1))])
+    G = np.vstack([np.hstack([g, one]), np.hstack([-g, one]), box])
+    h = np.concatenate([-b, b, hi, -lo])
+    keep = np.isfinite(h)
+    return G[keep], h[keep]
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_the_interior_point_solver_matches_highs(seed):
-    # the minimax cost's solver on min s subject to |base + M x| <= s and a box, the
+    # the minimax cost's solver on min s subject to |g x + b| <= s and a box, the
     # law's program with gamma = lam = 0, against scipy's HiGHS on the same LP
     from scipy.optimize import linprog
 
-    from fomas.control.mpc import _ipm
-
-    rng = np.random.default_rng(seed)
-    nx, ne = 12, 40
-    M, base = rng.normal(size=(ne, nx)), 3.0 * rng.normal(size=ne)
-    lo, hi = -0.3 * np.ones(nx), 0.5 * np.ones(nx)
-    one = -np.ones((ne, 1))
-    G = np.vstack([np.hstack([M, one]), np.hstack([-M, one])])
-    hv = np.concatenate([-base, base])
-    ref = linprog(
-        np.r_[np.zeros(nx), 1.0], A_ub=G, b_ub=hv, bounds=[*zip(lo, hi, strict=True), (0, None)],
-        method="highs",
-    )  # fmt: skip
-    box = np.hstack([np.vstack([np.eye(nx), -np.eye(nx)]), np.zeros((2 * nx, 1))])
-    Ga = np.ascontiguousarray(np.vstack([G, box]))
-    ha = np.concatenate([hv, hi, -lo])
-    nz, rows = nx + 1, Ga.shape[0]
-    z, w = np.zeros(nz), [np.zeros(rows) for _ in range(5)]
-    it = _ipm(
-        np.zeros((nz, nz)), np.r_[np.zeros(nx), 1.0], Ga, ha, rows, z, *w[:2], np.zeros(nz),
-        *w[2:], np.zeros((nz, nz)), np.zeros(nz), 60,
-    )  # fmt: skip
+    g, b, lo, hi, H, c = _minimax_program(seed)
+    G, h = _dense(g, b, lo, hi)
+    ref = linprog(c, A_ub=G, b_ub=h, bounds=[(None, None)] * c.size, method="highs")
+    it, z, _ = _solve(g, b, lo, hi, H, c)
     assert 0 <= it < 60  # converged
     assert z[-1] == pytest.approx(ref.fun, rel=1e-7)
-    assert (Ga @ z <= ha + 1e-8).all()  # feasible
+    assert (G @ z <= h + 1e-8).all()  # feasible
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_interior_point_solver_meets_the_optimality_conditions(seed):
+    # with the quadratic terms (gamma > 0): stationarity, feasibility, complementarity
+    g, b, lo, hi, H, c = _minimax_program(seed, gamma=0.1)
+    it, z, lam = _solve(g, b, lo, hi, H, c)
+    assert 0 <= it < 60
+    keep = np.isfinite(np.concatenate([-b, b, hi, -lo]))
+    G, h = _dense(g, b, lo, hi)
+    lam = lam[keep]
+    assert (lam >= 0).all()
+    assert np.abs(H @ z + c + G.T @ lam).max() < 1e-8
+    assert (G @ z <= h + 1e-8).all()
+    assert np.abs(lam * (h - G @ z)).max() < 1e-8
 
 
 def test_the_cost_is_checked():

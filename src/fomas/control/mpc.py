@@ -111,8 +111,8 @@ class MPCParams(NamedTuple):
     gamma: float
     wq: np.ndarray  # (n,) the states' weights in the max
     ipm_iters: int
-    Gm: np.ndarray  # (2 P n + 2 P m, P m + 1) the inequalities
-    hv: np.ndarray  # (2 P n + 2 P m,)
+    Gm: np.ndarray  # (2 P n + 2 P m, P m + 1): rows :P n hold the pairs' g_j
+    hv: np.ndarray  # (2 P n + 2 P m,): b (P n), then the box's lo and hi (P m each)
     Hz: np.ndarray  # (P m + 1, P m + 1)
     cz: np.ndarray  # (P m + 1,)
     zz: np.ndarray  # (P m + 1,) the solution: x, then s
@@ -124,6 +124,7 @@ class MPCParams(NamedTuple):
     dsv: np.ndarray  # (rows,) the primal residual
     Kc: np.ndarray  # (P m + 1, P m + 1) the normal matrix's Cholesky factor
     rz: np.ndarray  # (P m + 1,) the dual residual
+    wr: np.ndarray  # (rows,) work
 
 
 @kernel
@@ -302,94 +303,162 @@ def _qp(p, i, u, x):
         tk = t1
 
 
+@kernel
+def _bound(b, lo, hi, nb, nx, r):
+    """The right-hand side of row ``r`` of the minimax program (``inf``: no such row)."""
+    if r < nb:
+        return -b[r]
+    if r < 2 * nb:
+        return b[r - nb]
+    if r < 2 * nb + nx:
+        return hi[r - 2 * nb]
+    return -lo[r - 2 * nb - nx]
+
+
+@kernel
+def _rows(g, nb, nx, v, out):
+    """``out = G v`` for ``v = (x, s)``: the rows ``g_j x - s``, ``-g_j x - s``, ``x_a``
+    and ``-x_a``."""
+    for j in range(nb):
+        acc = 0.0
+        for a in range(nx):
+            acc += g[j, a] * v[a]
+        out[j] = acc - v[nx]
+        out[nb + j] = -acc - v[nx]
+    for a in range(nx):
+        out[2 * nb + a] = v[a]
+        out[2 * nb + nx + a] = -v[a]
+
+
+@kernel
+def _rows_t(g, nb, nx, w, sign, out):
+    """``out += sign G^T w`` over the rows of :func:`_rows`."""
+    for j in range(nb):
+        d = sign * (w[j] - w[nb + j])
+        for a in range(nx):
+            out[a] += g[j, a] * d
+        out[nx] -= sign * (w[j] + w[nb + j])
+    for a in range(nx):
+        out[a] += sign * (w[2 * nb + a] - w[2 * nb + nx + a])
+
+
 @driver
-def _ipm(H, c, G, hv, nrow, z, lam, sl, dz, ds, dla, dsa, K, rhs, iters):
-    """``min 1/2 z^T H z + c^T z`` subject to ``G[:nrow] z <= hv[:nrow]``: a dense
-    primal-dual interior point method (Mehrotra's predictor-corrector on the normal
-    equations, from an infeasible start), the solution into ``z``. Returns the number of
+def _ipm(H, c, g, b, lo, hi, nb, z, lam, sl, dz, ds, dla, dsa, K, rhs, wr, iters):
+    """The minimax program ``min 1/2 z^T H z + c^T z`` over ``z = (x, s)`` subject to
+    ``|g_j x + b_j| <= s`` (``j < nb``) and ``lo <= x <= hi`` (infinite bounds: no row):
+    a dense primal-dual interior point method (Mehrotra's predictor-corrector on the
+    normal equations, from an infeasible start), the solution into ``z``.
+
+    The rows come in pairs ``(g_j, -1)``, ``(-g_j, -1)`` and the box's are unit rows, so
+    the normal matrix ``H + G^T D G`` is built from one outer product per pair and a
+    diagonal. ``wr`` is a work array of ``2 nb + 2 nx`` rows. Returns the number of
     iterations, or ``-1`` when the normal equations broke down (``z`` then holds the last
     iterate)."""
     nz = z.shape[0]
+    nx = nz - 1
+    nrow = 2 * nb + 2 * nx
     for a in range(nz):
         z[a] = 0.0
+    nact = 0
     for r in range(nrow):
-        sl[r] = max(hv[r], 1.0)
-        lam[r] = 1.0
+        h = _bound(b, lo, hi, nb, nx, r)
+        if math.isfinite(h):
+            sl[r] = max(h, 1.0)
+            lam[r] = 1.0
+            nact += 1
+        else:  # no row: no slack, no multiplier, no step
+            sl[r] = 1.0
+            lam[r] = 0.0
+        dsa[r] = 0.0
+        dla[r] = 0.0
     for it in range(iters):
-        # residuals: dual rd = H z + c + G^T lam (into rhs), primal rp = G z + sl - hv (ds)
         mu = 0.0
         for r in range(nrow):
             mu += sl[r] * lam[r]
-        mu /= max(nrow, 1)
+        mu /= max(nact, 1)
         gap_ok = mu < 1e-11
+        # the dual residual H z + c + G^T lam (into rhs), the primal G z + sl - h (ds)
+        for a in range(nz):
+            acc = c[a]
+            for e in range(nz):
+                acc += H[a, e] * z[e]
+            rhs[a] = acc
+        _rows_t(g, nb, nx, lam, 1.0, rhs)
         dual = 0.0
         for a in range(nz):
-            s = c[a]
-            for b in range(nz):
-                s += H[a, b] * z[b]
-            for r in range(nrow):
-                s += G[r, a] * lam[r]
-            rhs[a] = s
-            dual = max(dual, abs(s))
+            dual = max(dual, abs(rhs[a]))
+        _rows(g, nb, nx, z, ds)
         prim = 0.0
         for r in range(nrow):
-            s = sl[r] - hv[r]
-            for a in range(nz):
-                s += G[r, a] * z[a]
-            ds[r] = s
-            prim = max(prim, abs(s))
+            h = _bound(b, lo, hi, nb, nx, r)
+            if math.isfinite(h):
+                ds[r] += sl[r] - h
+                prim = max(prim, abs(ds[r]))
+            else:
+                ds[r] = 0.0
         if gap_ok and dual < 1e-9 and prim < 1e-9:
             return it
-        # normal matrix K = H + G^T diag(lam / sl) G, Cholesky in place
+        # the normal matrix H + G^T diag(lam / sl) G (lower triangle), Cholesky in place
         for a in range(nz):
-            for b in range(a + 1):
-                s = H[a, b]
-                for r in range(nrow):
-                    s += G[r, a] * (lam[r] / sl[r]) * G[r, b]
-                K[a, b] = s
+            for e in range(a + 1):
+                K[a, e] = H[a, e]
+        for j in range(nb):
+            dp, dm = lam[j] / sl[j], lam[nb + j] / sl[nb + j]
+            both, diff = dp + dm, dp - dm
+            for a in range(nx):
+                ga = both * g[j, a]
+                for e in range(a + 1):
+                    K[a, e] += ga * g[j, e]
+                K[nx, a] -= diff * g[j, a]
+            K[nx, nx] += both
+        for a in range(nx):
+            K[a, a] += lam[2 * nb + a] / sl[2 * nb + a] + lam[2 * nb + nx + a] / sl[2 * nb + nx + a]
+        for a in range(nz):
             K[a, a] += 1e-12
         for a in range(nz):
-            s = K[a, a]
-            for b in range(a):
-                s -= K[a, b] * K[a, b]
-            if s <= 0.0:
+            acc = K[a, a]
+            for e in range(a):
+                acc -= K[a, e] * K[a, e]
+            if acc <= 0.0:
                 return -1
-            K[a, a] = math.sqrt(s)
-            for b in range(a + 1, nz):
-                s = K[b, a]
-                for e in range(a):
-                    s -= K[b, e] * K[a, e]
-                K[b, a] = s / K[a, a]
+            K[a, a] = math.sqrt(acc)
+            for e in range(a + 1, nz):
+                acc = K[e, a]
+                for f in range(a):
+                    acc -= K[e, f] * K[a, f]
+                K[e, a] = acc / K[a, a]
         sigma_mu = 0.0
         for phase in range(2):  # 0: the affine (predictor) step, 1: the corrected one
-            # rc = lam sl (+ dsa dla - sigma mu); dz from K dz = -rd - G^T ((lam rp - rc) / sl)
-            for a in range(nz):
-                s = -rhs[a]
-                for r in range(nrow):
+            # rc = lam sl (+ dsa dla - sigma mu); K dz = -rd - G^T ((lam rp - rc) / sl)
+            for r in range(nrow):
+                wr[r] = 0.0
+                if math.isfinite(_bound(b, lo, hi, nb, nx, r)):
                     rc = lam[r] * sl[r]
                     if phase == 1:
                         rc += dsa[r] * dla[r] - sigma_mu
-                    s -= G[r, a] * ((lam[r] * ds[r] - rc) / sl[r])
-                dz[a] = s
+                    wr[r] = (lam[r] * ds[r] - rc) / sl[r]
+            for a in range(nz):
+                dz[a] = -rhs[a]
+            _rows_t(g, nb, nx, wr, -1.0, dz)
             for a in range(nz):  # forward, then backward substitution
-                s = dz[a]
-                for b in range(a):
-                    s -= K[a, b] * dz[b]
-                dz[a] = s / K[a, a]
+                acc = dz[a]
+                for e in range(a):
+                    acc -= K[a, e] * dz[e]
+                dz[a] = acc / K[a, a]
             for a in range(nz - 1, -1, -1):
-                s = dz[a]
-                for b in range(a + 1, nz):
-                    s -= K[b, a] * dz[b]
-                dz[a] = s / K[a, a]
+                acc = dz[a]
+                for e in range(a + 1, nz):
+                    acc -= K[e, a] * dz[e]
+                dz[a] = acc / K[a, a]
+            _rows(g, nb, nx, dz, wr)  # G dz
             amax = 1.0
             for r in range(nrow):
+                if not math.isfinite(_bound(b, lo, hi, nb, nx, r)):
+                    continue
                 rc = lam[r] * sl[r]
                 if phase == 1:
                     rc += dsa[r] * dla[r] - sigma_mu
-                gdz = 0.0
-                for a in range(nz):
-                    gdz += G[r, a] * dz[a]
-                dsr = -ds[r] - gdz
+                dsr = -ds[r] - wr[r]
                 dlr = (-rc - lam[r] * dsr) / sl[r]
                 dsa[r], dla[r] = dsr, dlr  # the corrector's replace the predictor's
                 if dsr < 0.0:
@@ -400,15 +469,16 @@ def _ipm(H, c, G, hv, nrow, z, lam, sl, dz, ds, dla, dsa, K, rhs, iters):
                 mua = 0.0
                 for r in range(nrow):
                     mua += (sl[r] + amax * dsa[r]) * (lam[r] + amax * dla[r])
-                mua /= max(nrow, 1)
+                mua /= max(nact, 1)
                 sigma = (mua / mu) ** 3 if mu > 0.0 else 0.0
                 sigma_mu = sigma * mu
         step = min(1.0, 0.99 * amax)
         for a in range(nz):
             z[a] += step * dz[a]
         for r in range(nrow):
-            sl[r] = max(sl[r] + step * dsa[r], 1e-300)
-            lam[r] = max(lam[r] + step * dla[r], 1e-300)
+            if math.isfinite(_bound(b, lo, hi, nb, nx, r)):
+                sl[r] = max(sl[r] + step * dsa[r], 1e-300)
+                lam[r] = max(lam[r] + step * dla[r], 1e-300)
     return iters
 
 
@@ -431,35 +501,24 @@ def _minimax(p, i, u, rho, x):
         for b in range(nx):
             H[a, b] = p.gamma * (p.Hq[a, b] - p.lam * p.DtD[a, b]) + p.lam * p.DtD[a, b]
     c[nx] = 1.0
-    nrow = 0
-    for j in range(p.base.shape[0]):
+    nb = p.base.shape[0]
+    bv, lo, hi = hv[:nb], hv[nb : nb + nx], hv[nb + nx : nb + 2 * nx]
+    for j in range(nb):  # the pair |g_j x + b_j| <= s: g_j = w M_j rho, b_j = w base_j
         w = p.wq[j % n]
-        for sign in (1.0, -1.0):
-            for b in range(nx):
-                G[nrow, b] = sign * w * p.M[j, b] * rho[b % m]
-            G[nrow, nx] = -1.0
-            hv[nrow] = -sign * w * p.base[j]
-            nrow += 1
+        for e in range(nx):
+            G[j, e] = w * p.M[j, e] * rho[e % m]
+        bv[j] = w * p.base[j]
     for a in range(nx):
         cc = a % m
-        lo, hi = p.lo[i, cc] - u[cc], p.hi[i, cc] - u[cc]
-        for sign, bnd in ((1.0, hi), (-1.0, -lo)):
-            if math.isfinite(bnd):
-                for b in range(nz):
-                    G[nrow, b] = 0.0
-                G[nrow, a] = sign
-                hv[nrow] = bnd
-                nrow += 1
+        lo[a], hi[a] = p.lo[i, cc] - u[cc], p.hi[i, cc] - u[cc]
     done = _ipm(
-        H, c, G, hv, nrow, p.zz, p.lm, p.sl, p.dz, p.dsv, p.dla, p.dsa, p.Kc, p.rz,
-        p.ipm_iters,
+        H, c, G, bv, lo, hi, nb, p.zz, p.lm, p.sl, p.dz, p.dsv, p.dla, p.dsa, p.Kc, p.rz,
+        p.wr, p.ipm_iters,
     )  # fmt: skip
     if done < 0:
         return
     for a in range(nx):
-        cc = a % m
-        lo, hi = p.lo[i, cc] - u[cc], p.hi[i, cc] - u[cc]
-        x[a] = min(max(p.zz[a], lo), hi)
+        x[a] = min(max(p.zz[a], lo[a]), hi[a])
 
 
 @kernel
@@ -851,5 +910,5 @@ class MPCLaw(Law):
             ipm_iters=int(self.ipm_iters), Gm=np.zeros((rows, nz)), hv=np.zeros(rows),
             Hz=np.zeros((nz, nz)), cz=np.zeros(nz), zz=np.zeros(nz), lm=np.zeros(rows),
             sl=np.zeros(rows), dz=np.zeros(nz), dla=np.zeros(rows), dsa=np.zeros(rows),
-            dsv=np.zeros(rows), Kc=np.zeros((nz, nz)), rz=np.zeros(nz),
+            dsv=np.zeros(rows), Kc=np.zeros((nz, nz)), rz=np.zeros(nz), wr=np.zeros(rows),
         )  # fmt: skip
