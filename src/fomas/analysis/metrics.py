@@ -172,8 +172,15 @@ def settling_time(t: Any, values: Any, band: Any) -> np.ndarray:
 
 
 def _event_gaps(run: _Run) -> list[np.ndarray]:
-    """Each follower's inter-event times (its events' times sorted, differenced)."""
-    return [np.diff(np.sort(run.event_time[run.event_index == i])) for i in range(run.ids.size)]
+    """Each follower's inter-event times (its events' times sorted, differenced).
+
+    The events are grouped by follower with one stable sort (a radix sort of 16-bit
+    positions where they fit), not one scan of every event per follower."""
+    n_f, idx = run.ids.size, run.event_index
+    key = idx.astype(np.int16) if n_f <= np.iinfo(np.int16).max else idx
+    times = run.event_time[np.argsort(key, kind="stable")]
+    pieces = np.split(times, np.cumsum(np.bincount(idx, minlength=n_f))[:-1])
+    return [np.diff(np.sort(p)) for p in pieces]
 
 
 def _follower_metrics(

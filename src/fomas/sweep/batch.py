@@ -19,8 +19,11 @@ import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba as nb
 import numpy as np
 import xarray as xr
+
+from fomas._jit import NJIT_ALLOC
 
 __all__ = ["Batch", "BatchResult", "run_batch"]
 
@@ -185,9 +188,15 @@ def _metrics(ds: xr.Dataset, r0: int, n: int, band: float, hull_tol: float) -> x
         return m.assign_coords(realization=np.arange(r0, r0 + 1))
     ev = np.asarray(ds["event_realization"].values)
     labels = np.asarray(ds["realization"].values)
-    order = np.argsort(ev, kind="stable")
-    cuts = np.searchsorted(ev[order], labels, side="left")
-    ends = np.searchsorted(ev[order], labels, side="right")
+    if np.array_equal(labels, np.arange(n)) and (ev.size == 0 or 0 <= ev.min() <= ev.max() < n):
+        # the engine's labels 0 .. n-1: the stable order by one counting pass
+        order, cuts = _counting_order(ev.astype(np.int64, copy=False), n)
+        ends = cuts[1:]
+    else:
+        order = np.argsort(ev, kind="stable")
+        sorted_ev = ev[order]
+        cuts = np.searchsorted(sorted_ev, labels, side="left")
+        ends = np.searchsorted(sorted_ev, labels, side="right")
     ds = ds.isel(event=order)  # the events by realization, once: each one's is a slice
     parts = []
     for i in range(n):
@@ -195,6 +204,24 @@ def _metrics(ds: xr.Dataset, r0: int, n: int, band: float, hull_tol: float) -> x
         parts.append(per_realization_metrics(sub, band, hull_tol=hull_tol))
     m = xr.concat(parts, "realization", data_vars="all", coords="minimal", compat="override")
     return m.assign_coords(realization=np.arange(r0, r0 + n))
+
+
+@nb.njit(**NJIT_ALLOC)
+def _counting_order(keys, n):
+    """``(np.argsort(keys, kind="stable"), starts)`` for keys in ``0 .. n-1``, in two
+    passes; ``starts`` ``(n + 1,)`` where each key's run begins in the order."""
+    starts = np.zeros(n + 1, dtype=np.int64)
+    for k in keys:
+        starts[k + 1] += 1
+    for k in range(n):
+        starts[k + 1] += starts[k]
+    at = starts[:-1].copy()
+    order = np.empty(keys.size, dtype=np.int64)
+    for j in range(keys.size):
+        k = keys[j]
+        order[at[k]] = j
+        at[k] += 1
+    return order, starts
 
 
 def run_batch(b: Batch) -> BatchResult:
