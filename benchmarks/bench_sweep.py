@@ -41,11 +41,11 @@ def peak_rss_mib() -> float:
 def one_process(sc, sizes: list[int]) -> list[dict]:
     """Time ``_simulate`` (engine + dataset) and the metrics of one batch per size."""
     caught: list[str] = []
-    _simulate(sc, 0, 0, 1, caught)  # warm-up: compiled kernels, caches
+    _simulate(sc, 0, 0, 1, caught, series=False)  # warm-up: compiled kernels, caches
     rows = []
     for b in sizes:
         t0 = time.perf_counter()
-        status, ds = _simulate(sc, 0, 0, b, caught)
+        status, ds = _simulate(sc, 0, 0, b, caught, series=False)  # as a worker runs it
         t1 = time.perf_counter()
         per_realization_metrics(ds)
         t2 = time.perf_counter()

@@ -312,7 +312,8 @@ def test_run_in_a_fresh_process_writes_without_importing_dask(tmp_path):
     assert r.stdout.split() == ["0", "6.0"]
     assert main(["run", "platoon", "--out", str(tmp_path / "b"), "--quiet",
                  "--set", "simulation.t_end=0.2"]) == 0  # fmt: skip
-    with xr.open_dataset(tmp_path / "a" / "results.nc", engine="scipy") as a, xr.open_dataset(
-        tmp_path / "b" / "results.nc", engine="scipy"
-    ) as b:
+    with (
+        xr.open_dataset(tmp_path / "a" / "results.nc", engine="scipy") as a,
+        xr.open_dataset(tmp_path / "b" / "results.nc", engine="scipy") as b,
+    ):
         xr.testing.assert_identical(a.drop_attrs(), b.drop_attrs())

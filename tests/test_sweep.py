@@ -182,9 +182,9 @@ def test_diverging_batch_is_split_so_others_keep_their_bits(reference, tmp_path,
     real = batch_mod._simulate
     calls = []
 
-    def fake(sc, g, r0, n, caught):
+    def fake(sc, g, r0, n, caught, series=True):
         calls.append((g, r0, n))
-        status, ds = real(sc, g, r0, n, caught)
+        status, ds = real(sc, g, r0, n, caught, series)
         return ("diverged" if n > 1 and r0 <= 2 < r0 + n else status), ds
 
     monkeypatch.setattr(batch_mod, "_simulate", fake)

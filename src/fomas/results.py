@@ -372,6 +372,7 @@ def to_dataset(
     *,
     scenario: Any = None,
     realization: int | None = None,
+    hull_series: bool = True,
 ) -> xr.Dataset:
     """``result`` as an :class:`xarray.Dataset` (:data:`VARIABLES`, :data:`ATTRIBUTES`).
 
@@ -397,6 +398,10 @@ def to_dataset(
         overrides (as a JSON list) are written.
     realization : int, optional
         Which realization this is (the ``realization`` attribute).
+    hull_series : bool, optional
+        False leaves ``hull_distance`` out (:func:`fomas.analysis.summary` and the
+        per-realization metrics then compute it at the final time from ``x`` and
+        ``xL``, with the same bits).
 
     Returns
     -------
@@ -423,7 +428,6 @@ def to_dataset(
     """
     R = result.x.shape[1]
     pos = list(swarm.agents.position_index)
-    hd = hull_distance(result.x[..., pos], result.x_leaders[..., pos])
     dims_f = ("time", "realization", "follower")
     data = {
         "x": ((*dims_f, "state"), result.x),
@@ -434,10 +438,12 @@ def to_dataset(
         "s": ((*dims_f, "input"), result.s),
         "u_raw": ((*dims_f, "input"), result.u_raw),
         "u_sat": ((*dims_f, "input"), result.u_sat),
-        "hull_distance": (dims_f, hd),
         "rho": (("realization", "follower", "input"), result.rho),
         "bias": (("realization", "follower", "input"), result.bias),
     }
+    if hull_series:
+        hd = hull_distance(result.x[..., pos], result.x_leaders[..., pos])
+        data["hull_distance"] = (dims_f, hd)
     if result.est is not None:
         for k, name in enumerate(("rho_hat", "f_hat", "d_hat")):
             data[name] = ((*dims_f, "input"), result.est[:, :, :, k])

@@ -20,6 +20,7 @@ def run(
     grid_point: int | None = None,
     progress: Any = None,
     attrs: dict[str, Any] | None = None,
+    hull_series: bool = True,
 ):
     """Simulate ``sc`` and return ``(dataset, SimResult)``.
 
@@ -50,6 +51,10 @@ def run(
         :class:`fomas.progress.Bar`).
     attrs : dict, optional
         More dataset attributes.
+    hull_series : bool, optional
+        Whether the dataset holds ``hull_distance`` at every saved time (False: left
+        out, for a caller that needs only the metrics, which then compute it at the
+        one time they need, with the same bits).
 
     Returns
     -------
@@ -104,5 +109,8 @@ def run(
         save_every=int(sim["save_every"]),
         progress=progress,
     )
-    ds = to_dataset(res, sw, extra, scenario=sc, realization=realization if labelled else None)
+    ds = to_dataset(
+        res, sw, extra, scenario=sc, realization=realization if labelled else None,
+        hull_series=hull_series,
+    )  # fmt: skip
     return ds, res

@@ -567,4 +567,3 @@ class RecordIO(NamedTuple):
     est_off: int
     idx: np.ndarray
     k: np.ndarray
-

@@ -141,21 +141,25 @@ class BatchResult:
     splits: int = 0  # reruns caused by a diverging realization
 
 
-def _simulate(sc: Any, g: int, r0: int, n: int, caught: list[str]):
+def _simulate(sc: Any, g: int, r0: int, n: int, caught: list[str], series: bool = True):
+    """Run realizations ``r0 .. r0 + n - 1`` of grid point ``g``: ``(status, dataset)``;
+    without ``series`` the dataset lacks the hull-distance series (the metrics compute
+    it at the final time, with the same bits)."""
     from fomas.scenario.run import run
     from fomas.seeds import realization_seeds
 
     sim = sc.data["simulation"]
+    seeds = realization_seeds(int(sim["seed"]), n, start=r0, key=(g,))
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
-        ds, res = run(sc, realization_seeds(int(sim["seed"]), n, start=r0, key=(g,)))
+        ds, res = run(sc, seeds, hull_series=series)
     caught.extend(str(w.message) for w in rec)
     return res.status, ds
 
 
 def _pieces(b: Batch, r0: int, n: int, caught: list[str], splits: list[int]):
     """(r0, n, dataset) pieces covering ``[r0, r0 + n)``, each free of another's divergence."""
-    status, ds = _simulate(b.scenario, b.g, r0, n, caught)
+    status, ds = _simulate(b.scenario, b.g, r0, n, caught, series=b.save_series)
     if status == "ok" or n == 1:
         return [(r0, n, ds)]
     splits[0] += 1
