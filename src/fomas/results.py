@@ -13,9 +13,11 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba as nb
 import numpy as np
 import xarray as xr
 
+from fomas._jit import NJIT_ALLOC
 from fomas.network import hull_distance
 
 __all__ = ["ATTRIBUTES", "VARIABLES", "Recorder", "SimResult", "to_dataset", "unpack_events"]
@@ -526,8 +528,8 @@ def unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):
     N : int
         The number of followers.
     chunk : int, optional
-        How many steps are unpacked at once (bounds the memory of the unpacked
-        flags).
+        How many steps are decoded at once (bounds the memory of their packed flags
+        stacked in one array).
 
     Returns
     -------
@@ -557,17 +559,39 @@ def unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):
     out_f = np.empty(out_s.size, dtype=_index_type(N))
     at = 0
     for k in range(0, len(steps), chunk):  # filled in place: no list of pieces to join
-        flags = np.unpackbits(np.stack(bits[k : k + chunk]), axis=1, count=count)
-        j, rf = np.nonzero(flags.reshape(-1, count))
-        stop = at + j.size
-        np.take(np.asarray(steps[k : k + chunk], dtype=st_t), j, out=out_s[at:stop])
-        if not one:
-            np.floor_divide(rf, N, out=out_r[at:stop], casting="unsafe")
-        np.remainder(rf, N, out=out_f[at:stop], casting="unsafe")
-        at = stop
+        packed = np.stack(bits[k : k + chunk])
+        at = _unpack_into(
+            np.asarray(steps[k : k + chunk], dtype=st_t), packed, count, N, out_s, out_r, out_f,
+            at, not one,
+        )  # fmt: skip
     if one:
         out_r = np.broadcast_to(np.zeros(1, dtype=out_r.dtype), out_s.shape)
     return out_s, out_r, out_f
+
+
+@nb.njit(**NJIT_ALLOC)
+def _unpack_into(steps, packed, count, N, out_s, out_r, out_f, at, with_r):
+    """The events of the rows of ``packed`` (``numpy.packbits`` of each step's ``R N``
+    flags, big bit order) into the event arrays from position ``at``, in the order by
+    step, then flag (``r N + f``); returns the next position. One pass over the packed
+    bytes (no unpacked flags), the values of ``np.nonzero`` on the unpacked flags."""
+    for k in range(packed.shape[0]):
+        step = steps[k]
+        for byte in range(packed.shape[1]):
+            v = packed[k, byte]
+            if v == 0:
+                continue
+            for bit in range(8):
+                if v & (128 >> bit):
+                    flag = byte * 8 + bit
+                    if flag >= count:  # padding (zero by packbits)
+                        break
+                    out_s[at] = step
+                    if with_r:
+                        out_r[at] = flag // N
+                    out_f[at] = flag % N
+                    at += 1
+    return at
 
 
 #: Set bits of each byte value.
