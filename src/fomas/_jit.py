@@ -21,6 +21,7 @@ __all__ = [
     "NJIT_ALLOC",
     "Bound",
     "driver",
+    "inner",
     "kernel",
     "mn",
     "mx",
@@ -70,6 +71,13 @@ def driver(fn):
     rather than compiling their whole bodies again inside its own.
     """
     return nb.njit(**{**NJIT, "inline": "never"})(fn)
+
+
+def inner(fn):
+    """:func:`driver` for compiled callers only (a decorator): without numba's
+    C-Python wrapper (the block calls the composed step and rhs; Python never does), a
+    fifth of a driver's compile."""
+    return nb.njit(**{**NJIT, "inline": "never", "no_cpython_wrapper": True})(fn)
 
 
 @kernel

@@ -113,15 +113,20 @@ def _where(fn: Callable[..., Any]) -> tuple[str, str]:
     return mod, name
 
 
-def _module(template: str, bindings: Mapping[str, Callable[..., Any]]) -> ModuleType:
-    """The function ``template`` of :mod:`fomas.sim.step` with its names bound."""
-    memo = (template, tuple((name, id(fn)) for name, fn in sorted(bindings.items())))
+def _module(
+    template: str, bindings: Mapping[str, Callable[..., Any]], inner: bool = False
+) -> ModuleType:
+    """The function ``template`` of :mod:`fomas.sim.step` with its names bound (``inner``:
+    a driver compiled to be called only from compiled code, :func:`fomas._jit.inner`)."""
+    memo = (template, inner, tuple((name, id(fn)) for name, fn in sorted(bindings.items())))
     if memo not in _memo:
-        _memo[memo] = _compose_module(template, bindings)
+        _memo[memo] = _compose_module(template, bindings, inner)
     return _memo[memo]
 
 
-def _compose_module(template: str, bindings: Mapping[str, Callable[..., Any]]) -> ModuleType:
+def _compose_module(
+    template: str, bindings: Mapping[str, Callable[..., Any]], inner: bool = False
+) -> ModuleType:
     import numba
 
     from fomas import __version__
@@ -129,7 +134,14 @@ def _compose_module(template: str, bindings: Mapping[str, Callable[..., Any]]) -
     from fomas.sim import step
 
     body = inspect.getsource(getattr(getattr(step, template), "py_func", getattr(step, template)))
-    lines = ["from fomas._jit import driver, kernel", "from fomas.sim.step import *  # noqa: F403"]
+    if inner:
+        if not body.startswith("@driver\n"):
+            raise ValueError(f"{template} is not a driver")
+        body = "@inner" + body[len("@driver") :]
+    lines = [
+        "from fomas._jit import driver, inner, kernel",
+        "from fomas.sim.step import *  # noqa: F403",
+    ]
     digest = hashlib.sha256(f"{__version__} {numba.__version__} {NJIT}\n{body}".encode())
     digest.update(inspect.getsource(step).encode())  # the helpers the star import brings in
     for name in sorted(bindings):
@@ -137,7 +149,7 @@ def _compose_module(template: str, bindings: Mapping[str, Callable[..., Any]]) -
         lines.append(f"from {mod} import {attr} as {name}")
         text = mod if mod.startswith("fomas_") else inspect.getsource(importlib.import_module(mod))
         digest.update(f"{mod}.{attr}\n{text}".encode())
-    key = f"fomas_{template}_{digest.hexdigest()[:16]}"
+    key = f"fomas_{template}{'_inner' if inner else ''}_{digest.hexdigest()[:16]}"
     if key in _loaded:
         return _loaded[key]
     path = cache_dir() / f"{key}.py"
@@ -154,7 +166,9 @@ def _compose_module(template: str, bindings: Mapping[str, Callable[..., Any]]) -
     return module
 
 
-def compose(bindings: Mapping[str, Callable[..., Any]]) -> tuple[Callable, Callable]:
+def compose(
+    bindings: Mapping[str, Callable[..., Any]], *, inner: bool = False
+) -> tuple[Callable, Callable]:
     """The compiled ``(step, rhs)`` of the step's templates with their names bound.
 
     Each stage of :data:`STAGES` is written as a module binding only the kernels it
@@ -168,6 +182,9 @@ def compose(bindings: Mapping[str, Callable[..., Any]]) -> tuple[Callable, Calla
     bindings : mapping of str to callable
         The kernel of every template name (the values of :data:`SLOTS`): each a
         module-level ``@fomas._jit.kernel`` function; extra names are ignored.
+    inner : bool, optional
+        Drivers for compiled callers only (the block's): without the wrapper that lets
+        Python call them, which is a fifth of their compile.
 
     Returns
     -------
@@ -215,7 +232,8 @@ def compose(bindings: Mapping[str, Callable[..., Any]]) -> tuple[Callable, Calla
         for st, names in STAGES.items()
     }
     return tuple(
-        getattr(_module(d, {st: stages[st] for st in names}), d) for d, names in _DRIVERS.items()
+        getattr(_module(d, {st: stages[st] for st in names}, inner), d)
+        for d, names in _DRIVERS.items()
     )
 
 
@@ -247,6 +265,6 @@ def compose_block(bindings: Mapping[str, Callable[..., Any]]) -> Callable:
     """
     from fomas.fractional.methods.pece import correct_step, predict_step
 
-    step, rhs = compose(bindings)
+    step, rhs = compose(bindings, inner=True)
     names = {"step": step, "rhs": rhs, "predict_step": predict_step, "correct_step": correct_step}
     return _module("block", names).block
