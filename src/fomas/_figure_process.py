@@ -209,7 +209,7 @@ class FigureProcess:
         if self._result_fd is not None:
             try:
                 payload = _read_all(self._result_fd)
-                status, value = pickle.loads(payload) if payload else ("failed", None)
+                status, value = _loads(payload)
                 if status == "ok":
                     paths = value
             finally:
@@ -271,6 +271,15 @@ def threading_main() -> bool:
     import threading
 
     return threading.current_thread() is threading.main_thread()
+
+
+def _loads(payload: bytes) -> tuple[str, Any]:
+    """A process's report, or ``("failed", None)`` when it died before or while sending."""
+    try:
+        status, value = pickle.loads(payload)
+    except Exception:  # nothing (EOF) or a truncated pickle
+        return "failed", None
+    return status, value
 
 
 def _read_all(fd: int) -> bytes:
@@ -350,7 +359,7 @@ def _draw_split(fig_mod, data, jobs: list) -> list[Path]:  # pragma: no cover - 
         os.close(queue_r)
         os.waitpid(_WORKER[0], 0)
         _WORKER[0] = 0
-    status, theirs = pickle.loads(raw) if raw else ("failed", None)
+    status, theirs = _loads(raw)
     if status != "ok":  # the worker died or failed: everything here (the same files)
         return [p for p in (fig_mod._draw_one(data, job) for job in jobs) if p is not None]
     out: dict[int, Path | None] = dict(mine + theirs)
