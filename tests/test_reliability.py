@@ -511,8 +511,9 @@ def test_ctrl_c_while_the_figures_are_drawn_stops_their_processes(tmp_path):
     # a Ctrl-C then stops both before the output is removed, so nothing is written after
     import multiprocessing as mp
 
-    if "fork" not in mp.get_all_start_methods() or not Path("/proc/self/task").exists():
-        pytest.skip("needs fork and Linux's /proc")
+    children = Path(f"/proc/{os.getpid()}/task/{os.getpid()}/children")
+    if "fork" not in mp.get_all_start_methods() or not children.exists():
+        pytest.skip("needs fork and Linux's /proc children lists")
     out = tmp_path / "o"
     env = {**os.environ, "FOMAS_FIGURE_WORKERS": "2"}
     p = _fomas("run", "example2", "--out", str(out), "--quiet", env=env)
