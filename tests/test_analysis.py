@@ -640,10 +640,10 @@ def test_events_figure_with_every_gap_equal(tmp_path):
     assert (out / "figures" / "events.png").stat().st_size > 0
 
 
-def test_figures_drawn_in_forked_workers_are_the_same_bytes(tmp_path, monkeypatch):
+def _example1_run(tmp_path):
+    """A 1 s run of example1 in ``tmp_path / "run"`` (skips without ``fork``)."""
     import multiprocessing as mp
 
-    from fomas._figure_process import figure_workers
     from fomas.cli import main
 
     if "fork" not in mp.get_all_start_methods():
@@ -653,6 +653,13 @@ def test_figures_drawn_in_forked_workers_are_the_same_bytes(tmp_path, monkeypatc
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert main(args) == 0
+    return out
+
+
+def test_figures_drawn_in_forked_workers_are_the_same_bytes(tmp_path, monkeypatch):
+    from fomas._figure_process import figure_workers
+
+    out = _example1_run(tmp_path)
     with xr.open_dataset(out / "results.nc", engine="scipy") as ds:
         ds = ds.load()
     paths = {}
@@ -775,19 +782,10 @@ print("ok")
 def test_figures_from_the_figure_process_are_those_drawn_here(tmp_path):
     # in a fresh process: the figure process forks, which a test process running other
     # threads must not do
-    import multiprocessing as mp
     import subprocess
     import sys
 
-    from fomas.cli import main
-
-    if "fork" not in mp.get_all_start_methods():
-        pytest.skip("no fork start method on this platform")
-    out = tmp_path / "run"
-    args = ["run", "example1", "--out", str(out), "--quiet", "--set", "simulation.t_end=1"]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        assert main(args) == 0
+    out = _example1_run(tmp_path)
     r = subprocess.run(
         [sys.executable, "-c", _FIGURE_PROCESS_SCRIPT, str(tmp_path), str(out / "results.nc")],
         capture_output=True,
