@@ -233,7 +233,7 @@ class FigureProcess:
             return
         pid, self.pid = self.pid, None
         # a second Ctrl-C must not cut the wait short: the output is removed after it
-        mask = threading_main() and signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        mask = _main_thread() and signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGTERM)  # its handler stops its worker first
@@ -266,7 +266,7 @@ def _on_term(signum, frame) -> None:  # pragma: no cover - runs in the figure pr
     os._exit(1)
 
 
-def threading_main() -> bool:
+def _main_thread() -> bool:
     """Whether this is the main thread (where the command's signals are handled)."""
     import threading
 
