@@ -192,19 +192,14 @@ def _metrics(ds: xr.Dataset, r0: int, n: int, band: float, hull_tol: float) -> x
         return m.assign_coords(realization=np.arange(r0, r0 + 1))
     ev = np.asarray(ds["event_realization"].values)
     labels = np.asarray(ds["realization"].values)
-    if np.array_equal(labels, np.arange(n)) and (ev.size == 0 or 0 <= ev.min() <= ev.max() < n):
-        # the engine's labels 0 .. n-1: the stable order by one counting pass
-        order, cuts = _counting_order(ev.astype(np.int64, copy=False), n)
-        ends = cuts[1:]
-    else:
-        order = np.argsort(ev, kind="stable")
-        sorted_ev = ev[order]
-        cuts = np.searchsorted(sorted_ev, labels, side="left")
-        ends = np.searchsorted(sorted_ev, labels, side="right")
+    if not np.array_equal(labels, np.arange(n)) or (ev.size and not 0 <= ev.min() <= ev.max() < n):
+        raise ValueError("a batch's realizations must be labelled 0 .. n-1, as the engine does")
+    # the stable order by realization in one counting pass; realization i is cuts[i:i+2]
+    order, cuts = _counting_order(ev.astype(np.int64, copy=False), n)
     ds = ds.isel(event=order)  # the events by realization, once: each one's is a slice
     parts = []
     for i in range(n):
-        sub = ds.isel(realization=i, event=slice(cuts[i], ends[i]))
+        sub = ds.isel(realization=i, event=slice(cuts[i], cuts[i + 1]))
         parts.append(per_realization_metrics(sub, band, hull_tol=hull_tol))
     m = xr.concat(parts, "realization", data_vars="all", coords="minimal", compat="override")
     return m.assign_coords(realization=np.arange(r0, r0 + n))
