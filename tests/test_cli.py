@@ -317,3 +317,22 @@ def test_run_in_a_fresh_process_writes_without_importing_dask(tmp_path):
         xr.open_dataset(tmp_path / "b" / "results.nc", engine="scipy") as b,
     ):
         xr.testing.assert_identical(a.drop_attrs(), b.drop_attrs())
+
+
+def test_import_fomas_stays_light_and_knows_its_version():
+    """``import fomas`` reads no package metadata (four fifths of its time) until
+    ``fomas.__version__`` is asked for; then it is the installed distribution's."""
+    import subprocess
+    import sys
+    from importlib.metadata import version
+
+    code = (
+        "import sys\n"
+        "before = 'importlib.metadata' in sys.modules\n"
+        "import fomas\n"
+        "print(before or 'importlib.metadata' not in sys.modules)\n"
+        "from fomas import __version__\n"
+        "print(__version__, fomas.__version__ is __version__)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.split() == ["True", version("fomas"), "True"]

@@ -8,15 +8,18 @@ testing
     Exact references, manufactured solutions and an order recorder.
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
 from fomas import errors
 from fomas.errors import ConfigError, DivergenceError, FomasError, InputError, SolverError
 
-try:
-    __version__ = version("fomas")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0+unknown"
+
+def _version() -> str:
+    # importlib.metadata costs four fifths of `import fomas`: read on first use
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("fomas")
+    except PackageNotFoundError:  # pragma: no cover - running from a source tree
+        return "0+unknown"
 
 
 def __getattr__(name: str):
@@ -25,6 +28,9 @@ def __getattr__(name: str):
         import importlib
 
         return importlib.import_module("fomas.fractional")
+    if name == "__version__":
+        v = globals()["__version__"] = _version()
+        return v
     raise AttributeError(f"module 'fomas' has no attribute {name!r}")
 
 
