@@ -158,10 +158,12 @@ def test_cli_bound_json_and_its_guard(tmp_path, capsys):
 
 def test_run_with_bound_names_whose_failure(tmp_path, capsys):
     out = tmp_path / "r"
-    sets = ["--set", "simulation.t_end=6"]
+    # without the plant noise (whose unanswered part alone rules the 0.02 out: see
+    # tests/test_floor.py), on [5, 6] s an input path meets the abstract's 0.02; the
+    # run's law does not
+    sets = ["--set", "simulation.t_end=6", "--set", "noise.sigma=0"]
     assert main(["run", "example2", "--out", str(out), "--bound", *sets]) == 0
     printed = capsys.readouterr().out
-    # on [5, 6] s an input path meets the abstract's 0.02; the run's law does not
     assert "the controller's failure: the smallest max of the mean" in printed
     summ = json.loads((out / "summary.json").read_text())
     abstract = next(c for c in summ["claims"] if c["source"] == "abstract")

@@ -48,7 +48,10 @@ _GROUPS = [
         ),
     ),
     ("Fractional solver core", ("fomas.fractional", "fomas.testing")),
-    ("Analysis, the paper and the bound", ("fomas.analysis", "fomas.paper", "fomas.bound")),
+    (
+        "Analysis, the paper and the bound",
+        ("fomas.analysis", "fomas.paper", "fomas.bound", "fomas.floor"),
+    ),
     ("Sweeps", ("fomas.sweep",)),
 ]
 

@@ -60,7 +60,10 @@ DEFAULT_GRID_H = 0.05
 ASSUMPTIONS = (
     "the controller knows every deterministic part of the scenario: its draws of the "
     "initial states, rho and the bias, the disturbance, the leaders' motion and the delay",
-    "noise is excluded (plant and sensor noise, GPS spoofing, false data on links)",
+    "noise is excluded from the linear programs (plant and sensor noise, GPS spoofing, "
+    "false data on links); the noise floor, where there is one, is the plant noise that "
+    "the input delay leaves unanswered, in expectation and in probability, for any "
+    "causal controller (fomas.floor)",
     "the delivered input w = rho sat(u(t - tau)) is piecewise linear on the grid and zero "
     "before the delayed input arrives; the error is sampled on the grid",
 )
@@ -103,6 +106,9 @@ class Reach:
         The programs' data (the input's response and the free error on the output
         grid), which :func:`bound_claims` reuses; not part of the repr or of
         comparisons.
+    noise : fomas.floor.NoiseFloor, optional
+        What the plant noise and the input delay alone cost any controller (None: the
+        scenario has no such floor); not part of the repr or of comparisons.
 
     Examples
     --------
@@ -126,6 +132,7 @@ class Reach:
     hull_bounds: np.ndarray | None
     wall_time: float
     problem: Any = field(default=None, repr=False, compare=False)
+    noise: Any = field(default=None, repr=False, compare=False)
 
     def to_dict(self, claims: list | None = None) -> dict[str, Any]:
         """The JSON document of ``fomas bound``.
@@ -142,8 +149,9 @@ class Reach:
             ``t0``, ``t_end``, ``grid_h`` (s), ``norm`` (``"inf"``), ``followers`` (a
             list of ``{"id", "bound"}``, with ``"final_hull_distance_bound"`` when the
             hull bounds were computed), ``swarm_mean_bound``, ``swarm_mean_reached``,
-            ``assumptions`` (what every bound assumes, in words) and ``claims``; only
-            plain Python numbers, lists and strings.
+            ``assumptions`` (what every bound assumes, in words), ``noise_floor``
+            (:meth:`fomas.floor.NoiseFloor.to_dict` on ``[t0, t_end]``, or None) and
+            ``claims``; only plain Python numbers, lists and strings.
 
         Examples
         --------
@@ -172,6 +180,7 @@ class Reach:
             "swarm_mean_bound": self.swarm_mean_bound,
             "swarm_mean_reached": self.swarm_mean_reached,
             "assumptions": list(ASSUMPTIONS),
+            "noise_floor": None if self.noise is None else self.noise.to_dict(self.t0),
         }
         if self.hull_bounds is not None:
             for f, d in zip(doc["followers"], self.hull_bounds, strict=True):
@@ -567,6 +576,7 @@ def reach(
     grid_point: int | None = None,
     swarm: bool = True,
     hull: bool = True,
+    noise: bool = True,
 ) -> Reach:
     """What any controller can reach on one realization of a scenario, on ``[t0, t_end]``.
 
@@ -597,6 +607,9 @@ def reach(
         follower when small enough (:data:`DIRECT_NNZ`), else split by duality.
     hull : bool, default True
         Also bound each follower's distance to the leaders' hull at ``t_end``.
+    noise : bool, default True
+        Also compute the noise floor (:func:`fomas.floor.noise_floor`): what the plant
+        noise the input delay leaves unanswered costs any controller.
 
     Returns
     -------
@@ -644,11 +657,16 @@ def reach(
     bounds = np.array([max(0.0, s) for s, _, _ in sols])
     zs, reached = _swarm_bounds(P, sols) if swarm else (None, None)
     hb = np.array([_hull(P, i) for i in range(N)]) if hull else None
+    nf = None
+    if noise:
+        from fomas.floor import noise_floor
+
+        nf = noise_floor(sc)
     return Reach(
         t0=float(P.out_steps[0] * h), t_end=float(P.out_steps[-1] * h), grid_h=P.Hs * h,
         ids=P.ids, bounds=bounds, swarm_mean_bound=zs, swarm_mean_reached=reached,
         hull_bounds=hb,
-        wall_time=time.perf_counter() - wall, problem=P,
+        wall_time=time.perf_counter() - wall, problem=P, noise=nf,
     )  # fmt: skip
 
 
@@ -735,13 +753,19 @@ def bound_claims(
             lo, up = _swarm_bounds(_sub(P, window(within)))
         no = lo > threshold
         yes = up * math.sqrt(P.e_free.shape[2]) <= threshold
+        noisy, said = _noise_word(
+            b, within, lambda nf: nf.swarm_below(threshold, within),
+            lambda nf: f"no controller's mean error is below {nf.per_time.mean():.3g} in "
+            "expectation at any time, ",
+        )  # fmt: skip
         out.append({
             "claim": f"average follower tracking error below {threshold:g} within {within:g} s",
-            "source": "abstract", "reachable": False if no else (True if yes else None),
-            "verdict": _verdict(no, yes),
+            "source": "abstract",
+            "reachable": False if no or noisy else (True if yes else None),
+            "verdict": _verdict(no or noisy, yes),
             "measured": f"the smallest max of the mean max-norm error any controller reaches on "
             f"[{within:g}, {b.t_end:g}] s is {lo:.3g}"
-            + ("" if up <= lo * (1 + 1e-6) else f" to {up:.3g}"),
+            + ("" if up <= lo * (1 + 1e-6) else f" to {up:.3g}") + said,
         })  # fmt: skip
     # table 2: every follower settles into the band by settle_by
     if b.t0 - 1e-9 <= settle_by <= b.t_end:
@@ -750,12 +774,15 @@ def bound_claims(
         k = int((late > band).sum())
         N = late.size
         yes = bool((late * math.sqrt(P.e_free.shape[2]) <= band).all())
+        noisy, said = _noise_word(b, settle_by, lambda nf: nf.all_within(band, settle_by))
         out.append({
             "claim": f"every follower settles into the {band:g} band by {settle_by:g} s",
-            "source": "table 2", "reachable": False if k else (True if yes else None),
-            "verdict": _verdict(k > 0, yes),
+            "source": "table 2",
+            "reachable": False if k or noisy else (True if yes else None),
+            "verdict": _verdict(k > 0 or noisy, yes),
             "measured": f"infeasible for {k} of {N} followers (their bound on [{settle_by:g}, "
-            f"{b.t_end:g}] s is above {band:g}; from {late.min():.3g} to {late.max():.3g})",
+            f"{b.t_end:g}] s is above {band:g}; from {late.min():.3g} to {late.max():.3g})"
+            + said,
         })  # fmt: skip
     if b.hull_bounds is not None:
         k = int((b.hull_bounds > hull_tol).sum())
@@ -774,6 +801,24 @@ def bound_claims(
         "measured": "not a question of reach: how often a law communicates is its own choice",
     })  # fmt: skip
     return out
+
+
+def _noise_word(b: Reach, t_from: float, prob, expect=None) -> tuple[bool, str]:
+    """Whether the noise floor of ``b`` rules a claim out on ``[t_from, t_end]`` (any
+    controller meets it with probability at most :data:`fomas.floor.RULED_OUT`), and
+    the words that say so (empty without a floor)."""
+    from fomas.floor import RULED_OUT
+
+    nf = b.noise
+    if nf is None or nf.times(t_from) == 0:
+        return False, ""
+    p = float(prob(nf))
+    lead = expect(nf) if expect is not None else ""
+    at_most = f"at most {p:.2g}" if p >= 1e-300 else "below 1e-300"
+    return p <= RULED_OUT, (
+        f"; the plant noise the input delay leaves unanswered alone: {lead}any controller "
+        f"meets the claim with probability {at_most}"
+    )
 
 
 def _sub(P: _Problem, keep: np.ndarray) -> _Problem:

@@ -487,6 +487,16 @@ def cmd_bound(args) -> int:
                 f"swarm mean error (the abstract's metric): at least {b.swarm_mean_bound:.4g} "
                 f"for any controller (an input reaches {b.swarm_mean_reached:.4g})"
             )
+        nf = b.noise
+        if nf is not None and nf.times(b.t0):
+            per, win = nf.per_time, nf.window(b.t0)
+            print(
+                f"noise floor (the plant noise the input delay of {int(nf.lag.min())} steps "
+                f"leaves unanswered; any controller, in expectation): ||e_i(t)||_inf at "
+                f"least {per.mean():.4g} at any time; its max on [{b.t0:g}, {b.t_end:g}] s at "
+                f"least {win.mean():.4g} per follower (mean), {nf.window_swarm(b.t0):.4g} "
+                f"over the swarm"
+            )
         for c in claims:
             mark = {False: "unreachable", True: "reachable", None: "undecided"}[c["reachable"]]
             print(f"[{mark}] {c['claim']} ({c['source']}): {c['measured']}")
