@@ -141,8 +141,11 @@ def test_cli_bound_json_and_its_guard(tmp_path, capsys):
     assert main(args) == 0
     text = capsys.readouterr().out
     assert "swarm mean error (the abstract's metric): at least" in text
+    assert "noise floor (the plant noise the input delay of 250 steps leaves unanswered" in text
     doc = json.loads(out.read_text())
     assert {"t0", "t_end", "norm", "followers", "swarm_mean_bound", "claims"} <= set(doc)
+    assert doc["noise_floor"]["times_in_window"] == 9  # [2, 4] s, every 0.25 s
+    assert doc["noise_floor"]["swarm_mean_any_time"] == pytest.approx(0.0286, abs=1e-4)
     assert doc["norm"] == "inf"
     assert doc["t0"] == 2.0
     assert len(doc["followers"]) == 18

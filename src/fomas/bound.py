@@ -685,6 +685,10 @@ def bound_claims(
     The claims use the Euclidean norm of the error and the bounds its max-norm, which is
     never larger: a bound above a threshold rules the claim out; a witness input (whose
     max-norm error, times ``sqrt(n)``, is within the threshold) decides the other way.
+    Where ``b`` has a noise floor (:mod:`fomas.floor`), the abstract's and Table 2's
+    claims also get its word: one that any controller meets with probability at most
+    :data:`fomas.floor.RULED_OUT` is unreachable, one met with probability at most
+    :data:`fomas.floor.UNLIKELY` is not called reachable.
     The windows are the claims' own: a claim whose window does not start in ``[t0,
     t_end]`` of ``b`` is left out (so is the hull claim when ``b`` has no hull bounds,
     and the abstract's without a swarm bound). The communication claim (``"table 1"``)
@@ -753,11 +757,12 @@ def bound_claims(
             lo, up = _swarm_bounds(_sub(P, window(within)))
         no = lo > threshold
         yes = up * math.sqrt(P.e_free.shape[2]) <= threshold
-        noisy, said = _noise_word(
+        noisy, unlikely, said = _noise_word(
             b, within, lambda nf: nf.swarm_below(threshold, within),
             lambda nf: f"no controller's mean error is below {nf.per_time.mean():.3g} in "
             "expectation at any time, ",
         )  # fmt: skip
+        yes = yes and not unlikely
         out.append({
             "claim": f"average follower tracking error below {threshold:g} within {within:g} s",
             "source": "abstract",
@@ -774,7 +779,8 @@ def bound_claims(
         k = int((late > band).sum())
         N = late.size
         yes = bool((late * math.sqrt(P.e_free.shape[2]) <= band).all())
-        noisy, said = _noise_word(b, settle_by, lambda nf: nf.all_within(band, settle_by))
+        noisy, unlikely, said = _noise_word(b, settle_by, lambda nf: nf.all_within(band, settle_by))
+        yes = yes and not unlikely
         out.append({
             "claim": f"every follower settles into the {band:g} band by {settle_by:g} s",
             "source": "table 2",
@@ -803,21 +809,27 @@ def bound_claims(
     return out
 
 
-def _noise_word(b: Reach, t_from: float, prob, expect=None) -> tuple[bool, str]:
-    """Whether the noise floor of ``b`` rules a claim out on ``[t_from, t_end]`` (any
-    controller meets it with probability at most :data:`fomas.floor.RULED_OUT`), and
-    the words that say so (empty without a floor)."""
-    from fomas.floor import RULED_OUT
+def _noise_word(b: Reach, t_from: float, prob, expect=None) -> tuple[bool, bool, str]:
+    """What the noise floor of ``b`` says of a claim on ``[t_from, t_end]``: whether it
+    rules the claim out (any controller meets it with probability at most
+    :data:`fomas.floor.RULED_OUT`), whether it makes it unlikely (at most
+    :data:`fomas.floor.UNLIKELY`: not reachable, undecided), and the words that say so
+    (nothing without a floor)."""
+    from fomas.floor import RULED_OUT, UNLIKELY
 
     nf = b.noise
     if nf is None or nf.times(t_from) == 0:
-        return False, ""
+        return False, False, ""
     p = float(prob(nf))
     lead = expect(nf) if expect is not None else ""
     at_most = f"at most {p:.2g}" if p >= 1e-300 else "below 1e-300"
-    return p <= RULED_OUT, (
-        f"; the plant noise the input delay leaves unanswered alone: {lead}any controller "
-        f"meets the claim with probability {at_most}"
+    return (
+        p <= RULED_OUT,
+        p <= UNLIKELY,
+        (
+            f"; the plant noise the input delay leaves unanswered alone: {lead}any controller "
+            f"meets the claim with probability {at_most}"
+        ),
     )
 
 

@@ -49,10 +49,12 @@ import numpy as np
 
 from fomas.errors import InputError
 
-__all__ = ["RULED_OUT", "NoiseFloor", "noise_floor", "noise_kernel", "pair_cdf"]
+__all__ = ["RULED_OUT", "UNLIKELY", "NoiseFloor", "noise_floor", "noise_kernel", "pair_cdf"]
 
 #: A claim any controller meets with a probability at most this is called unreachable.
 RULED_OUT = 1e-6
+#: ... and one met with a probability at most this is not called reachable (undecided).
+UNLIKELY = 0.05
 
 
 class _Draws:
@@ -81,6 +83,7 @@ def noise_kernel(
     h: float,
     steps: int,
     solver: tuple = ("pece", "auto", "auto", 1e-12),
+    run_steps: int = 0,
 ) -> np.ndarray:
     """The response ``G_j`` (``j = 1 .. steps``) of ``D^q z = A z`` to one unit draw of the
     Brownian term, as fomas's stepper integrates it.
@@ -104,6 +107,9 @@ def noise_kernel(
         How many steps after the draw, ``>= 1``.
     solver : tuple, optional
         ``(method, history, start, history_tol)``, the run's stepper.
+    run_steps : int, optional
+        The run's number of steps: the stepper is sized as the run's (its ``"auto"``
+        history and its sum-of-exponentials modes are then the run's own).
 
     Returns
     -------
@@ -132,8 +138,8 @@ def noise_kernel(
     total = lead + int(steps) + 1
     method, history, start, tol = solver
     st = Stepper(
-        method, q=float(q), h=float(h), n_steps=total, history=history, start=start,
-        tol=float(tol), sigma=np.tile(np.where(sig > 0, sig, 0.0), (n, 1)), check=False,
+        method, q=float(q), h=float(h), n_steps=max(total, int(run_steps)), history=history,
+        start=start, tol=float(tol), sigma=np.tile(sig, (n, 1)), check=False,
     )  # fmt: skip
     st.init(np.zeros((n, n)), rng=np.random.default_rng(0))  # the draws are replaced
     draws = np.zeros((total + 1, n * n))
@@ -517,7 +523,7 @@ def noise_floor(sc: Any, *, save_every: int | None = None) -> NoiseFloor | None:
         Ai = A[min(i, A.shape[0] - 1)]
         key = (Ai.tobytes(), sigma[i].tobytes(), int(draws[i]))
         if key not in cache:
-            G = noise_kernel(Ai, sigma[i], float(sw.q), h, int(draws[i]), solver)
+            G = noise_kernel(Ai, sigma[i], float(sw.q), h, int(draws[i]), solver, round(T / h))
             cache[key] = np.einsum("jak,jbk->ab", G, G)  # sum_j G_j G_j^T
         cov[i] = cache[key]
     every = int(sim.get("save_every", 1)) if save_every is None else int(save_every)
