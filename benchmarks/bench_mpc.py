@@ -9,9 +9,10 @@ the laws), and for Example 2 as in the file, it prints each law's mean gap to th
 events, beside the issue's targets; and what an input path that knows the whole run
 (the disturbance's future included) reaches on both windows at once: the smallest gap on
 ``[15, 20]`` among the paths whose gap on ``[5, 20]`` is at most 1.3 (one linear
-program per follower). Last, the file's noise alone, every law's model exact: the
-spread of each state's error after 10 s, which no law in the comparison escapes. Times
-are the runs' wall times on this machine.
+program per follower). With the file's noise and delay, the noise floor
+(``fomas.floor``): what the noise the delay leaves unanswered costs any law. Last, the
+file's noise alone, every law's model exact: the spread of each state's error after
+10 s. Times are the runs' wall times on this machine.
 """
 
 from __future__ import annotations
@@ -74,6 +75,13 @@ def measure(label: str, base: list[str]) -> None:
     b15 = np.array([_follower(_sub(P, keep15), i)[0] for i in range(len(b.bounds))])
     print(f"\n== Example 2, {label} (bound: {time.perf_counter() - t:.1f} s)")
     print(f"bound: mean {b.bounds.mean():.4f} on [5, 20] s, {b15.mean():.4f} on [15, 20] s")
+    if b.noise is not None:  # what the noise the delay leaves unanswered costs any law
+        nf = b.noise
+        print(
+            f"noise floor (in expectation): {nf.per_time.mean():.4f} at any time, largest "
+            f"error on [5, 20] s {nf.window(5.0).mean():.4f} per follower, "
+            f"{nf.window_swarm(5.0):.4f} over the swarm"
+        )
     print(f"{'law':34s} {'gap 5-20':>9s} {'gap 15-20':>10s} {'max 5-20':>9s} "
           f"{'final':>7s} {'events':>8s} {'wall':>7s}")  # fmt: skip
     for name, sets in ROWS.items():
