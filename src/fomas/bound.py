@@ -38,6 +38,10 @@ How it is computed (:func:`reach`):
 
 The grid default (0.05 s) is fine enough on the shipped scenarios that halving it changes
 no follower's bound by more than 2 % (a test shows it on Example 2).
+
+Where the scenario has plant noise and an input delay, :func:`reach` also computes the
+noise floor (:mod:`fomas.floor`): what the noise the delay leaves unanswered costs any
+controller, in expectation and in probability; :func:`bound_claims` takes its word too.
 """
 
 from __future__ import annotations
