@@ -271,6 +271,14 @@ def _compare_outputs(
                 f"{bound.t_end:g}] s over the smallest any controller reaches (fomas bound; "
                 f"1.0 is optimal), mean over followers; improvement against {baseline!r}"
             )
+            nf = bound.noise
+            if nf is not None and nf.times(bound.t0):
+                print(
+                    f"noise floor (fomas.floor): with the plant noise the input delay leaves "
+                    f"unanswered, no controller's expected max inf-norm error on the window is "
+                    f"below {nf.window_swarm(bound.t0):.3g} over the swarm (the window column's "
+                    f"measure) or {nf.window(bound.t0).mean():.3g} per follower (mean)"
+                )
         for c in claims:
             mark = "holds" if c["holds"] else "FAILS"
             print(f"[{mark}] {c['claim']} ({c['source']}): {c['measured']}")
