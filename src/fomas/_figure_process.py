@@ -156,8 +156,6 @@ class FigureProcess:
         over :data:`MAX_DATASET_BYTES`, or one the process does not take, is kept for
         :meth:`result` to draw in this process.
         """
-        import select
-
         out = Path(out_dir)
         kw = {"realization": realization, "band": band, "dpi": dpi, "figures": figures}
         self._job = (ds, out, kw)
@@ -166,20 +164,46 @@ class FigureProcess:
         try:
             if getattr(ds, "nbytes", 0) > MAX_DATASET_BYTES:
                 raise OSError("too large a dataset to hand over")
-            view = memoryview(pickle.dumps((ds, out, kw), protocol=pickle.HIGHEST_PROTOCOL))
-            os.set_blocking(self._job_w, False)
-            deadline = time.monotonic() + HANDOVER_S
+            self._send(("main", ds, out, kw))
+        except (OSError, pickle.PicklingError, TypeError, AttributeError):
+            self.close()  # the figures are drawn here, by result()
+        else:
+            os.close(self._job_w)
+            self._job_w = None
+
+    def submit_early(
+        self, ds: Any, out_dir: str | os.PathLike[str], figures: Iterable[str], *, dpi: float = 150
+    ) -> None:
+        """Hand the process figures whose data is known before the run (the swarm's graph,
+        :func:`fomas.results.graph_dataset`): it draws them while the command simulates,
+        and leaves them out of :meth:`submit`'s job (the same files either way).
+
+        Only before :meth:`submit`; anything that goes wrong stops the process, and
+        :meth:`result` then draws every figure in this process.
+        """
+        if self._job_w is None or self._job is not None:
+            return
+        kw = {"figures": list(figures), "dpi": dpi}
+        try:
+            self._send(("early", ds, Path(out_dir), kw))
+        except (OSError, pickle.PicklingError, TypeError, AttributeError):
+            self.close()
+
+    def _send(self, message: tuple) -> None:
+        """``message`` pickled, after its length (8 bytes), through the job pipe; waits
+        only while the process reads it, at most :data:`HANDOVER_S` seconds."""
+        import select
+
+        payload = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        os.set_blocking(self._job_w, False)
+        deadline = time.monotonic() + HANDOVER_S
+        for view in (memoryview(len(payload).to_bytes(8, "little")), memoryview(payload)):
             while view:
                 left = deadline - time.monotonic()
                 if left <= 0 or not select.select([], [self._job_w], [], left)[1]:
                     raise OSError("the figure process did not take the job")
                 with contextlib.suppress(BlockingIOError):
                     view = view[os.write(self._job_w, view) :]
-        except (OSError, pickle.PicklingError, TypeError, AttributeError):
-            self.close()  # the figures are drawn here, by result()
-        else:
-            os.close(self._job_w)
-            self._job_w = None
 
     def result(self, out_dir: str | os.PathLike[str] | None = None) -> list[Path]:
         """The paths of the figures, as :func:`fomas.analysis.make_figures` returns them.
@@ -301,23 +325,74 @@ def _serve(job_fd: int, res_fd: int, setup) -> int:  # pragma: no cover - the ch
         from fomas.analysis import figures as fig_mod
 
         fig_mod._warm_up()
-    job = _read_all(job_fd)
-    os.close(job_fd)
-    if not job:
-        return 0  # the command ended without figures
+    early: dict[str, bytes] = {}  # the figures drawn before the run's dataset came
     status, value = "failed", None
     try:
-        ds, out, kw = pickle.loads(job)
-        del job
+        while True:
+            job = _read_message(job_fd)
+            if job is None:
+                return 0  # the command ended without figures
+            kind, ds, out, kw = pickle.loads(job)
+            del job
+            if kind == "main":
+                break
+            early = _draw_early(fig_mod, ds, out, kw, context, drawing)
+        os.close(job_fd)
         with context(), drawing():
-            data, jobs = fig_mod._plan(ds, out, **kw)
-            value = _draw_split(fig_mod, data, jobs)
+            wanted = kw.get("figures")
+            names = list(fig_mod.FIGURES) if wanted is None else (
+                [wanted] if isinstance(wanted, str) else list(wanted)
+            )  # fmt: skip
+            kept = {n: b for n, b in early.items() if n in names}
+            rest = [n for n in names if n not in kept]
+            data, jobs = fig_mod._plan(ds, out, **{**kw, "figures": rest})
+            drawn = _draw_split(fig_mod, data, jobs) if jobs else []
+        done = {p.stem: p for p in drawn}
+        # written last, as the others are: after the command's own files (the results
+        # come first when the disk fills up)
+        for name, png in kept.items():
+            done[name] = fig_mod._write_png(png, out / f"{name}.png")
+        value = [done[n] for n in fig_mod.FIGURES if n in done]
         status = "ok"
     except Exception:
         value = None
     os.write(res_fd, pickle.dumps((status, value)))
     os.close(res_fd)
     return 0
+
+
+def _draw_early(fig_mod, ds, out, kw, context, drawing) -> dict[str, bytes]:  # pragma: no cover
+    """The early figures, drawn here into memory (none where anything fails: the run's
+    job then draws them too); they are written with the run's figures."""
+    try:
+        with context(), drawing():
+            data, jobs = fig_mod._plan(ds, out, **kw)
+            return {job[0]: b for job in jobs if (b := fig_mod._render(data, job)) is not None}
+    except Exception:
+        return {}
+
+
+def _read_message(fd: int) -> bytes | None:
+    """One framed message of the job pipe (None at its end; EOFError when cut short)."""
+    head = _read_exactly(fd, 8)
+    if head is None:
+        return None
+    body = _read_exactly(fd, int.from_bytes(head, "little"))
+    if body is None:
+        raise EOFError("the job pipe ended inside a message")
+    return body
+
+
+def _read_exactly(fd: int, n: int) -> bytes | None:
+    """``n`` bytes of ``fd``, or None if it ends first (at once or midway)."""
+    chunks, got = [], 0
+    while got < n:
+        b = os.read(fd, min(n - got, 1 << 20))
+        if not b:
+            return None
+        chunks.append(b)
+        got += len(b)
+    return b"".join(chunks)
 
 
 def _draw_split(fig_mod, data, jobs: list) -> list[Path]:  # pragma: no cover - the child

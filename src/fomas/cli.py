@@ -136,6 +136,15 @@ def _simulate(sc, sw, progress, **kw):
     return ds, summary(ds), res
 
 
+def _early_figures(figures, sw, path) -> None:
+    """The figures drawn from the swarm alone, handed to the figure process before the
+    run (drawn while it simulates; the same files as after it)."""
+    from fomas.analysis.figures import STATIC
+    from fomas.results import graph_dataset
+
+    figures.submit_early(graph_dataset(sw), path, STATIC)
+
+
 def _figures(figures, ds, path):
     """The run's figures in ``path``: the figure process's, or drawn here."""
     if figures is not None:
@@ -187,6 +196,7 @@ def _run(args, figures) -> int:
         ) as stage:
             if figures is not None:  # stopped before a failed output is removed
                 stage.on_discard(figures.close)
+                _early_figures(figures, sw, stage.path / "figures")
             _interrupt_note(args, f"nothing was written and {out} is as it was")
             ds, summ, res = _simulate(
                 sc, sw, _progress(args.quiet), realization=args.realization,

@@ -20,7 +20,10 @@ import xarray as xr
 from fomas._jit import NJIT_ALLOC
 from fomas.network import hull_distance
 
-__all__ = ["ATTRIBUTES", "VARIABLES", "Recorder", "SimResult", "to_dataset", "unpack_events"]
+__all__ = [
+    "ATTRIBUTES", "VARIABLES", "Recorder", "SimResult", "graph_dataset", "to_dataset",
+    "unpack_events",
+]  # fmt: skip
 
 #: The dataset's variables and their dims (a single realization drops ``realization``).
 VARIABLES = {
@@ -367,6 +370,47 @@ class Recorder:
         )
 
 
+def _graph_variables(swarm) -> dict[str, tuple]:
+    """The communication graph's variables of :func:`to_dataset`."""
+    return {
+        "adjacency": (("follower", "follower_src"), np.asarray(swarm.topology.adjacency)),
+        "pinning": (("follower", "leader"), np.asarray(swarm.topology.pinning)),
+    }
+
+
+def graph_dataset(swarm) -> xr.Dataset:
+    """The communication graph of ``swarm`` as :func:`to_dataset` writes it (``adjacency``,
+    ``pinning``, the ``follower`` and ``leader`` ids), with a one-point ``time``: what the
+    ``graph`` figure draws, known before the run.
+
+    Parameters
+    ----------
+    swarm : fomas.swarm.Swarm
+        The swarm.
+
+    Returns
+    -------
+    xarray.Dataset
+        The graph's variables, the same arrays as in the run's dataset.
+
+    Examples
+    --------
+    >>> from fomas.results import graph_dataset
+    >>> from fomas.scenario import load
+    >>> ds = graph_dataset(load("platoon").swarm())
+    >>> sorted(ds.data_vars), ds.sizes["follower"]
+    (['adjacency', 'pinning'], 6)
+    """
+    return xr.Dataset(
+        _graph_variables(swarm),
+        coords={
+            "time": [0.0],
+            "follower": np.arange(swarm.N),
+            "leader": np.arange(swarm.M),
+        },
+    )
+
+
 def to_dataset(
     result: SimResult,
     swarm: Any,
@@ -466,8 +510,8 @@ def to_dataset(
     ds["event_follower"] = ("event", result.event_follower.astype(np.int32, copy=False))
     ds["event_realization"] = ("event", result.event_realization.astype(np.int32, copy=False))
     ds["alpha"] = (("follower", "leader"), result.alpha)
-    ds["adjacency"] = (("follower", "follower_src"), np.asarray(swarm.topology.adjacency))
-    ds["pinning"] = (("follower", "leader"), np.asarray(swarm.topology.pinning))
+    for name, var in _graph_variables(swarm).items():
+        ds[name] = var
     sat = swarm.saturation
     m = swarm.agents.m
     ds.attrs.update(

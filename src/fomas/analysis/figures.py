@@ -59,6 +59,10 @@ FIGURES = (
     "hull_distance",
 )
 
+#: The figures drawn from the swarm alone (:func:`fomas.results.graph_dataset`), before
+#: the run: ``fomas run`` has them drawn while it simulates.
+STATIC = ("graph",)
+
 WIDTH = 3.5  # in, one journal column
 HEIGHT = 2.6
 FS_LABEL = 8
@@ -850,6 +854,27 @@ def _draw_one(data: _Data, job: tuple[str, Path, float]) -> Path | None:
     if fig is None:
         return None
     _save(fig, path, dpi)
+    return path
+
+
+def _render(data: _Data, job: tuple[str, Path, float]) -> bytes | None:
+    """:func:`_draw_one`'s PNG file, in memory (the same bytes)."""
+    import io
+
+    name, _, dpi = job
+    fig = _DRAW[name](data)
+    if fig is None:
+        return None
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()
+
+
+def _write_png(png: bytes, path: Path) -> Path:
+    """``png`` written as ``path``, atomically (as :func:`_save` writes)."""
+    from fomas.files import atomic_write
+
+    atomic_write(path, lambda p: p.write_bytes(png))
     return path
 
 
