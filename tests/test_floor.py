@@ -110,7 +110,8 @@ def test_no_floor_without_noise_or_delay_and_times_start_late_enough():
     assert noise_floor(load("example2").with_overrides([*TINY, "delay.tau=0"])) is None
     nf = noise_floor(load("example2").with_overrides(TINY))
     assert int(nf.lag[0]) == 25 and int(nf.draws[0]) == 24 and nf.spacing == 30
-    assert nf.last == 150 and nf.times(0.0) == 5  # steps 30, 60, ..., 150: at least 24 in
+    # steps 60, 90, 120, 150: at least 24 draws after START (32) steps
+    assert nf.last == 150 and nf.times(0.0) == 4
     assert nf.times(1.45) == 1 and nf.times(1.51) == 0
 
 
@@ -169,3 +170,127 @@ def test_the_claims_take_the_floors_word():
     assert quiet.noise is None and quiet.to_dict()["noise_floor"] is None
     by = {c["source"]: c for c in bound_claims(quiet, within=1.0, settle_by=1.2)}
     assert by["abstract"]["reachable"] is True and by["table 2"]["reachable"] is True
+
+
+class _Nudged:
+    """The run's own draws, one of them moved by ``delta`` (step ``d``, entry ``idx``)."""
+
+    def __init__(self, inner, d, idx, delta):
+        self.inner, self.d, self.idx, self.delta, self.pos = inner, d, idx, delta, 0
+
+    def next(self):
+        out = self.inner.next().copy()
+        if self.pos == self.d:
+            out[self.idx] += self.delta
+        self.pos += 1
+        return out
+
+    def take(self, m):
+        out = self.inner.take(m).copy()
+        if self.pos <= self.d < self.pos + m:
+            out[self.d - self.pos, self.idx] += self.delta
+        self.pos += m
+        return out
+
+
+@pytest.mark.parametrize(
+    "law",
+    [[], ["controller={ law = 'mpc' }", "trigger={ kind = 'periodic', period = 0.02 }"]],
+    ids=["the file's law", "mpc"],
+)
+def test_no_input_answers_a_draw_within_the_lag(law):
+    """The floor's premise, in the engine: one plant draw moved, no follower's delivered
+    input changes for ``lag`` steps after it, and the follower's state moves by the
+    kernel's response until then."""
+    import time
+
+    from fomas.seeds import realization_seeds
+    from fomas.sim.loop import Run
+
+    sc = load("example2").with_overrides([*TINY, "saturation.limit=1000.0", *law])
+    sim = sc.data["simulation"]
+    h, n_steps = float(sim["h"]), round(float(sim["t_end"]) / float(sim["h"]))
+    sw = sc.swarm()
+    nf = noise_floor(sc)
+    lag, d = int(nf.lag[0]), 60
+    solver = (sim["method"], sim["history"], sim["start"], float(sim["history_tol"]))
+    runs = []
+    for delta in (0.0, 1.0):
+        run = Run(sw, h, n_steps, realization_seeds(int(sim["seed"]), 1), solver)
+        idx = run.sl["v"].start + 1  # follower 0, its velocity
+        run.stepper.noise = _Nudged(run.stepper.noise, d, idx, delta)
+        runs.append(run.loop(1, None, time.perf_counter()))
+    a, b = runs
+    du = np.abs(b.u_sat - a.u_sat).max(axis=(1, 2, 3))
+    assert du[: d + lag + 1].max() == 0.0 and du.max() > 0.0  # answered after lag steps
+    G = noise_kernel(np.asarray(sw.agents.A), np.asarray(sw.sigma), float(sw.q), h, lag,
+                     solver, n_steps)  # fmt: skip
+    dx = b.x[d + 1 : d + lag + 1, 0, 0] - a.x[d + 1 : d + lag + 1, 0, 0]
+    np.testing.assert_allclose(dx, G[:, :, 1], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["pece", "trap"])
+def test_the_kernel_does_not_depend_on_the_start_correction(method):
+    A = np.array([[0.0, 1.0], [-2.5, -0.6]])
+    G = [
+        noise_kernel(A, 0.04, 0.85, 0.01, 30, (method, "auto", s, 1e-12))
+        for s in ("none", "lubich")
+    ]
+    np.testing.assert_allclose(G[0], G[1], rtol=1e-13, atol=1e-17)
+
+
+def _bivariate_box(cov, c):
+    """``P(|X| <= c, |Y| <= c)`` exactly, from Owen's T function."""
+    from scipy.special import ndtr, owens_t
+
+    sa, sb = math.sqrt(cov[0][0]), math.sqrt(cov[1][1])
+    r = cov[0][1] / (sa * sb)
+
+    def phi2(h, k):  # P(X/sa <= h, Y/sb <= k)
+        if h == 0.0 and k == 0.0:
+            return 0.25 + math.asin(r) / (2 * math.pi)
+        q = math.sqrt(1 - r * r)
+        th = owens_t(h, (k - r * h) / (h * q)) if h != 0 else (0.25 if k - r * h > 0 else -0.25)
+        tk = owens_t(k, (h - r * k) / (k * q)) if k != 0 else (0.25 if h - r * k > 0 else -0.25)
+        beta = 0.5 if (h * k < 0 or (h * k == 0 and h + k < 0)) else 0.0
+        return 0.5 * (ndtr(h) + ndtr(k)) - th - tk - beta
+
+    h, k = c / sa, c / sb
+    return phi2(h, k) - phi2(-h, k) - phi2(h, -k) + phi2(-h, -k)
+
+
+@pytest.mark.parametrize(
+    "r,ratio", [(0.999, 10.0), (-0.9999, 2.0), (0.9999, 10.0), (0.3, 1.0), (-0.6, 0.2)]
+)
+def test_pair_cdf_against_the_exact_bivariate_law(r, ratio):
+    cov = [[1.0, r * ratio], [r * ratio, ratio * ratio]]
+    cs = np.array([0.05, 0.3, 1.0, 2.0, 4.0]) * max(1.0, ratio)
+    got = pair_cdf(cov, cs)
+    want = np.array([_bivariate_box(cov, c) for c in cs])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-10)
+
+
+def test_a_follower_without_noise_rules_nothing_out():
+    """A silent follower: no floor of its own, and no claim ruled out by it."""
+    sc = load("example2").with_overrides(
+        [*TINY, "noise.sigma=[[0.04, 0.04], [0.0, 0.0], [0.04, 0.04]]"]
+    )
+    nf = noise_floor(sc)
+    assert nf.per_time[1] == 0.0 and nf.per_time[0] > 0.02
+    assert nf.swarm_below(10.0, 0.5) == 1.0  # any threshold above every floor: no word
+    assert nf.all_within(10.0, 0.5) == 1.0
+    assert 0.0 < nf.swarm_below(0.005, 0.5) < 1.0
+
+
+def test_independent_blocks_multiply():
+    """Three independent pairs of states (a 3-D double integrator's): the law is their
+    product, as close to Monte Carlo as one pair's."""
+    pair = np.array([[1.0, 0.4], [0.4, 0.5]]) * 1e-4
+    cov = np.zeros((6, 6))
+    for k in range(3):
+        cov[2 * k : 2 * k + 2, 2 * k : 2 * k + 2] = pair * (1 + k)
+    nf = _floor(cov)
+    rng = np.random.default_rng(3)
+    Y = np.abs(rng.standard_normal((200000, 6)) @ np.linalg.cholesky(cov).T).max(axis=1)
+    se = 4.0 * Y.std() / math.sqrt(Y.size)
+    assert Y.mean() - se <= nf.per_time[0] <= Y.mean() + se

@@ -29,9 +29,11 @@ causal controller (any information, any law, any trigger):
   swarm-average error below ``c``" Chernoff's bound at each time, for "every follower
   within a band" the product of the followers' ``P(||Z_i||_inf <= band)``.
 
-The law of ``||Z||_inf`` is taken on the pair of states that bounds it best (exact for
-two states): ``P(||Z||_inf <= c) <= P(|Z_a| <= c, |Z_b| <= c)``, tabulated by quadrature,
-with every sum rounded toward the safe side.
+The law of ``||Z||_inf`` is bounded block by block (states with no covariance between
+them are independent): exact for blocks of one or two states, and for larger ones the
+smallest of ``P(|Z_a| <= c, |Z_b| <= c)`` over their pairs. It is tabulated by
+quadrature (to about 1e-14), and every sum over the table is rounded toward the safe
+side.
 
 The plant must be linear and time-invariant (no state-dependent fault), the delay
 constant, and the noise the plant's Brownian term; sensor noise, spoofing and false data
@@ -49,12 +51,23 @@ import numpy as np
 
 from fomas.errors import InputError
 
-__all__ = ["RULED_OUT", "UNLIKELY", "NoiseFloor", "noise_floor", "noise_kernel", "pair_cdf"]
+__all__ = [
+    "RULED_OUT",
+    "START",
+    "UNLIKELY",
+    "NoiseFloor",
+    "noise_floor",
+    "noise_kernel",
+    "pair_cdf",
+]
 
 #: A claim any controller meets with a probability at most this is called unreachable.
 RULED_OUT = 1e-6
 #: ... and one met with a probability at most this is not called reachable (undecided).
 UNLIKELY = 0.05
+#: Steps from the start before a draw's response is shift-invariant: a Lubich start
+#: correction weighs the first few nodes apart (the floor uses no draw before this).
+START = 32
 
 
 class _Draws:
@@ -134,7 +147,7 @@ def noise_kernel(
     sig = np.broadcast_to(np.asarray(sigma, dtype=float), (n,))
     if not np.any(sig > 0):
         return np.zeros((int(steps), n, n))
-    lead = 32  # zero steps first: a Lubich start correction reads the first nodes only
+    lead = START  # zero steps first: a Lubich start correction reads the first nodes only
     total = lead + int(steps) + 1
     method, history, start, tol = solver
     st = Stepper(
@@ -163,8 +176,9 @@ _GL = np.polynomial.legendre.leggauss(96)
 
 def pair_cdf(cov: Any, c: Any) -> np.ndarray:
     """``P(|Z_a| <= c, |Z_b| <= c)`` for a centered Gaussian pair of covariance ``cov``
-    ``(2, 2)``, at each ``c`` (>= 0): the law of ``Z_a`` times the conditional one of
-    ``Z_b`` (Gauss-Legendre over ``|z_a| <= min(c, 8 s_a)``).
+    ``(2, 2)``, at each ``c`` (>= 0): the law of the wider of the two times the
+    conditional one of the other (Gauss-Legendre over ``|z_a| <= min(c, 8 s_a)``, to
+    about 1e-14 against the exact bivariate law, correlation 0.9999 included).
 
     Parameters
     ----------
@@ -191,6 +205,8 @@ def pair_cdf(cov: Any, c: Any) -> np.ndarray:
 
     C = np.asarray(cov, dtype=float)
     c = np.atleast_1d(np.asarray(c, dtype=float))
+    if C[1, 1] > C[0, 0]:  # the wider one outside: the inner law's edge then lies beyond c
+        C = C[::-1, ::-1]
     sa, sb = math.sqrt(max(C[0, 0], 0.0)), math.sqrt(max(C[1, 1], 0.0))
     if sa == 0.0 or sb == 0.0:  # one of the two is 0: the other's law alone
         s = max(sa, sb)
@@ -212,20 +228,27 @@ def pair_cdf(cov: Any, c: Any) -> np.ndarray:
 
 
 class _Law:
-    """The distribution function ``F`` of ``max(|Z_a|, |Z_b|)`` for a follower's best
-    pair of states, on a grid ``c_0 = 0 < ... < c_G`` (``F(c) <= P(||Z||_inf <= c)``)."""
+    """A distribution function ``F >= P(||Z||_inf <= c)`` of a follower's ``Z``, on a
+    grid ``c_0 = 0 < ... < c_G``.
+
+    The states fall into blocks that are independent (no covariance between them); ``F``
+    is the product over the blocks of each block's bound: its exact law for one or two
+    states, the smallest of its pairs' laws (each at least the block's) for more.
+    """
 
     def __init__(self, cov: np.ndarray, top: float) -> None:
-        n = cov.shape[0]
         self.c = np.linspace(0.0, top, GRID)
-        pairs = [(a, b) for a in range(n) for b in range(a + 1, n)] or [(0, 0)]
-        best, best_mean = None, -1.0
-        for a, b in pairs:
-            F = pair_cdf(cov[np.ix_([a, b], [a, b])], self.c)
-            mean = float(np.sum(1.0 - F[1:]) * (self.c[1] - self.c[0]))
-            if mean > best_mean:
-                best, best_mean = F, mean
-        self.F = best
+        self.F = np.ones(GRID)
+        for block in _blocks(cov):
+            if cov[block[0], block[0]] <= 0.0:  # a silent state: no bound from it
+                continue
+            pairs = [(a, b) for i, a in enumerate(block) for b in block[i + 1 :]] or [
+                (block[0], block[0])
+            ]
+            F = np.ones(GRID)
+            for a, b in pairs:
+                F = np.minimum(F, pair_cdf(cov[np.ix_([a, b], [a, b])], self.c))
+            self.F = self.F * F
 
     def at_most(self, c: float) -> float:
         """An upper bound of ``F(c)``: its value at the first grid point ``>= c``."""
@@ -233,12 +256,36 @@ class _Law:
         return float(self.F[k]) if k < self.F.size else 1.0
 
     def laplace(self, u: float) -> float:
-        """An upper bound of ``E e^{-u Y}``: ``sum_k e^{-u c_k} (F_{k+1} - F_k)`` plus the
-        mass beyond the grid at its end (``e^{-u y}`` decreases)."""
+        """An upper bound of ``E e^{-u Y}``: the mass ``F_0`` at 0, ``sum_k e^{-u c_k}
+        (F_{k+1} - F_k)`` and the mass beyond the grid at its end (``e^{-u y}``
+        decreases)."""
         dF = np.diff(self.F)
         return float(
-            np.sum(np.exp(-u * self.c[:-1]) * dF) + math.exp(-u * self.c[-1]) * (1.0 - self.F[-1])
+            self.F[0]
+            + np.sum(np.exp(-u * self.c[:-1]) * dF)
+            + math.exp(-u * self.c[-1]) * (1.0 - self.F[-1])
         )
+
+
+def _blocks(cov: np.ndarray) -> list[list[int]]:
+    """The states grouped into blocks with no covariance between them (connected by
+    nonzero entries), each in order."""
+    n = cov.shape[0]
+    seen, out = set(), []
+    for a in range(n):
+        if a in seen:
+            continue
+        block, todo = [], [a]
+        seen.add(a)
+        while todo:
+            b = todo.pop()
+            block.append(b)
+            for j in np.flatnonzero(cov[b] != 0.0):
+                if int(j) not in seen:
+                    seen.add(int(j))
+                    todo.append(int(j))
+        out.append(sorted(block))
+    return out
 
 
 def _max_mean(laws: list, K: int) -> float:
@@ -302,8 +349,8 @@ class NoiseFloor:
     >>> from fomas.floor import NoiseFloor
     >>> nf = NoiseFloor(lag=np.array([26]), draws=np.array([25]),
     ...                 cov=np.array([1e-4 * np.eye(2)]), h=0.01, spacing=30, last=300)
-    >>> nf.times(0.0), nf.times(2.0)  # from step 25, and from step 200
-    (10, 4)
+    >>> nf.times(0.0), nf.times(2.0)  # from step 57 (25 draws after START), and from 200
+    (9, 4)
     >>> np.round(nf.per_time, 4)  # E max(|Z_1|, |Z_2|) = 1.128 s, less the sum's rounding
     array([0.0113])
     """
@@ -322,7 +369,8 @@ class NoiseFloor:
 
     @cached_property
     def _laws(self) -> list:
-        """Each follower's law of ``||Z||_inf`` (a lower bound of it), on one grid."""
+        """Each follower's bound of the law of ``||Z||_inf`` (a distribution function at
+        least its own), on one grid."""
         top = float(self.std.max()) * 12.0 if self.std.size else 1.0
         top = top if top > 0 else 1.0
         cache: dict[bytes, _Law] = {}
@@ -336,7 +384,7 @@ class NoiseFloor:
     @property
     def per_time(self) -> np.ndarray:
         """``(N,)``: no controller's ``E ||e_i(t)||_inf`` is below this, at any time
-        ``draws`` steps or more after the start."""
+        ``draws + START`` steps or more after the start."""
         return np.array([_max_mean([law], 1) for law in self._law_list()])
 
     def times(self, t_from: float) -> int:
@@ -351,11 +399,12 @@ class NoiseFloor:
         -------
         int
             The times ``spacing`` steps apart, back from ``last``, in ``[t_from,
-            t_end]`` and at least ``draws`` steps after the start (0 without a floor).
+            t_end]`` and at least ``draws + START`` steps after the start (0 without a
+            floor).
         """
         if self.spacing <= 0 or not np.any(self.draws > 0):
             return 0
-        first = max(math.ceil(t_from / self.h - 1e-9), int(self.draws.max()))
+        first = max(math.ceil(t_from / self.h - 1e-9), int(self.draws.max()) + START)
         if first > self.last:
             return 0
         return (self.last - first) // self.spacing + 1
