@@ -37,8 +37,10 @@ def test_the_kernel_is_the_engines_own_noise_response(history):
     noisy = replace(quiet, sigma=sw.sigma)
     seeds = realization_seeds(int(sim["seed"]), 1)
     solver = (sim["method"], sim["history"], sim["start"], float(sim["history_tol"]))
-    kw = dict(seeds=seeds, method=sim["method"], history=sim["history"], start=sim["start"],
-              history_tol=float(sim["history_tol"]), save_every=1)  # fmt: skip
+    kw = {
+        "seeds": seeds, "method": sim["method"], "history": sim["history"],
+        "start": sim["start"], "history_tol": float(sim["history_tol"]), "save_every": 1,
+    }  # fmt: skip
     dx = simulate(noisy, T, h, **kw).x[:, 0] - simulate(quiet, T, h, **kw).x[:, 0]
     # the draws of the run's state vector, as its stepper takes them
     run = Run(noisy, h, n_steps, seeds, solver)
@@ -57,7 +59,8 @@ def test_the_kernel_is_the_engines_own_noise_response(history):
 def test_the_kernel_at_order_one_is_euler_maruyama():
     G = noise_kernel(np.zeros((2, 2)), [0.5, 0.0], 1.0, 0.01, 4)
     np.testing.assert_allclose(G[:, 0, 0], 0.05, rtol=1e-14)
-    assert not G[:, 1].any() and not G[:, :, 1].any()  # no noise on the second state
+    assert not G[:, 1].any()
+    assert not G[:, :, 1].any()
 
 
 def test_pair_cdf_against_closed_forms():
@@ -94,11 +97,13 @@ def test_the_floors_statistics_against_monte_carlo():
         (nf.window_swarm(3.0), Y.max(axis=(1, 2)).mean()),
     ):
         se = 4.0 * mc / math.sqrt(Y.shape[0])
-        assert got <= mc + se and got >= 0.99 * mc
+        assert got <= mc + se
+        assert got >= 0.99 * mc
     for c in (0.008, 0.010):  # Chernoff: above the frequency, at each time
         freq = (Y.mean(axis=2) < c).mean()
         p1 = nf.swarm_below(c, 5.95)  # one time: step 600
-        assert nf.times(5.95) == 1 and p1 >= freq
+        assert nf.times(5.95) == 1
+        assert p1 >= freq
     band = 0.015
     freq = (Y[:, 0] <= band).all(axis=1).mean()
     assert nf.all_within(band, 5.95) >= freq
@@ -109,10 +114,14 @@ def test_no_floor_without_noise_or_delay_and_times_start_late_enough():
     assert noise_floor(load("example2").with_overrides([*TINY, "noise.sigma=0"])) is None
     assert noise_floor(load("example2").with_overrides([*TINY, "delay.tau=0"])) is None
     nf = noise_floor(load("example2").with_overrides(TINY))
-    assert int(nf.lag[0]) == 25 and int(nf.draws[0]) == 24 and nf.spacing == 30
+    assert int(nf.lag[0]) == 25
+    assert int(nf.draws[0]) == 24
+    assert nf.spacing == 30
     # steps 60, 90, 120, 150: at least 24 draws after START (32) steps
-    assert nf.last == 150 and nf.times(0.0) == 4
-    assert nf.times(1.45) == 1 and nf.times(1.51) == 0
+    assert nf.last == 150
+    assert nf.times(0.0) == 4
+    assert nf.times(1.45) == 1
+    assert nf.times(1.51) == 0
 
 
 #: Followers that start on their target, which moves as they do: every error is noise.
@@ -157,9 +166,11 @@ def test_the_claims_take_the_floors_word():
 
     sc = load("example2").with_overrides([*ON_TARGET, 'trigger={ kind = "periodic" }'])
     b = reach(sc, t0=1.0)
-    assert b.swarm_mean_bound < 1e-6 and b.noise.times(1.0) == 11
+    assert b.swarm_mean_bound < 1e-6
+    assert b.noise.times(1.0) == 11
     by = {c["source"]: c for c in bound_claims(b, within=1.0, settle_by=1.2)}
-    assert by["abstract"]["reachable"] is None and by["abstract"]["verdict"] == "undecided"
+    assert by["abstract"]["reachable"] is None
+    assert by["abstract"]["verdict"] == "undecided"
     assert "with probability at most 0.0035" in by["abstract"]["measured"]
     assert by["table 2"]["reachable"] is False
     assert by["table 2"]["verdict"] == "no controller's"
@@ -167,9 +178,11 @@ def test_the_claims_take_the_floors_word():
     assert doc["noise_floor"]["times_in_window"] == 11
     assert doc["noise_floor"]["followers"][0]["any_time"] == pytest.approx(0.0283, abs=1e-4)
     quiet = reach(sc.with_overrides(["noise.sigma=0"]), t0=1.0)
-    assert quiet.noise is None and quiet.to_dict()["noise_floor"] is None
+    assert quiet.noise is None
+    assert quiet.to_dict()["noise_floor"] is None
     by = {c["source"]: c for c in bound_claims(quiet, within=1.0, settle_by=1.2)}
-    assert by["abstract"]["reachable"] is True and by["table 2"]["reachable"] is True
+    assert by["abstract"]["reachable"] is True
+    assert by["table 2"]["reachable"] is True
 
 
 class _Nudged:
@@ -222,7 +235,8 @@ def test_no_input_answers_a_draw_within_the_lag(law):
         runs.append(run.loop(1, None, time.perf_counter()))
     a, b = runs
     du = np.abs(b.u_sat - a.u_sat).max(axis=(1, 2, 3))
-    assert du[: d + lag + 1].max() == 0.0 and du.max() > 0.0  # answered after lag steps
+    assert du[: d + lag + 1].max() == 0.0
+    assert du.max() > 0.0
     G = noise_kernel(np.asarray(sw.agents.A), np.asarray(sw.sigma), float(sw.q), h, lag,
                      solver, n_steps)  # fmt: skip
     dx = b.x[d + 1 : d + lag + 1, 0, 0] - a.x[d + 1 : d + lag + 1, 0, 0]
@@ -260,7 +274,7 @@ def _bivariate_box(cov, c):
 
 
 @pytest.mark.parametrize(
-    "r,ratio", [(0.999, 10.0), (-0.9999, 2.0), (0.9999, 10.0), (0.3, 1.0), (-0.6, 0.2)]
+    ("r", "ratio"), [(0.999, 10.0), (-0.9999, 2.0), (0.9999, 10.0), (0.3, 1.0), (-0.6, 0.2)]
 )
 def test_pair_cdf_against_the_exact_bivariate_law(r, ratio):
     cov = [[1.0, r * ratio], [r * ratio, ratio * ratio]]
@@ -276,7 +290,8 @@ def test_a_follower_without_noise_rules_nothing_out():
         [*TINY, "noise.sigma=[[0.04, 0.04], [0.0, 0.0], [0.04, 0.04]]"]
     )
     nf = noise_floor(sc)
-    assert nf.per_time[1] == 0.0 and nf.per_time[0] > 0.02
+    assert nf.per_time[1] == 0.0
+    assert nf.per_time[0] > 0.02
     assert nf.swarm_below(10.0, 0.5) == 1.0  # any threshold above every floor: no word
     assert nf.all_within(10.0, 0.5) == 1.0
     assert 0.0 < nf.swarm_below(0.005, 0.5) < 1.0
