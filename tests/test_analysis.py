@@ -747,13 +747,12 @@ assert gone(pid)
 
 # the graph handed over before the run, as fomas run does: drawn at once, the same files
 import time
-from fomas.analysis.figures import STATIC
 from fomas.results import graph_dataset
 from fomas.scenario import load
 
 early = graph_dataset(load("example1").with_overrides(["simulation.t_end=1"]).swarm())
 with fp.FigureProcess.start() as proc:
-    proc.submit_early(early, tmp / "early", STATIC)
+    proc.submit_early(early, tmp / "early", fp.EARLY)
     time.sleep(0.5)  # drawn meanwhile, kept in memory: nothing is written before the run's
     assert not list((tmp / "early").glob("*"))
     proc.submit(ds, tmp / "early")
@@ -761,17 +760,17 @@ with fp.FigureProcess.start() as proc:
 
 # the early figure is the one drawn: another swarm's graph handed early is what is kept
 other = graph_dataset(load("example2").swarm())
-want = make_figures(other, tmp / "other_ref", figures=list(STATIC))[0].read_bytes()
+want = make_figures(other, tmp / "other_ref", figures=list(fp.EARLY))[0].read_bytes()
 assert want != here["graph.png"]
 with fp.FigureProcess.start() as proc:
-    proc.submit_early(other, tmp / "other", STATIC)
+    proc.submit_early(other, tmp / "other", fp.EARLY)
     proc.submit(ds, tmp / "other")
     got = {p.name: p.read_bytes() for p in proc.result()}
 assert got.pop("graph.png") == want and got == {k: v for k, v in here.items() if k != "graph.png"}
 
 # an early job the process cannot draw: left to the run's job, the same files
 with fp.FigureProcess.start() as proc:
-    proc.submit_early("not a dataset", tmp / "early_bad", STATIC)
+    proc.submit_early("not a dataset", tmp / "early_bad", fp.EARLY)
     proc.submit(ds, tmp / "early_bad")
     same(proc.result(), "early_bad")
     assert proc.pid is None

@@ -293,11 +293,13 @@ def test_run_in_a_fresh_process_writes_without_importing_dask(tmp_path):
         f"rc = cli.main(['run', 'platoon', '--out', {str(tmp_path / 'a')!r}, '--quiet',\n"
         "               '--set', 'simulation.t_end=0.2'])\n"
         "print(rc, *(sys.modules.get(m) is not None for m in ('dask', 'distributed')))\n"
+        "from fomas._figure_process import figure_workers\n"  # where the figure process
+        "print(figure_workers(2) < 2 or 'matplotlib' not in sys.modules)\n"  # draws: not here
         "import dask\n"
         "print(dask.__name__)\n"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert r.stdout.split() == ["0", "False", "False", "dask"]
+    assert r.stdout.split() == ["0", "False", "False", "True", "dask"]
     # called from Python, main leaves xarray knowing Dask (its later work may need it)
     code = (
         "import numpy as np\n"

@@ -27,11 +27,15 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["MAX_DATASET_BYTES", "FigureProcess", "figure_workers"]
+__all__ = ["EARLY", "MAX_DATASET_BYTES", "FigureProcess", "figure_workers"]
 
 #: The largest dataset handed to the figure process (pickled, in memory, through a pipe);
 #: larger ones are drawn in the command's own process.
 MAX_DATASET_BYTES = 128 * 2**20
+
+#: The figures drawn from the swarm alone (:func:`fomas.results.graph_dataset`), before
+#: the run: ``fomas run`` hands them over first (:meth:`FigureProcess.submit_early`).
+EARLY = ("graph",)
 
 #: The longest :meth:`FigureProcess.submit` waits for the process to take the dataset
 #: (it is then still importing; the figures are then drawn in the command's process).

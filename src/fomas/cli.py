@@ -139,10 +139,10 @@ def _simulate(sc, sw, progress, **kw):
 def _early_figures(figures, sw, path) -> None:
     """The figures drawn from the swarm alone, handed to the figure process before the
     run (drawn while it simulates; the same files as after it)."""
-    from fomas.analysis.figures import STATIC
-    from fomas.results import graph_dataset
+    from fomas._figure_process import EARLY
+    from fomas.results import graph_dataset  # (matplotlib stays out of this process)
 
-    figures.submit_early(graph_dataset(sw), path, STATIC)
+    figures.submit_early(graph_dataset(sw), path, EARLY)
 
 
 def _figures(figures, ds, path):

@@ -59,10 +59,6 @@ FIGURES = (
     "hull_distance",
 )
 
-#: The figures drawn from the swarm alone (:func:`fomas.results.graph_dataset`), before
-#: the run: ``fomas run`` has them drawn while it simulates.
-STATIC = ("graph",)
-
 WIDTH = 3.5  # in, one journal column
 HEIGHT = 2.6
 FS_LABEL = 8
