@@ -824,3 +824,38 @@ def test_figures_from_the_figure_process_are_those_drawn_here(tmp_path):
     )
     assert r.returncode == 0, r.stderr[-3000:]
     assert r.stdout.strip() == "ok", r.stderr[-3000:]
+
+
+def test_the_figure_process_ends_with_its_command(tmp_path):
+    """A command killed outright (SIGKILL: no handler runs) just after handing over its
+    figures takes the figure process with it: no figure is written into the output the
+    command left (an orphan would draw and write them all)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = _example1_run(tmp_path)
+    figs = tmp_path / "orphan"
+    code = (
+        "import os, sys, time, warnings\n"
+        "warnings.simplefilter('ignore')\n"
+        "os.environ['FOMAS_FIGURE_WORKERS'] = '2'\n"
+        "import xarray as xr\n"
+        "import fomas._figure_process as fp\n"
+        "proc = fp.FigureProcess.start()\n"
+        f"ds = xr.load_dataset({str(out / 'results.nc')!r}, engine='scipy')\n"
+        "time.sleep(2.0)  # the process has imported what it draws with\n"
+        f"proc and proc.submit(ds, {str(figs)!r})\n"
+        "print(proc.pid if proc else 0, flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    with p.stdout:
+        pid = int(p.stdout.readline())
+        p.send_signal(signal.SIGKILL)
+        p.wait()
+    if pid == 0:
+        pytest.skip("no figure process here (one core, or no fork)")
+    time.sleep(3.0)  # an orphan would have drawn and written them by now
+    assert not list(figs.glob("*.png"))

@@ -126,10 +126,12 @@ class FigureProcess:
             return None
         job_r, job_w = os.pipe()
         res_r, res_w = os.pipe()
+        parent = os.getpid()
         pid = os.fork()
         if pid == 0:  # pragma: no cover - the child's side (its effects are tested)
             code = 1
             try:
+                _die_with(parent, signal.SIGTERM)
                 os.close(job_w)
                 os.close(res_r)
                 code = _serve(job_r, res_w, setup)
@@ -294,6 +296,19 @@ def _on_term(signum, frame) -> None:  # pragma: no cover - runs in the figure pr
     os._exit(1)
 
 
+def _die_with(parent: int, sig: int) -> None:  # pragma: no cover - in the forked processes
+    """End this process (by ``sig``) when its ``parent`` ends, so that an orphan never
+    writes into an output its killed command left (Linux's ``PR_SET_PDEATHSIG``; a
+    parent already gone ends it at once)."""
+    import ctypes
+
+    # not Linux (no prctl): the pipes' ends still stop the process once it reads them
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(sig), 0, 0, 0)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:
+        os._exit(1)
+
+
 def _main_thread() -> bool:
     """Whether this is the main thread (where the command's signals are handled)."""
     import threading
@@ -370,7 +385,7 @@ def _draw_early(fig_mod, ds, out, kw, context, drawing) -> dict[str, bytes]:  # 
     job then draws them too); they are written with the run's figures."""
     try:
         with context(), drawing():
-            data, jobs = fig_mod._plan(ds, out, **kw)
+            data, jobs = fig_mod._plan(ds, out, **kw, make=False)  # nothing on disk yet
             return {job[0]: b for job in jobs if (b := fig_mod._render(data, job)) is not None}
     except Exception:
         return {}
@@ -412,10 +427,12 @@ def _draw_split(fig_mod, data, jobs: list) -> list[Path]:  # pragma: no cover - 
     res_r, res_w = os.pipe()
     old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGTERM})
     try:
+        me = os.getpid()
         pid = os.fork()
         if pid == 0:
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            _die_with(me, signal.SIGKILL)
             payload = ("failed", None)
             try:
                 os.close(res_r)

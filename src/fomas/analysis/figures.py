@@ -807,9 +807,10 @@ def _plan(
     band: float = 0.02,
     dpi: float = 150,
     figures: Iterable[str] | None = None,
+    make: bool = True,
 ) -> tuple[_Data, list[tuple[str, Path, float]]]:
     """:func:`make_figures`'s checks, its data and its jobs ``(name, path, dpi)``; creates
-    ``out_dir``."""
+    ``out_dir`` (unless ``make`` is False: for figures drawn into memory)."""
     if not isinstance(ds, xr.Dataset):
         raise InputError(f"`ds` must be an xarray.Dataset, got {type(ds).__name__}")
     band = positive_float("band", band)
@@ -828,7 +829,8 @@ def _plan(
         raise InputError("the dataset lacks the `time` coordinate")
     data = _Data(sub, band)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if make:
+        out.mkdir(parents=True, exist_ok=True)
     return data, [(name, out / f"{name}.png", float(dpi)) for name in FIGURES if name in names]
 
 
