@@ -345,6 +345,7 @@ def _serve(job_fd: int, res_fd: int, setup) -> int:  # pragma: no cover - the ch
 
         fig_mod._warm_up()
     early: dict[str, bytes] = {}  # the figures drawn before the run's dataset came
+    early_at: tuple = ()  # ... for this folder and resolution
     status, value = "failed", None
     try:
         while True:
@@ -356,13 +357,15 @@ def _serve(job_fd: int, res_fd: int, setup) -> int:  # pragma: no cover - the ch
             if kind == "main":
                 break
             early = _draw_early(fig_mod, ds, out, kw, context, drawing)
+            early_at = (out, kw.get("dpi"))
         os.close(job_fd)
         with context(), drawing():
             wanted = kw.get("figures")
             names = list(fig_mod.FIGURES) if wanted is None else (
                 [wanted] if isinstance(wanted, str) else list(wanted)
             )  # fmt: skip
-            kept = {n: b for n, b in early.items() if n in names}
+            same = early_at == (out, kw.get("dpi"))
+            kept = {n: b for n, b in early.items() if n in names and same}
             rest = [n for n in names if n not in kept]
             data, jobs = fig_mod._plan(ds, out, **{**kw, "figures": rest})
             drawn = _draw_split(fig_mod, data, jobs) if jobs else []
