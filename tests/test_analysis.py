@@ -768,6 +768,14 @@ with fp.FigureProcess.start() as proc:
     got = {p.name: p.read_bytes() for p in proc.result()}
 assert got.pop("graph.png") == want and got == {k: v for k, v in here.items() if k != "graph.png"}
 
+# a large swarm's graph: not handed over early, drawn with the rest, the same files
+import numpy as np
+big = xr.Dataset({"adjacency": (("follower", "follower_src"), np.zeros((400, 400)))})
+with fp.FigureProcess.start() as proc:
+    proc.submit_early(big, tmp / "early_big", fp.EARLY)
+    proc.submit(ds, tmp / "early_big")
+    same(proc.result(), "early_big")
+
 # an early job the process cannot draw: left to the run's job, the same files
 with fp.FigureProcess.start() as proc:
     proc.submit_early("not a dataset", tmp / "early_bad", fp.EARLY)
@@ -859,3 +867,25 @@ def test_the_figure_process_ends_with_its_command(tmp_path):
         pytest.skip("no figure process here (one core, or no fork)")
     time.sleep(3.0)  # an orphan would have drawn and written them by now
     assert not list(figs.glob("*.png"))
+
+
+def test_a_large_early_job_never_waits_on_the_figure_process():
+    """Handing a large swarm's graph over early would wait until the process, still
+    importing matplotlib, reads it: it is kept for the run's job instead, at once."""
+    import subprocess
+    import sys
+
+    code = (
+        "import os, time\n"
+        "os.environ['FOMAS_FIGURE_WORKERS'] = '2'\n"
+        "import numpy as np, xarray as xr\n"
+        "import fomas._figure_process as fp\n"
+        "big = xr.Dataset({'adjacency': (('follower', 'follower_src'), np.zeros((400, 400)))})\n"
+        "proc = fp.FigureProcess.start()\n"
+        "t = time.monotonic()\n"
+        "proc and proc.submit_early(big, '/nonexistent/figures', fp.EARLY)\n"
+        "print(proc is None or time.monotonic() - t < 0.2, proc is None or proc.pid is not None)\n"
+        "proc and proc.close()\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.stdout.split() == ["True", "True"], r.stdout + r.stderr[-2000:]

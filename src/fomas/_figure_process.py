@@ -37,6 +37,10 @@ MAX_DATASET_BYTES = 128 * 2**20
 #: the run: ``fomas run`` hands them over first (:meth:`FigureProcess.submit_early`).
 EARLY = ("graph",)
 
+#: The largest early job: one that fits in an empty pipe, so that handing it over never
+#: waits on the process (still importing then); a larger one is drawn with the rest.
+EARLY_MAX_BYTES = 16 * 1024
+
 #: The longest :meth:`FigureProcess.submit` waits for the process to take the dataset
 #: (it is then still importing; the figures are then drawn in the command's process).
 HANDOVER_S = 30.0
@@ -191,9 +195,18 @@ class FigureProcess:
             return
         kw = {"figures": list(figures), "dpi": dpi}
         try:
-            self._send(("early", ds, Path(out_dir), kw))
-        except (OSError, pickle.PicklingError, TypeError, AttributeError):
-            self.close()
+            payload = pickle.dumps(("early", ds, Path(out_dir), kw), pickle.HIGHEST_PROTOCOL)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            return  # drawn with the rest
+        if len(payload) + 8 > EARLY_MAX_BYTES:
+            return  # (a large swarm's graph) drawn with the rest: no wait here
+        message = len(payload).to_bytes(8, "little") + payload
+        try:
+            os.set_blocking(self._job_w, False)
+            if os.write(self._job_w, message) != len(message):  # an empty pipe takes it whole
+                raise OSError("the early job was cut")
+        except OSError:
+            self.close()  # the stream is broken: everything is drawn here, by result()
 
     def _send(self, message: tuple) -> None:
         """``message`` pickled, after its length (8 bytes), through the job pipe; waits
