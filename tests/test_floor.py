@@ -208,8 +208,12 @@ class _Nudged:
 
 @pytest.mark.parametrize(
     "law",
-    [[], ["controller={ law = 'mpc' }", "trigger={ kind = 'periodic', period = 0.02 }"]],
-    ids=["the file's law", "mpc"],
+    [
+        [],
+        ["controller={ law = 'mpc' }", "trigger={ kind = 'periodic', period = 0.02 }"],
+        ["delay={ kind = 'sinusoid', mean = 0.3, amplitude = 0.05, omega = 2.0 }"],
+    ],
+    ids=["the file's law", "mpc", "a varying delay"],
 )
 def test_no_input_answers_a_draw_within_the_lag(law):
     """The floor's premise, in the engine: one plant draw moved, no follower's delivered
@@ -226,6 +230,8 @@ def test_no_input_answers_a_draw_within_the_lag(law):
     sw = sc.swarm()
     nf = noise_floor(sc)
     lag, d = int(nf.lag[0]), 60
+    # 0.25 s, or a varying delay's smallest on the run's 1.5 s: 0.3 + 0.05 sin(2t) >= 0.3
+    assert lag == (30 if "sinusoid" in str(law) else 25)
     solver = (sim["method"], sim["history"], sim["start"], float(sim["history_tol"]))
     runs = []
     for delta in (0.0, 1.0):

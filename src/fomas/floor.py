@@ -35,9 +35,10 @@ smallest of ``P(|Z_a| <= c, |Z_b| <= c)`` over their pairs. It is tabulated by
 quadrature (to about 1e-14), and every sum over the table is rounded toward the safe
 side.
 
-The plant must be linear and time-invariant (no state-dependent fault), the delay
-constant, and the noise the plant's Brownian term; sensor noise, spoofing and false data
-only take information away from the controller, so the floor holds with them too.
+The plant must be linear and time-invariant (no state-dependent fault), and the noise the
+plant's Brownian term; a varying delay counts with its smallest value. Sensor noise,
+spoofing and false data only take information away from the controller, so the floor
+holds with them too.
 """
 
 from __future__ import annotations
@@ -518,8 +519,8 @@ class NoiseFloor:
 
 def noise_floor(sc: Any, *, save_every: int | None = None) -> NoiseFloor | None:
     """The noise floor of a scenario, or None where it has none (no plant noise, an input
-    delay of under two steps) or where it does not apply (a varying delay, a
-    state-dependent fault).
+    delay of under two steps) or where it does not apply (a state-dependent fault). A
+    varying delay counts with its smallest value at the run's steps.
 
     Parameters
     ----------
@@ -553,9 +554,14 @@ def noise_floor(sc: Any, *, save_every: int | None = None) -> NoiseFloor | None:
     sigma = np.broadcast_to(np.asarray(sw.sigma, dtype=float), (N, n))
     if not np.any(sigma > 0) or sw.delay is None:
         return None
-    if not isinstance(sw.delay, ConstantDelay) or sw.fault.Delta is not None:
+    if sw.fault.Delta is not None:
         return None
-    tau = np.broadcast_to(np.asarray(sw.delay(0.0), dtype=float).reshape(-1), (N,))
+    if isinstance(sw.delay, ConstantDelay):
+        tau = np.broadcast_to(np.asarray(sw.delay(0.0), dtype=float).reshape(-1), (N,))
+    else:  # a varying delay: its smallest value at the run's steps (the lag never shorter)
+        steps = np.arange(round(T / h) + 1) * h
+        tau = np.min([np.broadcast_to(np.asarray(sw.delay(t), float).reshape(-1), (N,))
+                      for t in steps], axis=0)  # fmt: skip
     lag = np.ceil(tau / h - 1e-9).astype(np.int64)
     # one count for all: a follower's input may use another's state from its own lag
     # back, so the swarm's statements need every unanswered draw older than every lag
