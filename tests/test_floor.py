@@ -315,3 +315,18 @@ def test_independent_blocks_multiply():
     Y = np.abs(rng.standard_normal((200000, 6)) @ np.linalg.cholesky(cov).T).max(axis=1)
     se = 4.0 * Y.std() / math.sqrt(Y.size)
     assert Y.mean() - se <= nf.per_time[0] <= Y.mean() + se
+
+
+def test_a_quiet_follower_beside_a_loud_one_keeps_its_own_floor():
+    """Each follower's own statements use its own grid: a follower with 1000 times less
+    noise than another gets the floor it would get alone."""
+    loud, quiet = np.eye(2) * 1e-4, np.eye(2) * 1e-10
+    both = NoiseFloor(
+        lag=np.full(2, 26), draws=np.full(2, 25), cov=np.array([loud, quiet]), h=0.01,
+        spacing=30, last=600,
+    )  # fmt: skip
+    alone = _floor(quiet)
+    assert both.per_time[1] == pytest.approx(alone.per_time[0], rel=1e-12)
+    assert both.window(3.0)[1] == pytest.approx(alone.window(3.0)[0], rel=1e-12)
+    assert both.per_time[1] == pytest.approx(1.128e-5, rel=2e-3)  # E max(|Z1|, |Z2|)
+    assert both.window_swarm(3.0) >= both.window(3.0)[0]

@@ -310,7 +310,7 @@ def _mean_below(laws: list, c: float) -> float:
     M = len(laws)
     if M == 0 or c <= 0.0:
         return 0.0 if M else 1.0
-    scale = float(laws[0].c[-1]) / 20.0
+    scale = max(float(law.c[-1]) for law in laws) / 20.0  # u spans the widest law's range
 
     def log_bound(logu: float) -> float:
         u = math.exp(logu) / scale
@@ -368,19 +368,35 @@ class NoiseFloor:
         """``(N, n)``: the standard deviation of each state of ``Z``."""
         return np.sqrt(np.maximum(np.einsum("iaa->ia", self.cov), 0.0))
 
-    @cached_property
-    def _laws(self) -> list:
+    def _grid_laws(self, top: float | None) -> list:
         """Each follower's bound of the law of ``||Z||_inf`` (a distribution function at
-        least its own), on one grid."""
-        top = float(self.std.max()) * 12.0 if self.std.size else 1.0
-        top = top if top > 0 else 1.0
+        least its own), on a grid to ``top`` (None: each on its own, to 12 of its
+        standard deviations)."""
         cache: dict[bytes, _Law] = {}
+        out = []
         for C in self.cov:
-            cache.setdefault(C.tobytes(), _Law(C, top))
-        return [cache[C.tobytes()] for C in self.cov]
+            s = float(np.sqrt(np.maximum(np.diag(C), 0.0)).max()) if C.size else 0.0
+            t = top if top is not None else 12.0 * s
+            key = C.tobytes()
+            if key not in cache:
+                cache[key] = _Law(C, t if t > 0 else 1.0)
+            out.append(cache[key])
+        return out
+
+    @cached_property
+    def _own(self) -> list:
+        """The followers' laws, each on its own grid (a follower's own statements)."""
+        return self._grid_laws(None)
+
+    @cached_property
+    def _shared(self) -> list:
+        """The followers' laws on one grid, to 12 of the largest standard deviations (the
+        swarm's largest error, a product over followers)."""
+        top = float(self.std.max()) * 12.0 if self.std.size else 1.0
+        return self._grid_laws(top if top > 0 else 1.0)
 
     def _law_list(self) -> list:
-        return self._laws
+        return self._own
 
     @property
     def per_time(self) -> np.ndarray:
@@ -442,7 +458,7 @@ class NoiseFloor:
             No controller's ``E max_i max_{t in [t_from, t_end]} ||e_i(t)||_inf`` is
             below it (the followers' increments are independent).
         """
-        return _max_mean(self._law_list(), self.times(t_from))
+        return _max_mean(self._shared, self.times(t_from))
 
     def swarm_below(self, c: float, t_from: float) -> float:
         """How likely any controller keeps the swarm-average error below a threshold.
