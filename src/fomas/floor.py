@@ -395,14 +395,11 @@ class NoiseFloor:
         top = float(self.std.max()) * 12.0 if self.std.size else 1.0
         return self._grid_laws(top if top > 0 else 1.0)
 
-    def _law_list(self) -> list:
-        return self._own
-
     @property
     def per_time(self) -> np.ndarray:
         """``(N,)``: no controller's ``E ||e_i(t)||_inf`` is below this, at any time
         ``draws + START`` steps or more after the start."""
-        return np.array([_max_mean([law], 1) for law in self._law_list()])
+        return np.array([_max_mean([law], 1) for law in self._own])
 
     def times(self, t_from: float) -> int:
         """How many of the bound's times lie in a window.
@@ -442,7 +439,7 @@ class NoiseFloor:
             copies of ``||Z_i||_inf``).
         """
         K = self.times(t_from)
-        return np.array([_max_mean([law], K) for law in self._law_list()])
+        return np.array([_max_mean([law], K) for law in self._own])
 
     def window_swarm(self, t_from: float) -> float:
         """The floor of the swarm's largest error on a window.
@@ -477,7 +474,7 @@ class NoiseFloor:
             every one of the :meth:`times` (Chernoff's bound at each, multiplied).
         """
         K = self.times(t_from)
-        return _mean_below(self._law_list(), c) ** K if K else 1.0
+        return _mean_below(self._own, c) ** K if K else 1.0
 
     def all_within(self, band: float, t_from: float) -> float:
         """How likely any controller keeps every follower within a band.
@@ -498,7 +495,7 @@ class NoiseFloor:
         K = self.times(t_from)
         if not K:
             return 1.0
-        logp = sum(math.log(max(law.at_most(band), 1e-300)) for law in self._law_list())
+        logp = sum(math.log(max(law.at_most(band), 1e-300)) for law in self._own)
         return math.exp(K * logp)
 
     def to_dict(self, t0: float) -> dict[str, Any]:
