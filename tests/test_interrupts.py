@@ -132,22 +132,3 @@ def test_ctrl_c_to_the_whole_process_group(tmp_path, reference):
         if rc == 130:
             assert err.splitlines()[-1].startswith("fomas: interrupted; "), err
         _check_store(out)
-
-
-def test_a_ctrl_c_python_cannot_raise_reaches_the_command():
-    # a KeyboardInterrupt in a weakref callback (the import system's module locks, while
-    # the command imports) is "unraisable": it is handed back to the main flow instead of
-    # being printed as a traceback and dropped
-    import types
-
-    from fomas.cli import _interrupt_unraisable
-
-    seen = []
-    hook = _interrupt_unraisable(seen.append)
-    other = types.SimpleNamespace(exc_value=ValueError("x"))
-    hook(other)
-    assert seen == [other]
-    with pytest.raises(KeyboardInterrupt):  # noqa: PT012 - raised at a later bytecode
-        hook(types.SimpleNamespace(exc_value=KeyboardInterrupt()))
-        for _ in range(1000):
-            time.sleep(0.001)

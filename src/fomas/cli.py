@@ -707,51 +707,29 @@ def main(argv: list[str] | None = None) -> int:
     ...     status, sorted(p.name for p in out.iterdir())
     (0, ['.fomas-output', 'figures', 'results.nc', 'summary.json'])
     """
+    from fomas._sigint import installed
+
     args = argparse.Namespace(interrupt_note="nothing was written")
-    before = sys.unraisablehook
-    sys.unraisablehook = _interrupt_unraisable(before)
-    try:
-        args = build_parser().parse_args(argv, namespace=args)
-        return int(args.func(args) or 0)
-    except FomasError as exc:
-        _end_line()
-        print(f"fomas: error: {exc}", file=sys.stderr)
-        return exc.exit_status
-    except KeyboardInterrupt:
-        _end_line()
-        print(f"fomas: interrupted; {args.interrupt_note}", file=sys.stderr)
-        return 130
-    except MemoryError:
-        _end_line()
-        print(
-            "fomas: error: out of memory; shrink the run with simulation.save_every, "
-            f"simulation.t_end or network.followers ({args.interrupt_note})",
-            file=sys.stderr,
-        )
-        return 2
-    finally:
-        sys.unraisablehook = before
-
-
-def _interrupt_unraisable(fallback):
-    """An unraisable-exception hook that hands a Ctrl-C back to the main flow.
-
-    A Ctrl-C that lands in a callback Python cannot raise from (a weak reference's,
-    such as the import system's module locks, while the command imports its modules)
-    would be printed as "Exception ignored ..." with a traceback and then dropped, so
-    the command would go on. It is delivered again instead, where :func:`main` handles
-    it (exit 130 with its message, or the sweep's own handler).
-    """
-
-    def hook(unraisable):
-        if isinstance(unraisable.exc_value, KeyboardInterrupt):
-            import _thread
-
-            _thread.interrupt_main()
-            return
-        fallback(unraisable)
-
-    return hook
+    with installed():  # Ctrl-C lands where Python code can take it (see fomas._sigint)
+        try:
+            args = build_parser().parse_args(argv, namespace=args)
+            return int(args.func(args) or 0)
+        except FomasError as exc:
+            _end_line()
+            print(f"fomas: error: {exc}", file=sys.stderr)
+            return exc.exit_status
+        except KeyboardInterrupt:
+            _end_line()
+            print(f"fomas: interrupted; {args.interrupt_note}", file=sys.stderr)
+            return 130
+        except MemoryError:
+            _end_line()
+            print(
+                "fomas: error: out of memory; shrink the run with simulation.save_every, "
+                f"simulation.t_end or network.followers ({args.interrupt_note})",
+                file=sys.stderr,
+            )
+            return 2
 
 
 def _end_line() -> None:

@@ -24,6 +24,8 @@ import threading
 from collections.abc import Callable, Iterator
 from typing import Any
 
+from fomas import _sigint
+
 __all__ = ["Interrupted", "Interrupts"]
 
 #: Seconds after the first SIGINT at which the process exits, whatever it is doing.
@@ -174,6 +176,8 @@ class Interrupts:
 
     # -- the handler -------------------------------------------------------------------------
     def _handler(self, signum: int, frame: Any) -> None:
+        if not _sigint.take(frame):  # inside numba's compiler: delivered again soon
+            return
         if self.requested:  # a second Ctrl-C: leave now
             self._exit_now()
         self.requested = True
@@ -182,6 +186,8 @@ class Interrupts:
         self._timer.start()
         if not self._zones:
             raise Interrupted(self.note())
+
+    _handler.takes_deferred = True  # type: ignore[attr-defined]  # see fomas._sigint
 
     def _exit_now(self) -> None:
         with contextlib.suppress(Exception):
