@@ -3,8 +3,8 @@
 A ``KeyboardInterrupt`` raised in a callback LLVM makes into numba through ctypes is
 dropped there and leaves the compile half done: the command then goes on as if no
 Ctrl-C had come, fails with numba's error ("no compiled object yet"), or dies of a
-segmentation fault. One raised in a finalizer is
-printed and dropped. The command's handler defers both until the code can take them.
+segmentation fault. One raised in a finalizer is printed and dropped. The command's
+handler defers both until the code can take them.
 """
 
 from __future__ import annotations
@@ -18,7 +18,22 @@ import time
 
 import pytest
 
+import fomas._sigint
 from fomas._sigint import installed, unsafe
+
+
+@pytest.fixture(autouse=True)
+def _python_handler():
+    """Python's own SIGINT handler, whatever this process inherited (a shell's
+    background job ignores SIGINT: no handler would run at all)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
+def _default_sigint() -> None:  # for a child process: SIGINT as a terminal's
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
 
 # llvmlite's wrapper of LLVM's functions, and a callback from LLVM through it
 _FFI_SRC = """
@@ -28,6 +43,12 @@ class Wrapper:
 
     def __call__(self, *args):
         return self._cfn(*args)
+
+    def __enter__(self):  # llvmlite's lock calls numba's hook here
+        return self._cfn()
+
+    def __exit__(self, *exc):
+        return None
 """
 _FFI: dict = {"__name__": "llvmlite.binding.ffi"}
 exec(_FFI_SRC, _FFI)  # a stand-in for the module, by its name
@@ -58,16 +79,17 @@ def test_a_ctrl_c_inside_a_callback_from_llvm_lands_after_it():
     done: list = []
     with installed(), pytest.raises(KeyboardInterrupt):  # noqa: PT012 - a later bytecode
         _compile(done)
-        done.append("returned")
         for _ in range(2000):
             time.sleep(0.001)
-    assert done == [True, "returned"]  # the callback finished; the interrupt came after
+    assert done == [True]  # the callback ran to its end: the interrupt came after it
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
-def test_unsafe_reads_the_callers_module():
+def test_unsafe_reads_the_frames_modules():
     assert _FFI["Wrapper"](lambda: unsafe(sys._getframe()))()  # called back
     assert _FFI["Wrapper"](lambda: (lambda: unsafe(sys._getframe()))())()  # below one
+    with _FFI["Wrapper"](lambda: unsafe(sys._getframe())) as inside:  # the lock's hook
+        assert inside
     assert not unsafe(sys._getframe())
     other = {"__name__": "numba.core.stand_in"}  # numba's own code unwinds as usual
     exec(textwrap.dedent(_FFI_SRC), other)
@@ -93,14 +115,70 @@ def test_a_ctrl_c_in_a_finalizer_reaches_the_command(capsys):
     assert "Exception ignored" not in capsys.readouterr().err
 
 
-def test_a_late_deferred_ctrl_c_does_not_outlive_the_command():
-    # a Ctrl-C deferred as the command ends is dropped: the work is done
+def test_a_late_deferred_ctrl_c_does_not_outlive_the_command(monkeypatch):
+    # a Ctrl-C still deferred as the command ends is dropped: the work is done
+    monkeypatch.setattr(fomas._sigint, "RETRY_S", 0.5)  # no delivery before the end
     done: list = []
+    t = time.monotonic()
     with installed():
         _compile(done)
-    for _ in range(200):
+    assert time.monotonic() - t < 0.45  # the end does not wait for the next delivery
+    for _ in range(700):
         time.sleep(0.001)
     assert done == [True]
+
+
+def test_installed_in_another_thread_changes_nothing():
+    import threading
+
+    hooks = []
+    th = threading.Thread(target=lambda: _enter(hooks))
+    th.start()
+    th.join()
+    assert hooks == [sys.unraisablehook, sys.unraisablehook]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def _enter(hooks: list) -> None:
+    hooks.append(sys.unraisablehook)
+    with installed():
+        hooks.append(sys.unraisablehook)
+
+
+_SWEEP = """
+import os, signal, sys, time
+from fomas._sigint import installed
+from fomas.sweep.interrupts import Interrupted, Interrupts
+
+
+class Finalized:
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)
+
+
+with installed():
+    try:
+        with Interrupts(lambda: "kept") as intr:
+            obj = Finalized()
+            del obj  # the sweep's handler raises in __del__: dropped there, then again
+            for _ in range(2000):
+                time.sleep(0.001)
+    except Interrupted as exc:
+        print("interrupted:", exc)
+"""
+
+
+def test_a_ctrl_c_in_a_finalizer_is_one_ctrl_c_for_the_sweep():
+    # the sweep's handler counts it once: an orderly stop, not the forced exit it
+    # takes for a second Ctrl-C
+    r = subprocess.run(
+        [sys.executable, "-c", _SWEEP],
+        capture_output=True, text=True, timeout=60, preexec_fn=_default_sigint,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == "interrupted: kept\n"
+    assert "Exception ignored" not in r.stderr
 
 
 _PROBE = """
@@ -140,6 +218,7 @@ def test_a_ctrl_c_in_llvms_callback_ends_the_command_cleanly(tmp_path):
         env=env,
         timeout=300,
         cwd=tmp_path,
+        preexec_fn=_default_sigint,
     )
     lines = [ln for ln in r.stderr.splitlines() if ln and not ln.startswith("warning:")]
     assert r.returncode == 130, r.stderr

@@ -6,17 +6,20 @@ Python runs a SIGINT handler between any two bytecodes, and the default one rais
 - a callback from compiled code: numba compiles through llvmlite, and LLVM calls back
   into Python (the object cache's hooks, through ctypes) in the middle of its own work.
   An exception there is dropped by ctypes, LLVM goes on with a half-filled buffer, and
-  the process can die of a segmentation fault instead of exiting with its message;
+  the process can die of a segmentation fault instead of exiting with its message.
+  Likewise numba's hooks around llvmlite's lock: an exception there leaves it held;
 - a finalizer or weak reference callback (``__del__``, the import system's module
   locks): the exception is "unraisable", printed as ``Exception ignored ...`` with a
   traceback, and dropped, so the command would go on.
 
 So the command's handler (:func:`handler`, and the sweep's, through :func:`take`) first
-looks at the interrupted frames: inside a callback from LLVM the signal is deferred,
-and a helper thread delivers it again every few hundredths of a second until it lands
-in Python code that can raise (numba's own Python code can: the exception unwinds its
-compile like any other). An unraisable ``KeyboardInterrupt`` (:func:`unraisable`) is
-deferred the same way.
+looks at the interrupted frames: inside llvmlite's binding code, or below it, the
+signal is deferred, and a helper thread delivers it again every few hundredths of a
+second until it lands in Python code that can raise (numba's own Python code can: the
+exception unwinds its compile like any other). An unraisable ``KeyboardInterrupt``
+(:func:`unraisable`) is deferred the same way, marked as one the handler has already
+acted on (:func:`counted`: the sweep's handler then does not take it for a second
+Ctrl-C).
 """
 
 from __future__ import annotations
@@ -25,31 +28,36 @@ import _thread
 import contextlib
 import signal
 import threading
-import time
 from collections.abc import Iterator
 from types import FrameType
 
-__all__ = ["FOREIGN", "defer", "handler", "installed", "take", "unraisable", "unsafe"]
+__all__ = [
+    "FOREIGN", "counted", "defer", "handler", "installed", "take", "unraisable", "unsafe",
+]  # fmt: skip
 
-#: Modules whose ``__call__`` calls compiled code that may call back into Python.
+#: Modules whose frames, and every frame below them, a Ctrl-C must not cut through.
 FOREIGN = ("llvmlite.binding.ffi",)
-#: Seconds between two deliveries of a deferred SIGINT.
+#: Seconds between a deferral and its delivery, and between two deliveries.
 RETRY_S = 0.02
 
-_lock = threading.Lock()
+_lock = threading.Lock()  # guards the state below
 _pending = False  # a deferred SIGINT awaits a frame that can take it
-_closing = False  # the command is done: a late redelivery is only acknowledged
-_thread_: list[threading.Thread] = []  # the redelivering thread, while it runs
-_handled = threading.Event()  # the handler ran after the latest redelivery
+_counted = False  # ... and the handler has already acted on it (see unraisable)
+_last_counted = False  # what take() found for the delivery it let through
+_closing = False  # the command is done: a late delivery is only acknowledged
+_worker: threading.Thread | None = None  # the delivering thread, while it runs
+_handled = threading.Event()  # the handler ran after the latest delivery
+_stop = threading.Event()  # wakes the delivering thread at the command's end
 
 
 def unsafe(frame: FrameType | None) -> bool:
-    """Whether ``frame`` runs in a callback from compiled code, or below one.
+    """Whether ``frame``, or a frame below it, runs llvmlite's own binding code.
 
-    llvmlite calls every LLVM function through one Python wrapper
-    (``llvmlite.binding.ffi``'s ``__call__``); a Python frame whose caller is that
-    wrapper is LLVM calling back into Python (numba's object cache hooks). Anywhere
-    else in numba's compiler, an exception unwinds as usual.
+    llvmlite calls every LLVM function through its ``ffi`` module (a wrapper's
+    ``__call__``, inside a lock whose ``__enter__`` and ``__exit__`` call numba's hooks),
+    and LLVM calls back into Python from there (numba's object cache hooks). An
+    exception raised anywhere below that module's frames is dropped by ctypes or leaves
+    its lock held. Anywhere else in numba's compiler, an exception unwinds as usual.
 
     Parameters
     ----------
@@ -59,7 +67,8 @@ def unsafe(frame: FrameType | None) -> bool:
     Returns
     -------
     bool
-        True where a ``KeyboardInterrupt`` raised now would be dropped by ctypes.
+        True where a ``KeyboardInterrupt`` raised now could be dropped or leave
+        llvmlite's lock held.
 
     Examples
     --------
@@ -71,43 +80,55 @@ def unsafe(frame: FrameType | None) -> bool:
     False
     """
     while frame is not None:
-        caller = frame.f_back
-        if (
-            caller is not None
-            and caller.f_code.co_name == "__call__"
-            and caller.f_globals.get("__name__") in FOREIGN
-        ):
+        if frame.f_globals.get("__name__") in FOREIGN:
             return True
-        frame = caller
+        frame = frame.f_back
     return False
 
 
-def defer() -> None:
+def defer(counted: bool = False) -> None:
     """Deliver SIGINT again, from a helper thread, until a handler takes it.
 
-    Each delivery waits for the handler to have run before the next, so a deferred
-    Ctrl-C is never delivered twice. Calling it while one is already pending does
-    nothing more.
+    Each delivery waits for the handler to have run before the next, so one deferred
+    Ctrl-C is delivered once; deferring while one is pending adds nothing. Deliveries
+    stop when the SIGINT handler in place no longer calls :func:`take`, and at the end
+    of :func:`installed`.
+
+    Parameters
+    ----------
+    counted : bool, optional
+        The handler has already acted on this Ctrl-C (it raised, and the exception was
+        dropped): :func:`counted` tells the handler so when it comes again.
     """
-    global _pending
+    global _pending, _counted, _worker
+    # the thread is made and started outside the lock: a signal handler that runs in
+    # that Python code takes the lock itself (only plain stores run under it here)
+    t = threading.Thread(target=_deliver, name="fomas-sigint", daemon=True)
     with _lock:
-        if _pending or _closing:
+        if _closing:
             return
+        _counted = _counted or (counted and not _pending)
         _pending = True
-        t = threading.Thread(target=_redeliver, name="fomas-sigint", daemon=True)
-        _thread_[:] = [t]
+        if _worker is not None:
+            return
+        _worker = t
     t.start()
 
 
-def _redeliver() -> None:
+def _deliver() -> None:
+    global _pending, _worker
     while True:
-        time.sleep(RETRY_S)
+        _stop.wait(RETRY_S)
         with _lock:  # no delivery once the command is done (see installed)
-            if not _pending:
+            if not _pending or _closing or not _cooperating():
+                _pending = False
+                _worker = None
                 return
             _handled.clear()
             _thread.interrupt_main()
-        _handled.wait(1.0)  # bounded: a handler that does not call take() never sets it
+        while not _handled.wait(0.1):  # the handler runs at the main thread's next bytecode
+            if _closing or not _cooperating():
+                break
 
 
 def take(frame: FrameType | None) -> bool:
@@ -124,7 +145,7 @@ def take(frame: FrameType | None) -> bool:
         True where the handler may go on (raise, record it); False where the signal
         was deferred (the handler must return at once: it will be called again).
     """
-    global _pending
+    global _pending, _counted, _last_counted
     _handled.set()
     if _closing:
         return False
@@ -132,8 +153,15 @@ def take(frame: FrameType | None) -> bool:
         defer()
         return False
     with _lock:
-        _pending = False
+        _last_counted = _counted
+        _pending = _counted = False
     return True
+
+
+def counted() -> bool:
+    """Whether the delivery :func:`take` let through last was one the handler had
+    already acted on (a Ctrl-C first raised in a finalizer, then deferred)."""
+    return _last_counted
 
 
 def handler(signum: int, frame: FrameType | None) -> None:
@@ -175,7 +203,7 @@ def unraisable(fallback):
 
     def hook(info) -> None:
         if isinstance(info.exc_value, KeyboardInterrupt) and _cooperating():
-            defer()
+            defer(counted=True)
             return
         fallback(info)
 
@@ -186,20 +214,23 @@ def unraisable(fallback):
 def installed() -> Iterator[None]:
     """:func:`handler` and :func:`unraisable` in place for the block.
 
-    In the main thread only (elsewhere Python delivers no signal), and only over
-    Python's own SIGINT handler: one that a caller chose (ignoring SIGINT, say) stays.
-    The previous handler and hook are back afterwards.
+    In the main thread only (elsewhere Python delivers no signal, and nothing is
+    changed), and only over Python's own SIGINT handler: one that a caller chose
+    (ignoring SIGINT, say) stays. The previous handler and hook are back afterwards.
     """
     import sys
 
-    global _closing, _pending
+    global _closing, _pending, _counted
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
     before = sys.unraisablehook
     sys.unraisablehook = unraisable(before)
     old = None
-    main = threading.current_thread() is threading.main_thread()
-    if main and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
         old = signal.signal(signal.SIGINT, handler)
     _closing = False
+    _stop.clear()
     try:
         yield
     finally:
@@ -207,13 +238,14 @@ def installed() -> Iterator[None]:
         # delivery already under way reaches this handler, not the one restored below
         with _lock:
             _closing = True
-            _pending = False
-        for t in list(_thread_):
+            _pending = _counted = False
+            worker = _worker
+        _stop.set()
+        if worker is not None:
             for _ in range(100):  # Python code between joins: the handler can run
-                t.join(RETRY_S)
-                if not t.is_alive():
+                worker.join(RETRY_S)
+                if not worker.is_alive():
                     break
-        _thread_.clear()
         if old is not None:
             signal.signal(signal.SIGINT, old)
         sys.unraisablehook = before

@@ -176,7 +176,11 @@ class Interrupts:
 
     # -- the handler -------------------------------------------------------------------------
     def _handler(self, signum: int, frame: Any) -> None:
-        if not _sigint.take(frame):  # inside numba's compiler: delivered again soon
+        if not _sigint.take(frame):  # in a callback from LLVM: delivered again soon
+            return
+        if _sigint.counted():  # the same Ctrl-C, raised where it was dropped: again
+            if not self._zones:
+                raise Interrupted(self.note())
             return
         if self.requested:  # a second Ctrl-C: leave now
             self._exit_now()
