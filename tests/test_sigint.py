@@ -109,9 +109,10 @@ def test_a_ctrl_c_in_a_finalizer_reaches_the_command(capsys):
         obj = _Finalized()
         del obj  # its __del__ runs here, and the Ctrl-C raised in it is dropped there
         state.append("deleted")
-        for _ in range(2000):
-            time.sleep(0.001)
+        t = time.monotonic()
+        time.sleep(5.0)  # a blocking wait: the delivery, a signal, ends it
     assert state == ["deleted"]
+    assert time.monotonic() - t < 4.0
     assert "Exception ignored" not in capsys.readouterr().err
 
 

@@ -24,7 +24,6 @@ Ctrl-C).
 
 from __future__ import annotations
 
-import _thread
 import contextlib
 import signal
 import threading
@@ -125,7 +124,8 @@ def _deliver() -> None:
                 _worker = None
                 return
             _handled.clear()
-            _thread.interrupt_main()
+            # a real signal, to the main thread: it also ends a wait it is blocked in
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
         while not _handled.wait(0.1):  # the handler runs at the main thread's next bytecode
             if _closing or not _cooperating():
                 break
