@@ -52,6 +52,40 @@ def test_the_prediction_is_the_simulated_response(tau):
     assert worst <= 1e-10
 
 
+def test_the_harmonic_model_predicts_a_sinusoid_exactly_and_the_fit_finds_it():
+    # omega > 0: the lumped input is a constant plus a sinusoid of that frequency on each
+    # state; with its true coefficients the prediction is the engine's trajectory, and
+    # the law's own fit (it is given none of them) finds rho, the bias and the amplitude
+    amp = 0.08
+    r, res, n_steps = _run([
+        'controller={ law = "mpc", omega = 0.3 }', "delay.tau=0", "fault.rho=0.85",
+        "fault.bias=0.1", f'disturbance={{ kind = "sinusoid", amplitude = {amp}, '
+        'omega = 0.3, channel = "state" }', "simulation.t_end=6",
+    ])  # fmt: skip
+    p = r.pk.law._replace(FA=r.pk.law.FA * 0.0)
+    n = r.n
+    assert p.Sd.shape[2] == 3 * n
+    assert p.TA.shape[-1] == 1 + 3 * n
+    B = r.sw.agents.B[:, 0]
+    delta = np.concatenate([0.1 * B, np.full(n, amp), np.zeros(n)])  # const, sin, cos
+    x = res.x[:, 0]
+    worst = 0.0
+    for i in range(r.N):
+        for k in (0, 1500, 3000, 4500):
+            out = np.zeros(p.P * n)
+            mpc_predict(p, 0, i, k, x[k, i].copy(), np.zeros(n), np.array([0.85]), delta, out)
+            ks = k + p.ends
+            ok = ks <= n_steps
+            worst = max(worst, np.abs(out.reshape(p.P, n)[ok] - x[ks[ok], i]).max())
+    assert worst <= 1e-10
+    nt = p.TA.shape[-1]
+    for i in range(r.N):  # the fit's normal equations at the run's end, solved here
+        rhs = p.Tb[0, i] + p.prior * (np.arange(nt) < 1)
+        th = np.linalg.solve(p.TA[0, i] + p.prior * np.eye(nt), rhs)
+        np.testing.assert_allclose(th[0], 0.85, atol=1e-3)
+        np.testing.assert_allclose(th[1:], delta, atol=2e-3)
+
+
 def test_the_law_respects_the_saturation_and_talks_at_events():
     sc = load("example2").with_overrides([*BASE, "simulation.save_every=10"])
     ds, res = run(sc)

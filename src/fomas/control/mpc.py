@@ -11,7 +11,10 @@ follower goes if the command stays as it is:
              + sum_j (S(t_k - t_j - tau) - S(t - t_j - tau)) du_j,
 
 anchored on the measurement (offset-free: whatever the model lacks, the bias, slow
-disturbances, ``rho``, is held at its current effect). The target, the leaders'
+disturbances, ``rho``, is held at its current effect). ``rho`` and a lumped input on the
+states (a constant, plus a sinusoid of a frequency ``omega`` the designer gives, with
+its amplitude and phase learned) are fitted online to the measured trajectory, and the
+prediction carries them over the horizon. The target, the leaders'
 combination ``y = alpha x_L``, obeys ``D^q y = A_L y``; its initial state is fitted
 online by recursive least squares (with forgetting) to the reference the follower uses,
 so ``y(t_k) = y_hat(t) + (Phi_L(t_k) - Phi_L(t)) y0_hat``.
@@ -68,7 +71,7 @@ class MPCParams(NamedTuple):
     Phi: np.ndarray  # (T, n, n): v(t) = Phi(t) v(0) with no input
     S0: np.ndarray  # (T, n, m): the response to a unit command set at step 0
     S: np.ndarray  # (T, n, m): ... changed at a later step (d steps after the change)
-    Sd: np.ndarray  # (T, n, n): the response to a unit constant input on each state
+    Sd: np.ndarray  # (T, n, n nd): the responses to the lumped input's basis on each state
     PhiL: np.ndarray  # (T, n, n): the target's free response
     M: np.ndarray  # (P n, P m): the blocks' effect on the error at the horizon points
     MtQ: np.ndarray  # (P m, P n)
@@ -90,8 +93,8 @@ class MPCParams(NamedTuple):
     v0: np.ndarray  # (R, N, n)
     FA: np.ndarray  # (R, N, n, n) the target fit's normal matrix
     Fb: np.ndarray  # (R, N, n)
-    TA: np.ndarray  # (R, N, m + n, m + n) the fit of rho and the lumped input's
-    Tb: np.ndarray  # (R, N, m + n)
+    TA: np.ndarray  # (R, N, m + n nd, m + n nd) the fit of rho and the lumped input's
+    Tb: np.ndarray  # (R, N, m + n nd)
     rho_lo: float  # the fit's rho is held in [rho_lo, 1]
     prior: float  # weight of the prior rho = 1, delta = 0
     plan: np.ndarray  # (R, N, P m) the last plan (warm start)
@@ -102,8 +105,8 @@ class MPCParams(NamedTuple):
     yk: np.ndarray  # (P m,)
     xo: np.ndarray  # (P m,)
     y0: np.ndarray  # (n,)
-    W: np.ndarray  # (m + n, m + n + 1)
-    th: np.ndarray  # (m + n,): rho, then delta
+    W: np.ndarray  # (m + n nd, m + n nd + 1)
+    th: np.ndarray  # (m + n nd,): rho, then delta (the basis' coefficients)
     U: np.ndarray  # (n, m)
     Hq: np.ndarray  # (P m, P m)
     # the minimax cost (cost = 1): min s + gamma/2 |e|_Q^2 + lam/2 |D x|^2, |w e_j| <= s
@@ -136,9 +139,11 @@ def _at(T, k):
 @kernel
 def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
     """The predicted error ``(P n,)`` at the horizon points if the command stays, with
-    the effectiveness ``rho`` (m,) and the lumped input ``delta`` (n,); ``vm``, ``yh`` the
-    measured state and the reference at step ``k``."""
+    the effectiveness ``rho`` (m,) and the lumped input's coefficients ``delta``
+    (``n nd``: the basis' responses ``Sd``); ``vm``, ``yh`` the measured state and the
+    reference at step ``k``."""
     n, m = vm.shape[0], p.S.shape[2]
+    nd = p.Sd.shape[2]
     P, lag = p.P, p.lag
     nj = p.nj[r, i]
     fitted = p.FA[r, i, 0, 0] > 0.0
@@ -154,6 +159,8 @@ def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
                 acc += (Dk[a, b] - D0[a, b]) * delta[b]
                 if fitted:
                     acc -= (Lk[a, b] - L0[a, b]) * p.y0[b]
+            for b in range(n, nd):  # the harmonic pair's columns
+                acc += (Dk[a, b] - D0[a, b]) * delta[b]
             for j in range(nj):
                 T = p.S0 if p.jt[r, i, j] + lag == 0 else p.S
                 d1 = tk - p.jt[r, i, j] - lag
@@ -235,11 +242,12 @@ def _command_response(p, r, i, k, U):
 
 @kernel
 def _fit_plant(p, r, i, k, vm):
-    """One step of the fit of ``rho`` (per channel) and a lumped constant input ``delta``
-    on the states (the bias, slow disturbances): ``v - Phi v0 = U rho + Sd delta``, by
-    least squares with forgetting and a prior ``rho = 1, delta = 0``; into ``p.th``."""
+    """One step of the fit of ``rho`` (per channel) and the lumped input on the states
+    (the bias, slow disturbances) as coefficients ``delta`` of its basis (a constant, and
+    a harmonic pair when ``omega > 0``): ``v - Phi v0 = U rho + Sd delta``, by least
+    squares with forgetting and a prior ``rho = 1, delta = 0``; into ``p.th``."""
     n, m = vm.shape[0], p.S.shape[2]
-    nt = n + m
+    nt = m + p.Sd.shape[2]
     U = p.U
     _command_response(p, r, i, k, U)
     Sk, P0 = _at(p.Sd, k), _at(p.Phi, k)
@@ -548,8 +556,7 @@ def mpc_control(p, t, i, x, out):
         for a in range(p.y0.shape[0]):
             p.y0[a] = 0.0
     _fit_plant(p, r, i, k, vm)
-    n = vm.shape[0]
-    rho, delta = p.th[:m], p.th[m : m + n]
+    rho, delta = p.th[:m], p.th[m:]
     mpc_predict(p, r, i, k, vm, yh, rho, delta, p.base)
     nx = p.g.shape[0]
     for a in range(nx):
@@ -586,18 +593,23 @@ def mpc_control(p, t, i, x, out):
         plan[a] = p.xk[a] - p.xk[a % m]
 
 
-def _tables(A, B, AL, q: float, h: float, steps: int, solver: tuple):
+def _tables(A, B, AL, q: float, h: float, steps: int, solver: tuple, omega: float = 0.0):
     """``Phi``, ``S0``, ``S``, ``Phi_L`` and ``Sd`` on ``steps + 1`` points, by the
     engine's own stepper (its method, history, start and tolerance), so that the
     superposition is the engine's to rounding: ``S0`` the response to a command set at
     step 0, ``S`` to one changed at a later step (set between two steps, as the engine
-    does; the first weights of a scheme differ from the rest, so the two differ)."""
+    does; the first weights of a scheme differ from the rest, so the two differ).
+    ``Sd`` holds the responses to a unit constant input on each state, then, when
+    ``omega > 0``, to ``sin(omega t)`` and to ``cos(omega t)`` on each (``(., n, nd n)``,
+    ``nd`` 1 or 3)."""
     from fomas.fractional import Stepper
 
     n, m = B.shape
     eye = np.eye(n)
-    blocks = 3 * n + 2 * m  # Phi, Phi_L, Sd, S0, S (each n columns of n rows: (., n))
+    nh = 2 * n if omega > 0 else 0
+    blocks = 3 * n + 2 * m + nh  # Phi, Phi_L, Sd, S0, S, then sin, cos (n rows each)
     on = [0.0]
+    e0 = 3 * n + 2 * m
 
     def f(t, y):
         Y = y.reshape(blocks, n)
@@ -606,7 +618,10 @@ def _tables(A, B, AL, q: float, h: float, steps: int, solver: tuple):
         out[n : 2 * n] = Y[n : 2 * n] @ AL.T
         out[2 * n : 3 * n] = Y[2 * n : 3 * n] @ A.T + eye
         out[3 * n : 3 * n + m] = Y[3 * n : 3 * n + m] @ A.T + B.T
-        out[3 * n + m :] = Y[3 * n + m :] @ A.T + on[0] * B.T
+        out[3 * n + m : e0] = Y[3 * n + m : e0] @ A.T + on[0] * B.T
+        if nh:
+            out[e0 : e0 + n] = Y[e0 : e0 + n] @ A.T + math.sin(omega * t) * eye
+            out[e0 + n :] = Y[e0 + n :] @ A.T + math.cos(omega * t) * eye
         return out.reshape(1, -1)
 
     method, history, start, tol = solver
@@ -614,7 +629,7 @@ def _tables(A, B, AL, q: float, h: float, steps: int, solver: tuple):
         method, q=np.full(blocks * n, q), h=h, n_steps=steps + 1, history=history,
         start=start, tol=tol, check=False,
     )  # fmt: skip
-    y0 = np.concatenate([eye, eye, np.zeros((n + 2 * m, n))]).reshape(1, -1)
+    y0 = np.concatenate([eye, eye, np.zeros((n + 2 * m + nh, n))]).reshape(1, -1)
     st.init(y0)
     Y = np.empty((steps + 2, blocks, n))
     Y[0] = y0.reshape(blocks, n)
@@ -624,7 +639,9 @@ def _tables(A, B, AL, q: float, h: float, steps: int, solver: tuple):
         Y[k + 1] = st.y.reshape(blocks, n)
     T = lambda Z: np.ascontiguousarray(np.swapaxes(Z, 1, 2))  # noqa: E731
     Phi, PhiL, Sd = T(Y[:-1, :n]), T(Y[:-1, n : 2 * n]), T(Y[:-1, 2 * n : 3 * n])
-    S0, S = T(Y[:-1, 3 * n : 3 * n + m]), T(Y[1:, 3 * n + m :])  # S[d]: d steps after
+    S0, S = T(Y[:-1, 3 * n : 3 * n + m]), T(Y[1:, 3 * n + m : e0])  # S[d]: d steps after
+    if nh:
+        Sd = np.ascontiguousarray(np.concatenate([Sd, T(Y[:-1, e0:])], axis=2))
     return Phi, S0, S, PhiL, Sd
 
 
@@ -682,6 +699,12 @@ class MPCLaw(Law):
         Weight of the squared errors beside the largest one (minimax cost), ``>= 0``.
     ipm_iters : int, default 30
         Interior-point iterations per update at most (minimax cost), ``>= 1``.
+    omega : float, default 0.0
+        A frequency (rad/s) the designer knows the disturbance has, ``>= 0``: the
+        lumped input is then fitted as a constant plus ``a sin(omega t) + b cos(omega
+        t)`` on each state, its amplitude and phase learned online like ``rho`` and the
+        bias, and the prediction follows the sinusoid over the horizon (an internal
+        model). 0: a constant lumped input only.
     name : str, default "mpc"
         The law's name in results and tables.
 
@@ -734,13 +757,14 @@ class MPCLaw(Law):
     cost: str = "minimax"
     gamma: float = 0.1
     ipm_iters: int = 30
+    omega: float = 0.0
     name: str = "mpc"
     kernels: ClassVar = {"control": mpc_control, "rates": no_rates, "args": mpc_args}
     keys: ClassVar = {
         "horizon": "number", "block": "number", "every": "number", "lam": "number",
         "Qv": "number", "iters": "integer", "forget": "number", "t_fit": "number",
         "rho_min": "number", "prior": "number", "cost": "string", "gamma": "number",
-        "growth": "number", "ipm_iters": "integer",
+        "growth": "number", "ipm_iters": "integer", "omega": "number",
     }  # fmt: skip
 
     @classmethod
@@ -798,7 +822,7 @@ class MPCLaw(Law):
             raise InputError(f"`controller.growth` must be >= 1, got {self.growth!r}")
         if int(self.ipm_iters) < 1:
             raise InputError(f"`controller.ipm_iters` must be >= 1, got {self.ipm_iters!r}")
-        for nm in ("lam", "Qv", "tau", "t_fit", "gamma"):
+        for nm in ("lam", "Qv", "tau", "t_fit", "gamma", "omega"):
             if float(finite_array(nm, getattr(self, nm))) < 0:
                 raise InputError(f"`controller.{nm}` must be >= 0, got {getattr(self, nm)!r}")
         if not 0 < float(self.forget) <= 1:
@@ -868,7 +892,8 @@ class MPCLaw(Law):
         lag = math.ceil(self.tau / h - 1e-9)
         steps = ctx.n_steps + ends[-1] + Bs + lag + 2
         A, B, AL = ctx.A[0], ctx.B[0], ctx.AL[0]
-        Phi, S0, S, PhiL, Sd = _tables(A, B, AL, ctx.q, h, steps, ctx.solver)
+        Phi, S0, S, PhiL, Sd = _tables(A, B, AL, ctx.q, h, steps, ctx.solver, float(self.omega))
+        nt = m + Sd.shape[2]
         M = np.zeros((P * n, P * m))
 
         def s_at(d):
@@ -900,11 +925,11 @@ class MPCLaw(Law):
             nj=np.zeros((R, N), dtype=np.int64), ucur=np.zeros((R, N, m)),
             last=np.full((R, N), -1, dtype=np.int64), v0=np.zeros((R, N, n)),
             FA=np.zeros((R, N, n, n)), Fb=np.zeros((R, N, n)),
-            TA=np.zeros((R, N, m + n, m + n)), Tb=np.zeros((R, N, m + n)),
+            TA=np.zeros((R, N, nt, nt)), Tb=np.zeros((R, N, nt)),
             rho_lo=float(self.rho_min), prior=float(self.prior), plan=np.zeros((R, N, P * m)),
             base=np.zeros(P * n), g=np.zeros(P * m), xk=np.zeros(P * m), yk=np.zeros(P * m),
-            xo=np.zeros(P * m), y0=np.zeros(n), W=np.zeros((m + n, m + n + 1)),
-            th=np.concatenate([np.ones(m), np.zeros(n)]), U=np.zeros((n, m)),
+            xo=np.zeros(P * m), y0=np.zeros(n), W=np.zeros((nt, nt + 1)),
+            th=np.concatenate([np.ones(m), np.zeros(nt - m)]), U=np.zeros((n, m)),
             Hq=np.zeros((P * m, P * m)),
             cost=1 if self.cost == "minimax" else 0, gamma=float(self.gamma), wq=w,
             ipm_iters=int(self.ipm_iters), Gm=np.zeros((rows, nz)), hv=np.zeros(rows),
