@@ -13,6 +13,11 @@ program per follower). With the file's noise and delay, the noise floor
 (``fomas.floor``): what the noise the delay leaves unanswered costs any law. Last, the
 file's noise alone, every law's model exact: the spread of each state's error after
 10 s. Times are the runs' wall times on this machine.
+
+The third row is the MPC law given the disturbance's frequency (``omega = 0.3``, the
+file's; its amplitude and phase, ``rho`` and the bias are learned), with finer blocks
+(``growth = 1.15``) and lighter move and squared-error weights: tuned on the first case,
+it is printed on both.
 """
 
 from __future__ import annotations
@@ -33,6 +38,10 @@ ROWS = {
     ],
     "memory-aware MPC (sampled)": [
         "controller={ law = 'mpc' }", "trigger={ kind = 'periodic', period = 0.02 }"
+    ],
+    "MPC, harmonic model (omega given)": [
+        "controller={ law = 'mpc', omega = 0.3, gamma = 0.02, lam = 0.001, growth = 1.15 }",
+        "trigger={ kind = 'periodic', period = 0.02 }",
     ],
 }  # fmt: skip
 QUIET = ["noise.sigma=0", "delay.tau=0"]

@@ -41,7 +41,9 @@ approximate). The law does not reach the bound's figures: on Example 2 with nois
 delay off, sampled at its updates, its mean gap to the bound is 1.49 on [5, 20] s and
 2.35 on [15, 20] s (the sliding-mode law's 1.77 and 2.49); with the file's noise and
 delay 3.17 (3.49). The bound knows the disturbance's future; a causal law sees its
-present only (see the README, "Is the spec reachable?").
+present only (see the README, "Is the spec reachable?"). Given the disturbance's
+frequency (``omega``) and finer blocks, the law predicts the swing and comes to 1.18 and
+1.70 with noise and delay off, but not with the noise.
 """
 
 from __future__ import annotations
