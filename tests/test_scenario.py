@@ -166,6 +166,23 @@ def test_overrides_are_validated(sets, match):
         _full().with_overrides(sets).swarm()
 
 
+@pytest.mark.parametrize(
+    "sets",
+    [
+        ['controller={ law = "mpc", horizon = -1.0 }'],
+        ['controller={ law = "smc", eta = -1.0 }'],
+        ["reference.kappa=-1"],
+    ],
+)
+def test_a_part_refused_names_the_file_once(sets):
+    # the part's error is named by its table, not prefixed again by the memory check
+    with pytest.raises(ConfigError) as info:
+        load("example2").with_overrides(sets).swarm()
+    msg = str(info.value)
+    assert msg.count("example2.toml") == 1
+    assert re.match(r"example2\.toml \(with --set\): \[(controller|reference)\]: ", msg)
+
+
 def test_keys_a_kind_would_ignore_are_refused():
     sc = load("example2")  # the plain law u = -K C e
     with pytest.raises(ConfigError, match=r"`controller.eta` = 0.5: law = 'plain' does not use"):

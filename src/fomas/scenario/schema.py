@@ -852,6 +852,8 @@ class Scenario:
             return  # refused with its own message when the swarm is run
         try:
             check(self.footprint(R), what=f"{self.name} ({R} realization{'s' * (R != 1)})")
+        except ConfigError:  # a part's own table, already named
+            raise
         except InputError as exc:
             raise ConfigError(f"{self.source}: {exc}") from None
 
