@@ -138,9 +138,8 @@ class ActuatorFault(Part):
         if not isinstance(self.rho, Dist):
             r = finite_array("rho", self.rho)
             if np.any(r < 0) or np.any(r > 1):
-                raise InputError(
-                    f"`rho` (actuator effectiveness) must be in [0, 1], got {self.rho!r}"
-                )
+                shown = r.item() if r.ndim == 0 else r.tolist()
+                raise InputError(f"`rho` (actuator effectiveness) must be in [0, 1], got {shown!r}")
         if not isinstance(self.bias, Dist):
             finite_array("bias", self.bias)
         for name in ("rho_onset", "bias_onset", "Delta_onset"):

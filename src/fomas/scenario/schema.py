@@ -481,6 +481,9 @@ class Scenario:
             raise self.err(
                 "saturation.limit", sat["limit"], "give either `limit` or `u_min`/`u_max`, not both"
             )
+        for key in ("followers", "leaders"):  # named as the file names them
+            if out["network"][key] < 1:
+                raise self.err(f"network.{key}", out["network"][key], "must be at least 1")
         sim = out["simulation"]
         if not 0 <= sim["seed"] <= MAX_SEED:
             raise self.err(
