@@ -159,6 +159,22 @@ def test_cli_bound_json_and_its_guard(tmp_path, capsys):
     assert main(["bound", "example2", "--from", "30"]) == 2  # beyond t_end, before any work
 
 
+@pytest.mark.parametrize(
+    ("opts", "msg"),
+    [
+        (["--from", "30"], "`--from` must be in [0, t_end) = [0, 20), got 30"),
+        (["--from", "-1"], "`--from` must be in [0, t_end) = [0, 20), got -1"),
+        (["--grid-h", "-1"], "`--grid-h` must be >= the run's step h = 0.001 s, got -1.0"),
+        (["--grid-h", "nan"], "`--grid-h` must be >= the run's step h = 0.001 s, got nan"),
+    ],
+)
+def test_bad_bound_options_are_refused_before_the_swarm_is_built(opts, msg, capsys):
+    # the one error line, and none of the warnings building the swarm would print
+    assert main(["bound", "example2", *opts]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"fomas: error: {msg}"]
+
+
 def test_run_with_bound_names_whose_failure(tmp_path, capsys):
     out = tmp_path / "r"
     # without the plant noise (whose unanswered part alone rules the 0.02 out: see
