@@ -76,7 +76,7 @@ def test_set_q1_integer_twin_and_seed(tmp_path):
     ("sets", "match"),
     [
         ("simulation.qq=1", r"unknown key `simulation.qq`; did you mean `q`"),
-        ("simulation.q=1.5", r"`q` must be in \(0, 1\]"),
+        ("simulation.q=1.5", r"`simulation\.q` = 1\.5: must be in \(0, 1\]"),
         ("controller.law='pid'", r"`controller.law` = 'pid': must be one of"),
         ("simulaton.q=1", r"unknown table `\[simulaton\]`; did you mean `simulation`"),
     ],

@@ -360,7 +360,7 @@ def test_other_directory_and_other_scenario_refused(reference, tmp_path, capsys)
         ("simulation.qq=0.8,0.9", r"unknown key `simulation.qq`; did you mean `q`.*t_end"),
         ("simulaton.q=0.8", r"unknown table `\[simulaton\]`; did you mean `simulation`"),
         ("simulation.q=0.8,abc", r"simulation.q=abc.*must be a finite number"),
-        ("simulation.q=0.8,1.5", r"simulation.q=1.5.*`q` must be in \(0, 1\]"),
+        ("simulation.q=0.8,1.5", r"simulation.q=1.5.*`simulation\.q` = 1\.5: must be in \(0, 1\]"),
         ("controller.law=plain,pid", r"controller.law=pid.*must be one of 'plain', 'smc'"),
         ("simulation.q=", r"empty value"),
         ("simulation.q=0.8,0.80", r"given twice"),

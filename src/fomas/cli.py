@@ -351,7 +351,7 @@ def cmd_compare(args) -> int:
     t_end = float(sc.data["simulation"]["t_end"])
     t0 = args.t0 if args.t0 is not None else (5.0 if t_end > 5.0 else t_end / 2)
     if not args.no_bound and not 0 <= t0 < t_end:
-        raise ConfigError(f"--from must be in [0, t_end) = [0, {t_end:g}), got {t0:g}")
+        raise ConfigError(f"`--from` must be in [0, t_end) = [0, {t_end:g}), got {t0:g}")
     with _live_warnings():
         # every row built and checked before the first one runs
         variants = {name: sc.with_overrides(sets) for name, sets in rows.items()}

@@ -485,6 +485,14 @@ class Scenario:
             if out["network"][key] < 1:
                 raise self.err(f"network.{key}", out["network"][key], "must be at least 1")
         sim = out["simulation"]
+        if not 0 < sim["q"] <= 1:
+            raise self.err("simulation.q", sim["q"], "must be in (0, 1] (the Caputo order)")
+        if sim["save_every"] < 1:
+            raise self.err("simulation.save_every", sim["save_every"], "must be at least 1")
+        for key in ("sigma", "sensor_std"):
+            v = out["noise"].get(key)
+            if v is not None and np.any(np.asarray(v, dtype=float) < 0):
+                raise self.err(f"noise.{key}", v, "must be >= 0 (a standard deviation)")
         if not 0 <= sim["seed"] <= MAX_SEED:
             raise self.err(
                 "simulation.seed", sim["seed"], f"must be in [0, 2**63 - 1 = {MAX_SEED}]"
@@ -522,6 +530,9 @@ class Scenario:
             raise self.err(
                 "simulation.start", "lubich", "is for methods 'pece', 'rect' and 'trap', not 'gl'"
             )
+        for key in ("h", "t_end"):  # named here, before a part is built and warns
+            if not sim[key] > 0:
+                raise self.err(f"simulation.{key}", sim[key], "must be > 0 s")
         if sim["h"] > 0 and sim["t_end"] > 0:
             ratio = sim["t_end"] / sim["h"]
             if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
