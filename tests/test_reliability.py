@@ -81,6 +81,20 @@ def test_force_never_removes_cwd_ancestors_home_or_root(
     assert _tree(tmp_path) == before
 
 
+@pytest.mark.parametrize("cmd", ["run", "compare"])
+@pytest.mark.parametrize("force", [False, True])
+def test_a_refused_out_is_named_before_the_scenario_warns(cmd, force, tmp_path, capsys):
+    # example2 warns about Lemma 5 when its parts are built; a refused --out comes first
+    user = tmp_path / "mine"
+    user.mkdir()
+    (user / "data.csv").write_text("1,2")
+    assert main([cmd, "example2", "--out", str(user), *(["--force"] * force), *SHORT]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1
+    assert err[0].startswith(f"fomas: error: --out {user} ")
+    assert (user / "data.csv").read_text() == "1,2"
+
+
 def test_force_replaces_only_what_fomas_wrote(tmp_path, capsys):
     user = tmp_path / "mine"
     user.mkdir()

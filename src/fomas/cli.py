@@ -181,11 +181,11 @@ def cmd_run(args) -> int:
 def _run(args, figures) -> int:
     no_dask = _xarray_without_dask()
     from fomas.analysis import format_table
-    from fomas.files import OutputDir, check_format, check_out, write_netcdf
+    from fomas.files import OutputDir, check_format, check_target, write_netcdf
 
     sc = _scenario(args)
     out = Path(args.out or f"results/{sc.name}")
-    check_out(out)
+    check_target(out, force=args.force, refuse=_refuse_store)  # before any part warns
     fmt = check_format(args.format)
     _check_indices(args.realization, args.grid_point)
     with _live_warnings():
@@ -332,13 +332,13 @@ def _compare_outputs(
 
 def cmd_compare(args) -> int:
     no_dask = _xarray_without_dask()
-    from fomas.files import OutputDir, check_format, check_out
+    from fomas.files import OutputDir, check_format, check_target
     from fomas.footprint import check
     from fomas.paper.baselines import baseline_overrides
 
     sc = _scenario(args)
     out = Path(args.out or f"results/{sc.name}-compare")
-    check_out(out)
+    check_target(out, force=args.force, refuse=_refuse_store)
     fmt = check_format(args.format)
     rows = baseline_overrides(sc)
     baseline = args.baseline

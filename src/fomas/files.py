@@ -54,6 +54,7 @@ __all__ = [
     "atomic_write",
     "check_format",
     "check_out",
+    "check_target",
     "clean_stale",
     "netcdf_attrs",
     "netcdf_engine",
@@ -527,6 +528,87 @@ def _describe(path: Path) -> str:
     return "not a directory"
 
 
+def check_target(
+    out: Path | str,
+    *,
+    force: bool = False,
+    flag: str = "--out",
+    refuse: Callable[[Path], str | None] | None = None,
+) -> Path:
+    """What :class:`OutputDir` refuses about ``out`` before it stages anything: a command
+    calls it first, so that a bad ``--out`` is named before any work (or warning).
+
+    :func:`check_out`, then, for a directory that exists: ``refuse(out)`` (a reason, or
+    None), and, when it is not empty, ``force`` and fomas's marker with nothing foreign
+    in it. Nothing is created or changed.
+
+    Parameters
+    ----------
+    out : pathlib.Path or str
+        The output directory asked for.
+    force : bool, optional
+        Whether a non-empty ``out`` that fomas wrote may be replaced.
+    flag : str, optional
+        The option named in the error message.
+    refuse : callable, optional
+        ``refuse(path)``: why this command must not replace the existing directory
+        ``path`` (None: it may).
+
+    Returns
+    -------
+    pathlib.Path
+        ``out``, resolved.
+
+    Raises
+    ------
+    ConfigError
+        When ``out`` is refused; the message says why.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from fomas.files import check_target
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     (Path(d) / "mine.txt").write_text("my notes")
+    ...     check_target(d, force=True)
+    Traceback (most recent call last):
+        ...
+    fomas.errors.ConfigError: --out ... was not written by fomas ...
+    """
+    out = Path(out)
+    real = check_out(out, flag=flag)
+    if real.exists():
+        why = refuse(real) if refuse is not None else None
+        if why:
+            raise ConfigError(f"{flag} {out} {why}")
+        if any(real.iterdir()):
+            if not force:
+                raise ConfigError(
+                    f"{flag} {out} exists and is not empty (use --force to replace "
+                    "an output fomas wrote)"
+                )
+            _check_replaceable(real, out, flag)
+    return real
+
+
+def _check_replaceable(real: Path, out: Path, flag: str) -> None:
+    """Refuse replacing ``real`` unless fomas wrote it and nothing foreign is in it."""
+    if owned(real) is None:
+        raise ConfigError(
+            f"{flag} {out} was not written by fomas (no {MARKER} marker in it); "
+            "--force replaces only fomas's own output: remove it yourself or choose "
+            "another --out"
+        )
+    extra = foreign(real)
+    if extra:
+        shown = ", ".join(extra[:5]) + (f" and {len(extra) - 5} more" if len(extra) > 5 else "")
+        raise ConfigError(
+            f"{flag} {out} holds files fomas did not write ({shown}); --force "
+            "replaces only fomas's own output: move them away or choose another --out"
+        )
+
+
 def check_out(out: Path, *, flag: str = "--out") -> Path:
     """Refuse an output location fomas must never replace; return it, resolved.
 
@@ -777,22 +859,11 @@ class OutputDir:
 
         self.out = Path(out)
         self.command, self.flag = command, flag
-        self.real = check_out(self.out, flag=flag)
+        self.real = check_target(self.out, force=force, flag=flag, refuse=refuse)
         self._lock: Any = None
         self._made: list[Path] = []
         self._before_discard: list[Callable[[], Any]] = []
         self.committed = False
-        if self.real.exists():
-            why = refuse(self.real) if refuse is not None else None
-            if why:
-                raise ConfigError(f"{flag} {self.out} {why}")
-            if any(self.real.iterdir()):
-                if not force:
-                    raise ConfigError(
-                        f"{flag} {self.out} exists and is not empty (use --force to replace "
-                        "an output fomas wrote)"
-                    )
-                self._check_replaceable()
         parent = self.real.parent
         try:
             missing = [p for p in (parent, *parent.parents) if not p.exists()]
@@ -833,21 +904,6 @@ class OutputDir:
     def __exit__(self, exc_type, exc, tb) -> None:
         if not self.committed:
             self.discard()
-
-    def _check_replaceable(self) -> None:
-        if owned(self.real) is None:
-            raise ConfigError(
-                f"{self.flag} {self.out} was not written by fomas (no {MARKER} marker in it); "
-                "--force replaces only fomas's own output: remove it yourself or choose "
-                "another --out"
-            )
-        extra = foreign(self.real)
-        if extra:
-            shown = ", ".join(extra[:5]) + (f" and {len(extra) - 5} more" if len(extra) > 5 else "")
-            raise ConfigError(
-                f"{self.flag} {self.out} holds files fomas did not write ({shown}); --force "
-                "replaces only fomas's own output: move them away or choose another --out"
-            )
 
     # -- writing -----------------------------------------------------------------------
     def write_all(
@@ -956,7 +1012,7 @@ class OutputDir:
         write_marker(self.path, self.command, complete=complete, **extra)
         if self.real.exists():
             if any(self.real.iterdir()):
-                self._check_replaceable()  # nothing added by a user meanwhile
+                _check_replaceable(self.real, self.out, self.flag)  # nothing added meanwhile
             os.rename(self.real, self.path / REPLACED)
         (self.path / STAGING_LOCK).unlink()
         os.rename(self.path, self.real)
