@@ -570,7 +570,7 @@ def check_target(
     >>> from pathlib import Path
     >>> from fomas.files import check_target
     >>> with tempfile.TemporaryDirectory() as d:
-    ...     (Path(d) / "mine.txt").write_text("my notes")
+    ...     _ = (Path(d) / "mine.txt").write_text("my notes")
     ...     check_target(d, force=True)
     Traceback (most recent call last):
         ...
