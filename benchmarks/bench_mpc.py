@@ -1,6 +1,6 @@
 """The memory-aware MPC against the bound and the sliding-mode law on Example 2.
 
-    python benchmarks/bench_mpc.py           (Example 2, T = 20 s; about 2 minutes)
+    python benchmarks/bench_mpc.py           (Example 2, T = 20 s; about 3 minutes)
 
 For Example 2 with noise and delay off (faults and disturbance as in the file, unknown to
 the laws), and for Example 2 as in the file, it prints each law's mean gap to the bound

@@ -35,13 +35,16 @@ projected gradient (FISTA, warm-started). The law runs at its updates (every ``e
 seconds at least, at events; between, it holds its command).
 
 The prediction is exact: with the plant's own ``rho`` and a constant input it equals the
-engine's trajectory to rounding (``tests/test_mpc.py``), for the engine's default start
-(a Lubich start correction is not shift-invariant, so with it the superposition is
-approximate). The law does not reach the bound's figures: on Example 2 with noise and
-delay off, sampled at its updates, its mean gap to the bound is 1.49 on [5, 20] s and
-2.35 on [15, 20] s (the sliding-mode law's 1.77 and 2.49); with the file's noise and
-delay 3.17 (3.49). The bound knows the disturbance's future; a causal law sees its
-present only (see the README, "Is the spec reachable?"). Given the disturbance's
+engine's trajectory to rounding (``tests/test_mpc.py``), for a start without correction
+(the default of PECE, ``rect`` and ``gl``). A Lubich start correction, ``trap``'s
+default, is not shift-invariant, so with it the superposition is approximate (1.2e-3 on
+Example 2 with ``trap``; ``simulation.start = "none"`` makes it exact again).
+
+The law does not reach the bound's figures: on Example 2 with noise and delay off,
+sampled at its updates, its mean gap to the bound is 1.49 on [5, 20] s and 2.35 on
+[15, 20] s (the sliding-mode law's 1.77 and 2.49); with the file's noise and delay 3.17
+(3.49). The bound knows the disturbance's future; a law that believes it constant sees
+its present only (see the README, "Is the spec reachable?"). Given the disturbance's
 frequency (``omega``) and finer blocks, the law predicts the swing and comes to 1.18 and
 1.70 with noise and delay off, but not with the noise.
 """

@@ -533,14 +533,13 @@ class Scenario:
         for key in ("h", "t_end"):  # named here, before a part is built and warns
             if not sim[key] > 0:
                 raise self.err(f"simulation.{key}", sim[key], "must be > 0 s")
-        if sim["h"] > 0 and sim["t_end"] > 0:
-            ratio = sim["t_end"] / sim["h"]
-            if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
-                raise self.err(
-                    "simulation.t_end",
-                    sim["t_end"],
-                    f"must be a whole number of steps h = {sim['h']:g} (t_end / h = {ratio:.6g})",
-                )
+        ratio = sim["t_end"] / sim["h"]
+        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+            raise self.err(
+                "simulation.t_end",
+                sim["t_end"],
+                f"must be a whole number of steps h = {sim['h']:g} (t_end / h = {ratio:.6g})",
+            )
 
     def _check_body(self, prefix: str, schema: dict, body: Any) -> None:
         where = prefix.rstrip(".")
@@ -836,9 +835,7 @@ class Scenario:
     def check_memory(self, R: int = 1) -> None:
         """Refuse, before anything is built, a run too large for the memory available.
 
-        The estimate (:meth:`footprint`) is checked by :func:`fomas.footprint.check`. A
-        scenario with ``t_end`` or ``h`` not positive is not checked here (the run
-        refuses it).
+        The estimate (:meth:`footprint`) is checked by :func:`fomas.footprint.check`.
 
         Parameters
         ----------
@@ -862,8 +859,6 @@ class Scenario:
         """
         from fomas.footprint import check
 
-        if self.data["simulation"]["t_end"] <= 0 or self.data["simulation"]["h"] <= 0:
-            return  # refused with its own message when the swarm is run
         try:
             check(self.footprint(R), what=f"{self.name} ({R} realization{'s' * (R != 1)})")
         except ConfigError:  # a part's own table, already named
