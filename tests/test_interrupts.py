@@ -89,7 +89,7 @@ def test_sigint_at_random_moments_of_a_sweep(tmp_path, reference):
     rng = random.Random(16)
     outcomes = []
     last = None
-    for k in range(20):
+    for k in range(12):  # about 4 s each (a longer stress run: raise the count)
         out = tmp_path / f"s{k}"
         delay = rng.uniform(0.2, 7.0)
         rc, err, took = _interrupt(out, delay, group=False)
@@ -110,7 +110,7 @@ def test_sigint_at_random_moments_of_a_sweep(tmp_path, reference):
         _check_store(out)
         if (out / "sweep.json").exists():
             last = out
-    assert sum(rc == 130 for _, rc, _ in outcomes) >= 10, outcomes
+    assert sum(rc == 130 for _, rc, _ in outcomes) >= 6, outcomes
     # the same command resumes an interrupted store to the same bits
     assert last is not None, outcomes
     r = subprocess.run(_cmd(last), capture_output=True, text=True, timeout=300)
