@@ -55,7 +55,7 @@ import numpy as np
 
 from fomas.errors import InputError
 
-__all__ = ["DEFAULT_GRID_H", "Reach", "annotate", "bound_claims", "reach"]
+__all__ = ["DEFAULT_GRID_H", "Reach", "annotate", "bound_claims", "check_window", "reach"]
 
 #: Seconds between the nodes of the piecewise-linear input (and the sampled error).
 DEFAULT_GRID_H = 0.05
@@ -305,8 +305,6 @@ def _problem(sc, t0: float, grid_h: float, realization: int, grid_point: int | N
     n_steps = round(T / h)
     Hs = max(1, round(grid_h / h))
     t0s = math.ceil(t0 / h - 1e-9)
-    if not 0 <= t0 < T:
-        raise InputError(f"`--from` must be in [0, t_end) = [0, {T:g}), got {t0:g}")
     sw = sc.swarm()
     if sw.fault.Delta is not None:
         raise InputError(
@@ -571,6 +569,51 @@ def _hull(P: _Problem, i: int) -> float:
     return max(0.0, float(x[-1]))
 
 
+def check_window(sc, t0: float, grid_h: float | None = None) -> float:
+    """Refuse a window start or an input grid :func:`reach` cannot take, before any work;
+    return the grid (seconds).
+
+    Parameters
+    ----------
+    sc : fomas.scenario.Scenario
+        The scenario.
+    t0 : float
+        The window's start, in ``[0, t_end)``.
+    grid_h : float, optional
+        The input grid, at least the run's step ``h`` (default ``DEFAULT_GRID_H``).
+
+    Returns
+    -------
+    float
+        The grid.
+
+    Raises
+    ------
+    fomas.errors.InputError
+        When ``t0`` is not in ``[0, t_end)`` or ``grid_h`` is below ``h`` or not finite.
+
+    Examples
+    --------
+    >>> from fomas.bound import check_window
+    >>> from fomas.scenario import load
+    >>> check_window(load("example2"), 5.0)
+    0.05
+    >>> check_window(load("example2"), 30.0)
+    Traceback (most recent call last):
+        ...
+    fomas.errors.InputError: `--from` must be in [0, t_end) = [0, 20), got 30
+    """
+    sim = sc.data["simulation"]
+    h, T = float(sim["h"]), float(sim["t_end"])
+    t0 = float(t0)
+    if not 0 <= t0 < T:
+        raise InputError(f"`--from` must be in [0, t_end) = [0, {T:g}), got {t0:g}")
+    gh = DEFAULT_GRID_H if grid_h is None else float(grid_h)
+    if not (math.isfinite(gh) and gh >= h):
+        raise InputError(f"`--grid-h` must be >= the run's step h = {h:g} s, got {grid_h!r}")
+    return gh
+
+
 def reach(
     sc,
     *,
@@ -651,10 +694,8 @@ def reach(
     (0.922, array([0.   , 0.014]))
     """
     wall = time.perf_counter()
-    gh = DEFAULT_GRID_H if grid_h is None else float(grid_h)
+    gh = check_window(sc, t0, grid_h)
     h = float(sc.data["simulation"]["h"])
-    if not (math.isfinite(gh) and gh >= h):
-        raise InputError(f"`--grid-h` must be >= the run's step h = {h:g} s, got {grid_h!r}")
     P = _problem(sc, float(t0), gh, realization, grid_point)
     N = P.e_free.shape[1]
     sols = [_follower(P, i) for i in range(N)]

@@ -472,19 +472,14 @@ def _check_json_out(path: Path, force: bool) -> None:
 
 
 def cmd_bound(args) -> int:
-    from fomas.bound import ASSUMPTIONS, bound_claims, reach
+    from fomas.bound import ASSUMPTIONS, bound_claims, check_window, reach
     from fomas.files import atomic_write
 
     sc = _scenario(args)
     if args.json:
         _check_json_out(Path(args.json), args.force)
     _check_indices(args.realization, None)
-    t_end = float(sc.data["simulation"]["t_end"])
-    if not 0 <= args.t0 < t_end:  # before the swarm is built and warns about its parts
-        raise ConfigError(f"`--from` must be in [0, t_end) = [0, {t_end:g}), got {args.t0:g}")
-    h = float(sc.data["simulation"]["h"])
-    if args.grid_h is not None and not (args.grid_h >= h and args.grid_h < float("inf")):
-        raise ConfigError(f"`--grid-h` must be >= the run's step h = {h:g} s, got {args.grid_h!r}")
+    check_window(sc, args.t0, args.grid_h)  # before the swarm is built and warns
     with _live_warnings():
         sc.swarm()  # every part checked before any work
         b = reach(sc, t0=args.t0, grid_h=args.grid_h, realization=args.realization)
