@@ -156,6 +156,8 @@ def test_explicit_weights_and_edges():
         (["simulation.q=1.5"], r"`simulation\.q` = 1\.5: must be in \(0, 1\]"),
         (["simulation.save_every=0"], r"`simulation\.save_every` = 0: must be at least 1"),
         (["noise.sigma=[0.1, -0.1]"], r"`noise\.sigma` = \[0\.1, -0\.1\]: must be >= 0"),
+        (["agents.x0={ uniform = [2.0, 1.0] }"], r"`agents\.x0` = \{'uniform'.*`low` must be <="),
+        (["fault.bias={ normal = [0.0, -1.0] }"], r"`fault\.bias` = \{'normal'.*`std` must be"),
         (["network.followers=0"], r"`network\.followers` = 0: must be at least 1"),
         (["network.leaders=0"], r"`network\.leaders` = 0: must be at least 1"),
         (["delay.amplitude=0.5"], r"\[delay\]: `amplitude` must be <= `mean`"),

@@ -751,10 +751,13 @@ class Scenario:
         return cur[part]
 
     # -- building -------------------------------------------------------------------
-    def _dist(self, v):
+    def _dist(self, v, path: str):
         if isinstance(v, dict):
             ((k, (a, b)),) = v.items()
-            return Uniform(a, b) if k == "uniform" else Normal(a, b)
+            try:
+                return Uniform(a, b) if k == "uniform" else Normal(a, b)
+            except InputError as exc:  # named by the key that gave it
+                raise self.err(path, v, str(exc)) from None
         return np.asarray(v, dtype=float)
 
     def agents(self) -> LinearAgents:
@@ -922,8 +925,10 @@ class Scenario:
             if "k" not in net:
                 raise ConfigError(f"{self.source}: missing key `network.k` (kind = 'k-nearest')")
             pos = list(ag.position_index)
-            xf = draw("agents.x0", self._dist(d["agents"]["x0"]), rng, (N, ag.n))[:, pos]
-            xl = draw("leaders.x0", self._dist(d["leaders"]["x0"]), rng, (M, ag.n))[:, pos]
+            x0f = self._dist(d["agents"]["x0"], "agents.x0")
+            x0l = self._dist(d["leaders"]["x0"], "leaders.x0")
+            xf = draw("agents.x0", x0f, rng, (N, ag.n))[:, pos]
+            xl = draw("leaders.x0", x0l, rng, (M, ag.n))[:, pos]
             return Topology.k_nearest(xf, xl, net["k"], weight=w)
         if "edges" not in net:
             raise ConfigError(f"{self.source}: missing key `network.edges` (kind = 'edges')")
@@ -955,9 +960,9 @@ class Scenario:
 
     def _fault(self, f: dict) -> ActuatorFault:
         return ActuatorFault(
-            rho=self._dist(f.get("rho", 1.0)),
+            rho=self._dist(f.get("rho", 1.0), "fault.rho"),
             rho_onset=f.get("rho_onset", 0.0),
-            bias=self._dist(f.get("bias", 0.0)),
+            bias=self._dist(f.get("bias", 0.0), "fault.bias"),
             bias_onset=f.get("bias_onset", 0.0),
             bias_signal=_signal(f["bias_signal"]) if "bias_signal" in f else None,
             Delta=f.get("Delta"),
@@ -1031,8 +1036,8 @@ class Scenario:
                 agents=ag,
                 q=sim["q"],
                 sigma=np.asarray(nz["sigma"], dtype=float),
-                x0=self._dist(d["agents"]["x0"]),
-                x0_leaders=self._dist(d["leaders"]["x0"]),
+                x0=self._dist(d["agents"]["x0"], "agents.x0"),
+                x0_leaders=self._dist(d["leaders"]["x0"], "leaders.x0"),
                 alpha=d["network"].get("alpha"),
                 divergence_limit=float(sim["divergence_limit"]),
                 **built,
