@@ -322,9 +322,9 @@ def test_killed_run_leaves_staging_that_the_next_run_removes(tmp_path):
         stderr=subprocess.DEVNULL,
     )
     staged = []
-    for _ in range(300):
+    for _ in range(300):  # until the staging directory holds its lock
         staged = [d for d in tmp_path.iterdir() if d.name.startswith(".fomas-")]
-        if staged:
+        if staged and (staged[0] / STAGING_LOCK).exists():
             break
         time.sleep(0.05)
     p.kill()
@@ -336,6 +336,25 @@ def test_killed_run_leaves_staging_that_the_next_run_removes(tmp_path):
     os.utime(lock, (old, old))
     assert main(["run", "example1", "--out", str(out), *SHORT]) == 0
     assert [d.name for d in tmp_path.iterdir()] == ["out"]
+
+
+def test_an_empty_staging_directory_left_by_a_kill_is_removed_when_old(tmp_path):
+    # a fomas killed between making its staging directory and locking it leaves it empty
+    from fomas.files import clean_stale
+
+    early = tmp_path / ".fomas-abcd1234"
+    early.mkdir()
+    fresh = tmp_path / ".fomas-efgh5678"
+    fresh.mkdir()
+    kept = tmp_path / ".fomas-ijkl9012"  # not empty and no lock: not provably fomas's
+    kept.mkdir()
+    (kept / "data.csv").write_text("1,2")
+    old = time.time() - 3600
+    for d in (early, kept):
+        os.utime(d, (old, old))
+    assert clean_stale(tmp_path) == [early]
+    assert sorted(d.name for d in tmp_path.iterdir()) == [fresh.name, kept.name]
+    assert (kept / "data.csv").read_text() == "1,2"
 
 
 @pytest.mark.parametrize("mask", [0o022, 0o077, 0o002])

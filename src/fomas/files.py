@@ -683,8 +683,9 @@ def clean_stale(parent: Path, older_than: float = STALE_AFTER_S) -> list[Path]:
 
     Only a directory named ``.fomas-XXXXXXXX`` that holds fomas's staging lock file,
     whose lock no process holds and that was last touched more than ``older_than``
-    seconds ago is removed. Nothing else in ``parent`` is touched, and a ``parent``
-    that cannot be listed removes nothing.
+    seconds ago is removed; or one with that name that is empty and as old (a fomas
+    killed between making it and locking it). Nothing else in ``parent`` is touched, and
+    a ``parent`` that cannot be listed removes nothing.
 
     Parameters
     ----------
@@ -728,6 +729,11 @@ def clean_stale(parent: Path, older_than: float = STALE_AFTER_S) -> list[Path]:
             continue
         lock = d / STAGING_LOCK
         try:
+            if not lock.exists():  # killed between making it and its lock: empty
+                if now - d.stat().st_mtime >= older_than and not any(d.iterdir()):
+                    d.rmdir()
+                    removed.append(d)
+                continue
             if now - lock.stat().st_mtime < older_than:
                 continue
             fh = open(lock, "a")  # noqa: SIM115 - closed below
