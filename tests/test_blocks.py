@@ -228,3 +228,187 @@ def test_the_noise_thread_gives_the_same_bits_and_ends(diverge, monkeypatch):
     assert (a.status == "diverged") == diverge
     _same(a, b)
     assert not [t for t in threading.enumerate() if t.name.startswith("fomas-noise")]
+
+
+# -- the composed step and rhs compiled ahead, in a forked process --------------------
+def _platoon_blocks():
+    """Blocks of a short platoon run whose block is compiled (and cached) already."""
+    from fomas._jit import Bound
+    from fomas.compose import compose_block
+    from fomas.scenario import load
+    from fomas.seeds import realization_seeds
+    from fomas.sim.loop import Run
+
+    def make():
+        run = Run(load("platoon").swarm(), 0.002, 20, realization_seeds(7, 1),
+                  ("pece", "auto", "auto", 1e-12))  # fmt: skip
+        rec = Recorder(run.n_steps, 10, (run.R, run.N, run.M, run.n, run.m, run.n_est))
+        return Blocks(run, Bound(compose_block(run._bind)), rec)
+
+    assert make().run.loop(10, None, 0.0).status == "ok"  # compiles the block
+    return make()
+
+
+def test_the_drivers_are_compiled_ahead_only_where_that_can_help(monkeypatch):
+    import os
+    import threading
+
+    import fomas.sim.blocks as blocks_mod
+    from fomas.sim.blocks import Ahead
+
+    blocks = _platoon_blocks()
+    assert blocks.ahead is None  # the block is compiled: nothing to do ahead
+    assert Ahead.start(blocks) is None
+    monkeypatch.setattr(blocks_mod, "_cached", lambda dispatcher: False)
+    monkeypatch.setenv("FOMAS_COMPILE_AHEAD", "0")
+    assert Ahead.start(blocks) is None
+    monkeypatch.delenv("FOMAS_COMPILE_AHEAD")
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        assert Ahead.start(blocks) is None  # forking beside another thread is not safe
+    finally:
+        stop.set()
+        other.join()
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    if cores < 2 or not sys.platform.startswith("linux"):
+        assert Ahead.start(blocks) is None
+        return
+    ahead = Ahead.start(blocks)
+    assert ahead is not None
+    assert ahead.pid > 0
+    ahead.wait()  # it compiled both drivers (here: found them compiled already)
+    assert (ahead.pid, ahead.returncode) == (None, 0)
+
+
+def test_a_compiling_process_is_stopped_and_reaped(monkeypatch):
+    import os
+    import time
+
+    import fomas.sim.blocks as blocks_mod
+    from fomas.sim.blocks import Ahead
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    if cores < 2 or not sys.platform.startswith("linux"):
+        pytest.skip("nothing is compiled ahead on one core or off Linux")
+    blocks = _platoon_blocks()
+    monkeypatch.setattr(blocks_mod, "_cached", lambda dispatcher: False)
+    monkeypatch.setattr(Blocks, "_compile_drivers", lambda self, step, rhs: time.sleep(60))
+    ahead = Ahead.start(blocks)
+    pid = ahead.pid
+    os.kill(pid, 0)  # it runs
+    t = time.monotonic()
+    ahead.stop()
+    assert time.monotonic() - t < 5
+    assert ahead.pid is None
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)  # gone, and reaped: no zombie is left either
+    ahead.stop()  # a second stop does nothing
+
+
+_COLD = """
+import json, sys, warnings
+import numpy as np
+warnings.simplefilter("ignore")
+import fomas.sim.blocks as B
+from fomas.scenario import load
+from fomas.scenario.run import run
+
+seen = []
+start = B.Ahead.start.__func__
+def spy(cls, blocks):
+    ahead = start(cls, blocks)
+    names = blocks.block.fn.py_func.__globals__
+    seen.append((ahead, names["step"], names["rhs"]))
+    return ahead
+B.Ahead.start = classmethod(spy)
+wait = B.Ahead.wait
+codes = []
+def spy_wait(self):
+    wait(self)
+    codes.append(self.returncode)
+B.Ahead.wait = spy_wait
+ds, _ = run(load("platoon").with_overrides(["simulation.t_end=0.2"]))
+np.save(sys.argv[1], ds["x"].values)
+(ahead, step, rhs), = seen
+print(json.dumps({
+    "forked": ahead is not None, "codes": codes,
+    "hits": [sum(d.stats.cache_hits.values()) for d in (step, rhs)],
+    "misses": [sum(d.stats.cache_misses.values()) for d in (step, rhs)],
+}))
+"""
+
+
+def test_on_a_cold_cache_the_block_loads_the_drivers_the_forked_process_compiled(tmp_path):
+    """With empty caches, the forked process compiles the composed step and rhs for the
+    very types the block calls them with: the block's own compilation finds both in the
+    cache (a hit each, no miss), and the run gives the bits of a run from a warm cache."""
+    import json
+    import os
+    import subprocess
+
+    from fomas.scenario import load
+    from fomas.scenario.run import run
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    if cores < 2 or not sys.platform.startswith("linux"):
+        pytest.skip("nothing is compiled ahead on one core or off Linux")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "nc"),
+           "FOMAS_CACHE_DIR": str(tmp_path / "fc")}  # fmt: skip
+    env.pop("FOMAS_COMPILE_AHEAD", None)
+    r = subprocess.run(
+        [sys.executable, "-c", _COLD, str(tmp_path / "x.npy")],
+        capture_output=True, text=True, env=env, timeout=600, cwd=tmp_path,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    assert got == {"forked": True, "codes": [0], "hits": [1, 1], "misses": [0, 0]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FomasWarning)
+        ds, _ = run(load("platoon").with_overrides(["simulation.t_end=0.2"]))
+    assert np.array_equal(np.load(tmp_path / "x.npy"), ds["x"].values)
+
+
+def test_a_ctrl_c_while_the_drivers_compile_ahead_leaves_no_process(tmp_path):
+    """Ctrl-C (to the whole process group, as a terminal sends it) while the forked
+    process compiles: the command exits 130 as always, and the process is gone."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    if cores < 2 or not sys.platform.startswith("linux"):
+        pytest.skip("nothing is compiled ahead on one core or off Linux")
+    out = tmp_path / "o"
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "nc"),
+           "FOMAS_CACHE_DIR": str(tmp_path / "fc"), "FOMAS_FIGURE_WORKERS": "1"}  # fmt: skip
+    env.pop("FOMAS_COMPILE_AHEAD", None)
+    cmd = [sys.executable, "-m", "fomas.cli", "run", "platoon", "--out", str(out), "--quiet"]
+    p = subprocess.Popen(
+        cmd, env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    children = Path(f"/proc/{p.pid}/task/{p.pid}/children")
+    kids: list[int] = []
+    deadline = time.monotonic() + 120
+    while not kids and p.poll() is None and time.monotonic() < deadline:
+        kids = [int(k) for k in children.read_text().split()] if children.exists() else []
+        time.sleep(0.02)
+    try:
+        assert kids, "the compiling process never started"
+        time.sleep(0.3)  # into the compiles
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert p.returncode == 130, err
+    assert "interrupted" in err
+    for kid in kids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(kid, 0)
+    assert not out.exists()

@@ -55,6 +55,109 @@ def _compile_pece(st, bk) -> None:
     correct_step.compile((vec, vec, vec, vec, vec, flag, vec, flag))
 
 
+def _cached(dispatcher) -> bool:
+    """Whether numba's disk cache holds a compiled version of ``dispatcher`` (or this
+    process has one); True where that cannot be told (nothing is compiled ahead then)."""
+    if getattr(dispatcher, "overloads", None):
+        return True
+    try:
+        return bool(dispatcher._cache._cache_file._load_index())
+    except Exception:  # an internal of numba's that moved: assume cached
+        return True
+
+
+class Ahead:
+    """The composed step and rhs compiled into the disk cache by a forked process.
+
+    On a cold cache the block's compilation would compile them inside its own, one after
+    the other, after PECE's kernels; a process forked when the block is set up compiles
+    them for the types the block calls them with, on the other core, while this one
+    compiles PECE's and the noise's kernels, and the block then loads them from the
+    cache (:meth:`wait`, before its first call). The compiled code is the same either
+    way: only who compiles it differs. Nothing is forked where it could not help or
+    might not be safe: the block already cached, numba off, one core, a system other than
+    Linux, other threads running, a daemon process (a sweep's worker), or
+    ``FOMAS_COMPILE_AHEAD=0``. The process ignores Ctrl-C (the command stops it: :meth:`stop`)
+    and ends with this one (``PR_SET_PDEATHSIG``); it writes nothing but numba's cache.
+    """
+
+    def __init__(self, pid: int) -> None:
+        self.pid: int | None = pid
+        #: The process's exit code once :meth:`wait` has seen it end (0: both compiled).
+        self.returncode: int | None = None
+
+    @classmethod
+    def start(cls, blocks: Blocks) -> Ahead | None:
+        """Fork the process for ``blocks`` (not yet run), or None (see the class)."""
+        import multiprocessing as mp
+        import os
+        import sys
+        import threading
+
+        block = blocks.block.fn
+        names = getattr(getattr(block, "py_func", None), "__globals__", {})
+        step, rhs = names.get("step"), names.get("rhs")
+        if not (hasattr(step, "compile") and hasattr(rhs, "compile")):
+            return None  # NUMBA_DISABLE_JIT: nothing compiles
+        if os.environ.get("FOMAS_COMPILE_AHEAD") == "0" or _cached(block):
+            return None
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+        if cores < 2 or not sys.platform.startswith("linux"):
+            return None  # (fork is unsafe on macOS, missing on Windows)
+        if threading.active_count() > 1 or mp.current_process().daemon:
+            return None
+        parent = os.getpid()
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - the child's side (its effect is tested)
+            code = 1
+            try:
+                import signal
+                import warnings
+
+                from fomas._figure_process import _die_with
+
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                _die_with(parent, signal.SIGKILL)
+                warnings.simplefilter("ignore")
+                blocks._compile_drivers(step, rhs)
+                code = 0
+            finally:
+                os._exit(code)
+        return cls(pid)
+
+    def wait(self) -> None:
+        """Wait for the process to end (whatever it managed: a driver it did not compile
+        is compiled by the block's own compilation)."""
+        import os
+
+        if self.pid is None:
+            return
+        try:
+            _, status = os.waitpid(self.pid, 0)
+        except ChildProcessError:
+            pass
+        except BaseException:
+            self.stop()
+            raise
+        else:
+            self.returncode = os.waitstatus_to_exitcode(status)
+        self.pid = None
+
+    def stop(self) -> None:
+        """End the process now and reap it (a Ctrl-C, an error before the first block)."""
+        import os
+        import signal
+
+        if self.pid is None:
+            return
+        pid, self.pid = self.pid, None
+        try:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        except (ProcessLookupError, ChildProcessError):
+            pass
+
+
 def _record_io(run, rec):
     """The recorder's arrays as the compiled block writes them."""
     from fomas.sim.engine import RecordIO
@@ -129,7 +232,12 @@ class Blocks:
         self.tabs = ()
         self.rc = _record_io(run, rec)
         self.pool = None
-        _compile_pece(st, self.bk)
+        self.ahead = Ahead.start(self)
+        try:
+            _compile_pece(st, self.bk)
+        except BaseException:
+            self.stop()
+            raise
 
     def start(self) -> None:
         """Compute the plant noise's sums in a thread beside the blocks, where that can
@@ -153,7 +261,11 @@ class Blocks:
         self.pool = ThreadPoolExecutor(1, thread_name_prefix="fomas-noise")
 
     def stop(self) -> None:
-        """Wait for the noise thread's work and end it (call once the loop ends)."""
+        """Wait for the noise thread's work and end it, and end the compiling process if
+        it still runs (call once the loop ends, however it ends)."""
+        if self.ahead is not None:
+            self.ahead.stop()
+            self.ahead = None
         if self.pool is not None:
             self.run.stepper.drop_prefetch()
             self.pool.shutdown(wait=True)
@@ -184,6 +296,21 @@ class Blocks:
             and all(hasattr(hk, "table") and hasattr(hk, "target") for hk in run.hooks)
             and st.t0 == 0.0
         )
+
+    def _compile_drivers(self, step, rhs) -> None:
+        """Compile the composed ``step`` and ``rhs`` for the types :func:`fomas.sim.step.block`
+        calls them with (in :class:`Ahead`'s process: the first tables are made there, so
+        their draws are that process's own)."""
+        run, bk = self.run, self.bk
+        self._chunk(0)
+        Z, L = self.tabs[0], self.tabs[1]
+        y2 = run.stepper.yflat.reshape(run.stepper.shape)
+        h = float(bk.h)
+        ty = step.typeof_pyval
+        step.compile(tuple(ty(a) for a in (y2, bk.vm, bk.yh, L[0], 0 * h, 0, True, run.io, run.pk)))
+        ty = rhs.typeof_pyval
+        args = (y2, bk.F2, bk.t0 + 0 * h, Z[0], L[0], run.ro, run.pk.fault, run.pk.reference)
+        rhs.compile(tuple(ty(a) for a in args))
 
     def _chunk(self, c0: int) -> None:
         """Tabulate steps ``c0 .. c1 - 1`` (times ``t_{c0} .. t_{c1}``)."""
@@ -246,6 +373,9 @@ class Blocks:
         bk.nfire[:K] = 0
         self.rc.k[0] = rec.k
         y = st.yflat
+        if self.ahead is not None:  # the drivers, compiled beside this process's kernels
+            self.ahead.wait()
+            self.ahead = None
         n_at, code, done = self.block.call(
             y, y.reshape(st.shape), nstep, n1, run.n_steps, bk, tb, self.rc, run.io, run.pk,
             run.ro,

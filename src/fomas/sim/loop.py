@@ -352,8 +352,8 @@ class Run:
         blocks = Blocks(self, Bound(compose_block(self._bind)), rec)
         nstep, n_steps = 0, self.n_steps
         next_progress = _time.perf_counter() + 0.5
-        blocks.start()
         try:
+            blocks.start()
             while True:
                 nstep, code = blocks.run_to(nstep, rec)
                 if code == 2:
