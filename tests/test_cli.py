@@ -338,3 +338,37 @@ def test_import_fomas_stays_light_and_knows_its_version():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stdout.split() == ["True", version("fomas"), "True"]
+
+
+_OPT = """
+import os, sys
+from fomas import cli
+
+def main():
+    import numba.core.config
+
+    print(os.environ.get("NUMBA_OPT"), int(numba.core.config.OPT))
+    return 0
+
+cli.main = main
+sys.argv = ["fomas", "list"]
+cli.entry()
+"""
+
+
+@pytest.mark.parametrize(("given", "seen"), [(None, "1 1"), ("3", "3 3"), ("0", "0 0")])
+def test_the_command_compiles_at_llvms_level_1_unless_numba_opt_is_set(given, seen):
+    """The console script compiles at LLVM's O1 (the same bits and speed as O3, a shorter
+    first compile); a user's NUMBA_OPT is left as it is."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_OPT"}
+    if given is not None:
+        env["NUMBA_OPT"] = given
+    r = subprocess.run(
+        [sys.executable, "-c", _OPT], capture_output=True, text=True, env=env, timeout=120
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == seen.split()

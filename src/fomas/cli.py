@@ -747,11 +747,19 @@ def entry() -> int:
     (a third of a second after a run, with numba, xarray and matplotlib loaded): the
     exit handlers run and the standard streams are flushed first. Where another thread
     still runs, the usual exit waits for it instead.
+
+    Unless ``NUMBA_OPT`` is set, the command's kernels compile at LLVM's level 1, not 3:
+    the same code runs as fast there (fomas's kernels are scalar loops in a fixed order,
+    which O3's passes do not speed up) and gives the same bits, while O3 adds about 1.8 s
+    to the first run of a combination of parts. The compiled code is cached either way.
     """
     import atexit
     import os
     import signal
     import threading
+
+    if "numba" not in sys.modules:
+        os.environ.setdefault("NUMBA_OPT", "1")
 
     def flush() -> None:
         for stream in (sys.stdout, sys.stderr):
