@@ -368,6 +368,10 @@ def cmd_compare(args) -> int:
             out, command="compare", force=args.force, need_bytes=held, refuse=_refuse_store
         ) as stage:
             _interrupt_note(args, f"nothing was written and {out} is as it was")
+            # the bound needs nothing from the rows: computed beside them where it can be
+            bound_job = None if args.no_bound else _bound_beside(sc, t0)
+            if bound_job is not None:  # stopped before a failed output is removed
+                stage.on_discard(bound_job.stop)
             results, summaries = {}, {}
             for k, (name, var) in enumerate(variants.items()):
                 label = f"[{k + 1}/{len(variants)}] {name}"
@@ -383,7 +387,10 @@ def cmd_compare(args) -> int:
 
                 if not args.quiet:
                     print("bound: what any controller can reach (fomas bound)", file=sys.stderr)
-                bound = reach(sc, t0=t0, swarm=False)
+                if bound_job is not None:
+                    bound = bound_job.result()
+                else:
+                    bound = reach(sc, t0=t0, swarm=False)
             with _hidden(*_NO_DASK) if no_dask else contextlib.nullcontext():
                 _compare_outputs(
                     stage, sc, rows, results, summaries, args.quiet, bound=bound,
@@ -393,6 +400,20 @@ def cmd_compare(args) -> int:
         print(f"wrote {out}/compare.csv, compare.md, compare.tex, compare.json, figures/")
     _maybe_report(args, out)
     return 0
+
+
+def _bound_beside(sc, t0: float):
+    """``fomas.bound.reach(sc, t0=t0, swarm=False)`` started in a forked process
+    (:class:`fomas._forked.Forked`), or None where none is forked."""
+    from fomas._forked import Forked
+
+    def bound():
+        from fomas.bound import reach
+
+        b = reach(sc, t0=t0, swarm=False)
+        return replace(b, problem=None)  # what the comparison uses travels back
+
+    return Forked.start(bound)
 
 
 def _maybe_report(args, out: Path) -> None:

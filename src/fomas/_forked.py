@@ -1,0 +1,143 @@
+"""A function computed in a forked process while the command goes on (internal).
+
+``fomas compare`` needs the bound (:func:`fomas.bound.reach`) only once its rows have
+run, and the bound needs nothing from them: :meth:`Forked.start` forks a process that
+computes it on the other core while the rows run in this one, and :meth:`Forked.result`
+takes the value back through a pipe (pickled), with the warnings it raised (shown by
+this process, where they would have been shown) and the exception it raised, if any
+(raised here). Anything else that goes wrong there (the process dies, the value does not
+pickle) makes :meth:`Forked.result` compute the value in this process instead, so the
+command sees what it would have seen without the fork. :meth:`Forked.stop` ends the
+process and reaps it; it ignores Ctrl-C (the command stops it) and dies with the command.
+
+It forks only where that is safe and can help: on Linux, with two cores or more, no
+other thread running, not in a daemon process (a sweep's worker); ``FOMAS_FORK=0`` never
+does.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pickle
+import signal
+import sys
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["Forked", "can_fork"]
+
+
+def can_fork() -> bool:
+    """Whether a helper process may be forked here (see the module docstring)."""
+    import multiprocessing as mp
+    import threading
+
+    if os.environ.get("FOMAS_FORK") == "0" or not sys.platform.startswith("linux"):
+        return False
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
+    if cores < 2 or threading.active_count() > 1:
+        return False
+    return not mp.current_process().daemon
+
+
+class Forked:
+    """``fn()`` computed in a forked process (module docstring).
+
+    Use :meth:`start` (None where no process is forked: call ``fn`` yourself), then
+    :meth:`result` once, or :meth:`stop`; as a context manager it stops on exit.
+    """
+
+    def __init__(self, fn: Callable[[], Any], pid: int, fd: int) -> None:
+        self.fn = fn
+        self.pid: int | None = pid
+        self._fd: int | None = fd
+
+    @classmethod
+    def start(cls, fn: Callable[[], Any]) -> Forked | None:
+        """Fork the process that computes ``fn()``, or None (:func:`can_fork` false)."""
+        if not can_fork():
+            return None
+        r, w = os.pipe()
+        parent = os.getpid()
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - the child's side (its effects are tested)
+            code = 1
+            try:
+                from fomas._figure_process import _die_with
+
+                os.close(r)
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                _die_with(parent, signal.SIGKILL)
+                code = _serve(fn, w)
+            finally:
+                os._exit(code)
+        os.close(w)
+        return cls(fn, pid, r)
+
+    def result(self) -> Any:
+        """``fn()``: the process's value, its warnings shown here and its exception raised
+        here; computed in this process when the process did not give one."""
+        try:
+            data = self._read()
+        finally:
+            self.stop()
+        try:
+            kind, value, caught = pickle.loads(data) if data else (None, None, [])
+        except Exception:  # a truncated or foreign stream: the process failed
+            kind = None
+        if kind is None:
+            return self.fn()
+        for message, category, filename, lineno in caught:
+            warnings.warn_explicit(message, category, filename, lineno)
+        if kind == "error":
+            raise value
+        return value
+
+    def _read(self) -> bytes:
+        chunks = []
+        while self._fd is not None:
+            chunk = os.read(self._fd, 1 << 20)
+            if not chunk:
+                break
+            chunks.append(chunk)
+        return b"".join(chunks)
+
+    def stop(self) -> None:
+        """End the process (if it still runs) and reap it; close the pipe."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+        if self.pid is None:
+            return
+        pid, self.pid = self.pid, None
+        with contextlib.suppress(ProcessLookupError, ChildProcessError):
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+
+    def __enter__(self) -> Forked:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def _serve(fn: Callable[[], Any], w: int) -> int:  # pragma: no cover - in the child
+    """Compute ``fn()`` and write ``(kind, value, warnings)`` pickled to ``w``."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            kind, value = "value", fn()
+        except Exception as exc:
+            kind, value = "error", exc
+    seen = [(str(c.message), c.category, c.filename, c.lineno) for c in caught]
+    try:
+        payload = pickle.dumps((kind, value, seen), pickle.HIGHEST_PROTOCOL)
+    except Exception:
+        return 1  # the command computes it itself
+    view = memoryview(payload)
+    while view:
+        view = view[os.write(w, view) :]
+    os.close(w)
+    return 0

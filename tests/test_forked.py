@@ -1,0 +1,156 @@
+"""The function computed in a forked process (fomas._forked) and its use by compare."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import threading
+import time
+import warnings
+
+import pytest
+
+from fomas._forked import Forked, can_fork
+from fomas.errors import ConfigError, FomasWarning
+
+pytestmark = pytest.mark.skipif(
+    not can_fork(), reason="forks only on Linux with two cores, no other thread"
+)
+
+
+def test_the_value_its_warnings_and_its_error_come_back():
+    def value():
+        warnings.warn("from the process", FomasWarning, stacklevel=1)
+        return {"pid": os.getpid(), "x": list(range(5))}
+
+    job = Forked.start(value)
+    assert job is not None
+    with pytest.warns(FomasWarning, match="from the process"):
+        got = job.result()
+    assert got["x"] == [0, 1, 2, 3, 4]
+    assert got["pid"] != os.getpid()  # computed there
+    assert job.pid is None  # and reaped
+
+    def refuse():
+        raise ConfigError("[fault]: `Delta` is not covered")
+
+    job = Forked.start(refuse)
+    with pytest.raises(ConfigError, match="not covered"):
+        job.result()
+
+
+def test_a_large_value_crosses_the_pipe_whole():
+    import numpy as np
+
+    job = Forked.start(lambda: np.arange(3_000_000, dtype=np.float64))
+    got = job.result()
+    assert got.shape == (3_000_000,)
+    assert got[-1] == 2_999_999.0
+
+
+def test_what_the_process_cannot_give_is_computed_here():
+    parent = os.getpid()
+
+    def dies_there():
+        if os.getpid() != parent:
+            os._exit(3)  # the process dies before it writes anything
+        return "here"
+
+    assert Forked.start(dies_there).result() == "here"
+
+    def unpicklable():
+        return lambda: os.getpid()  # a value pickle refuses: computed here
+
+    f = Forked.start(unpicklable).result()
+    assert f() == parent
+
+
+def test_stop_ends_a_running_process_and_reaps_it():
+    job = Forked.start(lambda: time.sleep(60))
+    pid = job.pid
+    os.kill(pid, 0)
+    t = time.monotonic()
+    with job:
+        pass  # the context's exit stops it
+    assert time.monotonic() - t < 5
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+    job.stop()  # twice: nothing
+
+
+def test_nothing_is_forked_where_it_is_not_safe_or_not_wanted(monkeypatch):
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        assert Forked.start(lambda: 1) is None  # beside another thread
+    finally:
+        stop.set()
+        other.join()
+    monkeypatch.setenv("FOMAS_FORK", "0")
+    assert Forked.start(lambda: 1) is None
+
+
+def test_compare_computes_the_bound_beside_its_rows_with_the_same_document(tmp_path, monkeypatch):
+    """``fomas compare`` forks the bound while its rows run: the same compare.json (rows,
+    gaps and the bound's figures) as with the bound computed after the rows."""
+    from fomas.cli import main
+
+    started = []
+    orig = Forked.start.__func__
+
+    def spy(cls, fn):
+        job = orig(cls, fn)
+        started.append(job is not None)
+        return job
+
+    monkeypatch.setattr(Forked, "start", classmethod(spy))
+    args = ["compare", "example2", "--quiet", "--set", "simulation.t_end=0.6"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert started == [True]
+    monkeypatch.setenv("FOMAS_FORK", "0")
+    assert main([*args, "--out", str(tmp_path / "b")]) == 0
+    assert started == [True, False]
+    a, b = (json.loads((tmp_path / d / "compare.json").read_text()) for d in "ab")
+    assert a["bound"]["followers"] == b["bound"]["followers"]
+    assert a == b
+
+
+def test_a_ctrl_c_during_compare_leaves_no_process_behind(tmp_path):
+    """Ctrl-C to the process group while compare's rows run beside its bound's process:
+    exit 130, the output as it was, and every process it forked gone."""
+    import signal
+    import subprocess
+    from pathlib import Path
+
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "fomas.cli", "compare", "example2", "--out", str(out),
+           "--quiet", "--set", "simulation.t_end=4"]  # fmt: skip
+    p = subprocess.Popen(
+        cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
+    children = Path(f"/proc/{p.pid}/task/{p.pid}/children")
+    kids: set[int] = set()
+    deadline = time.monotonic() + 120
+    while not kids and p.poll() is None and time.monotonic() < deadline:
+        kids |= {int(k) for k in children.read_text().split()} if children.exists() else set()
+        time.sleep(0.02)
+    try:
+        assert kids, "compare forked nothing"
+        time.sleep(0.5)
+        if children.exists():
+            kids |= {int(k) for k in children.read_text().split()}
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert p.returncode == 130, err
+    assert "interrupted" in err
+    for kid in kids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(kid, 0)
+    assert not out.exists()
