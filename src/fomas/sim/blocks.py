@@ -75,10 +75,11 @@ class Ahead:
     compiles PECE's and the noise's kernels, and the block then loads them from the
     cache (:meth:`wait`, before its first call). The compiled code is the same either
     way: only who compiles it differs. Nothing is forked where it could not help or
-    might not be safe: the block already cached, numba off, one core, a system other than
-    Linux, other threads running, a daemon process (a sweep's worker), or
-    ``FOMAS_COMPILE_AHEAD=0``. The process ignores Ctrl-C (the command stops it: :meth:`stop`)
-    and ends with this one (``PR_SET_PDEATHSIG``); it writes nothing but numba's cache.
+    might not be safe: the block already cached, numba off, ``FOMAS_COMPILE_AHEAD=0``, or
+    where :func:`fomas._forked.can_fork` says no (one core, a system other than Linux,
+    other threads running, a daemon process such as a sweep's worker, ``FOMAS_FORK=0``).
+    The process ignores Ctrl-C (the command stops it: :meth:`stop`) and ends with this
+    one (``PR_SET_PDEATHSIG``); it writes nothing but numba's cache.
     """
 
     def __init__(self, pid: int) -> None:
@@ -89,10 +90,9 @@ class Ahead:
     @classmethod
     def start(cls, blocks: Blocks) -> Ahead | None:
         """Fork the process for ``blocks`` (not yet run), or None (see the class)."""
-        import multiprocessing as mp
         import os
-        import sys
-        import threading
+
+        from fomas._forked import can_fork
 
         block = blocks.block.fn
         names = getattr(getattr(block, "py_func", None), "__globals__", {})
@@ -101,10 +101,7 @@ class Ahead:
             return None  # NUMBA_DISABLE_JIT: nothing compiles
         if os.environ.get("FOMAS_COMPILE_AHEAD") == "0" or _cached(block):
             return None
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-        if cores < 2 or not sys.platform.startswith("linux"):
-            return None  # (fork is unsafe on macOS, missing on Windows)
-        if threading.active_count() > 1 or mp.current_process().daemon:
+        if not can_fork():  # Linux, two cores, no other thread, no daemon, no FOMAS_FORK=0
             return None
         parent = os.getpid()
         pid = os.fork()
