@@ -915,3 +915,32 @@ def test_sweep_and_plot_out_that_is_a_file_or_a_link(case, tmp_path, capsys, no_
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         {out.name} | ({"target"} if case == "link" else set())
     )
+
+
+def test_processes_writing_the_same_file_at_once_never_fail(tmp_path):
+    """Two processes replacing one file atomically at the same time (a cold kernel cache
+    that two of fomas's processes fill): neither sees its temporary file taken."""
+    import os
+    import sys
+
+    from fomas.files import atomic_write
+
+    if not hasattr(os, "fork") or not sys.platform.startswith("linux"):
+        pytest.skip("forks")
+    path = tmp_path / "module.py"
+    pids = []
+    for who in "ab":
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - the child's side
+            code = 1
+            try:
+                for _ in range(300):
+                    atomic_write(path, lambda p, w=who: p.write_text(w * 1000))
+                code = 0
+            finally:
+                os._exit(code)
+        pids.append(pid)
+    codes = [os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]) for pid in pids]
+    assert codes == [0, 0]
+    assert path.read_text() in ("a" * 1000, "b" * 1000)
+    assert [p.name for p in tmp_path.iterdir()] == ["module.py"]  # no temporary file left

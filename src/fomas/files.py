@@ -108,8 +108,9 @@ def atomic_write(path: Path, write: Callable[[Path], Any]) -> None:
 
     The file is either complete or absent, never half-written; on any failure the
     temporary file is removed and the exception propagates. The temporary file is
-    ``.NAME.tmp`` beside ``path`` (same directory, so the rename is atomic); an
-    existing ``path`` is replaced.
+    ``.NAME.PID-RANDOM.tmp`` beside ``path`` (same directory, so the rename is atomic;
+    its own name, so that processes writing the same file at once never take each
+    other's); an existing ``path`` is replaced.
 
     Parameters
     ----------
@@ -140,8 +141,10 @@ def atomic_write(path: Path, write: Callable[[Path], Any]) -> None:
     disk full
     ['notes.txt']
     """
+    import secrets
+
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}.tmp")
     try:
         write(tmp)
         with open(tmp, "rb+") as fh:
