@@ -154,3 +154,78 @@ def test_a_ctrl_c_during_compare_leaves_no_process_behind(tmp_path):
         with pytest.raises(ProcessLookupError):
             os.kill(kid, 0)
     assert not out.exists()
+
+
+def test_the_warmer_does_each_job_once_from_the_end_and_never_job_0(tmp_path):
+    from fomas._forked import Warmer
+
+    def job(k, seconds):
+        def do():
+            time.sleep(seconds)
+            (tmp_path / f"{k}-{os.getpid()}").write_text("")
+
+        return do
+
+    jobs = [job(k, 0.3) for k in range(6)]
+    warm = Warmer.start(jobs)
+    assert warm is not None
+    for k in range(6):  # this process: job k unless the warmer did it (or does it now)
+        warm.before(k)
+        if not list(tmp_path.glob(f"{k}-*")):
+            job(k, 0.5)()
+    warm.stop()
+    done = {int(p.name.split("-")[0]): int(p.name.split("-")[1]) for p in tmp_path.iterdir()}
+    assert len(list(tmp_path.iterdir())) == 6  # each job once
+    assert sorted(done) == list(range(6))
+    assert done[0] == os.getpid()  # the warmer never does job 0
+    assert done[5] != os.getpid()  # it starts from the end
+    assert Warmer.start(jobs[:1]) is None  # one job: nothing to do ahead
+
+
+def test_compare_warms_its_later_rows_on_a_cold_cache_with_the_same_document(tmp_path, monkeypatch):
+    """When the first row compiled (a cold cache), compare forks the warmer for the later
+    rows: each row still runs in the command's own process, so compare.json is the same."""
+    import contextlib
+
+    import fomas.cli as cli
+    from fomas._forked import Warmer
+
+    warmed = []
+    orig = Warmer.start.__func__
+
+    def spy(cls, jobs):
+        w = orig(cls, jobs)
+        warmed.append((len(jobs), w is not None))
+        return w
+
+    @contextlib.contextmanager
+    def cold():
+        yield ["compiled"]  # as if the first row had compiled
+
+    monkeypatch.setattr(Warmer, "start", classmethod(spy))
+    monkeypatch.setattr(cli, "_compiles", cold)
+    args = ["compare", "example2", "--quiet", "--set", "simulation.t_end=0.6", "--no-bound"]
+    assert cli.main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert warmed == [(6, True)]
+    monkeypatch.setenv("FOMAS_FORK", "0")
+    assert cli.main([*args, "--out", str(tmp_path / "b")]) == 0
+    assert warmed == [(6, True), (6, False)]
+    a, b = (json.loads((tmp_path / d / "compare.json").read_text()) for d in "ab")
+    assert a == b
+
+
+def test_compiles_sees_what_numba_compiles_and_not_what_it_has():
+    import numba
+
+    from fomas.cli import _compiles
+
+    @numba.njit
+    def twice(x):
+        return 2 * x
+
+    with _compiles() as seen:
+        assert twice(2) == 4
+    assert len(seen) == 1
+    with _compiles() as seen:
+        assert twice(3) == 6  # compiled already
+    assert seen == []

@@ -26,7 +26,7 @@ import warnings
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["Forked", "can_fork"]
+__all__ = ["Forked", "Warmer", "can_fork"]
 
 
 def can_fork() -> bool:
@@ -121,6 +121,100 @@ class Forked:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+class Warmer:
+    """Jobs done ahead in a forked process, from the last one back, while this process
+    does them in order (``fomas compare``'s rows: their kernels compiled into the cache).
+
+    :meth:`before` is called before this process does job ``k``: it claims the job, or,
+    when the forked process is doing it, waits until that is done (then the job loads
+    what it compiled). The forked process stops at the first job this process has
+    claimed, so each job is compiled once, by one of the two. It never does job 0, ignores
+    Ctrl-C, prints nothing, and ends with this process; its jobs' values are thrown away.
+    :meth:`stop` ends and reaps it.
+    """
+
+    FREE, MINE, THEIRS, DONE = 0, 1, 2, 3
+
+    def __init__(self, pid: int, states: Any, lock: Any) -> None:
+        self.pid: int | None = pid
+        self._states, self._lock = states, lock
+
+    @classmethod
+    def start(cls, jobs: list[Callable[[], Any]]) -> Warmer | None:
+        """Fork the process for ``jobs`` (it does ``jobs[-1]``, ``jobs[-2]``, ... down to
+        ``jobs[1]``), or None where that cannot help or is not safe (:func:`can_fork`)."""
+        import mmap
+        import multiprocessing as mp
+
+        if len(jobs) < 2 or not can_fork():
+            return None
+        states = mmap.mmap(-1, len(jobs))  # shared with the forked process, all FREE
+        lock = mp.get_context("fork").Lock()
+        parent = os.getpid()
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - the child's side (its effects are tested)
+            code = 1
+            try:
+                from fomas._figure_process import _die_with
+
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                _die_with(parent, signal.SIGKILL)
+                quiet = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(quiet, 1)
+                os.dup2(quiet, 2)
+                warnings.simplefilter("ignore")
+                for k in range(len(jobs) - 1, 0, -1):
+                    with lock:
+                        if states[k] != cls.FREE:
+                            break
+                        states[k] = cls.THEIRS
+                    try:
+                        jobs[k]()
+                    except Exception:  # the command's own run of the row reports it
+                        pass
+                    finally:
+                        with lock:
+                            states[k] = cls.DONE
+                code = 0
+            finally:
+                os._exit(code)
+        return cls(pid, states, lock)
+
+    def before(self, k: int) -> None:
+        """Claim job ``k``, or wait while the forked process does it."""
+        import time
+
+        if self._lock.acquire(timeout=5):
+            try:
+                if self._states[k] == self.FREE:
+                    self._states[k] = self.MINE
+                    return
+            finally:
+                self._lock.release()
+        while self._states[k] == self.THEIRS and self._alive():
+            time.sleep(0.02)
+
+    def _alive(self) -> bool:
+        if self.pid is None:
+            return False
+        try:
+            done, _ = os.waitpid(self.pid, os.WNOHANG)
+        except ChildProcessError:
+            done = self.pid
+        if done:
+            self.pid = None
+        return not done
+
+    def stop(self) -> None:
+        """End the forked process (if it still runs) and reap it."""
+        if self.pid is None:
+            return
+        pid, self.pid = self.pid, None
+        with contextlib.suppress(ProcessLookupError, ChildProcessError):
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
 
 
 def _serve(fn: Callable[[], Any], w: int) -> int:  # pragma: no cover - in the child

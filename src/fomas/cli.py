@@ -373,14 +373,24 @@ def cmd_compare(args) -> int:
             if bound_job is not None:  # stopped before a failed output is removed
                 stage.on_discard(bound_job.stop)
             results, summaries = {}, {}
+            warm = None
             for k, (name, var) in enumerate(variants.items()):
                 label = f"[{k + 1}/{len(variants)}] {name}"
+                if warm is not None:
+                    warm.before(k)  # claims the row, or waits while the process compiles it
                 if not args.quiet and not sys.stderr.isatty():
                     print(label, file=sys.stderr)  # a log gets the rows, a terminal the bars
-                ds, summ, _ = _simulate(
-                    var, swarms[name], _progress(args.quiet, label), attrs={"baseline": name}
-                )
+                with _compiles() as compiled:
+                    ds, summ, _ = _simulate(
+                        var, swarms[name], _progress(args.quiet, label), attrs={"baseline": name}
+                    )
                 results[name], summaries[name] = ds, summ
+                if k == 0 and compiled:  # a cold cache: the later rows compiled from the end
+                    warm = _warm_rows(list(variants.values()))
+                    if warm is not None:
+                        stage.on_discard(warm.stop)
+            if warm is not None:
+                warm.stop()
             bound = None
             if not args.no_bound:
                 from fomas.bound import reach
@@ -400,6 +410,45 @@ def cmd_compare(args) -> int:
         print(f"wrote {out}/compare.csv, compare.md, compare.tex, compare.json, figures/")
     _maybe_report(args, out)
     return 0
+
+
+@contextlib.contextmanager
+def _compiles():
+    """A list that holds one entry per function numba compiles (not loads from its
+    cache) while the block runs."""
+    from numba.core import event
+
+    seen: list[object] = []
+
+    class Seen(event.Listener):
+        def on_start(self, ev) -> None:
+            seen.append(ev.data.get("dispatcher") if isinstance(ev.data, dict) else None)
+
+        def on_end(self, ev) -> None:
+            pass
+
+    with event.install_listener("numba:compile", Seen()):
+        yield seen
+
+
+def _warm_rows(variants: list):
+    """The rows' kernels compiled ahead, from the last row back, by a short run of each
+    in a forked process (:class:`fomas._forked.Warmer`), or None where none is forked."""
+    from fomas._forked import Warmer
+
+    def job(var):
+        def warm() -> None:
+            import os
+
+            from fomas.scenario.run import run
+
+            os.environ["FOMAS_COMPILE_AHEAD"] = "0"  # (in that process: it has one core)
+            h = float(var.data["simulation"]["h"])
+            run(var.with_overrides([f"simulation.t_end={4 * h!r}"]))
+
+        return warm
+
+    return Warmer.start([job(v) for v in variants])
 
 
 def _bound_beside(sc, t0: float):
