@@ -250,7 +250,6 @@ def _platoon_blocks():
 
 
 def test_the_drivers_are_compiled_ahead_only_where_that_can_help(monkeypatch):
-    import os
     import threading
 
     import fomas.sim.blocks as blocks_mod
@@ -271,8 +270,9 @@ def test_the_drivers_are_compiled_ahead_only_where_that_can_help(monkeypatch):
     finally:
         stop.set()
         other.join()
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    if cores < 2 or not sys.platform.startswith("linux"):
+    from fomas._forked import can_fork
+
+    if not can_fork():
         assert Ahead.start(blocks) is None
         return
     ahead = Ahead.start(blocks)
@@ -287,11 +287,11 @@ def test_a_compiling_process_is_stopped_and_reaped(monkeypatch):
     import time
 
     import fomas.sim.blocks as blocks_mod
+    from fomas._forked import can_fork
     from fomas.sim.blocks import Ahead
 
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    if cores < 2 or not sys.platform.startswith("linux"):
-        pytest.skip("nothing is compiled ahead on one core or off Linux")
+    if not can_fork():
+        pytest.skip("no helper is forked here (one core, not Linux, FOMAS_FORK=0)")
     blocks = _platoon_blocks()
     monkeypatch.setattr(blocks_mod, "_cached", lambda dispatcher: False)
     monkeypatch.setattr(Blocks, "_compile_drivers", lambda self, step, rhs: time.sleep(60))
@@ -348,12 +348,12 @@ def test_on_a_cold_cache_the_block_loads_the_drivers_the_forked_process_compiled
     import os
     import subprocess
 
+    from fomas._forked import can_fork
     from fomas.scenario import load
     from fomas.scenario.run import run
 
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    if cores < 2 or not sys.platform.startswith("linux"):
-        pytest.skip("nothing is compiled ahead on one core or off Linux")
+    if not can_fork():
+        pytest.skip("no helper is forked here (one core, not Linux, FOMAS_FORK=0)")
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "nc"),
            "FOMAS_CACHE_DIR": str(tmp_path / "fc")}  # fmt: skip
     env.pop("FOMAS_COMPILE_AHEAD", None)
@@ -378,9 +378,10 @@ def test_a_ctrl_c_while_the_drivers_compile_ahead_leaves_no_process(tmp_path):
     import subprocess
     import time
 
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-    if cores < 2 or not sys.platform.startswith("linux"):
-        pytest.skip("nothing is compiled ahead on one core or off Linux")
+    from fomas._forked import can_fork
+
+    if not can_fork():
+        pytest.skip("no helper is forked here (one core, not Linux, FOMAS_FORK=0)")
     out = tmp_path / "o"
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "nc"),
            "FOMAS_CACHE_DIR": str(tmp_path / "fc"), "FOMAS_FIGURE_WORKERS": "1"}  # fmt: skip

@@ -229,3 +229,56 @@ def test_compiles_sees_what_numba_compiles_and_not_what_it_has():
     with _compiles() as seen:
         assert twice(3) == 6  # compiled already
     assert seen == []
+
+
+def test_a_failed_fork_means_no_helper_not_an_error(monkeypatch):
+    from fomas._forked import Warmer
+
+    def no_fork():
+        raise BlockingIOError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(os, "fork", no_fork)
+    assert Forked.start(lambda: 1) is None
+    assert Warmer.start([lambda: 1, lambda: 2]) is None
+
+
+def test_a_helper_forks_no_helper_of_its_own():
+    assert Forked.start(can_fork).result() is False  # FOMAS_FORK=0 there
+    assert can_fork()  # and here nothing changed
+
+
+def test_a_warmer_killed_holding_its_lock_costs_no_wait():
+    import signal
+
+    from fomas._forked import Warmer
+
+    warm = Warmer.start([lambda: None, lambda: time.sleep(60), lambda: time.sleep(60)])
+    time.sleep(0.3)
+    pid = warm.pid
+    os.kill(pid, signal.SIGKILL)
+    deadline = time.monotonic() + 10
+    from pathlib import Path
+
+    stat = Path(f"/proc/{pid}/stat")
+    while stat.read_text().split(") ")[1][0] != "Z":  # dead, not yet reaped
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    assert warm._lock.acquire(timeout=5)  # as if the dead process still held it
+    t = time.monotonic()
+    for k in range(3):
+        warm.before(k)
+    assert time.monotonic() - t < 1.0
+    assert warm.pid is None  # reaped
+
+
+def test_an_exclusive_write_keeps_the_file_another_process_made(tmp_path):
+    from fomas.files import atomic_write
+
+    path = tmp_path / "fomas_step_0123.py"
+    atomic_write(path, lambda p: p.write_text("first"), exclusive=True)
+    stamp = path.stat().st_mtime_ns
+    time.sleep(0.01)
+    atomic_write(path, lambda p: p.write_text("second"), exclusive=True)
+    assert path.read_text() == "first"
+    assert path.stat().st_mtime_ns == stamp  # numba's cache entries stay fresh
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]

@@ -26,7 +26,10 @@ import warnings
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["Forked", "Warmer", "can_fork"]
+__all__ = ["HELPER_TIMEOUT_S", "Forked", "Warmer", "can_fork", "fork_helper"]
+
+#: The longest a command waits for one helper's work before it does the work itself.
+HELPER_TIMEOUT_S = 900.0
 
 
 def can_fork() -> bool:
@@ -40,6 +43,36 @@ def can_fork() -> bool:
     if cores < 2 or threading.active_count() > 1:
         return False
     return not mp.current_process().daemon
+
+
+def fork_helper() -> int | None:
+    """``os.fork()`` for a helper process: 0 in the helper, its pid in the command, None
+    where the fork failed (no process or memory to spare: the command goes on alone).
+
+    Ctrl-C is blocked across the fork, so that it never lands in the helper before the
+    helper ignores it (it would unwind there as if it were the command); the helper
+    ignores it, ends with the command (``PR_SET_PDEATHSIG``) and forks no helper of its
+    own (``FOMAS_FORK=0`` in its environment).
+    """
+    parent = os.getpid()
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        pid = os.fork()
+    except OSError:
+        pid = None
+    if pid == 0:  # pragma: no cover - the helper's side
+        try:
+            from fomas._figure_process import _die_with
+
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+            os.environ["FOMAS_FORK"] = "0"
+            _die_with(parent, signal.SIGKILL)
+        except BaseException:
+            os._exit(1)
+        return 0
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # a pending Ctrl-C lands here
+    return pid
 
 
 class Forked:
@@ -59,21 +92,22 @@ class Forked:
         """Fork the process that computes ``fn()``, or None (:func:`can_fork` false)."""
         if not can_fork():
             return None
-        r, w = os.pipe()
-        parent = os.getpid()
-        pid = os.fork()
+        try:
+            r, w = os.pipe()
+        except OSError:
+            return None
+        pid = fork_helper()
         if pid == 0:  # pragma: no cover - the child's side (its effects are tested)
             code = 1
             try:
-                from fomas._figure_process import _die_with
-
                 os.close(r)
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                _die_with(parent, signal.SIGKILL)
                 code = _serve(fn, w)
             finally:
                 os._exit(code)
         os.close(w)
+        if pid is None:
+            os.close(r)
+            return None
         return cls(fn, pid, r)
 
     def result(self) -> Any:
@@ -96,8 +130,15 @@ class Forked:
         return value
 
     def _read(self) -> bytes:
+        import select
+        import time
+
         chunks = []
+        deadline = time.monotonic() + HELPER_TIMEOUT_S
         while self._fd is not None:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([self._fd], [], [], left)[0]:
+                return b""  # a helper that hangs: the command computes the value itself
             chunk = os.read(self._fd, 1 << 20)
             if not chunk:
                 break
@@ -150,17 +191,17 @@ class Warmer:
 
         if len(jobs) < 2 or not can_fork():
             return None
-        states = mmap.mmap(-1, len(jobs))  # shared with the forked process, all FREE
-        lock = mp.get_context("fork").Lock()
-        parent = os.getpid()
-        pid = os.fork()
+        try:
+            states = mmap.mmap(-1, len(jobs))  # shared with the forked process, all FREE
+            lock = mp.get_context("fork").Lock()
+        except OSError:  # no shared memory here (/dev/shm): the command compiles alone
+            return None
+        pid = fork_helper()
+        if pid is None:
+            return None
         if pid == 0:  # pragma: no cover - the child's side (its effects are tested)
             code = 1
             try:
-                from fomas._figure_process import _die_with
-
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                _die_with(parent, signal.SIGKILL)
                 quiet = os.open(os.devnull, os.O_WRONLY)
                 os.dup2(quiet, 1)
                 os.dup2(quiet, 2)
@@ -186,6 +227,8 @@ class Warmer:
         """Claim job ``k``, or wait while the forked process does it."""
         import time
 
+        if not self._alive():
+            return  # it ended (or was killed, perhaps holding the lock): nothing to wait for
         if self._lock.acquire(timeout=5):
             try:
                 if self._states[k] == self.FREE:
@@ -193,7 +236,11 @@ class Warmer:
                     return
             finally:
                 self._lock.release()
+        deadline = time.monotonic() + HELPER_TIMEOUT_S
         while self._states[k] == self.THEIRS and self._alive():
+            if time.monotonic() > deadline:
+                self.stop()  # a helper that hangs: the command compiles the row itself
+                return
             time.sleep(0.02)
 
     def _alive(self) -> bool:

@@ -437,12 +437,9 @@ def _warm_rows(variants: list):
     from fomas._forked import Warmer
 
     def job(var):
-        def warm() -> None:
-            import os
-
+        def warm() -> None:  # (FOMAS_FORK=0 in that process: no helper of its own)
             from fomas.scenario.run import run
 
-            os.environ["FOMAS_COMPILE_AHEAD"] = "0"  # (in that process: it has one core)
             h = float(var.data["simulation"]["h"])
             run(var.with_overrides([f"simulation.t_end={4 * h!r}"]))
 

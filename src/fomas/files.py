@@ -103,7 +103,7 @@ def _fsync_dir(path: Path) -> None:
             os.close(fd)
 
 
-def atomic_write(path: Path, write: Callable[[Path], Any]) -> None:
+def atomic_write(path: Path, write: Callable[[Path], Any], *, exclusive: bool = False) -> None:
     """Write ``path`` through ``write(tmp_path)``, flush it to disk, rename it into place.
 
     The file is either complete or absent, never half-written; on any failure the
@@ -119,6 +119,10 @@ def atomic_write(path: Path, write: Callable[[Path], Any]) -> None:
     write : callable
         ``write(tmp_path)`` writes the whole content to ``tmp_path``
         (a :class:`pathlib.Path`); its return value is ignored.
+    exclusive : bool, optional
+        Create ``path`` only if it does not exist: when another process made it first
+        (a file of the same content, such as a composed kernel module), it is kept as
+        it is, its modification time too, and the temporary file is removed.
 
     Examples
     --------
@@ -149,7 +153,16 @@ def atomic_write(path: Path, write: Callable[[Path], Any]) -> None:
         write(tmp)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        if exclusive:
+            try:
+                os.link(tmp, path)
+            except FileExistsError:
+                pass
+            except OSError:  # a file system without hard links: replaced instead
+                os.replace(tmp, path)
+            tmp.unlink(missing_ok=True)
+        else:
+            os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()

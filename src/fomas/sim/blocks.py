@@ -92,7 +92,7 @@ class Ahead:
         """Fork the process for ``blocks`` (not yet run), or None (see the class)."""
         import os
 
-        from fomas._forked import can_fork
+        from fomas._forked import can_fork, fork_helper
 
         block = blocks.block.fn
         names = getattr(getattr(block, "py_func", None), "__globals__", {})
@@ -103,41 +103,45 @@ class Ahead:
             return None
         if not can_fork():  # Linux, two cores, no other thread, no daemon, no FOMAS_FORK=0
             return None
-        parent = os.getpid()
-        pid = os.fork()
+        pid = fork_helper()
         if pid == 0:  # pragma: no cover - the child's side (its effect is tested)
             code = 1
             try:
-                import signal
                 import warnings
 
-                from fomas._figure_process import _die_with
-
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                _die_with(parent, signal.SIGKILL)
                 warnings.simplefilter("ignore")
                 blocks._compile_drivers(step, rhs)
                 code = 0
             finally:
                 os._exit(code)
-        return cls(pid)
+        return None if pid is None else cls(pid)
 
     def wait(self) -> None:
         """Wait for the process to end (whatever it managed: a driver it did not compile
         is compiled by the block's own compilation)."""
         import os
+        import time
+
+        from fomas._forked import HELPER_TIMEOUT_S
 
         if self.pid is None:
             return
+        deadline = time.monotonic() + HELPER_TIMEOUT_S
         try:
-            _, status = os.waitpid(self.pid, 0)
+            while True:
+                done, status = os.waitpid(self.pid, os.WNOHANG)
+                if done:
+                    self.returncode = os.waitstatus_to_exitcode(status)
+                    break
+                if time.monotonic() > deadline:  # it hangs: the block compiles them itself
+                    self.stop()
+                    return
+                time.sleep(0.01)
         except ChildProcessError:
             pass
         except BaseException:
             self.stop()
             raise
-        else:
-            self.returncode = os.waitstatus_to_exitcode(status)
         self.pid = None
 
     def stop(self) -> None:
@@ -296,11 +300,13 @@ class Blocks:
 
     def _compile_drivers(self, step, rhs) -> None:
         """Compile the composed ``step`` and ``rhs`` for the types :func:`fomas.sim.step.block`
-        calls them with (in :class:`Ahead`'s process: the first tables are made there, so
-        their draws are that process's own)."""
+        calls them with (in :class:`Ahead`'s process). The rows of the time tables are
+        typed from tables of two times: the disturbance's (a function of time only), and
+        the leaders' input's shape; no hook's or measurement's table is made there."""
         run, bk = self.run, self.bk
-        self._chunk(0)
-        Z, L = self.tabs[0], self.tabs[1]
+        ts = bk.t0 + np.arange(2) * bk.h
+        Z = _own(np.zeros((2, 1, 1)) if run.dist is None else run.dist.table(ts))
+        L = np.zeros((2, run.ro.BL.shape[1]))
         y2 = run.stepper.yflat.reshape(run.stepper.shape)
         h = float(bk.h)
         ty = step.typeof_pyval
