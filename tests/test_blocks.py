@@ -374,11 +374,9 @@ def test_a_ctrl_c_while_the_drivers_compile_ahead_leaves_no_process(tmp_path):
     """Ctrl-C (to the whole process group, as a terminal sends it) while the forked
     process compiles: the command exits 130 as always, and the process is gone."""
     import os
-    import signal
-    import subprocess
-    import time
 
     from fomas._forked import can_fork
+    from forking import interrupt_after_fork
 
     if not can_fork():
         pytest.skip("no helper is forked here (one core, not Linux, FOMAS_FORK=0)")
@@ -387,27 +385,9 @@ def test_a_ctrl_c_while_the_drivers_compile_ahead_leaves_no_process(tmp_path):
            "FOMAS_CACHE_DIR": str(tmp_path / "fc"), "FOMAS_FIGURE_WORKERS": "1"}  # fmt: skip
     env.pop("FOMAS_COMPILE_AHEAD", None)
     cmd = [sys.executable, "-m", "fomas.cli", "run", "platoon", "--out", str(out), "--quiet"]
-    p = subprocess.Popen(
-        cmd, env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        text=True, start_new_session=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )  # fmt: skip
-    children = Path(f"/proc/{p.pid}/task/{p.pid}/children")
-    kids: list[int] = []
-    deadline = time.monotonic() + 120
-    while not kids and p.poll() is None and time.monotonic() < deadline:
-        kids = [int(k) for k in children.read_text().split()] if children.exists() else []
-        time.sleep(0.02)
-    try:
-        assert kids, "the compiling process never started"
-        time.sleep(0.3)  # into the compiles
-        os.killpg(p.pid, signal.SIGINT)
-        _, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
-    assert p.returncode == 130, err
+    rc, err, kids = interrupt_after_fork(cmd, cwd=tmp_path, env=env)
+    assert kids, "the compiling process never started"
+    assert rc == 130, err
     assert "interrupted" in err
     for kid in kids:
         with pytest.raises(ProcessLookupError):

@@ -120,35 +120,14 @@ def test_compare_computes_the_bound_beside_its_rows_with_the_same_document(tmp_p
 def test_a_ctrl_c_during_compare_leaves_no_process_behind(tmp_path):
     """Ctrl-C to the process group while compare's rows run beside its bound's process:
     exit 130, the output as it was, and every process it forked gone."""
-    import signal
-    import subprocess
-    from pathlib import Path
+    from forking import interrupt_after_fork
 
     out = tmp_path / "o"
     cmd = [sys.executable, "-m", "fomas.cli", "compare", "example2", "--out", str(out),
            "--quiet", "--set", "simulation.t_end=4"]  # fmt: skip
-    p = subprocess.Popen(
-        cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
-    )  # fmt: skip
-    children = Path(f"/proc/{p.pid}/task/{p.pid}/children")
-    kids: set[int] = set()
-    deadline = time.monotonic() + 120
-    while not kids and p.poll() is None and time.monotonic() < deadline:
-        kids |= {int(k) for k in children.read_text().split()} if children.exists() else set()
-        time.sleep(0.02)
-    try:
-        assert kids, "compare forked nothing"
-        time.sleep(0.5)
-        if children.exists():
-            kids |= {int(k) for k in children.read_text().split()}
-        os.killpg(p.pid, signal.SIGINT)
-        _, err = p.communicate(timeout=120)
-    finally:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
-    assert p.returncode == 130, err
+    rc, err, kids = interrupt_after_fork(cmd, cwd=tmp_path, settle=0.5)
+    assert kids, "compare forked nothing"
+    assert rc == 130, err
     assert "interrupted" in err
     for kid in kids:
         with pytest.raises(ProcessLookupError):

@@ -26,7 +26,7 @@ import warnings
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["HELPER_TIMEOUT_S", "Forked", "Warmer", "can_fork", "fork_helper"]
+__all__ = ["HELPER_TIMEOUT_S", "Forked", "Warmer", "can_fork", "end_helper", "fork_helper"]
 
 #: The longest a command waits for one helper's work before it does the work itself.
 HELPER_TIMEOUT_S = 900.0
@@ -73,6 +73,15 @@ def fork_helper() -> int | None:
         return 0
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # a pending Ctrl-C lands here
     return pid
+
+
+def end_helper(pid: int | None) -> None:
+    """Kill the helper ``pid`` (if it still runs) and reap it; None does nothing."""
+    if pid is None:
+        return
+    with contextlib.suppress(ProcessLookupError, ChildProcessError):
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
 
 
 class Forked:
@@ -150,12 +159,8 @@ class Forked:
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
-        if self.pid is None:
-            return
         pid, self.pid = self.pid, None
-        with contextlib.suppress(ProcessLookupError, ChildProcessError):
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
+        end_helper(pid)
 
     def __enter__(self) -> Forked:
         return self
@@ -256,12 +261,8 @@ class Warmer:
 
     def stop(self) -> None:
         """End the forked process (if it still runs) and reap it."""
-        if self.pid is None:
-            return
         pid, self.pid = self.pid, None
-        with contextlib.suppress(ProcessLookupError, ChildProcessError):
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
+        end_helper(pid)
 
 
 def _serve(fn: Callable[[], Any], w: int) -> int:  # pragma: no cover - in the child

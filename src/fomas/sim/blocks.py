@@ -146,17 +146,10 @@ class Ahead:
 
     def stop(self) -> None:
         """End the process now and reap it (a Ctrl-C, an error before the first block)."""
-        import os
-        import signal
+        from fomas._forked import end_helper
 
-        if self.pid is None:
-            return
         pid, self.pid = self.pid, None
-        try:
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
-        except (ProcessLookupError, ChildProcessError):
-            pass
+        end_helper(pid)
 
 
 def _record_io(run, rec):
