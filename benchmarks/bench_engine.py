@@ -2,6 +2,7 @@
 
     python benchmarks/bench_engine.py            (median of 3 runs; peak RSS via /usr/bin/time)
     python benchmarks/bench_engine.py --quick    (one run each)
+    python benchmarks/bench_engine.py --first-runs   (only a user's first runs, below)
 
 (a) 18 followers, 6 leaders, n = 2, distributed estimator, delay 0.25 s, faults,
     saturation, noise, eq. 4 trigger, 20 s at h = 1e-3 (the adaptive sliding-mode law
@@ -12,6 +13,10 @@
     step as (a) does, and every 100th step as a Monte Carlo study would); then the floor:
     the cost per realization-step of the fractional history kernels and the Brownian draws
     alone at R = 100, which no batching removes.
+
+``--first-runs``: ``fomas run example2`` and ``fomas compare example2`` with empty kernel
+caches (cold) and then warm, with fomas's forked helpers and without them
+(``FOMAS_FORK=0 NUMBA_OPT=3``), interleaved, medians of 2 (about 8 minutes).
 """
 
 from __future__ import annotations
@@ -125,12 +130,19 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-batch", action="store_true", help="skip (c), the batched runs")
+    ap.add_argument(
+        "--first-runs", action="store_true",
+        help="only the cold and warm fomas run/compare example2, with and without helpers",
+    )  # fmt: skip
     ap.add_argument("--single", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.single:
         run(json.loads(args.single))
         return
     reps = 1 if args.quick else 3
+    if args.first_runs:
+        first_runs(max(reps, 2) if not args.quick else 1)
+        return
     run({"N": 18, "M": 6, "t_end": 0.1, "h": 1e-3})  # JIT warm-up
     rows = [
         ("(a) example 2 size, plain law", {"N": 18, "M": 6, "t_end": 20.0, "h": 1e-3}),
@@ -225,6 +237,36 @@ def targets(measured: dict, reps: int) -> None:
     line("import fomas", t_imp, 0.15, "s")
     t_help = statistics.median(_wall([*fomas, "--help"], env) for _ in range(3))
     line("fomas --help", t_help, 0.3, "s")
+
+
+def first_runs(reps: int) -> None:
+    """A user's first runs: ``fomas run example2`` and ``fomas compare example2`` cold (empty
+    kernel caches) and warm, with fomas's helpers and without them (``FOMAS_FORK=0
+    NUMBA_OPT=3``: everything compiled in the command's process, at LLVM's level 3),
+    interleaved so that both see the same machine; medians of ``reps``."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    script = Path(sys.executable).parent / "fomas"
+    fomas = [str(script)] if script.exists() else [sys.executable, "-m", "fomas.cli"]
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONDONTWRITEBYTECODE", "NUMBA_OPT")}
+    modes = {"helpers": {}, "without": {"FOMAS_FORK": "0", "NUMBA_OPT": "3"}}
+    head = f"first runs (medians of {reps})"
+    print(f"\n{head:44} {'helpers':>9} {'without':>9} {'ratio':>6}")
+    for what in ("run", "compare"):
+        got: dict[tuple[str, str], list[float]] = {}
+        for _ in range(reps):
+            for mode, extra in modes.items():
+                with tempfile.TemporaryDirectory() as tmp:
+                    caches = {"FOMAS_CACHE_DIR": f"{tmp}/fc", "NUMBA_CACHE_DIR": f"{tmp}/nc"}
+                    e = {**env, **extra, **caches}
+                    cmd = [*fomas, what, "example2", "--out", f"{tmp}/o", "--force", "--quiet"]
+                    got.setdefault((mode, "cold"), []).append(_wall(cmd, e))
+                    got.setdefault((mode, "warm"), []).append(_wall(cmd, e))
+        for state in ("cold", "warm"):
+            a, b = (statistics.median(got[m, state]) for m in modes)
+            print(f"  fomas {what} example2, {state:33} {a:8.2f}s {b:8.2f}s {a / b:6.2f}")
 
 
 def batched(reps: int) -> None:
