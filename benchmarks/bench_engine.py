@@ -16,7 +16,8 @@
 
 ``--first-runs``: ``fomas run example2`` and ``fomas compare example2`` with empty kernel
 caches (cold) and then warm, with fomas's forked helpers and without them
-(``FOMAS_FORK=0 NUMBA_OPT=3``), interleaved, medians of 2 (about 8 minutes).
+(``FOMAS_FORK=0 NUMBA_OPT=3``), interleaved, medians of 3 (about 12 minutes; one
+with ``--quick``).
 """
 
 from __future__ import annotations
