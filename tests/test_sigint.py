@@ -96,6 +96,20 @@ def test_unsafe_reads_the_frames_modules():
     assert not other["Wrapper"](lambda: unsafe(sys._getframe()))()
 
 
+def test_a_ctrl_c_waits_for_an_import_to_end(tmp_path, monkeypatch):
+    """Inside an import (a C extension's initialization would turn the KeyboardInterrupt
+    into ``ImportError: initialization failed``), the signal is deferred."""
+    (tmp_path / "fomas_probe_import.py").write_text(
+        "import sys\nfrom fomas._sigint import unsafe\nINSIDE = unsafe(sys._getframe())\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "fomas_probe_import", raising=False)
+    import fomas_probe_import
+
+    assert fomas_probe_import.INSIDE
+    assert not unsafe(sys._getframe())  # once imported, the command's code is not
+
+
 class _Finalized:
     def __del__(self):
         os.kill(os.getpid(), signal.SIGINT)  # raised in __del__: "unraisable"

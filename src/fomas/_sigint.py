@@ -34,8 +34,14 @@ __all__ = [
     "FOREIGN", "counted", "defer", "handler", "installed", "take", "unraisable", "unsafe",
 ]  # fmt: skip
 
-#: Modules whose frames, and every frame below them, a Ctrl-C must not cut through.
-FOREIGN = ("llvmlite.binding.ffi",)
+#: Modules whose frames, and every frame below them, a Ctrl-C must not cut through:
+#: llvmlite's binding, and the import system (a C extension's initialization turns an
+#: exception raised in the Python code it runs into ``ImportError: initialization
+#: failed``, seen with scipy's, so a Ctrl-C waits for the import to end).
+FOREIGN = (
+    "llvmlite.binding.ffi", "_frozen_importlib", "_frozen_importlib_external",
+    "importlib._bootstrap", "importlib._bootstrap_external",
+)  # fmt: skip
 #: Seconds between a deferral and its delivery, and between two deliveries.
 RETRY_S = 0.02
 
@@ -50,7 +56,8 @@ _stop = threading.Event()  # wakes the delivering thread at the command's end
 
 
 def unsafe(frame: FrameType | None) -> bool:
-    """Whether ``frame``, or a frame below it, runs llvmlite's own binding code.
+    """Whether ``frame``, or a frame below it, runs llvmlite's own binding code (or an
+    import: see :data:`FOREIGN`).
 
     llvmlite calls every LLVM function through its ``ffi`` module (a wrapper's
     ``__call__``, inside a lock whose ``__enter__`` and ``__exit__`` call numba's hooks),
