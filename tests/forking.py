@@ -44,3 +44,17 @@ def interrupt_after_fork(cmd, *, cwd, env=None, settle=0.3):
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
     return p.returncode, err, kids
+
+
+def assert_stopped_cleanly(rc: int, err: str, kids: set[int], out: Path) -> None:
+    """What a Ctrl-C after a fork must leave: exit 130 with the interrupted message,
+    ``out`` as it was (absent), and none of the forked processes."""
+    assert rc == 130, err
+    assert "interrupted" in err
+    for kid in kids:
+        try:
+            os.kill(kid, 0)
+        except ProcessLookupError:
+            continue
+        raise AssertionError(f"the forked process {kid} is still there")
+    assert not out.exists()

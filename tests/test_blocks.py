@@ -376,7 +376,7 @@ def test_a_ctrl_c_while_the_drivers_compile_ahead_leaves_no_process(tmp_path):
     import os
 
     from fomas._forked import can_fork
-    from forking import interrupt_after_fork
+    from forking import assert_stopped_cleanly, interrupt_after_fork
 
     if not can_fork():
         pytest.skip("no helper is forked here (one core, not Linux, FOMAS_FORK=0)")
@@ -387,9 +387,4 @@ def test_a_ctrl_c_while_the_drivers_compile_ahead_leaves_no_process(tmp_path):
     cmd = [sys.executable, "-m", "fomas.cli", "run", "platoon", "--out", str(out), "--quiet"]
     rc, err, kids = interrupt_after_fork(cmd, cwd=tmp_path, env=env)
     assert kids, "the compiling process never started"
-    assert rc == 130, err
-    assert "interrupted" in err
-    for kid in kids:
-        with pytest.raises(ProcessLookupError):
-            os.kill(kid, 0)
-    assert not out.exists()
+    assert_stopped_cleanly(rc, err, kids, out)

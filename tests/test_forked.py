@@ -120,19 +120,14 @@ def test_compare_computes_the_bound_beside_its_rows_with_the_same_document(tmp_p
 def test_a_ctrl_c_during_compare_leaves_no_process_behind(tmp_path):
     """Ctrl-C to the process group while compare's rows run beside its bound's process:
     exit 130, the output as it was, and every process it forked gone."""
-    from forking import interrupt_after_fork
+    from forking import assert_stopped_cleanly, interrupt_after_fork
 
     out = tmp_path / "o"
     cmd = [sys.executable, "-m", "fomas.cli", "compare", "example2", "--out", str(out),
            "--quiet", "--set", "simulation.t_end=4"]  # fmt: skip
     rc, err, kids = interrupt_after_fork(cmd, cwd=tmp_path, settle=0.5)
     assert kids, "compare forked nothing"
-    assert rc == 130, err
-    assert "interrupted" in err
-    for kid in kids:
-        with pytest.raises(ProcessLookupError):
-            os.kill(kid, 0)
-    assert not out.exists()
+    assert_stopped_cleanly(rc, err, kids, out)
 
 
 def test_the_warmer_does_each_job_once_from_the_end_and_never_job_0(tmp_path):
