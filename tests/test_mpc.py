@@ -1,5 +1,7 @@
 """The memory-aware receding-horizon law (controller.law = "mpc")."""
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -27,24 +29,33 @@ def _run(sets):
     return r, r.loop(1, None, 0.0), n_steps
 
 
-@pytest.mark.parametrize("tau", [0.0, 0.25])
-def test_the_prediction_is_the_simulated_response(tau):
+@pytest.mark.parametrize(("tau", "spacing"), [(0.0, 0.0), (0.25, 0.0), (0.25, 0.05)])
+def test_the_prediction_is_the_simulated_response(tau, spacing):
     # with the plant's own rho and bias (a constant input B b on the states), the law's
-    # superposition of its command changes is the engine's trajectory to rounding
-    r, res, n_steps = _run([f"delay.tau={tau}", "fault.rho=0.85", "fault.bias=0.1"])
+    # superposition of its command changes is the engine's trajectory to rounding, at
+    # the blocks' ends or at horizon points of their own (`spacing`)
+    law = f'controller={{ law = "mpc", spacing = {spacing} }}'
+    r, res, n_steps = _run([f"delay.tau={tau}", "fault.rho=0.85", "fault.bias=0.1", law])
     p = r.pk.law._replace(FA=r.pk.law.FA * 0.0)  # the state alone, no target model
+    if spacing == 0:
+        np.testing.assert_array_equal(p.pts, p.ends)
+    else:
+        assert p.pts.shape[0] > p.P
+        assert np.all(np.diff(p.pts)[:-1] == 50)
+        assert p.pts[-1] == p.ends[-1]
     B = r.sw.agents.B[:, 0]
     x = res.x[:, 0]
+    K = p.pts.shape[0]
     worst, moved = 0.0, 0.0
     for i in range(r.N):
         assert p.nj[0, i] >= 1  # the law set its command, at its own events
         for k in (0, 700, 1500, 2200):
-            out = np.zeros(p.P * r.n)
+            out = np.zeros(K * r.n)
             delta = 0.1 * B
             mpc_predict(p, 0, i, k, x[k, i].copy(), np.zeros(r.n), np.array([0.85]), delta, out)
-            ks = k + p.ends
+            ks = k + p.pts
             ok = ks <= n_steps
-            pred = out.reshape(p.P, r.n)[ok]
+            pred = out.reshape(K, r.n)[ok]
             worst = max(worst, np.abs(pred - x[ks[ok], i]).max())
             moved = max(moved, np.abs(x[ks[ok], i] - x[k, i]).max())
     assert p.nj[0].sum() > 3 * r.N  # and changed it many times
@@ -72,11 +83,11 @@ def test_the_harmonic_model_predicts_a_sinusoid_exactly_and_the_fit_finds_it():
     worst = 0.0
     for i in range(r.N):
         for k in (0, 1500, 3000, 4500):
-            out = np.zeros(p.P * n)
+            out = np.zeros(p.pts.shape[0] * n)
             mpc_predict(p, 0, i, k, x[k, i].copy(), np.zeros(n), np.array([0.85]), delta, out)
-            ks = k + p.ends
+            ks = k + p.pts
             ok = ks <= n_steps
-            worst = max(worst, np.abs(out.reshape(p.P, n)[ok] - x[ks[ok], i]).max())
+            worst = max(worst, np.abs(out.reshape(-1, n)[ok] - x[ks[ok], i]).max())
     assert worst <= 1e-10
     nt = p.TA.shape[-1]
     for i in range(r.N):  # the fit's normal equations at the run's end, solved here
@@ -84,6 +95,56 @@ def test_the_harmonic_model_predicts_a_sinusoid_exactly_and_the_fit_finds_it():
         th = np.linalg.solve(p.TA[0, i] + p.prior * np.eye(nt), rhs)
         np.testing.assert_allclose(th[0], 0.85, atol=1e-3)
         np.testing.assert_allclose(th[1:], delta, atol=2e-3)
+
+
+WINDOW_LAW = (
+    'controller={ law = "mpc", horizon = 8.0, spacing = 0.1, block = 0.1, growth = 1.1, '
+    "every = 0.1, gamma = 0.0, lam = 0.0, t_fit = 0.0, t_from = %s }"
+)
+
+
+def _window_case(t_from):
+    # Example 2 for 8 s with the true target, no fault, disturbance, delay or noise: the
+    # law knows what the bound knows; the spec's window is [3, 8] s
+    return load("example2").with_overrides([
+        "noise.sigma=0", "delay.tau=0", 'disturbance={ kind = "none" }',
+        "fault={ rho = { uniform = [1.0, 1.0] }, bias = { normal = [0.0, 0.0] } }",
+        'reference={ kind = "ideal" }', "simulation.t_end=8", WINDOW_LAW % t_from,
+        'trigger={ kind = "periodic", period = 0.1 }',
+    ])  # fmt: skip
+
+
+def test_with_the_specs_window_the_law_comes_to_the_bound():
+    # the bound's linear program (HiGHS, piecewise-linear input) and the law's minimax
+    # plan (its own interior point, blocks) are two programs for the same question;
+    # with the window's start (t_from) and a horizon over the whole run, the law's first
+    # plan promises within 25 % of the bound and its closed loop keeps within 10 % on
+    # average (measured 1.10 and 1.05); without the window it spends nothing before 3 s
+    # on the memory the window inherits, and lands about 8 times the bound
+    from fomas.bound import reach, window_errors
+    from fomas.control.mpc import mpc_control
+
+    sc = _window_case(3.0)
+    b = reach(sc, t0=3.0, swarm=False, hull=False, noise=False).bounds
+    sw, sim = sc.swarm(), sc.data["simulation"]
+    solver = (sim["method"], sim["history"], sim["start"], float(sim["history_tol"]))
+    r = Run(sw, float(sim["h"]), 8000, realization_seeds(int(sim["seed"]), 1), solver)
+    ds, _ = run(sc)
+    x0 = ds["x"].isel(time=0).transpose("follower", "state").values
+    ref0 = ds["ref"].isel(time=0).transpose("follower", "state").values
+    s = np.empty(r.N)
+    for i in range(r.N):  # the law's first plan for each follower, from a fresh memory
+        p = copy.deepcopy(r.pk.law)
+        mpc_control(p, 0.0, i, (None, None, x0[i].copy(), ref0[i].copy(), *[None] * 4, 0),
+                    np.zeros(1))  # fmt: skip
+        s[i] = p.zz[-1]
+    assert np.all(s >= 0.98 * b)
+    assert np.all(s <= 1.25 * b)
+    gap = window_errors(ds, 3.0) / b
+    assert gap.min() >= 0.98  # the bound is a lower bound
+    assert gap.mean() <= 1.10
+    ds0, _ = run(_window_case(0.0))
+    assert (window_errors(ds0, 3.0) / b).mean() >= 4.0
 
 
 def test_the_law_respects_the_saturation_and_talks_at_events():

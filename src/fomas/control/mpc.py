@@ -47,6 +47,18 @@ sampled at its updates, its mean gap to the bound is 1.49 on [5, 20] s and 2.35 
 its present only (see the README, "Is the spec reachable?"). Given the disturbance's
 frequency (``omega``) and finer blocks, the law predicts the swing and comes to 1.18 and
 1.70 with noise and delay off, but not with the noise.
+
+A law that minimizes the largest error over a horizon from now is pinned by the error it
+has now: it never spends error before the spec's window for less inside it, which the
+bound's input does (the Caputo memory of the transient is what the window inherits).
+``t_from`` leaves the horizon points before the window out of the max; with a horizon
+that covers the run, points every 0.1 s (``spacing``) and blocks that re-plans can keep
+(0.1 s, growing by 1.1, an update every 0.1 s), and the true target (``reference.kind
+= "ideal"``), the law comes to 1.21 of the bound on [5, 20] s with no fault or
+disturbance (4.45 with its defaults), and to 1.16 (1.75 on [15, 20] s) with the file's
+faults and disturbance given ``omega``. With the reference estimator instead of the true
+target, the same settings give 4.3: the plan spends the time before the window on a
+target that is still wrong.
 """
 
 from __future__ import annotations
@@ -71,15 +83,17 @@ class MPCParams(NamedTuple):
     every: int  # steps between updates, at least
     P: int  # blocks of the horizon
     Bs: int  # steps of the first block
-    ends: np.ndarray  # (P,) the blocks' ends, in steps from the update (the horizon points)
+    ends: np.ndarray  # (P,) the blocks' ends, in steps from the update
+    pts: np.ndarray  # (K,) the horizon points, in steps from the update
+    k_from: int  # points before this step are left out of the max
     lag: int  # input delay, steps
     Phi: np.ndarray  # (T, n, n): v(t) = Phi(t) v(0) with no input
     S0: np.ndarray  # (T, n, m): the response to a unit command set at step 0
     S: np.ndarray  # (T, n, m): ... changed at a later step (d steps after the change)
     Sd: np.ndarray  # (T, n, n nd): the responses to the lumped input's basis on each state
     PhiL: np.ndarray  # (T, n, n): the target's free response
-    M: np.ndarray  # (P n, P m): the blocks' effect on the error at the horizon points
-    MtQ: np.ndarray  # (P m, P n)
+    M: np.ndarray  # (K n, P m): the blocks' effect on the error at the horizon points
+    MtQ: np.ndarray  # (P m, K n)
     MQM: np.ndarray  # (P m, P m): M^T Q M
     DtD: np.ndarray  # (P m, P m): the moves' penalty
     lam: float
@@ -104,7 +118,7 @@ class MPCParams(NamedTuple):
     prior: float  # weight of the prior rho = 1, delta = 0
     plan: np.ndarray  # (R, N, P m) the last plan (warm start)
     # scratch
-    base: np.ndarray  # (P n,)
+    base: np.ndarray  # (K n,)
     g: np.ndarray  # (P m,)
     xk: np.ndarray  # (P m,)
     yk: np.ndarray  # (P m,)
@@ -119,8 +133,8 @@ class MPCParams(NamedTuple):
     gamma: float
     wq: np.ndarray  # (n,) the states' weights in the max
     ipm_iters: int
-    Gm: np.ndarray  # (2 P n + 2 P m, P m + 1): rows :P n hold the pairs' g_j
-    hv: np.ndarray  # (2 P n + 2 P m,): b (P n), then the box's lo and hi (P m each)
+    Gm: np.ndarray  # (2 K n + 2 P m, P m + 1): rows :K n hold the pairs' g_j
+    hv: np.ndarray  # (2 K n + 2 P m,): b (K n), then the box's lo and hi (P m each)
     Hz: np.ndarray  # (P m + 1, P m + 1)
     cz: np.ndarray  # (P m + 1,)
     zz: np.ndarray  # (P m + 1,) the solution: x, then s
@@ -143,17 +157,17 @@ def _at(T, k):
 
 @kernel
 def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
-    """The predicted error ``(P n,)`` at the horizon points if the command stays, with
+    """The predicted error ``(K n,)`` at the horizon points if the command stays, with
     the effectiveness ``rho`` (m,) and the lumped input's coefficients ``delta``
     (``n nd``: the basis' responses ``Sd``); ``vm``, ``yh`` the measured state and the
     reference at step ``k``."""
     n, m = vm.shape[0], p.S.shape[2]
     nd = p.Sd.shape[2]
-    P, lag = p.P, p.lag
+    lag = p.lag
     nj = p.nj[r, i]
     fitted = p.FA[r, i, 0, 0] > 0.0
-    for kk in range(P):
-        tk = k + p.ends[kk]
+    for kk in range(p.pts.shape[0]):
+        tk = k + p.pts[kk]
         Pk, P0 = _at(p.Phi, tk), _at(p.Phi, k)
         Lk, L0 = _at(p.PhiL, tk), _at(p.PhiL, k)
         Dk, D0 = _at(p.Sd, tk), _at(p.Sd, k)
@@ -496,11 +510,11 @@ def _ipm(H, c, g, b, lo, hi, nb, z, lam, sl, dz, ds, dla, dsa, K, rhs, wr, iters
 
 
 @driver
-def _minimax(p, i, u, rho, x):
+def _minimax(p, i, k, u, rho, x):
     """The minimax plan: with ``e = base + M (rho x)`` the predicted error at the
     horizon points, ``min s + gamma/2 e^T Q e + lam/2 |D x|^2`` subject to ``|w_a e_ja| <=
-    s`` and the saturation box ``lo - u <= x <= hi - u``; into ``x`` (unchanged when the
-    solver breaks down)."""
+    s`` at the horizon points from ``t_from`` on and the saturation box ``lo - u <= x <=
+    hi - u``; into ``x`` (unchanged when the solver breaks down)."""
     nx, n = x.shape[0], p.wq.shape[0]
     m = u.shape[0]
     nz = nx + 1
@@ -517,7 +531,7 @@ def _minimax(p, i, u, rho, x):
     nb = p.base.shape[0]
     bv, lo, hi = hv[:nb], hv[nb : nb + nx], hv[nb + nx : nb + 2 * nx]
     for j in range(nb):  # the pair |g_j x + b_j| <= s: g_j = w M_j rho, b_j = w base_j
-        w = p.wq[j % n]
+        w = p.wq[j % n] if k + p.pts[j // n] >= p.k_from else 0.0
         for e in range(nx):
             G[j, e] = w * p.M[j, e] * rho[e % m]
         bv[j] = w * p.base[j]
@@ -577,7 +591,7 @@ def mpc_control(p, t, i, x, out):
         b = a + m if a + m < nx else a
         p.xk[a] = plan[b]
     if p.cost == 1:
-        _minimax(p, i, u, rho, p.xk)
+        _minimax(p, i, k, u, rho, p.xk)
     else:
         _qp(p, i, u, p.xk)
     changed = False
@@ -710,6 +724,17 @@ class MPCLaw(Law):
         t)`` on each state, its amplitude and phase learned online like ``rho`` and the
         bias, and the prediction follows the sinusoid over the horizon (an internal
         model). 0: a constant lumped input only.
+    spacing : float, default 0.0
+        Seconds between the horizon points where the error is predicted and weighed,
+        ``>= 0`` (rounded to whole steps; the horizon's end is always one): points on
+        their own grid, apart from the decision blocks, so that long blocks far ahead do
+        not leave long stretches unwatched. 0: the blocks' ends.
+    t_from : float, default 0.0
+        The start of the spec's window (s), ``>= 0``: horizon points before it are left
+        out of the largest error (minimax cost; the squared errors keep them), as the
+        bound leaves them out (``fomas bound --from``). With a horizon that reaches the
+        window, the law then spends the time before it on the state the window starts
+        from, memory included, as the bound's own input does.
     name : str, default "mpc"
         The law's name in results and tables.
 
@@ -763,6 +788,8 @@ class MPCLaw(Law):
     gamma: float = 0.1
     ipm_iters: int = 30
     omega: float = 0.0
+    spacing: float = 0.0
+    t_from: float = 0.0
     name: str = "mpc"
     kernels: ClassVar = {"control": mpc_control, "rates": no_rates, "args": mpc_args}
     keys: ClassVar = {
@@ -770,6 +797,7 @@ class MPCLaw(Law):
         "Qv": "number", "iters": "integer", "forget": "number", "t_fit": "number",
         "rho_min": "number", "prior": "number", "cost": "string", "gamma": "number",
         "growth": "number", "ipm_iters": "integer", "omega": "number",
+        "spacing": "number", "t_from": "number",
     }  # fmt: skip
 
     @classmethod
@@ -827,7 +855,7 @@ class MPCLaw(Law):
             raise InputError(f"`controller.growth` must be >= 1, got {self.growth!r}")
         if int(self.ipm_iters) < 1:
             raise InputError(f"`controller.ipm_iters` must be >= 1, got {self.ipm_iters!r}")
-        for nm in ("lam", "Qv", "tau", "t_fit", "gamma", "omega"):
+        for nm in ("lam", "Qv", "tau", "t_fit", "gamma", "omega", "spacing", "t_from"):
             if float(finite_array(nm, getattr(self, nm))) < 0:
                 raise InputError(f"`controller.{nm}` must be >= 0, got {getattr(self, nm)!r}")
         if not 0 < float(self.forget) <= 1:
@@ -899,28 +927,35 @@ class MPCLaw(Law):
         A, B, AL = ctx.A[0], ctx.B[0], ctx.AL[0]
         Phi, S0, S, PhiL, Sd = _tables(A, B, AL, ctx.q, h, steps, ctx.solver, float(self.omega))
         nt = m + Sd.shape[2]
-        M = np.zeros((P * n, P * m))
+        if float(self.spacing) > 0:  # horizon points every `spacing` seconds, to the end
+            dk = max(1, round(float(self.spacing) / h))
+            pts = [*range(dk, ends[-1], dk), ends[-1]]
+        else:
+            pts = list(ends)
+        K = len(pts)
+        M = np.zeros((K * n, P * m))
 
         def s_at(d):
             return S[min(d, S.shape[0] - 1)] if d > 0 else np.zeros((n, m))
 
-        for kk in range(P):  # the error at the end of block kk
-            tk = ends[kk]
+        for kk in range(K):  # the error at horizon point kk
+            tk = pts[kk]
             for pp in range(P):  # block pp holds x_pp from its start (delivered lag later)
                 d = tk - starts[pp] - lag
                 end = s_at(tk - ends[pp] - lag) if pp < P - 1 else np.zeros((n, m))
                 M[kk * n : (kk + 1) * n, pp * m : (pp + 1) * m] = s_at(d) - end
         w = np.full(n, float(self.Qv))
         w[list(ctx.position_index)] = 1.0
-        Q = np.diag(np.tile(w, P))
+        Q = np.diag(np.tile(w, K))
         D = np.eye(P * m) - np.eye(P * m, k=-m)  # block-to-block changes (x_0 = 0)
         MQM = M.T @ Q @ M
         f64 = lambda a: np.ascontiguousarray(np.broadcast_to(a, (N, m)), dtype=float)  # noqa: E731
         C = ctx.n_steps // max(1, round(self.every / h)) + 2  # at most one change per update
-        rows, nz = 2 * P * n + 2 * P * m, P * m + 1
+        rows, nz = 2 * K * n + 2 * P * m, P * m + 1
         return MPCParams(
             h=float(h), every=max(1, round(self.every / h)), P=P, Bs=Bs,
             ends=np.asarray(ends, dtype=np.int64), lag=lag,
+            pts=np.asarray(pts, dtype=np.int64), k_from=round(float(self.t_from) / h),
             Phi=Phi, S0=S0, S=S, Sd=Sd, PhiL=PhiL, M=M, MtQ=np.ascontiguousarray(M.T @ Q),
             MQM=np.ascontiguousarray(MQM), DtD=np.ascontiguousarray(D.T @ D),
             lam=float(self.lam), L1=float(np.linalg.eigvalsh(MQM).max()),
@@ -932,7 +967,7 @@ class MPCLaw(Law):
             FA=np.zeros((R, N, n, n)), Fb=np.zeros((R, N, n)),
             TA=np.zeros((R, N, nt, nt)), Tb=np.zeros((R, N, nt)),
             rho_lo=float(self.rho_min), prior=float(self.prior), plan=np.zeros((R, N, P * m)),
-            base=np.zeros(P * n), g=np.zeros(P * m), xk=np.zeros(P * m), yk=np.zeros(P * m),
+            base=np.zeros(K * n), g=np.zeros(P * m), xk=np.zeros(P * m), yk=np.zeros(P * m),
             xo=np.zeros(P * m), y0=np.zeros(n), W=np.zeros((nt, nt + 1)),
             th=np.concatenate([np.ones(m), np.zeros(nt - m)]), U=np.zeros((n, m)),
             Hq=np.zeros((P * m, P * m)),
