@@ -742,9 +742,9 @@ class MPCLaw(Law):
     ------
     fomas.errors.InputError
         When a time is not positive (``horizon``, ``block``, ``every``) or negative
-        (``t_fit``, ``tau``), ``lam``, ``Qv`` or ``gamma`` is negative, ``forget`` is
-        not in (0, 1], ``growth < 1``, ``iters < 1`` or ``ipm_iters < 1``, ``cost`` is
-        unknown, or ``block > horizon``.
+        (``t_fit``, ``tau``, ``spacing``, ``t_from``), ``lam``, ``Qv``, ``gamma`` or
+        ``omega`` is negative, ``forget`` is not in (0, 1], ``growth < 1``, ``iters < 1``
+        or ``ipm_iters < 1``, ``cost`` is unknown, or ``block > horizon``.
 
     Examples
     --------
