@@ -17,7 +17,11 @@ file's noise alone, every law's model exact: the spread of each state's error af
 The third row is the MPC law given the disturbance's frequency (``omega = 0.3``, the
 file's; its amplitude and phase, ``rho`` and the bias are learned), with finer blocks
 (``growth = 1.15``) and lighter move and squared-error weights: tuned on the first case,
-it is printed on both.
+it is printed on both. The fourth is the law with the spec's window (``t_from = 5``:
+the horizon points before 5 s leave its largest error) over a horizon that covers the
+run, with blocks its re-plans can keep; the fifth the same given the disturbance's
+frequency and the true target (``reference.kind = "ideal"``): what the law reaches
+with the information the bound has.
 """
 
 from __future__ import annotations
@@ -31,6 +35,10 @@ from fomas.bound import _bounds, _follower, _sub, reach, window_errors
 from fomas.scenario import load
 from fomas.scenario.run import run
 
+WINDOW = (
+    "t_from = 5.0, horizon = 20.0, spacing = 0.1, block = 0.1, growth = 1.1, every = 0.1, "
+    "gamma = 0.0, lam = 0.0"
+)
 ROWS = {
     "proposed (sliding mode, eq. 4)": [
         "controller={ law = 'smc', C = [[1.0, 1.0]], K = 2.5, eta = 0.1, adaptive = true, "
@@ -42,6 +50,13 @@ ROWS = {
     "MPC, harmonic model (omega given)": [
         "controller={ law = 'mpc', omega = 0.3, gamma = 0.02, lam = 0.001, growth = 1.15 }",
         "trigger={ kind = 'periodic', period = 0.02 }",
+    ],
+    "MPC, the spec's window": [
+        f"controller={{ law = 'mpc', {WINDOW} }}", "trigger={ kind = 'periodic', period = 0.1 }",
+    ],
+    "MPC, window, omega, true target": [
+        f"controller={{ law = 'mpc', {WINDOW}, omega = 0.3 }}",
+        "trigger={ kind = 'periodic', period = 0.1 }", "reference={ kind = 'ideal' }",
     ],
 }  # fmt: skip
 QUIET = ["noise.sigma=0", "delay.tau=0"]

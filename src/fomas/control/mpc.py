@@ -56,9 +56,9 @@ that covers the run, points every 0.1 s (``spacing``) and blocks that re-plans c
 (0.1 s, growing by 1.1, an update every 0.1 s), and the true target (``reference.kind
 = "ideal"``), the law comes to 1.21 of the bound on [5, 20] s with no fault or
 disturbance (4.45 with its defaults), and to 1.16 (1.75 on [15, 20] s) with the file's
-faults and disturbance given ``omega``. With the reference estimator instead of the true
-target, the same settings give 4.3: the plan spends the time before the window on a
-target that is still wrong.
+faults and disturbance given ``omega``, where the disturbance's future dominates. With
+the reference estimator instead of the true target, the same settings give 4.3: the
+plan spends the time before the window on a target that is still wrong.
 """
 
 from __future__ import annotations
