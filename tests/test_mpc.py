@@ -128,7 +128,8 @@ def test_with_the_specs_window_the_law_comes_to_the_bound():
     b = reach(sc, t0=3.0, swarm=False, hull=False, noise=False).bounds
     sw, sim = sc.swarm(), sc.data["simulation"]
     solver = (sim["method"], sim["history"], sim["start"], float(sim["history_tol"]))
-    r = Run(sw, float(sim["h"]), 8000, realization_seeds(int(sim["seed"]), 1), solver)
+    h = float(sim["h"])
+    r = Run(sw, h, round(float(sim["t_end"]) / h), realization_seeds(int(sim["seed"]), 1), solver)
     ds, _ = run(sc)
     x0 = ds["x"].isel(time=0).transpose("follower", "state").values
     ref0 = ds["ref"].isel(time=0).transpose("follower", "state").values

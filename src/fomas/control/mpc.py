@@ -556,9 +556,16 @@ def mpc_args(io, r, i, vm, yh, est, lin):
 
 @kernel
 def mpc_control(p, t, i, x, out):
-    """At an update: predict, solve the QP, apply the first block; else hold."""
-    r = x[8]
-    vm, yh = x[2], x[3]
+    """At an update: predict, solve the QP, apply the first block; else hold
+    (:func:`_update`)."""
+    _update(p, t, i, x[2], x[3], x[8], out)
+
+
+@driver
+def _update(p, t, i, vm, yh, r, out):
+    """:func:`mpc_control` of follower ``i`` of realization ``r``, from its measured
+    state ``vm`` and its reference ``yh``. A driver: its types are the same in every
+    combination of parts, so it compiles once, not inside each composed step."""
     m = out.shape[0]
     k = int(np.rint(t / p.h))
     if k == 0 and p.nj[r, i] == 0:
