@@ -1,6 +1,6 @@
 """The memory-aware MPC against the bound and the sliding-mode law on Example 2.
 
-    python benchmarks/bench_mpc.py           (Example 2, T = 20 s; about 3 minutes)
+    python benchmarks/bench_mpc.py           (Example 2, T = 20 s; about 5 minutes)
 
 For Example 2 with noise and delay off (faults and disturbance as in the file, unknown to
 the laws), and for Example 2 as in the file, it prints each law's mean gap to the bound
@@ -19,9 +19,12 @@ file's; its amplitude and phase, ``rho`` and the bias are learned), with finer b
 (``growth = 1.15``) and lighter move and squared-error weights: tuned on the first case,
 it is printed on both. The fourth is the law with the spec's window (``t_from = 5``:
 the horizon points before 5 s leave its largest error) over a horizon that covers the
-run, with blocks its re-plans can keep; the fifth the same given the disturbance's
-frequency and the true target (``reference.kind = "ideal"``): what the law reaches
-with the information the bound has.
+run, with blocks its re-plans can keep (an update every 0.1 s; the followers still
+broadcast every 0.02 s, since the reference estimator's error at 5 s grows fivefold
+with broadcasts every 0.1 s); the fifth the same given the disturbance's frequency,
+with fits that forget faster (``forget = 0.9`` per update), tuned on the first case;
+the sixth the window law given the frequency and the true target (``reference.kind =
+"ideal"``): what the law reaches with the information the bound has.
 """
 
 from __future__ import annotations
@@ -52,11 +55,15 @@ ROWS = {
         "trigger={ kind = 'periodic', period = 0.02 }",
     ],
     "MPC, the spec's window": [
-        f"controller={{ law = 'mpc', {WINDOW} }}", "trigger={ kind = 'periodic', period = 0.1 }",
+        f"controller={{ law = 'mpc', {WINDOW} }}", "trigger={ kind = 'periodic', period = 0.02 }",
+    ],
+    "MPC, window, omega, forget 0.9": [
+        f"controller={{ law = 'mpc', {WINDOW}, omega = 0.3, forget = 0.9 }}",
+        "trigger={ kind = 'periodic', period = 0.02 }",
     ],
     "MPC, window, omega, true target": [
         f"controller={{ law = 'mpc', {WINDOW}, omega = 0.3 }}",
-        "trigger={ kind = 'periodic', period = 0.1 }", "reference={ kind = 'ideal' }",
+        "trigger={ kind = 'periodic', period = 0.02 }", "reference={ kind = 'ideal' }",
     ],
 }  # fmt: skip
 QUIET = ["noise.sigma=0", "delay.tau=0"]
