@@ -23,7 +23,10 @@ run, with blocks its re-plans can keep (an update every 0.1 s; the followers sti
 broadcast every 0.02 s, since the reference estimator's error at 5 s grows fivefold
 with broadcasts every 0.1 s); the fifth the same given the disturbance's frequency,
 with fits that forget faster (``forget = 0.9`` per update), tuned on the first case;
-the sixth the window law given the frequency and the true target (``reference.kind =
+the sixth the same with the late window ``[15, 20]`` weighed 1.35 times more in its
+largest error (``t_late = 15, late_weight = 1.35``) and a light squared-error weight
+(``gamma = 0.01``), tuned on the first case: the issue's two windows as the law's spec;
+the seventh the window law given the frequency and the true target (``reference.kind =
 "ideal"``): what the law reaches with the information the bound has.
 """
 
@@ -41,6 +44,9 @@ from fomas.scenario.run import run
 WINDOW = (
     "t_from = 5.0, horizon = 20.0, spacing = 0.1, block = 0.1, growth = 1.1, every = 0.1, "
     "gamma = 0.0, lam = 0.0"
+)
+TWO = WINDOW.replace("gamma = 0.0", "gamma = 0.01") + (
+    ", omega = 0.3, forget = 0.9, t_late = 15.0, late_weight = 1.35"
 )
 ROWS = {
     "proposed (sliding mode, eq. 4)": [
@@ -60,6 +66,9 @@ ROWS = {
     "MPC, window, omega, forget 0.9": [
         f"controller={{ law = 'mpc', {WINDOW}, omega = 0.3, forget = 0.9 }}",
         "trigger={ kind = 'periodic', period = 0.02 }",
+    ],
+    "MPC, two windows (late weight)": [
+        f"controller={{ law = 'mpc', {TWO} }}", "trigger={ kind = 'periodic', period = 0.02 }",
     ],
     "MPC, window, omega, true target": [
         f"controller={{ law = 'mpc', {WINDOW}, omega = 0.3 }}",

@@ -99,17 +99,17 @@ def test_the_harmonic_model_predicts_a_sinusoid_exactly_and_the_fit_finds_it():
 
 WINDOW_LAW = (
     'controller={ law = "mpc", horizon = 8.0, spacing = 0.1, block = 0.1, growth = 1.1, '
-    "every = 0.1, gamma = 0.0, lam = 0.0, t_fit = 0.0, t_from = %s }"
+    "every = 0.1, gamma = 0.0, lam = 0.0, t_fit = 0.0, t_from = %s%s }"
 )
 
 
-def _window_case(t_from):
+def _window_case(t_from, late=""):
     # Example 2 for 8 s with the true target, no fault, disturbance, delay or noise: the
     # law knows what the bound knows; the spec's window is [3, 8] s
     return load("example2").with_overrides([
         "noise.sigma=0", "delay.tau=0", 'disturbance={ kind = "none" }',
         "fault={ rho = { uniform = [1.0, 1.0] }, bias = { normal = [0.0, 0.0] } }",
-        'reference={ kind = "ideal" }', "simulation.t_end=8", WINDOW_LAW % t_from,
+        'reference={ kind = "ideal" }', "simulation.t_end=8", WINDOW_LAW % (t_from, late),
         'trigger={ kind = "periodic", period = 0.1 }',
     ])  # fmt: skip
 
@@ -146,6 +146,13 @@ def test_with_the_specs_window_the_law_comes_to_the_bound():
     assert gap.mean() <= 1.10
     ds0, _ = run(_window_case(0.0))
     assert (window_errors(ds0, 3.0) / b).mean() >= 4.0
+    # a second, later window [6, 8] weighed 1.5 times more: the law gives up some of
+    # [3, 8] for less inside [6, 8] (still never below the bound)
+    ds1, _ = run(_window_case(3.0, ", t_late = 6.0, late_weight = 1.5"))
+    late0, late1 = window_errors(ds, 6.0), window_errors(ds1, 6.0)
+    gap1 = window_errors(ds1, 3.0) / b
+    assert late1.mean() <= 0.9 * late0.mean()  # measured 0.78
+    assert gap1.min() >= 0.98
 
 
 def test_the_law_respects_the_saturation_and_talks_at_events():
@@ -163,6 +170,8 @@ def test_bad_keys_are_refused():
 
     with pytest.raises(ConfigError, match="horizon"):
         load("example2").with_overrides(['controller={ law = "mpc", horizon = -1.0 }']).swarm()
+    with pytest.raises(ConfigError, match="late_weight"):
+        load("example2").with_overrides(['controller={ law = "mpc", late_weight = 0.0 }']).swarm()
     with pytest.raises(ConfigError, match="block"):
         load("example2").with_overrides(
             ['controller={ law = "mpc", horizon = 0.1, block = 0.5 }']

@@ -89,6 +89,9 @@ class MPCParams(NamedTuple):
     ends: np.ndarray  # (P,) the blocks' ends, in steps from the update
     pts: np.ndarray  # (K,) the horizon points, in steps from the update
     k_from: int  # points before this step are left out of the max
+    k_end: int  # ... and after this one (the run's end, with a window; else never)
+    k_late: int  # from this step on, points weigh `w_late` times more in the max
+    w_late: float
     lag: int  # input delay, steps
     Phi: np.ndarray  # (T, n, n): v(t) = Phi(t) v(0) with no input
     S0: np.ndarray  # (T, n, m): the response to a unit command set at step 0
@@ -534,7 +537,9 @@ def _minimax(p, i, k, u, rho, x):
     nb = p.base.shape[0]
     bv, lo, hi = hv[:nb], hv[nb : nb + nx], hv[nb + nx : nb + 2 * nx]
     for j in range(nb):  # the pair |g_j x + b_j| <= s: g_j = w M_j rho, b_j = w base_j
-        w = p.wq[j % n] if k + p.pts[j // n] >= p.k_from else 0.0
+        w = p.wq[j % n] if p.k_from <= k + p.pts[j // n] <= p.k_end else 0.0
+        if k + p.pts[j // n] >= p.k_late:
+            w *= p.w_late
         for e in range(nx):
             G[j, e] = w * p.M[j, e] * rho[e % m]
         bv[j] = w * p.base[j]
@@ -745,6 +750,14 @@ class MPCLaw(Law):
         bound leaves them out (``fomas bound --from``). With a horizon that reaches the
         window, the law then spends the time before it on the state the window starts
         from, memory included, as the bound's own input does.
+        A window ends with the run: with ``t_from > 0`` the points after the run's end
+        leave the max too.
+    t_late : float, default 0.0
+        From this time (s) on, ``>= 0``, the horizon points weigh ``late_weight`` times
+        more in the largest error: a tighter tolerance for a second, later window of the
+        spec (such as ``[15, 20]`` beside ``[5, 20]``).
+    late_weight : float, default 1.0
+        The weight from ``t_late`` on, ``> 0`` (1: none).
     name : str, default "mpc"
         The law's name in results and tables.
 
@@ -752,9 +765,10 @@ class MPCLaw(Law):
     ------
     fomas.errors.InputError
         When a time is not positive (``horizon``, ``block``, ``every``) or negative
-        (``t_fit``, ``tau``, ``spacing``, ``t_from``), ``lam``, ``Qv``, ``gamma`` or
-        ``omega`` is negative, ``forget`` is not in (0, 1], ``growth < 1``, ``iters < 1``
-        or ``ipm_iters < 1``, ``cost`` is unknown, or ``block > horizon``.
+        (``t_fit``, ``tau``, ``spacing``, ``t_from``, ``t_late``), ``lam``, ``Qv``,
+        ``gamma`` or ``omega`` is negative, ``late_weight`` is not positive, ``forget``
+        is not in (0, 1], ``growth < 1``, ``iters < 1`` or ``ipm_iters < 1``, ``cost``
+        is unknown, or ``block > horizon``.
 
     Examples
     --------
@@ -800,6 +814,8 @@ class MPCLaw(Law):
     omega: float = 0.0
     spacing: float = 0.0
     t_from: float = 0.0
+    t_late: float = 0.0
+    late_weight: float = 1.0
     name: str = "mpc"
     kernels: ClassVar = {"control": mpc_control, "rates": no_rates, "args": mpc_args}
     keys: ClassVar = {
@@ -807,7 +823,8 @@ class MPCLaw(Law):
         "Qv": "number", "iters": "integer", "forget": "number", "t_fit": "number",
         "rho_min": "number", "prior": "number", "cost": "string", "gamma": "number",
         "growth": "number", "ipm_iters": "integer", "omega": "number",
-        "spacing": "number", "t_from": "number",
+        "spacing": "number", "t_from": "number", "t_late": "number",
+        "late_weight": "number",
     }  # fmt: skip
 
     @classmethod
@@ -865,9 +882,12 @@ class MPCLaw(Law):
             raise InputError(f"`controller.growth` must be >= 1, got {self.growth!r}")
         if int(self.ipm_iters) < 1:
             raise InputError(f"`controller.ipm_iters` must be >= 1, got {self.ipm_iters!r}")
-        for nm in ("lam", "Qv", "tau", "t_fit", "gamma", "omega", "spacing", "t_from"):
+        for nm in ("lam", "Qv", "tau", "t_fit", "gamma", "omega", "spacing", "t_from", "t_late"):
             if float(finite_array(nm, getattr(self, nm))) < 0:
                 raise InputError(f"`controller.{nm}` must be >= 0, got {getattr(self, nm)!r}")
+        lw = float(finite_array("late_weight", self.late_weight))
+        if lw <= 0:
+            raise InputError(f"`controller.late_weight` must be > 0, got {self.late_weight!r}")
         if not 0 < float(self.forget) <= 1:
             raise InputError(f"`controller.forget` must be in (0, 1], got {self.forget!r}")
         if int(self.iters) < 1:
@@ -966,6 +986,8 @@ class MPCLaw(Law):
             h=float(h), every=max(1, round(self.every / h)), P=P, Bs=Bs,
             ends=np.asarray(ends, dtype=np.int64), lag=lag,
             pts=np.asarray(pts, dtype=np.int64), k_from=round(float(self.t_from) / h),
+            k_end=ctx.n_steps if float(self.t_from) > 0 else 1 << 60,
+            k_late=round(float(self.t_late) / h), w_late=float(self.late_weight),
             Phi=Phi, S0=S0, S=S, Sd=Sd, PhiL=PhiL, M=M, MtQ=np.ascontiguousarray(M.T @ Q),
             MQM=np.ascontiguousarray(MQM), DtD=np.ascontiguousarray(D.T @ D),
             lam=float(self.lam), L1=float(np.linalg.eigvalsh(MQM).max()),
