@@ -22,12 +22,13 @@ the horizon points before 5 s leave its largest error) over a horizon that cover
 run, with blocks its re-plans can keep (an update every 0.1 s; the followers still
 broadcast every 0.02 s, since the reference estimator's error at 5 s grows fivefold
 with broadcasts every 0.1 s); the fifth the same given the disturbance's frequency,
-with fits that forget faster (``forget = 0.9`` per update), tuned on the first case;
+with a light squared-error weight (``gamma = 0.01``) and the target fit from 2 s on
+(``t_fit = 2``: after the reference estimator's transient, which is 1.3 off at 1 s);
 the sixth the same with the late window ``[15, 20]`` weighed 1.35 times more in its
-largest error (``t_late = 15, late_weight = 1.35``) and a light squared-error weight
-(``gamma = 0.01``), tuned on the first case: the issue's two windows as the law's spec;
-the seventh the window law given the frequency and the true target (``reference.kind =
-"ideal"``): what the law reaches with the information the bound has.
+largest error (``t_late = 15, late_weight = 1.35``): the issue's two windows as the
+law's spec. Both are tuned on the first case. The seventh is the fifth's law given the
+true target (``reference.kind = "ideal"``): what the law reaches with the information
+the bound has.
 """
 
 from __future__ import annotations
@@ -45,9 +46,10 @@ WINDOW = (
     "t_from = 5.0, horizon = 20.0, spacing = 0.1, block = 0.1, growth = 1.1, every = 0.1, "
     "gamma = 0.0, lam = 0.0"
 )
-TWO = WINDOW.replace("gamma = 0.0", "gamma = 0.01") + (
-    ", omega = 0.3, forget = 0.9, t_late = 15.0, late_weight = 1.35"
-)
+#: ... given the disturbance's frequency, a light squared-error weight, the target fit
+#: from 2 s (after the estimator's transient)
+OMEGA = WINDOW.replace("gamma = 0.0", "gamma = 0.01") + ", omega = 0.3"
+TWO = f"{OMEGA}, t_fit = 2.0, t_late = 15.0, late_weight = 1.35"  # and a later window
 ROWS = {
     "proposed (sliding mode, eq. 4)": [
         "controller={ law = 'smc', C = [[1.0, 1.0]], K = 2.5, eta = 0.1, adaptive = true, "
@@ -63,15 +65,15 @@ ROWS = {
     "MPC, the spec's window": [
         f"controller={{ law = 'mpc', {WINDOW} }}", "trigger={ kind = 'periodic', period = 0.02 }",
     ],
-    "MPC, window, omega, forget 0.9": [
-        f"controller={{ law = 'mpc', {WINDOW}, omega = 0.3, forget = 0.9 }}",
+    "MPC, window, omega, t_fit 2": [
+        f"controller={{ law = 'mpc', {OMEGA}, t_fit = 2.0 }}",
         "trigger={ kind = 'periodic', period = 0.02 }",
     ],
     "MPC, two windows (late weight)": [
         f"controller={{ law = 'mpc', {TWO} }}", "trigger={ kind = 'periodic', period = 0.02 }",
     ],
     "MPC, window, omega, true target": [
-        f"controller={{ law = 'mpc', {WINDOW}, omega = 0.3 }}",
+        f"controller={{ law = 'mpc', {OMEGA} }}",
         "trigger={ kind = 'periodic', period = 0.02 }", "reference={ kind = 'ideal' }",
     ],
 }  # fmt: skip

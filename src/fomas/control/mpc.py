@@ -59,12 +59,12 @@ disturbance (4.45 with its defaults), and to 1.15 (1.60 on [15, 20] s) with the 
 faults and disturbance given ``omega``, where the disturbance's future dominates. With
 the reference estimator instead of the true target, the same settings give 4.3 when the
 followers broadcast every 0.1 s (the estimator is then 0.225 off at 5 s) and 2.1 when
-every 0.02 s (0.048 off); given ``omega`` and fits that forget faster (``forget = 0.9``),
-1.29, and 1.18 with broadcasts every 0.005 s: the plan spends the time before the window
-on the target the estimator has then, so it is as good as the estimate at 5 s. A second
-window weighed more (``t_late = 15, late_weight = 1.35``, with ``gamma = 0.01``) brings
-the law to 1.30 on [5, 20] s and 1.51 on [15, 20] s with the estimator (noise and delay
-off); with the file's noise the window settings are worse than the defaults.
+every 0.02 s (0.048 off); given ``omega``, ``gamma = 0.01`` and the target fit from 2 s
+on (``t_fit = 2``, after the estimator's transient), 1.07 (1.66 on [15, 20] s), as with
+the true target. A window ends with the run: points after it leave the max. A second
+window weighed more (``t_late = 15, late_weight = 1.35``) brings the law to 1.26 on
+[5, 20] s and 1.46 on [15, 20] s with the estimator (noise and delay off); with the
+file's noise the window settings are worse than the defaults.
 """
 
 from __future__ import annotations
