@@ -19,13 +19,17 @@ BASE = [
 ]  # fmt: skip
 
 
-def _run(sets):
-    sc = load("example2").with_overrides([*BASE, *sets])
+def _engine_run(sc):
+    """The engine's :class:`Run` of a scenario (its first realization), and its steps."""
     sw, sim = sc.swarm(), sc.data["simulation"]
     h = float(sim["h"])
     n_steps = round(float(sim["t_end"]) / h)
     solver = (sim["method"], sim["history"], sim["start"], float(sim["history_tol"]))
-    r = Run(sw, h, n_steps, realization_seeds(int(sim["seed"]), 1), solver)
+    return Run(sw, h, n_steps, realization_seeds(int(sim["seed"]), 1), solver), n_steps
+
+
+def _run(sets):
+    r, n_steps = _engine_run(load("example2").with_overrides([*BASE, *sets]))
     return r, r.loop(1, None, 0.0), n_steps
 
 
@@ -126,10 +130,7 @@ def test_with_the_specs_window_the_law_comes_to_the_bound():
 
     sc = _window_case(3.0)
     b = reach(sc, t0=3.0, swarm=False, hull=False, noise=False).bounds
-    sw, sim = sc.swarm(), sc.data["simulation"]
-    solver = (sim["method"], sim["history"], sim["start"], float(sim["history_tol"]))
-    h = float(sim["h"])
-    r = Run(sw, h, round(float(sim["t_end"]) / h), realization_seeds(int(sim["seed"]), 1), solver)
+    r, _ = _engine_run(sc)
     ds, _ = run(sc)
     x0 = ds["x"].isel(time=0).transpose("follower", "state").values
     ref0 = ds["ref"].isel(time=0).transpose("follower", "state").values
@@ -163,12 +164,7 @@ def test_the_window_ends_with_the_run_and_a_later_window_weighs_more():
 
     rows = []
     for late in ("", ", t_late = 6.0, late_weight = 1.5"):
-        sc = _window_case(3.0, late)
-        sw, sim = sc.swarm(), sc.data["simulation"]
-        solver = (sim["method"], sim["history"], sim["start"], float(sim["history_tol"]))
-        h = float(sim["h"])
-        n_steps = round(float(sim["t_end"]) / h)
-        r = Run(sw, h, n_steps, realization_seeds(int(sim["seed"]), 1), solver)
+        r, n_steps = _engine_run(_window_case(3.0, late))
         p = copy.deepcopy(r.pk.law)
         vm = np.array([0.3, -0.2])
         mpc_control(p, 4.0, 0, (None, None, vm, np.zeros(2), *[None] * 4, 0), np.zeros(1))
