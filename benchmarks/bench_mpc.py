@@ -1,6 +1,6 @@
 """The memory-aware MPC against the bound and the sliding-mode law on Example 2.
 
-    python benchmarks/bench_mpc.py           (Example 2, T = 20 s; about 5 minutes)
+    python benchmarks/bench_mpc.py           (Example 2, T = 20 s; about 6 minutes)
 
 For Example 2 with noise and delay off (faults and disturbance as in the file, unknown to
 the laws), and for Example 2 as in the file, it prints each law's mean gap to the bound
@@ -12,7 +12,10 @@ events, beside the issue's targets; and what an input path that knows the whole 
 program per follower). With the file's noise and delay, the noise floor
 (``fomas.floor``): what the noise the delay leaves unanswered costs any law. Last, the
 file's noise alone, every law's model exact: the spread of each state's error after
-10 s. Times are the runs' wall times on this machine.
+10 s; and the file's noise and delay alone with the true target, where the MPC and linear
+state feedback updated at every step are set side by side (the swarm's largest error on
+``[5, 20]`` and the final error, with the delay and without). Times are the runs' wall
+times on this machine.
 
 The third row is the MPC law given the disturbance's frequency (``omega = 0.3``, the
 file's; its amplitude and phase, ``rho`` and the bias are learned), with finer blocks
@@ -157,6 +160,32 @@ def noise_floor() -> None:
         print(f"{name:34s} {sd[0]:10.4f} {sd[1]:10.4f} {peak:15.4f}")
 
 
+def noise_and_delay() -> None:
+    """The file's noise and delay alone, the true target: what simple laws reach there."""
+    clean = [
+        "reference={ kind = 'ideal' }", "disturbance={ kind = 'none' }",
+        "fault={ rho = { uniform = [1.0, 1.0] }, bias = { normal = [0.0, 0.0] } }",
+    ]  # fmt: skip
+    every_step = "trigger={ kind = 'periodic', period = 0.001 }"
+    laws = {
+        "memory-aware MPC (sampled)": ROWS["memory-aware MPC (sampled)"],
+        "linear, C = [2, 2], every step": [
+            "controller={ law = 'plain', K = 1.0, C = [[2.0, 2.0]] }", every_step
+        ],
+        "linear, C = [1, 1.5], every step": [
+            "controller={ law = 'plain', K = 1.0, C = [[1.0, 1.5]] }", every_step
+        ],
+    }  # fmt: skip
+    print("\n== Example 2, the file's noise and delay alone (true target, no fault or disturbance)")
+    print(f"{'law':34s} {'delay':>6s} {'swarm max 5-20':>15s} {'final':>7s}")
+    for name, sets in laws.items():
+        for delay in ([], ["delay.tau=0"]):
+            ds, _ = run(load("example2").with_overrides([*clean, *sets, *delay]))
+            en = np.linalg.norm(ds["e"].transpose("time", "follower", "state").values, axis=2)
+            tau = "0" if delay else "0.25"
+            print(f"{name:34s} {tau:>6s} {window_errors(ds, 5.0).max():15.4f} {en[-1].mean():7.4f}")
+
+
 def main() -> None:
     argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     measure("noise and delay off", QUIET)
@@ -165,6 +194,7 @@ def main() -> None:
     print("target: mpc max error on [5, 20] and final error each <= half the proposed row's,")
     print("        with fewer events than periodic (18 followers x 20001 steps)")
     noise_floor()
+    noise_and_delay()
 
 
 if __name__ == "__main__":
