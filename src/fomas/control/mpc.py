@@ -540,8 +540,9 @@ def _minimax(p, i, k, u, rho, x):
     nb = p.base.shape[0]
     bv, lo, hi = hv[:nb], hv[nb : nb + nx], hv[nb + nx : nb + 2 * nx]
     for j in range(nb):  # the pair |g_j x + b_j| <= s: g_j = w M_j rho, b_j = w base_j
-        w = p.wq[j % n] if p.k_from <= k + p.pts[j // n] <= p.k_end else 0.0
-        if k + p.pts[j // n] >= p.k_late:
+        tj = k + p.pts[j // n]  # the point's step
+        w = p.wq[j % n] if p.k_from <= tj <= p.k_end else 0.0
+        if tj >= p.k_late:
             w *= p.w_late
         for e in range(nx):
             G[j, e] = w * p.M[j, e] * rho[e % m]
