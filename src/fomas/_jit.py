@@ -58,6 +58,44 @@ NJIT_ALLOC = {
 }
 
 
+def _load_cached_without_registries() -> bool:
+    """Let numba load a function from its disk cache without importing its compiler's
+    lowering registries first (True where installed).
+
+    Before every cache load, numba refreshes its target context, which imports and
+    installs every registry of lowering implementations (``numba.np.linalg``, the typed
+    containers, ``numba.cpython.unicode``, ...): about 0.3 s, once per process, on a
+    path where nothing is compiled. Rebuilding a cached function needs none of them,
+    only the runtime's symbols (``NRT_*``, registered by :meth:`rtsys.initialize`); and
+    a compile refreshes the contexts itself (``numba.core.compiler.CompilerBase``), so
+    a function that is compiled later in the process finds every registry installed.
+    Where numba lacks these internals (another version), it loads as it always did.
+    """
+    try:
+        from numba.core import caching
+        from numba.core.runtime import rtsys
+
+        cache = caching.Cache
+        guard, load = cache._guard_against_spurious_io_errors, cache._load_overload
+    except (ImportError, AttributeError):  # pragma: no cover - another numba
+        return False
+    if getattr(cache.load_overload, "_fomas", False):
+        return True
+
+    def load_overload(self, sig, target_context):
+        rtsys.initialize(target_context)
+        with guard(self):
+            return load(self, sig, target_context)
+        return None  # the guard swallowed a spurious I/O error: compiled instead
+
+    load_overload._fomas = True  # type: ignore[attr-defined]
+    cache.load_overload = load_overload
+    return True
+
+
+_load_cached_without_registries()
+
+
 def kernel(fn):
     """``numba.njit`` with :data:`NJIT` (a decorator)."""
     return nb.njit(**NJIT)(fn)
