@@ -889,3 +889,50 @@ def test_a_large_early_job_never_waits_on_the_figure_process():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.stdout.split() == ["True", "True"], r.stdout + r.stderr[-2000:]
+
+
+def test_a_frame_draws_the_same_figures_as_its_dataset(tmp_path):
+    """The figure process draws from a ``Frame`` (the dataset's arrays, no xarray): every
+    figure is the same PNG as the one drawn from the dataset itself."""
+    import xarray as xr
+
+    from fomas.analysis import figures as fig
+    from fomas.analysis._frame import Frame
+
+    out = _example1_run(tmp_path)
+    ds = xr.load_dataset(out / "results.nc")
+    frame = Frame.of(ds)
+    assert "time" in frame
+    assert "time" in frame.coords
+    assert "e" not in frame.coords
+    assert frame.values("e", ("follower", "time", "state")).shape == tuple(
+        ds.sizes[d] for d in ("follower", "time", "state")
+    )
+    a, jobs = fig._plan(ds, tmp_path / "a", make=False)
+    b, jobs_b = fig._plan(frame, tmp_path / "a", make=False)
+    assert jobs == jobs_b
+    drawn = [job[0] for job in jobs if fig._render(a, job) is not None]
+    assert len(drawn) >= 5
+    for job in jobs:
+        assert fig._render(a, job) == fig._render(b, job), job[0]
+
+
+def test_the_figures_import_neither_xarray_nor_numba():
+    """What keeps the figure process quick to start (``fomas run``'s figures): the
+    figures, with their package and the hull, import matplotlib, not xarray, pandas or
+    numba; the packages' other names are still there, imported at their first use."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import fomas.analysis.figures\n"
+        "print(sorted(m for m in ('xarray', 'pandas', 'numba') if m in sys.modules))\n"
+        "from fomas.analysis import summary\n"
+        "from fomas.network import Topology\n"
+        "import fomas.analysis as a, fomas.network as n\n"
+        "print(callable(summary), Topology.__name__, 'format_table' in dir(a))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split("\n")[:2] == ["[]", "True Topology True"], r.stdout

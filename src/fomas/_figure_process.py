@@ -4,7 +4,9 @@
 figures' other modules) takes about a third of a second. :class:`FigureProcess` forks
 a process first, before the command's own imports: it imports what drawing needs on
 another core while the command simulates, then waits. :meth:`FigureProcess.submit`
-hands it the run's dataset (the command goes on writing its other files);
+hands it the arrays of the run's dataset (a ``Frame``, :mod:`fomas.analysis._frame`, so
+that the process imports matplotlib and none of xarray, pandas or numba; the command
+goes on writing its other files);
 :meth:`FigureProcess.result` waits for the PNG files, drawn by the process and one
 worker it forks (the same bytes as :func:`fomas.analysis.make_figures` in this
 process). Anything that goes wrong there (the process dies, a figure fails) is done
@@ -172,11 +174,12 @@ class FigureProcess:
         if self._job_w is None:
             return
         try:
-            if getattr(ds, "nbytes", 0) > MAX_DATASET_BYTES:
+            frame = _frame(ds, realization)
+            if frame.nbytes > MAX_DATASET_BYTES:
                 raise OSError("too large a dataset to hand over")
-            self._send(("main", ds, out, kw))
-        except (OSError, pickle.PicklingError, TypeError, AttributeError):
-            self.close()  # the figures are drawn here, by result()
+            self._send(("main", frame, out, {**kw, "realization": 0}))
+        except (OSError, pickle.PicklingError, TypeError, AttributeError, ValueError, KeyError):
+            self.close()  # the figures are drawn here, by result(), with its errors
         else:
             os.close(self._job_w)
             self._job_w = None
@@ -195,8 +198,10 @@ class FigureProcess:
             return
         kw = {"figures": list(figures), "dpi": dpi}
         try:
-            payload = pickle.dumps(("early", ds, Path(out_dir), kw), pickle.HIGHEST_PROTOCOL)
-        except (pickle.PicklingError, TypeError, AttributeError):
+            payload = pickle.dumps(
+                ("early", _frame(ds, 0), Path(out_dir), kw), pickle.HIGHEST_PROTOCOL
+            )
+        except (pickle.PicklingError, TypeError, AttributeError, ValueError, KeyError):
             return  # drawn with the rest
         if len(payload) + 8 > EARLY_MAX_BYTES:
             return  # (a large swarm's graph) drawn with the rest: no wait here
@@ -291,6 +296,16 @@ class FigureProcess:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _frame(ds: Any, realization: int):
+    """The ``Frame`` of ``ds``'s realization (an
+    :class:`~fomas.errors.InputError`, a ``ValueError``, where it has none such: the
+    figures are then drawn in the command's process, which raises it)."""
+    from fomas.analysis._frame import Frame
+    from fomas.analysis.data import select_realization
+
+    return Frame.of(select_realization(ds, realization))
 
 
 # -- the figure process's side ----------------------------------------------------------

@@ -164,10 +164,9 @@ def _interrupt_note(args, text: str) -> None:
 
 
 def _figure_setup():
-    """In the figure process: xarray told that Dask is absent, as in the command's, and
-    the command's ``warning: ...`` lines while drawing."""
-    no_dask = _xarray_without_dask()
-    return ((lambda: _hidden(*_NO_DASK)) if no_dask else contextlib.nullcontext), _live_warnings
+    """In the figure process: nothing to import in (it draws from the dataset's arrays,
+    without xarray), and the command's ``warning: ...`` lines while drawing."""
+    return contextlib.nullcontext, _live_warnings
 
 
 def cmd_run(args) -> int:

@@ -7,39 +7,55 @@ of several controllers (Markdown, LaTeX, CSV) and the terminal table;
 :mod:`~fomas.analysis.figures` draws the paper-style figures as PNG files.
 """
 
-from fomas.analysis.data import select_realization
-from fomas.analysis.metrics import (
-    FOLLOWER_METRICS,
-    SWARM_METRICS,
-    follower_metrics,
-    per_realization_metrics,
-    settling_time,
-    summary,
-    swarm_metrics,
-)
-from fomas.analysis.tables import (
-    TABLE_COLUMNS,
-    compare_table,
-    format_table,
-    to_csv,
-    to_latex,
-    to_markdown,
-)
+# Every name is imported at its first use (PEP 562), so that a submodule imports only
+# what it needs: the figure process imports the figures (matplotlib) without the metrics'
+# xarray and numba.
+_WHERE = {
+    "select_realization": "data",
+    **dict.fromkeys(
+        (
+            "FOLLOWER_METRICS",
+            "SWARM_METRICS",
+            "follower_metrics",
+            "per_realization_metrics",
+            "settling_time",
+            "summary",
+            "swarm_metrics",
+        ),
+        "metrics",
+    ),
+    **dict.fromkeys(
+        (
+            "TABLE_COLUMNS",
+            "compare_table",
+            "format_table",
+            "to_csv",
+            "to_latex",
+            "to_markdown",
+        ),
+        "tables",
+    ),
+    "FIGURES": "figures",
+    "make_figures": "figures",
+}
 
 
 def __getattr__(name: str):
-    # the figures import matplotlib (a third of a second): only when asked for
-    if name in ("FIGURES", "make_figures"):
-        from fomas.analysis import figures
+    import importlib
 
-        return getattr(figures, name)
-    # fomas.paper.claims reads runs through fomas.analysis.data: imported here eagerly, a
-    # fresh `import fomas.paper.claims` would find this package half-initialised
+    if name in _WHERE:
+        value = getattr(importlib.import_module(f"fomas.analysis.{_WHERE[name]}"), name)
+        globals()[name] = value  # found here from now on
+        return value
     if name == "claims":
         from fomas.paper.claims import claims
 
         return claims
     raise AttributeError(f"module 'fomas.analysis' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
 
 
 __all__ = [

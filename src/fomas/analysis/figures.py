@@ -25,10 +25,9 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 from matplotlib import colormaps
 from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
@@ -40,9 +39,12 @@ from scipy.spatial import ConvexHull
 
 from fomas._checks import positive_float
 from fomas._figure_process import figure_workers
-from fomas.analysis.data import select_realization
+from fomas.analysis._frame import Frame
 from fomas.errors import InputError
-from fomas.network import hull_distance as _distance_to_hull
+from fomas.network.hull import hull_distance as _distance_to_hull
+
+if TYPE_CHECKING:  # (xarray stays out of the figure process: it draws from a Frame)
+    import xarray as xr
 
 __all__ = ["FIGURES", "compare_errors", "make_figures"]
 
@@ -77,24 +79,24 @@ RASTER_MAX_EVENTS = 20_000  # more events: the raster is drawn as an event-rate 
 class _Data:
     """One realization of a run, with the variables a figure may need (None if absent)."""
 
-    def __init__(self, ds: xr.Dataset, band: float) -> None:
-        self.ds = ds
+    def __init__(self, ds: xr.Dataset | Frame, band: float) -> None:
+        self.ds = ds if isinstance(ds, Frame) else Frame.of(ds)
         self.band = band
-        self.t = np.asarray(ds["time"].values, dtype=float)
-        self.attrs = ds.attrs
-        pos = ds.attrs.get("position_index")
+        self.t = np.asarray(self.ds.values("time"), dtype=float)
+        self.attrs = self.ds.attrs
+        pos = self.attrs.get("position_index")
         self.pos = None if pos is None else [int(i) for i in np.atleast_1d(pos)]
 
     def get(self, name: str, dims: tuple[str, ...]) -> np.ndarray | None:
-        if name not in self.ds.variables:
+        if name not in self.ds:
             return None
-        da = self.ds[name]
-        if set(da.dims) != set(dims):
-            raise InputError(f"`{name}` must have dims {dims}, got {da.dims}")
-        return np.asarray(da.transpose(*dims).values, dtype=float)
+        have = self.ds.dims(name)
+        if set(have) != set(dims):
+            raise InputError(f"`{name}` must have dims {dims}, got {have}")
+        return np.asarray(self.ds.values(name, dims), dtype=float)
 
     def ids(self, dim: str, n: int) -> np.ndarray:
-        return np.asarray(self.ds[dim].values) if dim in self.ds.coords else np.arange(n)
+        return np.asarray(self.ds.values(dim)) if dim in self.ds.coords else np.arange(n)
 
     def error_norms(self) -> np.ndarray | None:
         dims = ("time", "follower", "state")
@@ -538,13 +540,13 @@ def _graph(d: _Data) -> Figure | None:
 
 
 def _events(d: _Data) -> Figure | None:
-    if "event_time" not in d.ds.variables or "event_follower" not in d.ds.variables:
+    if "event_time" not in d.ds or "event_follower" not in d.ds:
         return None
-    ev_t = np.asarray(d.ds["event_time"].values, dtype=float).reshape(-1)
-    ev_f = np.asarray(d.ds["event_follower"].values).reshape(-1)
+    ev_t = np.asarray(d.ds.values("event_time"), dtype=float).reshape(-1)
+    ev_f = np.asarray(d.ds.values("event_follower")).reshape(-1)
     if ev_t.size == 0:
         return None
-    ids = np.asarray(d.ds["follower"].values) if "follower" in d.ds.coords else np.unique(ev_f)
+    ids = np.asarray(d.ds.values("follower")) if "follower" in d.ds.coords else np.unique(ev_f)
     fig = _figure(WIDTH, 3.8)
     top, bottom = fig.subplots(2, 1, height_ratios=[3, 2])
     colors = _colors(ids.size)
@@ -800,7 +802,7 @@ def make_figures(
 
 
 def _plan(
-    ds: xr.Dataset,
+    ds: xr.Dataset | Frame,
     out_dir: str | os.PathLike[str],
     *,
     realization: int = 0,
@@ -810,9 +812,14 @@ def _plan(
     make: bool = True,
 ) -> tuple[_Data, list[tuple[str, Path, float]]]:
     """:func:`make_figures`'s checks, its data and its jobs ``(name, path, dpi)``; creates
-    ``out_dir`` (unless ``make`` is False: for figures drawn into memory)."""
-    if not isinstance(ds, xr.Dataset):
-        raise InputError(f"`ds` must be an xarray.Dataset, got {type(ds).__name__}")
+    ``out_dir`` (unless ``make`` is False: for figures drawn into memory). A
+    ``Frame`` (:mod:`fomas.analysis._frame`) is one realization's already (``realization``
+    is not read)."""
+    if not isinstance(ds, Frame):
+        import xarray as xr
+
+        if not isinstance(ds, xr.Dataset):
+            raise InputError(f"`ds` must be an xarray.Dataset, got {type(ds).__name__}")
     band = positive_float("band", band)
     dpi = positive_float("dpi", dpi)
     if figures is None:
@@ -824,7 +831,12 @@ def _plan(
             raise InputError(
                 f"`figures` must name figures among {', '.join(FIGURES)}; got {unknown}"
             )
-    sub = select_realization(ds, realization)
+    if isinstance(ds, Frame):
+        sub = ds
+    else:
+        from fomas.analysis.data import select_realization
+
+        sub = select_realization(ds, realization)
     if "time" not in sub.coords:
         raise InputError("the dataset lacks the `time` coordinate")
     data = _Data(sub, band)
@@ -995,6 +1007,8 @@ def compare_errors(
     ax = fig.add_subplot()
     handles = []
     t_all = None
+    from fomas.analysis.data import select_realization
+
     for (name, ds), c in zip(runs.items(), colors, strict=True):
         d = _Data(select_realization(ds, 0), band)
         err = d.error_norms()

@@ -8,8 +8,31 @@ hull (SPEC §3).
 """
 
 from fomas.network.hull import HullMethod, hull_distance, in_hull
-from fomas.network.links import FalseData, LinkModel
-from fomas.network.topology import WEIGHT_TOL, Topology, check_weights
+
+# the graphs and links (numba, scipy.sparse) are imported at their first use (PEP 562):
+# the hull alone (the figures') needs numpy only
+_WHERE = {
+    "FalseData": "links",
+    "LinkModel": "links",
+    "WEIGHT_TOL": "topology",
+    "Topology": "topology",
+    "check_weights": "topology",
+}
+
+
+def __getattr__(name: str):
+    import importlib
+
+    if name in _WHERE:
+        value = getattr(importlib.import_module(f"fomas.network.{_WHERE[name]}"), name)
+        globals()[name] = value  # found here from now on
+        return value
+    raise AttributeError(f"module 'fomas.network' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})
+
 
 __all__ = [
     "WEIGHT_TOL",
