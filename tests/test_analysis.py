@@ -936,3 +936,45 @@ def test_the_figures_import_neither_xarray_nor_numba():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.split("\n")[:2] == ["[]", "True Topology True"], r.stdout
+
+
+def test_the_graph_frame_is_the_graph_dataset():
+    """``fomas run`` hands its figure process the graph as a frame built without xarray:
+    the same arrays, dims and coordinates as :func:`fomas.results.graph_dataset`'s."""
+    from fomas.analysis._frame import Frame
+    from fomas.results import _graph_frame, graph_dataset
+    from fomas.scenario import load
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sw = load("example2").swarm()
+    a, b = Frame.of(graph_dataset(sw)), _graph_frame(sw)
+    assert a.coords == b.coords
+    assert a.attrs == b.attrs
+    assert a.variables.keys() == b.variables.keys()
+    for name, (dims, arr) in a.variables.items():
+        assert b.dims(name) == dims
+        assert b.values(name).dtype == arr.dtype
+        np.testing.assert_array_equal(b.values(name), arr)
+
+
+def test_the_figures_hull_is_qhulls():
+    """The 2-D hull the figures shade (without scipy.spatial): qhull's vertices, the same
+    cycle, on random sets, rounded ones (points on an edge) included."""
+    from scipy.spatial import ConvexHull
+
+    from fomas.analysis.figures import _hull_2d
+
+    rng = np.random.default_rng(0)
+    checked = 0
+    for k in range(600):
+        P = rng.normal(size=(int(rng.integers(3, 40)), 2)) * rng.uniform(0.01, 100, size=2)
+        P = np.unique(np.round(P, 1) if k % 2 else P, axis=0)
+        if len(P) < 3 or np.linalg.matrix_rank(P - P.mean(axis=0)) < 2:
+            continue
+        v, w = ConvexHull(P).vertices, _hull_2d(P)
+        assert len(w) == len(v)
+        assert v[0] in w
+        np.testing.assert_array_equal(np.roll(w, -list(w).index(v[0])), v)
+        checked += 1
+    assert checked > 500

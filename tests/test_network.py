@@ -468,3 +468,37 @@ def test_one_input_matrix_per_leader_is_refused():
     with pytest.raises(InputError, match="one input matrix per leader is not supported"):
         Leaders(np.zeros((2, 2)), B=np.ones((3, 2, 1)), reference=Constant(1.0))
     assert Leaders(np.zeros((2, 2)), B=[0.0, 1.0], reference=Constant(1.0)).B.shape == (2, 1)
+
+
+def test_the_graph_search_and_strong_components_are_scipys():
+    """The reach of the leaders and the strong components of what they miss (computed
+    without scipy.sparse, which ``fomas run`` then never imports) against scipy's
+    csgraph on random graphs."""
+    from scipy.sparse import csgraph, csr_matrix
+
+    from fomas.network.topology import _strong_components, _unreached
+
+    def groups(labels):
+        out: dict[int, list[int]] = {}
+        for i, lab in enumerate(labels):
+            out.setdefault(int(lab), []).append(i)
+        return sorted(map(tuple, out.values()))
+
+    rng = np.random.default_rng(3)
+    for _ in range(400):
+        n, m = int(rng.integers(1, 30)), int(rng.integers(1, 4))
+        A = (rng.random((n, n)) < rng.uniform(0, 0.25)) * rng.normal(size=(n, n))
+        np.fill_diagonal(A, 0.0)
+        B = (rng.random((n, m)) < rng.uniform(0, 0.2)) * rng.uniform(0.1, 2.0, size=(n, m))
+        g = np.zeros((n + 1, n + 1))
+        g[:n, :n] = A.T  # g[src, dst]
+        g[n, :n] = B.any(axis=1)
+        order = csgraph.breadth_first_order(csr_matrix(g), n, return_predecessors=False)
+        reached = np.zeros(n + 1, dtype=bool)
+        reached[order] = True
+        np.testing.assert_array_equal(_unreached(A, B), np.flatnonzero(~reached[:n]))
+        dst, src = np.nonzero(A)  # A[i, j]: j -> i
+        k, labels = csgraph.connected_components(csr_matrix(A.T), connection="strong")
+        k2, labels2 = _strong_components(n, src, dst)
+        assert k2 == k
+        assert groups(labels2) == groups(labels)

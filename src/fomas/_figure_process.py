@@ -303,6 +303,9 @@ def _frame(ds: Any, realization: int):
     :class:`~fomas.errors.InputError`, a ``ValueError``, where it has none such: the
     figures are then drawn in the command's process, which raises it)."""
     from fomas.analysis._frame import Frame
+
+    if isinstance(ds, Frame):  # one realization's already
+        return ds
     from fomas.analysis.data import select_realization
 
     return Frame.of(select_realization(ds, realization))

@@ -140,9 +140,9 @@ def _early_figures(figures, sw, path) -> None:
     """The figures drawn from the swarm alone, handed to the figure process before the
     run (drawn while it simulates; the same files as after it)."""
     from fomas._figure_process import EARLY
-    from fomas.results import graph_dataset  # (matplotlib stays out of this process)
+    from fomas.results import _graph_frame  # (matplotlib and xarray stay out of here)
 
-    figures.submit_early(graph_dataset(sw), path, EARLY)
+    figures.submit_early(_graph_frame(sw), path, EARLY)
 
 
 def _figures(figures, ds, path):
@@ -178,8 +178,6 @@ def cmd_run(args) -> int:
 
 
 def _run(args, figures) -> int:
-    no_dask = _xarray_without_dask()
-    from fomas.analysis import format_table
     from fomas.files import OutputDir, check_format, check_target, write_netcdf
 
     sc = _scenario(args)
@@ -197,12 +195,18 @@ def _run(args, figures) -> int:
                 stage.on_discard(figures.close)
                 _early_figures(figures, sw, stage.path / "figures")
             _interrupt_note(args, f"nothing was written and {out} is as it was")
-            ds, summ, res = _simulate(
-                sc, sw, _progress(args.quiet), realization=args.realization,
+            no_dask = _xarray_without_dask()  # (first needed by the run's dataset)
+            from fomas.scenario.run import run
+
+            ds, res = run(
+                sc, swarm=sw, progress=_progress(args.quiet), realization=args.realization,
                 grid_point=args.grid_point,
             )  # fmt: skip
             if figures is not None:  # drawn while the rest is computed and written
                 figures.submit(ds, stage.path / "figures")
+            from fomas.analysis import summary
+
+            summ = summary(ds)
             if args.bound and res.status == "ok":
                 from fomas.bound import annotate, bound_claims, reach
 
@@ -214,6 +218,8 @@ def _run(args, figures) -> int:
                 summ["claims"] = annotate(summ["claims"], bound_claims(b))
                 summ["bound"] = b.to_dict()
             if not args.quiet:
+                from fomas.analysis import format_table
+
                 print(format_table(summ))
                 print(f"wall time {res.wall_time:.2f} s for {res.n_steps} steps")
             with _hidden(*_NO_DASK) if no_dask else contextlib.nullcontext():

@@ -11,14 +11,18 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numba as nb
 import numpy as np
-import xarray as xr
 
 from fomas._jit import NJIT_ALLOC
 from fomas.network import hull_distance
+
+if TYPE_CHECKING:  # imported where a dataset is built: not before the run (fomas run)
+    import xarray as xr
+
+    from fomas.analysis._frame import Frame
 
 __all__ = [
     "ATTRIBUTES", "VARIABLES", "Recorder", "SimResult", "graph_dataset", "to_dataset",
@@ -401,13 +405,40 @@ def graph_dataset(swarm) -> xr.Dataset:
     >>> sorted(ds.data_vars), ds.sizes["follower"]
     (['adjacency', 'pinning'], 6)
     """
-    return xr.Dataset(
-        _graph_variables(swarm),
-        coords={
-            "time": [0.0],
-            "follower": np.arange(swarm.N),
-            "leader": np.arange(swarm.M),
-        },
+    import xarray as xr
+
+    return xr.Dataset(_graph_variables(swarm), coords=_graph_coords(swarm))
+
+
+def _graph_coords(swarm) -> dict[str, np.ndarray]:
+    return {
+        "time": np.array([0.0]),
+        "follower": np.arange(swarm.N),
+        "leader": np.arange(swarm.M),
+    }
+
+
+def _graph_frame(swarm) -> Frame:
+    """:func:`graph_dataset`'s variables and coordinates as a ``Frame`` of numpy arrays
+    (:mod:`fomas.analysis._frame`), built without xarray: ``fomas run`` hands it to its
+    figure process before the run, while xarray is still being imported.
+
+    Parameters
+    ----------
+    swarm : fomas.swarm.Swarm
+        The swarm.
+
+    Returns
+    -------
+    Frame
+        The same arrays as :func:`graph_dataset`'s.
+    """
+    from fomas.analysis._frame import Frame
+
+    coords = _graph_coords(swarm)
+    dims = {name: (name,) for name in coords}
+    return Frame(
+        {**_graph_variables(swarm), **{k: (dims[k], v) for k, v in coords.items()}}, coords, {}
     )
 
 
@@ -472,6 +503,8 @@ def to_dataset(
     >>> two["x"].dims
     ('realization', 'time', 'follower', 'state')
     """
+    import xarray as xr
+
     R = result.x.shape[1]
     pos = list(swarm.agents.position_index)
     dims_f = ("time", "realization", "follower")

@@ -22,6 +22,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
@@ -35,7 +36,6 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import FancyArrowPatch, Patch, Polygon
 from matplotlib.ticker import MaxNLocator
-from scipy.spatial import ConvexHull
 
 from fomas._checks import positive_float
 from fomas._figure_process import figure_workers
@@ -194,6 +194,31 @@ def _segment(P: np.ndarray, c: np.ndarray, direction: np.ndarray) -> np.ndarray:
     return np.stack([P[np.argmin(s)], P[np.argmax(s)]])
 
 
+def _hull_2d(P: np.ndarray) -> np.ndarray:
+    """The vertices of the convex hull of distinct 2-D points ``P`` of affine rank 2
+    (indices into ``P``), counterclockwise, points on an edge left out: qhull's
+    ``ConvexHull(P).vertices`` up to where the cycle starts (which draws the same
+    polygon), by Andrew's monotone chain, without scipy.spatial's import (a third of a
+    second of the figure process's start)."""
+    x, y = P[:, 0], P[:, 1]
+
+    def chain(order: np.ndarray) -> list[int]:
+        out: list[int] = []
+        for k in order:
+            while len(out) >= 2:
+                a, b = out[-2], out[-1]
+                ux, uy, vx, vy = x[b] - x[a], y[b] - y[a], x[k] - x[a], y[k] - y[a]
+                # a left turn, beyond rounding (qhull's points on an edge are not vertices)
+                if ux * vy - uy * vx > 1e-12 * math.hypot(ux, uy) * math.hypot(vx, vy):
+                    break
+                out.pop()  # b is inside, or on the edge from a to k
+            out.append(int(k))
+        return out
+
+    order = np.lexsort((y, x))
+    return np.array(chain(order)[:-1] + chain(order[::-1])[:-1])
+
+
 def _draw_hull_2d(ax: Axes, P: np.ndarray) -> Any:
     """Shade the convex hull of 2-D points (a polygon, segment or marker); return a handle."""
     P = np.unique(P, axis=0)
@@ -213,10 +238,9 @@ def _draw_hull_2d(ax: Axes, P: np.ndarray) -> Any:
             zorder=0,
         )
     else:
-        hull = ConvexHull(P)
         ax.add_patch(
             Polygon(
-                P[hull.vertices],
+                P[_hull_2d(P)],
                 closed=True,
                 facecolor=HULL_COLOR,
                 alpha=0.15,
@@ -241,9 +265,10 @@ def _draw_hull_3d(ax: Any, P: np.ndarray) -> Any:
         ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], "-", lw=5, color=HULL_COLOR, alpha=0.25)
     elif rank == 2:  # flat: the 2-D hull in its plane
         uv = (P - c) @ vt[:2].T
-        hull = ConvexHull(uv)
-        ax.add_collection3d(Poly3DCollection([P[hull.vertices]], **style))
+        ax.add_collection3d(Poly3DCollection([P[_hull_2d(uv)]], **style))
     else:
+        from scipy.spatial import ConvexHull
+
         hull = ConvexHull(P)
         ax.add_collection3d(Poly3DCollection(list(P[hull.simplices]), **style))
     return Patch(facecolor=HULL_COLOR, alpha=0.25, edgecolor=HULL_COLOR, label="final hull")

@@ -30,7 +30,6 @@ from functools import cached_property
 from typing import Any, final
 
 import numpy as np
-from scipy.sparse import csgraph, csr_matrix
 
 from fomas._checks import finite_array
 from fomas.errors import InputError
@@ -181,15 +180,60 @@ def _listed(items: list[str], total: int, what: str) -> str:
 
 def _unreached(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Followers with no directed path from any leader (sorted indices)."""
-    n = A.shape[0]
-    # one super-source feeding every follower a leader feeds, then a search along A
-    g = np.zeros((n + 1, n + 1))
-    g[:n, :n] = A.T  # g[src, dst]
-    g[n, :n] = B.any(axis=1)
-    order = csgraph.breadth_first_order(csr_matrix(g), n, directed=True, return_predecessors=False)
-    reached = np.zeros(n + 1, dtype=bool)
-    reached[order] = True
-    return np.flatnonzero(~reached[:n])
+    # a breadth-first search from the followers a leader feeds, along A (A[i, j]: j -> i)
+    reached = np.asarray(B != 0).any(axis=1)
+    front = reached.copy()
+    while front.any():
+        front = np.asarray(A[:, front] != 0).any(axis=1) & ~reached
+        reached |= front
+    return np.flatnonzero(~reached)
+
+
+def _strong_components(n: int, src: np.ndarray, dst: np.ndarray) -> tuple[int, np.ndarray]:
+    """The strongly connected components of the graph of ``n`` nodes and edges
+    ``src[k] -> dst[k]``: their number and each node's label (Tarjan's algorithm, without
+    recursion)."""
+    succ: list[list[int]] = [[] for _ in range(n)]
+    for a, b in zip(src.tolist(), dst.tolist(), strict=True):
+        succ[a].append(b)
+    index = [-1] * n  # the order of discovery
+    low = [0] * n
+    labels = np.full(n, -1, dtype=np.int64)
+    stack: list[int] = []
+    on_stack = [False] * n
+    count = comp = 0
+    for root in range(n):
+        if index[root] >= 0:
+            continue
+        work = [(root, 0)]  # (node, the next successor to visit)
+        while work:
+            v, k = work.pop()
+            if k == 0:
+                index[v] = low[v] = count
+                count += 1
+                stack.append(v)
+                on_stack[v] = True
+            for j in range(k, len(succ[v])):
+                w = succ[v][j]
+                if index[w] < 0:
+                    work.append((v, j + 1))
+                    work.append((w, 0))
+                    break
+                if on_stack[w]:
+                    low[v] = min(low[v], index[w])
+            else:
+                if low[v] == index[v]:  # v is the root of a component: pop it
+                    while True:
+                        w = stack.pop()
+                        on_stack[w] = False
+                        labels[w] = comp
+                        if w == v:
+                            break
+                    comp += 1
+                if work:  # back in the caller: its low sees v's
+                    u = work[-1][0]
+                    low[u] = min(low[u], low[v])
+    return comp, labels
 
 
 def _source_components(A: np.ndarray, unreached: np.ndarray) -> list[np.ndarray]:
@@ -199,10 +243,8 @@ def _source_components(A: np.ndarray, unreached: np.ndarray) -> list[np.ndarray]
     a leader or a reached follower) is the fewest edges that reach every follower.
     """
     sub = A[np.ix_(unreached, unreached)]  # sub[a, b] = weight of unreached[b] -> [a]
-    n_comp, labels = csgraph.connected_components(
-        csr_matrix(sub.T), directed=True, connection="strong"
-    )
     dst, src = np.nonzero(sub)
+    n_comp, labels = _strong_components(len(unreached), src, dst)
     fed = np.zeros(n_comp, dtype=bool)
     fed[labels[dst[labels[dst] != labels[src]]]] = True
     comps = [unreached[labels == c] for c in range(n_comp) if not fed[c]]
