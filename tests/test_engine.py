@@ -606,3 +606,26 @@ def test_divergence_stops_with_a_diagnostic():
     assert "diverged at t =" in r.message
     assert r.t.size < 20_001
     assert r.x.shape[0] == r.t.size
+
+
+def test_the_incoming_edges_are_scipys_compressed_rows():
+    """The followers' incoming edges, compressed without scipy.sparse (which a warm
+    ``fomas run`` then never imports): the same row pointers, edge numbers, weights and
+    row sums, to the bit, as ``scipy.sparse.csr_matrix`` gives."""
+    import scipy.sparse as sp
+
+    from fomas.sim.loop import _incoming
+
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        N, E = int(rng.integers(1, 40)), int(rng.integers(0, 200))
+        w = rng.normal(size=E) * (rng.random(E) > 0.1)  # with zeros, and -0.0
+        edges = np.column_stack([rng.integers(0, N + 4, E), rng.integers(0, N, E), w])
+        S = sp.csr_matrix((edges[:, 2], (edges[:, 1].astype(np.int64), np.arange(E))), (N, E))
+        want = (
+            S.indptr.astype(np.int64), S.indices.astype(np.int64), S.data.astype(float),
+            np.asarray(S.sum(axis=1), float).reshape(N),
+        )  # fmt: skip
+        for got, ref in zip(_incoming(edges.reshape(E, 3), N), want, strict=True):
+            assert got.dtype == ref.dtype
+            assert got.tobytes() == ref.tobytes()

@@ -75,3 +75,44 @@ def test_soe_tolerance_refused_below_reach():
 
     with pytest.raises(InputError, match="tol"):
         power_law_soe(0.5, 1e-6, 1e6, tol=1e-17)
+
+
+def test_a_stored_kernel_is_the_fitted_one(tmp_path, monkeypatch):
+    """A kernel is stored beside the compiled ones once fitted; the next process loads
+    the very same arrays. A damaged file is fitted again (and replaced); where the cache
+    cannot be written, the kernel is only fitted."""
+    from fomas.fractional import soe
+
+    monkeypatch.setenv("FOMAS_CACHE_DIR", str(tmp_path))
+
+    def fresh(fn, *args):
+        fn.cache_clear()  # as in a new process
+        return fn(*args)
+
+    for fn, args in ((power_law_soe, (0.85, 0.032, 20.0, 1e-12)), (gl_soe, (0.7, 33, 20001))):
+        fitted = fresh(fn, *args)
+        stored = list((tmp_path / "soe").glob(f"{'power' if fn is power_law_soe else 'gl'}-*.npz"))
+        assert len(stored) == 1
+        loaded = fresh(fn, *args)
+        assert loaded is not fitted
+        for a, b in ((loaded.rates, fitted.rates), (loaded.weights, fitted.weights)):
+            assert a.dtype == b.dtype
+            assert a.tobytes() == b.tobytes()
+            assert not a.flags.writeable
+        assert (loaded.tau_min, loaded.tau_max, loaded.tol, loaded.max_rel_error) == (
+            fitted.tau_min, fitted.tau_max, fitted.tol, fitted.max_rel_error,
+        )  # fmt: skip
+        stored[0].write_bytes(b"not an npz file")
+        again = fresh(fn, *args)
+        assert again.rates.tobytes() == fitted.rates.tobytes()
+        assert fresh(fn, *args).weights.tobytes() == fitted.weights.tobytes()  # replaced
+
+    def unwritable(*args, **kwargs):
+        raise PermissionError("read-only")
+
+    monkeypatch.setattr(soe.tempfile, "mkstemp", unwritable)
+    k = fresh(power_law_soe, 0.6, 0.01, 5.0, 1e-10)  # fitted, not stored, no error
+    assert k.max_rel_error <= 1e-10
+    assert not list((tmp_path / "soe").glob(f"power-{(0.6).hex()}-*"))
+    power_law_soe.cache_clear()
+    gl_soe.cache_clear()

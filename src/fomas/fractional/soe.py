@@ -17,7 +17,10 @@ Baffet–Hesthaven). The rule is refined until the relative error, measured on a
 logarithmic grid of ``τ`` (every integer lag up to 2000 for the discrete kernel), is
 below the requested tolerance; the measured error is kept in
 :attr:`SOEKernel.max_rel_error`. Kernels are cached by their arguments (Monte Carlo
-runs build each one once); their arrays are read-only. Each mode is then advanced
+runs build each one once), in the process and on disk, beside fomas's compiled kernels
+(:func:`fomas.compose.cache_dir`, keyed by this module's source and the numpy and scipy
+versions: a run that finds its kernel there loads the very arrays the fit gave and
+imports no scipy for it); their arrays are read-only. Each mode is then advanced
 exactly over a step, so a history of any length costs ``O(P)`` work and memory per
 state.
 """
@@ -25,11 +28,13 @@ state.
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
-from scipy import special
 
 from fomas.errors import InputError
 from fomas.fractional.weights import gl_weights, gl_weights_at
@@ -96,6 +101,8 @@ class SOEKernel:
 
 def _nodes(a: float, smooth, s0: float, s_max: float, n_jac: int, n_leg: int, width: float):
     """Quadrature nodes/weights for ∫_0^{s_max} e^{-sτ} s^a smooth(s) ds."""
+    from scipy import special  # (only where a kernel is fitted: not when it is stored)
+
     x, w = special.roots_jacobi(n_jac, 0.0, a)
     s_j = 0.5 * s0 * (1.0 + x)
     w_j = (0.5 * s0) ** (1.0 + a) * w * smooth(s_j)
@@ -110,6 +117,61 @@ def _nodes(a: float, smooth, s0: float, s_max: float, n_jac: int, n_leg: int, wi
     s_l = np.exp(xs)
     w_l = ws * s_l ** (1.0 + a) * smooth(s_l)  # ds = s dx
     return np.concatenate([s_j, s_l]), np.concatenate([w_j, w_l])
+
+
+@lru_cache(maxsize=1)
+def _stamp() -> str:
+    """What a stored kernel depends on beyond its arguments: this module's and the
+    weights' source, and the numpy and scipy versions (the fit's quadrature rules)."""
+    import hashlib
+    from importlib import metadata
+
+    h = hashlib.sha256()
+    for mod in (Path(__file__), Path(__file__).with_name("weights.py")):
+        h.update(mod.read_bytes())
+    for dist in ("numpy", "scipy"):
+        try:
+            h.update(metadata.version(dist).encode())
+        except metadata.PackageNotFoundError:  # pragma: no cover - a broken install
+            h.update(b"?")
+    return h.hexdigest()[:16]
+
+
+def _stored(kind: str, args: tuple[float, ...], build) -> SOEKernel:
+    """``build()``, kept on disk (the module docstring): loaded where it was stored, else
+    built and stored (atomically; where the directory cannot be written, only built)."""
+    try:
+        from fomas.compose import cache_dir
+
+        name = "-".join([kind, *(float(a).hex() for a in args), _stamp()])
+        path = cache_dir() / "soe" / f"{name}.npz"
+    except OSError:
+        return build()
+    try:
+        with np.load(path) as z:
+            rates, weights, meta = z["rates"], z["weights"], z["meta"]
+        if rates.dtype == weights.dtype == meta.dtype == np.float64 and meta.shape == (4,):
+            rates.setflags(write=False)
+            weights.setflags(write=False)
+            lo, hi, tol, err = (float(v) for v in meta)
+            return SOEKernel(rates, weights, lo, hi, tol, err)
+    except (OSError, KeyError, ValueError, EOFError):
+        pass  # not there (or not readable): built
+    ker = build()
+    meta = np.array([ker.tau_min, ker.tau_max, ker.tol, ker.max_rel_error])
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, rates=ker.rates, weights=ker.weights, meta=meta)
+            os.replace(tmp, path)
+        except BaseException:
+            os.unlink(tmp)
+            raise
+    except OSError:
+        pass  # a read-only cache: built again next time
+    return ker
 
 
 def _fit(a, smooth, scale, exact, grid, tau_min, tau_max, tol, *, discrete):
@@ -201,16 +263,20 @@ def power_law_soe(q: float, tau_min: float, tau_max: float, tol: float = 1e-12) 
         return SOEKernel(np.zeros(1), np.ones(1), tau_min, tau_max, tol, 0.0)
     scale = math.sin(math.pi * q) / math.pi
     exact = lambda t: t ** (q - 1.0) / math.gamma(q)  # noqa: E731
-    return _fit(
-        -q,
-        np.ones_like,
-        scale,
-        exact,
-        _log_grid(tau_min, tau_max),
-        tau_min,
-        tau_max,
-        tol,
-        discrete=False,
+    return _stored(
+        "power",
+        (q, tau_min, tau_max, tol),
+        lambda: _fit(
+            -q,
+            np.ones_like,
+            scale,
+            exact,
+            _log_grid(tau_min, tau_max),
+            tau_min,
+            tau_max,
+            tol,
+            discrete=False,
+        ),
     )
 
 
@@ -264,6 +330,10 @@ def gl_soe(q: float, j_min: int, j_max: int, tol: float = 1e-12) -> SOEKernel:
     j_min, j_max = int(j_min), int(j_max)
     if not 1 <= j_min < j_max:
         raise InputError(f"need 1 <= `j_min` < `j_max`, got {j_min}, {j_max}")
+    return _stored("gl", (q, j_min, j_max, tol), lambda: _gl_fit(q, j_min, j_max, tol))
+
+
+def _gl_fit(q: float, j_min: int, j_max: int, tol: float) -> SOEKernel:
     dense = np.arange(j_min, min(j_max, j_min + 2000) + 1, dtype=float)
     grid = np.unique(np.concatenate([dense, np.round(_log_grid(j_min, j_max))]))
     head = gl_weights(q, _GL_HEAD)

@@ -26,7 +26,6 @@ Conventions (uniform step ``h``, order ``q`` in (0, 1]):
 from __future__ import annotations
 
 import numpy as np
-from scipy import special
 
 __all__ = ["gl_weights", "gl_weights_at", "rect_weights", "trap_first_weights", "trap_weights"]
 
@@ -286,4 +285,6 @@ def gl_weights_at(q: float, j: np.ndarray) -> np.ndarray:
     )
     for k, c in enumerate(_STIRLING, start=1):
         log_ratio += c * ((z + a) ** (1 - 2 * k) - (z + b) ** (1 - 2 * k))
+    from scipy import special  # (a stored kernel needs none of this: fomas.fractional.soe)
+
     return np.exp(log_ratio) / special.gamma(-q)

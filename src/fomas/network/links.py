@@ -229,10 +229,13 @@ class LinkModel(Part):
                 mask[index[(a, b)]] = 1.0
             value[f] = mask * np.broadcast_to(fd.value, (n,))
         p = np.broadcast_to(self.packet_loss, (E,))
-        with np.errstate(divide="ignore"):
-            from scipy.special import ndtri
+        if np.all((p == 0.0) | (p == 1.0)):  # ndtri's values there, without scipy.special
+            thr = np.where(p == 0.0, -np.inf, np.inf)
+        else:
+            with np.errstate(divide="ignore"):
+                from scipy.special import ndtri
 
-            thr = ndtri(p)  # P(xi < thr) = p for a standard normal xi
+                thr = ndtri(p)  # P(xi < thr) = p for a standard normal xi
         return LinkParams(
             src=src,
             lag=lag,

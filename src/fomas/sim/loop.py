@@ -13,7 +13,6 @@ import time as _time
 from typing import Any, NamedTuple
 
 import numpy as np
-import scipy.sparse as sp
 
 from fomas._jit import Bound
 from fomas.agents.sensors import Measurement
@@ -29,6 +28,24 @@ __all__ = ["Run"]
 _EMPTY = np.zeros(0)
 #: Run the loop step by step in Python even where the compiled blocks could take it.
 _STEPWISE = os.environ.get("FOMAS_STEPWISE", "") not in ("", "0")
+
+
+def _incoming(edges: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each follower's incoming edges ``(src, dst, weight)`` as compressed rows: the
+    row pointers, the edges' numbers and weights, row by row in the edges' order, and the
+    rows' weight sums (``scipy.sparse.csr_matrix((w, (dst, arange(E))), (N, E))``'s
+    ``indptr``, ``indices``, ``data`` and ``sum(axis=1)``, the same bits: numpy's
+    ``add.reduceat`` over the rows, as scipy sums them; without importing scipy)."""
+    dst = edges[:, 1].astype(np.int64)
+    eidx = np.argsort(dst, kind="stable").astype(np.int64)
+    data = edges[eidx, 2].astype(float)
+    indptr = np.zeros(N + 1, dtype=np.int64)
+    np.cumsum(np.bincount(dst, minlength=N), out=indptr[1:])
+    deg = np.zeros(N)
+    rows = np.flatnonzero(np.diff(indptr))
+    if rows.size:
+        deg[rows] = np.add.reduceat(data, indptr[rows])
+    return indptr, eidx, data, deg + 0.0  # (-0.0 as +0.0: scipy's sum adds its identity)
 
 
 class _Parts(NamedTuple):
@@ -214,7 +231,7 @@ class Run:
 
         R, N, M, n, m, E, n_est = self.R, self.N, self.M, self.n, self.m, ctx.E, self.n_est
         edges = ctx.edges
-        S = sp.csr_matrix((edges[:, 2], (edges[:, 1].astype(np.int64), np.arange(E))), (N, E))
+        indptr, eidx, data, deg = _incoming(edges, N)
         z3 = lambda k: np.zeros((R, N, k))  # noqa: E731
         adapt = np.zeros((R, N * n_est))
         yh_off = self.sl["yhat"].start if "yhat" in self.sl else -1
@@ -224,9 +241,9 @@ class Run:
             last_event=np.full((R, N), -np.inf), v_last=z3(n), broadcast=z3(n),
             bcast_estimate=self.distributed, need_z=self.distributed or self.law.needs_z,
             links_on=parts["links"] is not None, recv=np.zeros((E, n)),
-            indptr=S.indptr.astype(np.int64), eidx=S.indices.astype(np.int64),
-            data=S.data.astype(float), src=edges[:, 0].astype(np.int64),
-            deg=np.asarray(S.sum(axis=1), float).reshape(N), z=z3(n), rate=z3(n),
+            indptr=indptr, eidx=eidx,
+            data=data, src=edges[:, 0].astype(np.int64),
+            deg=deg, z=z3(n), rate=z3(n),
             u_held=z3(m), u_del=np.zeros(m), u_sat=z3(m), saturated=np.zeros(m),
             w=np.zeros(m), Bw=z3(n), adapt=adapt, sdel=z3(m),
             need_sdel=bool(self.law.needs_delayed_s), M=M, leaders_off=self.sl["vL"].start,
