@@ -10,8 +10,10 @@ of several controllers (Markdown, LaTeX, CSV) and the terminal table;
 # Every name is imported at its first use (PEP 562), so that a submodule imports only
 # what it needs: the figure process imports the figures (matplotlib) without the metrics'
 # xarray and numba.
+from fomas._lazy import exports
+
 _WHERE = {
-    "select_realization": "data",
+    "select_realization": "fomas.analysis.data",
     **dict.fromkeys(
         (
             "FOLLOWER_METRICS",
@@ -22,7 +24,7 @@ _WHERE = {
             "summary",
             "swarm_metrics",
         ),
-        "metrics",
+        "fomas.analysis.metrics",
     ),
     **dict.fromkeys(
         (
@@ -33,30 +35,13 @@ _WHERE = {
             "to_latex",
             "to_markdown",
         ),
-        "tables",
+        "fomas.analysis.tables",
     ),
-    "FIGURES": "figures",
-    "make_figures": "figures",
+    "FIGURES": "fomas.analysis.figures",
+    "make_figures": "fomas.analysis.figures",
+    "claims": "fomas.paper.claims",
 }
-
-
-def __getattr__(name: str):
-    import importlib
-
-    if name in _WHERE:
-        value = getattr(importlib.import_module(f"fomas.analysis.{_WHERE[name]}"), name)
-        globals()[name] = value  # found here from now on
-        return value
-    if name == "claims":
-        from fomas.paper.claims import claims
-
-        return claims
-    raise AttributeError(f"module 'fomas.analysis' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
-
+__getattr__, __dir__ = exports(__name__, _WHERE, globals())
 
 __all__ = [
     "FIGURES",

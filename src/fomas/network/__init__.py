@@ -7,32 +7,19 @@ weights ``alpha = -L1^{-1} L2``; :func:`check_weights` checks weights given expl
 hull (SPEC §3).
 """
 
+from fomas._lazy import exports
 from fomas.network.hull import HullMethod, hull_distance, in_hull
 
-# the graphs and links (numba, scipy.sparse) are imported at their first use (PEP 562):
-# the hull alone (the figures') needs numpy only
+# the graphs and links (numba) are imported at their first use (PEP 562): the hull alone
+# (the figures') needs numpy only
 _WHERE = {
-    "FalseData": "links",
-    "LinkModel": "links",
-    "WEIGHT_TOL": "topology",
-    "Topology": "topology",
-    "check_weights": "topology",
+    "FalseData": "fomas.network.links",
+    "LinkModel": "fomas.network.links",
+    "WEIGHT_TOL": "fomas.network.topology",
+    "Topology": "fomas.network.topology",
+    "check_weights": "fomas.network.topology",
 }
-
-
-def __getattr__(name: str):
-    import importlib
-
-    if name in _WHERE:
-        value = getattr(importlib.import_module(f"fomas.network.{_WHERE[name]}"), name)
-        globals()[name] = value  # found here from now on
-        return value
-    raise AttributeError(f"module 'fomas.network' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
-
+__getattr__, __dir__ = exports(__name__, _WHERE, globals())
 
 __all__ = [
     "WEIGHT_TOL",

@@ -31,10 +31,11 @@ Examples
 (4, 0)
 """
 
-import importlib
+from fomas._lazy import exports
 
 __all__ = ["Grid", "Store", "SweepResult", "default_workers", "sweep"]
 
+# loaded on first use, so that `fomas --help` and the command's parser stay light
 _WHERE = {
     "Grid": "fomas.sweep.grid",
     "Store": "fomas.sweep.store",
@@ -42,10 +43,4 @@ _WHERE = {
     "default_workers": "fomas.sweep.runner",
     "sweep": "fomas.sweep.runner",
 }
-
-
-def __getattr__(name: str):
-    # loaded on first use, so that `fomas --help` and the command's parser stay light
-    if name in _WHERE:
-        return getattr(importlib.import_module(_WHERE[name]), name)
-    raise AttributeError(f"module 'fomas.sweep' has no attribute {name!r}")
+__getattr__, __dir__ = exports(__name__, _WHERE, globals())
