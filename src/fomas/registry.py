@@ -76,11 +76,18 @@ def _load(spec: str) -> Any:
 
 
 @cache
+def _entry_points():
+    """The installed packages' entry points, read once: one scan of the installed
+    packages for every kind, not one a kind."""
+    return entry_points()
+
+
+@cache
 def _table(kind: str) -> dict[str, Callable[..., Any]]:
     """Every part of ``kind``: the built-ins, then the plug-ins (a broken one is skipped
     with a warning naming it; a plug-in cannot replace a built-in name)."""
     out = {name: _load(spec) for name, spec in _BUILTIN[kind].items()}
-    for ep in entry_points(group=GROUPS[kind]):
+    for ep in _entry_points().select(group=GROUPS[kind]):
         if ep.name in out:
             warnings.warn(
                 f"plug-in {ep.value!r} in {GROUPS[kind]} reuses the built-in name {ep.name!r}; "
