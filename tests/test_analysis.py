@@ -978,3 +978,31 @@ def test_the_figures_hull_is_qhulls():
         np.testing.assert_array_equal(np.roll(w, -list(w).index(v[0])), v)
         checked += 1
     assert checked > 500
+
+
+def test_the_result_frame_is_the_run_dataset():
+    """``fomas run`` hands its figure process the run's arrays before it imports xarray:
+    every variable, dim, dtype, array, coordinate and attribute of the dataset
+    :func:`fomas.results.to_dataset` then builds (one realization; a batch is refused)."""
+    from fomas.analysis._frame import Frame
+    from fomas.results import _result_frame, to_dataset
+    from fomas.scenario import load
+    from fomas.scenario.run import simulated
+    from fomas.seeds import realization_seeds
+
+    sc = load("example2").with_overrides(["simulation.t_end=0.3"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res, sw, extra, label = simulated(sc, realization=1)
+        two, *_ = simulated(sc, realization_seeds(2, 2))
+    a = Frame.of(to_dataset(res, sw, extra, scenario=sc, realization=label))
+    b = _result_frame(res, sw, extra, scenario=sc, realization=label)
+    assert a.coords == b.coords
+    assert a.attrs == b.attrs
+    assert set(a.variables) == set(b.variables)
+    for name, (dims, arr) in a.variables.items():
+        assert b.dims(name) == dims, name
+        assert b.values(name).dtype == arr.dtype, name
+        assert np.ascontiguousarray(b.values(name)).tobytes() == arr.tobytes(), name
+    with pytest.raises(ValueError, match="one realization"):
+        _result_frame(two, sw, extra, scenario=sc)

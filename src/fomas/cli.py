@@ -195,14 +195,22 @@ def _run(args, figures) -> int:
                 stage.on_discard(figures.close)
                 _early_figures(figures, sw, stage.path / "figures")
             _interrupt_note(args, f"nothing was written and {out} is as it was")
-            no_dask = _xarray_without_dask()  # (first needed by the run's dataset)
-            from fomas.scenario.run import run
+            from fomas.results import _result_frame, to_dataset
+            from fomas.scenario.run import simulated
 
-            ds, res = run(
+            res, _, extra, label = simulated(
                 sc, swarm=sw, progress=_progress(args.quiet), realization=args.realization,
                 grid_point=args.grid_point,
             )  # fmt: skip
-            if figures is not None:  # drawn while the rest is computed and written
+            handed = figures is None
+            if not handed:  # drawn (from the arrays) while xarray is imported
+                with contextlib.suppress(ValueError):  # (a run's is one realization's)
+                    frame = _result_frame(res, sw, extra, scenario=sc, realization=label)
+                    figures.submit(frame, stage.path / "figures")
+                    handed = True
+            no_dask = _xarray_without_dask()  # (first needed by the run's dataset)
+            ds = to_dataset(res, sw, extra, scenario=sc, realization=label)
+            if not handed:
                 figures.submit(ds, stage.path / "figures")
             from fomas.analysis import summary
 

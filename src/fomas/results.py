@@ -505,6 +505,30 @@ def to_dataset(
     """
     import xarray as xr
 
+    data, coords, attrs_all = _dataset_parts(
+        result, swarm, attrs, scenario, realization, hull_series
+    )
+    R = result.x.shape[1]
+    ds = xr.Dataset({k: v for k, v in data.items() if k not in _LATE}, coords=coords)
+    ds = ds.transpose("realization", "time", ...)
+    for name in _LATE:
+        if name in data:
+            ds[name] = data[name]
+    ds.attrs.update(attrs_all)
+    if R == 1:
+        ds = ds.isel(realization=0, drop=True)
+        ds = ds.drop_vars("event_realization")
+    ds["time"].attrs["units"] = "s"
+    return ds
+
+
+#: The variables added after the series are transposed (realization first), in order.
+_LATE = ("event_time", "event_follower", "event_realization", "alpha", "adjacency", "pinning")
+
+
+def _dataset_parts(result, swarm, attrs, scenario, realization, hull_series):
+    """:func:`to_dataset`'s variables ``name -> (dims, array)`` (the series with the
+    engine's dims, ``(time, realization, ...)``), coordinates and attributes."""
     R = result.x.shape[1]
     pos = list(swarm.agents.position_index)
     dims_f = ("time", "realization", "follower")
@@ -526,51 +550,44 @@ def to_dataset(
     if result.est is not None:
         for k, name in enumerate(("rho_hat", "f_hat", "d_hat")):
             data[name] = ((*dims_f, "input"), result.est[:, :, :, k])
-    ds = xr.Dataset(
-        data,
-        coords={
-            "time": result.t,
-            "realization": np.arange(R),
-            "follower": np.arange(swarm.N),
-            "leader": np.arange(swarm.M),
-            "state": np.arange(swarm.agents.n),
-            "input": np.arange(swarm.agents.m),
-        },
-    )
-    ds = ds.transpose("realization", "time", ...)
-    ds["event_time"] = ("event", result.event_time)
+    coords = {
+        "time": result.t,
+        "realization": np.arange(R),
+        "follower": np.arange(swarm.N),
+        "leader": np.arange(swarm.M),
+        "state": np.arange(swarm.agents.n),
+        "input": np.arange(swarm.agents.m),
+    }
+    data["event_time"] = ("event", result.event_time)
     # int32 in the file as before (NetCDF-3 has no int64); compact types in memory
-    ds["event_follower"] = ("event", result.event_follower.astype(np.int32, copy=False))
-    ds["event_realization"] = ("event", result.event_realization.astype(np.int32, copy=False))
-    ds["alpha"] = (("follower", "leader"), result.alpha)
-    for name, var in _graph_variables(swarm).items():
-        ds[name] = var
+    data["event_follower"] = ("event", result.event_follower.astype(np.int32, copy=False))
+    data["event_realization"] = ("event", result.event_realization.astype(np.int32, copy=False))
+    data["alpha"] = (("follower", "leader"), result.alpha)
+    data.update(_graph_variables(swarm))
     sat = swarm.saturation
     m = swarm.agents.m
-    ds.attrs.update(
-        {
-            "q": float(swarm.q),
-            "h": float(result.h),
-            "t_end": float(result.n_steps * result.h),
-            "position_index": pos,
-            "u_min": np.broadcast_to(sat.u_min, (m,)).astype(float).tolist(),
-            "u_max": np.broadcast_to(sat.u_max, (m,)).astype(float).tolist(),
-            "status": result.status,
-            "message": result.message,
-            "n_steps_periodic": int(result.n_steps + 1),
-            "controller": getattr(swarm.controller, "name", type(swarm.controller).__name__),
-            "wall_time": float(result.wall_time),
-            # the stepper as it ran ("auto" resolved)
-            **{
-                k: result.info[k]
-                for k in ("method", "history", "start", "history_tol")
-                if k in result.info
-            },
-        }
-    )
+    out = {
+        "q": float(swarm.q),
+        "h": float(result.h),
+        "t_end": float(result.n_steps * result.h),
+        "position_index": pos,
+        "u_min": np.broadcast_to(sat.u_min, (m,)).astype(float).tolist(),
+        "u_max": np.broadcast_to(sat.u_max, (m,)).astype(float).tolist(),
+        "status": result.status,
+        "message": result.message,
+        "n_steps_periodic": int(result.n_steps + 1),
+        "controller": getattr(swarm.controller, "name", type(swarm.controller).__name__),
+        "wall_time": float(result.wall_time),
+        # the stepper as it ran ("auto" resolved)
+        **{
+            k: result.info[k]
+            for k in ("method", "history", "start", "history_tol")
+            if k in result.info
+        },
+    }
     if scenario is not None:
         sim = scenario.data["simulation"]
-        ds.attrs.update(
+        out.update(
             {
                 "scenario": scenario.text,
                 "scenario_name": scenario.name,
@@ -581,13 +598,58 @@ def to_dataset(
             }
         )
     if realization is not None:
-        ds.attrs["realization"] = int(realization)
-    ds.attrs.update(attrs or {})
-    if R == 1:
-        ds = ds.isel(realization=0, drop=True)
-        ds = ds.drop_vars("event_realization")
-    ds["time"].attrs["units"] = "s"
-    return ds
+        out["realization"] = int(realization)
+    out.update(attrs or {})
+    return data, coords, out
+
+
+def _result_frame(
+    result: SimResult,
+    swarm: Any,
+    attrs: dict[str, Any] | None = None,
+    *,
+    scenario: Any = None,
+    realization: int | None = None,
+) -> Frame:
+    """:func:`to_dataset`'s dataset of a one-realization run as a ``Frame``
+    (:mod:`fomas.analysis._frame`), built without xarray: the same variables, dims,
+    arrays, coordinates and attributes. ``fomas run`` hands it to its figure process
+    before it imports xarray.
+
+    Parameters
+    ----------
+    result : SimResult
+        A run of one realization.
+    swarm, attrs, scenario, realization
+        As for :func:`to_dataset`.
+
+    Returns
+    -------
+    Frame
+        The dataset's arrays.
+    """
+    from fomas.analysis._frame import Frame
+
+    if result.x.shape[1] != 1:
+        raise ValueError("a frame holds one realization's run")
+    data, coords, out = _dataset_parts(result, swarm, attrs, scenario, realization, True)
+    variables = {}
+    for name, (dims, arr) in data.items():
+        if name == "event_realization":
+            continue
+        arr = np.asarray(arr)
+        dims = (dims,) if isinstance(dims, str) else tuple(dims)
+        if "realization" in dims:  # the dataset's isel(realization=0), realization first
+            order = [dims.index("realization")] + [
+                k for k, d in enumerate(dims) if d != "realization"
+            ]
+            arr = arr.transpose(order)[0]
+            dims = tuple(d for d in dims if d != "realization")
+        variables[name] = (dims, arr)
+    for name, values in coords.items():
+        if name != "realization":
+            variables[name] = ((name,), np.asarray(values))
+    return Frame(variables, [c for c in coords if c != "realization"], out)
 
 
 def unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):

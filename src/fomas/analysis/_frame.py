@@ -22,7 +22,8 @@ class Frame:
     Parameters
     ----------
     variables : dict
-        ``name -> (dims, array)`` for every variable and coordinate.
+        ``name -> (dims, array)`` for every variable and coordinate (one dim may be
+        given as its name).
     coords : iterable of str
         The names among ``variables`` that are coordinates.
     attrs : dict
@@ -33,7 +34,10 @@ class Frame:
 
     def __init__(self, variables: dict, coords, attrs: dict) -> None:
         self.variables = {
-            str(k): (tuple(str(d) for d in dims), np.asarray(v))
+            str(k): (
+                (str(dims),) if isinstance(dims, str) else tuple(str(d) for d in dims),
+                np.asarray(v),
+            )
             for k, (dims, v) in variables.items()
         }
         self.coords = frozenset(str(c) for c in coords)

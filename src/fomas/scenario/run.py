@@ -85,6 +85,54 @@ def run(
     ('realization', 'time', 'follower', 'state')
     """
     from fomas.results import to_dataset
+
+    res, sw, extra, label = simulated(
+        sc, seeds, swarm=swarm, realization=realization, grid_point=grid_point,
+        progress=progress, attrs=attrs,
+    )  # fmt: skip
+    ds = to_dataset(res, sw, extra, scenario=sc, realization=label, hull_series=hull_series)
+    return ds, res
+
+
+def simulated(
+    sc: Any,
+    seeds: list | None = None,
+    *,
+    swarm: Any = None,
+    realization: int = 0,
+    grid_point: int | None = None,
+    progress: Any = None,
+    attrs: dict[str, Any] | None = None,
+):
+    """:func:`run`'s simulation, before its dataset: ``(result, swarm, attrs,
+    realization)``, the last three what :func:`fomas.results.to_dataset` takes (the
+    realization None for a batch). ``fomas run`` hands the result's arrays to its
+    figure process before it imports xarray for the dataset.
+
+    Parameters
+    ----------
+    sc, seeds, swarm, realization, grid_point, progress, attrs
+        As for :func:`run`.
+
+    Returns
+    -------
+    result : fomas.results.SimResult
+        The engine's arrays.
+    swarm : fomas.swarm.Swarm
+        The swarm that ran.
+    attrs : dict
+        The dataset's extra attributes (``attrs``, and ``grid_point`` where given).
+    realization : int or None
+        The realization's label for the dataset (None for ``seeds``, a batch).
+
+    Examples
+    --------
+    >>> from fomas.scenario import load
+    >>> from fomas.scenario.run import simulated
+    >>> res, sw, attrs, r = simulated(load("platoon").with_overrides(["simulation.t_end=0.04"]))
+    >>> res.x.shape, attrs, r
+    ((3, 1, 6, 3), {}, 0)
+    """
     from fomas.seeds import realization_seeds
     from fomas.sim import simulate
 
@@ -109,8 +157,4 @@ def run(
         save_every=int(sim["save_every"]),
         progress=progress,
     )
-    ds = to_dataset(
-        res, sw, extra, scenario=sc, realization=realization if labelled else None,
-        hull_series=hull_series,
-    )  # fmt: skip
-    return ds, res
+    return res, sw, extra, (realization if labelled else None)
