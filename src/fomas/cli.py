@@ -195,21 +195,21 @@ def _run(args, figures) -> int:
                 stage.on_discard(figures.close)
                 _early_figures(figures, sw, stage.path / "figures")
             _interrupt_note(args, f"nothing was written and {out} is as it was")
-            from fomas.results import _result_frame, to_dataset
+            from fomas.results import _dataset_of, _dataset_parts, _frame_of
             from fomas.scenario.run import simulated
 
             res, _, extra, label = simulated(
                 sc, swarm=sw, progress=_progress(args.quiet), realization=args.realization,
                 grid_point=args.grid_point,
             )  # fmt: skip
+            parts = _dataset_parts(res, sw, extra, sc, label, True)  # to_dataset's
             handed = figures is None
             if not handed:  # drawn (from the arrays) while xarray is imported
                 with contextlib.suppress(ValueError):  # (a run's is one realization's)
-                    frame = _result_frame(res, sw, extra, scenario=sc, realization=label)
-                    figures.submit(frame, stage.path / "figures")
+                    figures.submit(_frame_of(parts), stage.path / "figures")
                     handed = True
             no_dask = _xarray_without_dask()  # (first needed by the run's dataset)
-            ds = to_dataset(res, sw, extra, scenario=sc, realization=label)
+            ds = _dataset_of(parts)
             if not handed:
                 figures.submit(ds, stage.path / "figures")
             from fomas.analysis import summary

@@ -503,12 +503,15 @@ def to_dataset(
     >>> two["x"].dims
     ('realization', 'time', 'follower', 'state')
     """
+    return _dataset_of(_dataset_parts(result, swarm, attrs, scenario, realization, hull_series))
+
+
+def _dataset_of(parts) -> xr.Dataset:
+    """The dataset of :func:`_dataset_parts`' ``parts``."""
     import xarray as xr
 
-    data, coords, attrs_all = _dataset_parts(
-        result, swarm, attrs, scenario, realization, hull_series
-    )
-    R = result.x.shape[1]
+    data, coords, attrs_all = parts
+    R = coords["realization"].size
     ds = xr.Dataset({k: v for k, v in data.items() if k not in _LATE}, coords=coords)
     ds = ds.transpose("realization", "time", ...)
     for name in _LATE:
@@ -628,11 +631,16 @@ def _result_frame(
     Frame
         The dataset's arrays.
     """
+    return _frame_of(_dataset_parts(result, swarm, attrs, scenario, realization, True))
+
+
+def _frame_of(parts) -> Frame:
+    """The ``Frame`` of :func:`_dataset_parts`' ``parts`` of one realization."""
     from fomas.analysis._frame import Frame
 
-    if result.x.shape[1] != 1:
+    data, coords, out = parts
+    if coords["realization"].size != 1:
         raise ValueError("a frame holds one realization's run")
-    data, coords, out = _dataset_parts(result, swarm, attrs, scenario, realization, True)
     variables = {}
     for name, (dims, arr) in data.items():
         if name == "event_realization":
