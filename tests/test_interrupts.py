@@ -48,7 +48,11 @@ def _same(a: xr.Dataset, b: xr.Dataset) -> None:
         np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
 
 
-def _interrupt(out: Path, delay: float, group: bool) -> tuple[int, str, float]:
+def _interrupt(
+    out: Path, delay: float, group: bool, after_store: bool = False
+) -> tuple[int, str, float]:
+    """SIGINT ``delay`` seconds after the sweep starts (``after_store``: after its store
+    exists)."""
     p = subprocess.Popen(
         _cmd(out),
         stdout=subprocess.PIPE,
@@ -56,6 +60,11 @@ def _interrupt(out: Path, delay: float, group: bool) -> tuple[int, str, float]:
         text=True,
         start_new_session=True,  # its own process group, as under a terminal
     )
+    deadline = time.monotonic() + 120
+    while after_store and not (out / "sweep.json").exists() and p.poll() is None:
+        if time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
     time.sleep(delay)
     t0 = time.monotonic()
     if group:
@@ -111,6 +120,14 @@ def test_sigint_at_random_moments_of_a_sweep(tmp_path, reference):
         if (out / "sweep.json").exists():
             last = out
     assert sum(rc == 130 for _, rc, _ in outcomes) >= 6, outcomes
+    if last is None:  # (a slow machine: every moment came before the store) one after it
+        out = tmp_path / "after-store"
+        rc, err, took = _interrupt(out, 0.3, group=False, after_store=True)
+        assert took < EXIT_WITHIN_S, (took, err)
+        assert "Traceback" not in err, err
+        assert rc in (0, 130), (rc, err)
+        _check_store(out)
+        last = out
     # the same command resumes an interrupted store to the same bits
     assert last is not None, outcomes
     r = subprocess.run(_cmd(last), capture_output=True, text=True, timeout=300)
