@@ -985,7 +985,7 @@ def test_the_result_frame_is_the_run_dataset():
     every variable, dim, dtype, array, coordinate and attribute of the dataset
     :func:`fomas.results.to_dataset` then builds (one realization; a batch is refused)."""
     from fomas.analysis._frame import Frame
-    from fomas.results import _result_frame, to_dataset
+    from fomas.results import _dataset_parts, _frame_of, to_dataset
     from fomas.scenario import load
     from fomas.scenario.run import simulated
     from fomas.seeds import realization_seeds
@@ -996,7 +996,7 @@ def test_the_result_frame_is_the_run_dataset():
         res, sw, extra, label = simulated(sc, realization=1)
         two, *_ = simulated(sc, realization_seeds(2, 2))
     a = Frame.of(to_dataset(res, sw, extra, scenario=sc, realization=label))
-    b = _result_frame(res, sw, extra, scenario=sc, realization=label)
+    b = _frame_of(_dataset_parts(res, sw, extra, sc, label, True))
     assert a.coords == b.coords
     assert a.attrs == b.attrs
     assert set(a.variables) == set(b.variables)
@@ -1005,4 +1005,4 @@ def test_the_result_frame_is_the_run_dataset():
         assert b.values(name).dtype == arr.dtype, name
         assert np.ascontiguousarray(b.values(name)).tobytes() == arr.tobytes(), name
     with pytest.raises(ValueError, match="one realization"):
-        _result_frame(two, sw, extra, scenario=sc)
+        _frame_of(_dataset_parts(two, sw, extra, sc, None, True))

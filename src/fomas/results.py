@@ -606,36 +606,11 @@ def _dataset_parts(result, swarm, attrs, scenario, realization, hull_series):
     return data, coords, out
 
 
-def _result_frame(
-    result: SimResult,
-    swarm: Any,
-    attrs: dict[str, Any] | None = None,
-    *,
-    scenario: Any = None,
-    realization: int | None = None,
-) -> Frame:
-    """:func:`to_dataset`'s dataset of a one-realization run as a ``Frame``
-    (:mod:`fomas.analysis._frame`), built without xarray: the same variables, dims,
-    arrays, coordinates and attributes. ``fomas run`` hands it to its figure process
-    before it imports xarray.
-
-    Parameters
-    ----------
-    result : SimResult
-        A run of one realization.
-    swarm, attrs, scenario, realization
-        As for :func:`to_dataset`.
-
-    Returns
-    -------
-    Frame
-        The dataset's arrays.
-    """
-    return _frame_of(_dataset_parts(result, swarm, attrs, scenario, realization, True))
-
-
 def _frame_of(parts) -> Frame:
-    """The ``Frame`` of :func:`_dataset_parts`' ``parts`` of one realization."""
+    """:func:`to_dataset`'s dataset of a one-realization run, from :func:`_dataset_parts`'
+    ``parts``, as a ``Frame`` (:mod:`fomas.analysis._frame`) built without xarray: the
+    same variables, dims, arrays, coordinates and attributes. ``fomas run`` hands it to
+    its figure process before it imports xarray (a ValueError for a batch's parts)."""
     from fomas.analysis._frame import Frame
 
     data, coords, out = parts
