@@ -102,10 +102,11 @@ def test_a_stored_kernel_is_the_fitted_one(tmp_path, monkeypatch):
         assert (loaded.tau_min, loaded.tau_max, loaded.tol, loaded.max_rel_error) == (
             fitted.tau_min, fitted.tau_max, fitted.tol, fitted.max_rel_error,
         )  # fmt: skip
-        stored[0].write_bytes(b"not an npz file")
-        again = fresh(fn, *args)
-        assert again.rates.tobytes() == fitted.rates.tobytes()
-        assert fresh(fn, *args).weights.tobytes() == fitted.weights.tobytes()  # replaced
+        for damage in (b"not an npz file", b"PK\x03\x04" + b"a cut archive" * 3):
+            stored[0].write_bytes(damage)
+            again = fresh(fn, *args)
+            assert again.rates.tobytes() == fitted.rates.tobytes()
+            assert fresh(fn, *args).weights.tobytes() == fitted.weights.tobytes()  # replaced
 
     def unwritable(*args, **kwargs):
         raise PermissionError("read-only")

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+import zipfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -155,8 +156,8 @@ def _stored(kind: str, args: tuple[float, ...], build) -> SOEKernel:
             weights.setflags(write=False)
             lo, hi, tol, err = (float(v) for v in meta)
             return SOEKernel(rates, weights, lo, hi, tol, err)
-    except (OSError, KeyError, ValueError, EOFError):
-        pass  # not there (or not readable): built
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+        pass  # not there (or not readable, a damaged archive included): built
     ker = build()
     meta = np.array([ker.tau_min, ker.tau_max, ker.tol, ker.max_rel_error])
     try:
