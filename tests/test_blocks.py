@@ -388,3 +388,42 @@ def test_a_ctrl_c_while_the_drivers_compile_ahead_leaves_no_process(tmp_path):
     rc, err, kids = interrupt_after_fork(cmd, cwd=tmp_path, env=env)
     assert kids, "the compiling process never started"
     assert_stopped_cleanly(rc, err, kids, out)
+
+
+def test_a_glue_function_keeps_its_callees_code_and_its_results():
+    """``compile_glue`` skips LLVM's module passes over the final module only: the glue
+    still calls its callee (it is not inlined again, as numba's final passes would) and
+    computes what the usual compile does; a function compiled the usual way meanwhile is
+    optimized as always."""
+    import numba as nb
+
+    from fomas._jit import _GLUE, compile_glue
+
+    def make():
+        @nb.njit(no_cfunc_wrapper=True)
+        def callee(x, k):
+            return x * 3.0 + k
+
+        @nb.njit(no_cfunc_wrapper=True)
+        def glue_loop(x, n):
+            acc = 0.0
+            for k in range(n):
+                acc = callee(acc, k) * 0.5 + x
+            return acc
+
+        return glue_loop
+
+    sig = (nb.float64, nb.int64)
+    usual, glued = make(), make()
+    usual.compile(sig)
+    compile_glue(glued, sig)
+    assert not _GLUE
+
+    def calls(f):  # the glue's calls of the callee (numba's mangled name holds "6callee")
+        ir = f.inspect_llvm(sig)
+        return [ln for ln in ir.splitlines() if " call " in ln and "6callee" in ln]
+
+    assert calls(usual) == []  # the usual final passes inline the callee
+    assert len(calls(glued)) >= 1  # the glue still calls it
+    for x, n in [(0.1, 5), (-2.5, 17), (1e300, 3)]:
+        assert usual(x, n) == glued(x, n)

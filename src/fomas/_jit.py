@@ -20,6 +20,7 @@ __all__ = [
     "NJIT",
     "NJIT_ALLOC",
     "Bound",
+    "compile_glue",
     "driver",
     "inner",
     "kernel",
@@ -94,6 +95,58 @@ def _load_cached_without_registries() -> bool:
 
 
 _load_cached_without_registries()
+
+#: Names of the functions being compiled as glue (see :func:`compile_glue`).
+_GLUE: set[str] = set()
+
+
+def _glue_without_final_passes() -> bool:
+    """Let :func:`compile_glue` skip the module passes of a glue function's final
+    module (True where installed).
+
+    Once numba has linked a function's callees into its final module, it runs LLVM's
+    whole module pipeline over all of it again, the callees' code included, which was
+    optimized when they were compiled. For the compiled block (a loop that calls the
+    composed step, the rhs and PECE's kernels once a step each) that second pass is
+    2.5 s of a cold compile and changes nothing measurable: the block's own function is
+    still optimized (numba's function passes, before linking), the callees keep their
+    optimized code, and without fast-math flags no pass changes a floating-point
+    result. Where numba lacks this internal (another version), every module is
+    optimized as before.
+    """
+    try:
+        from numba.core.codegen import CPUCodeLibrary
+
+        passes = CPUCodeLibrary._optimize_final_module
+    except (ImportError, AttributeError):  # pragma: no cover - another numba
+        return False
+    if getattr(passes, "_fomas", False):
+        return True
+
+    def _optimize_final_module(self):
+        if self.name in _GLUE:
+            return None
+        return passes(self)
+
+    _optimize_final_module._fomas = True  # type: ignore[attr-defined]
+    CPUCodeLibrary._optimize_final_module = _optimize_final_module
+    return True
+
+
+_glue_without_final_passes()
+
+
+def compile_glue(fn, sig: tuple) -> None:
+    """``fn.compile(sig)`` without LLVM's module passes over its final module, where
+    its callees are linked in (see :func:`_glue_without_final_passes`): for a function
+    whose work is in the compiled functions it calls. A callee compiled meanwhile (not
+    yet cached) is optimized as always; only ``fn``'s own (qualified) name is skipped."""
+    name = fn.py_func.__qualname__  # the name numba gives the function's library
+    _GLUE.add(name)
+    try:
+        fn.compile(sig)
+    finally:
+        _GLUE.discard(name)
 
 
 def kernel(fn):
@@ -190,8 +243,10 @@ class Bound:
     caller guarantees the types: C-contiguous arrays of the first call's dtypes and ranks.
     """
 
-    def __init__(self, fn: Callable[..., Any]) -> None:
+    def __init__(self, fn: Callable[..., Any], glue: bool = False) -> None:
         self.fn = fn
+        #: Compiled with :func:`compile_glue` (a loop around compiled callees).
+        self.glue = glue
         self.call = self._first
 
     def _first(self, *args: Any) -> Any:
@@ -212,4 +267,7 @@ class Bound:
         return self.call
 
     def _compile(self, sig: tuple, args: tuple) -> None:
-        self.fn.compile(sig)
+        if self.glue:
+            compile_glue(self.fn, sig)
+        else:
+            self.fn.compile(sig)
