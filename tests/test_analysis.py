@@ -1006,3 +1006,101 @@ def test_the_result_frame_is_the_run_dataset():
         assert np.ascontiguousarray(b.values(name)).tobytes() == arr.tobytes(), name
     with pytest.raises(ValueError, match="one realization"):
         _frame_of(_dataset_parts(two, sw, extra, sc, None, True))
+
+
+@pytest.mark.parametrize(
+    ("name", "sets"),
+    [
+        ("example2", []),
+        ("surveillance-3d", []),  # the adaptive law's estimates, 3-D states
+        ("platoon", []),
+        ("example2", ['controller={ law = "mpc" }']),
+        ("example1", ["simulation.seed=4294967296"]),  # a seed beyond 32 bits: text
+    ],
+)
+def test_the_run_file_written_without_xarray_is_xarrays_byte_for_byte(name, sets, tmp_path):
+    """``fomas run`` writes ``results.nc`` from its frame, without xarray: the very bytes
+    :func:`fomas.files.write_netcdf` writes for the dataset of the same run, and the
+    same summary from the same arrays."""
+    from fomas.analysis import summary
+    from fomas.analysis.metrics import _summary
+    from fomas.files import write_nc3_plan, write_netcdf
+    from fomas.results import _dataset_of, _dataset_parts, _frame_of, _nc3_of
+    from fomas.scenario import load
+    from fomas.scenario.run import simulated
+
+    sc = load(name).with_overrides([*sets, "simulation.t_end=0.4"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res, sw, extra, label = simulated(sc)
+    parts = _dataset_parts(res, sw, extra, sc, label, True)
+    frame = _frame_of(parts)
+    plan = _nc3_of(frame)
+    assert plan is not None
+    write_nc3_plan(plan, tmp_path / "direct.nc")
+    ds = _dataset_of(parts)
+    write_netcdf(ds, tmp_path / "xarray.nc")
+    assert (tmp_path / "direct.nc").read_bytes() == (tmp_path / "xarray.nc").read_bytes()
+    assert _summary(frame) == summary(ds)
+
+
+def test_what_the_direct_writer_does_not_encode_is_left_to_xarray():
+    """:func:`fomas.files.nc3_plan` takes float64 and integer arrays with plain names
+    and attributes, and declines the rest (xarray then writes the dataset)."""
+    from fomas.files import nc3_plan
+
+    x = np.arange(6.0).reshape(3, 2)
+    good = [("x", ("time", "state"), x, {"units": "m"}), ("time", ("time",), np.arange(3), {})]
+    plan = nc3_plan(good, {"seed": 2**40, "q": 0.9, "on": True, "ids": [1, 2], "note": "§"})
+    assert plan is not None
+    attrs, dims, variables = plan
+    assert attrs["seed"] == b"1099511627776"
+    assert attrs["on"].dtype == np.int32
+    assert attrs["note"] == "§".encode()
+    assert attrs["ids"].dtype == np.int32
+    assert dims == {"time": 3, "state": 2}
+    assert list(variables[0][3]) == ["units", "_FillValue"]
+    assert variables[1][2].dtype == np.int32
+    for bad in [
+        [("x", ("t",), np.ones(3, dtype=np.float32), {})],  # another float type
+        [("x", ("t",), np.array([True, False]), {})],  # booleans
+        [("x", ("t",), np.array([2**40]), {})],  # beyond 32 bits
+        [("x", ("t",), np.zeros(0), {})],  # a zero length: NetCDF-3's unlimited dim
+        [("x y", ("t",), np.zeros(2), {})],  # a name xarray checks
+        [("x", ("t",), np.zeros(2), {"_FillValue": 0.0})],  # an encoding of its own
+        [("x", ("t",), np.zeros(2), {}), ("y", ("t",), np.zeros(3), {})],  # two lengths
+        [("x", (), np.float64(1.0), {})],  # a scalar
+    ]:
+        assert nc3_plan(bad, {}) is None, bad
+    for attrs in [{"d": {"a": 1}}, {"e": []}, {"f": np.zeros((2, 2))}, {"g": None}]:
+        assert nc3_plan(good, attrs) is None, attrs
+
+
+def test_fomas_run_imports_no_xarray(tmp_path):
+    """With its figure process, ``fomas run`` measures its frame and writes its NetCDF-3
+    file without importing xarray (nor pandas): the files are those xarray writes."""
+    import subprocess
+    import sys
+
+    from fomas._forked import can_fork
+
+    if not can_fork():
+        pytest.skip("no figure process here (one core, not Linux, FOMAS_FORK=0)")
+    code = (
+        "import sys\n"
+        "from fomas.cli import main\n"
+        f"rc = main(['run', 'platoon', '--set', 'simulation.t_end=0.3', '--out', "
+        f"{str(tmp_path / 'out')!r}, '--quiet'])\n"
+        "print(rc, sorted(m for m in ('xarray', 'pandas') if m in sys.modules))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.strip().splitlines()[-1] == "0 []", r.stdout
+    import xarray as xr
+
+    with xr.open_dataset(tmp_path / "out" / "results.nc") as ds:
+        assert ds["x"].dims == ("time", "follower", "state")
+        assert ds.attrs["scenario_name"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
+        ".fomas-output", "figures", "results.nc", "summary.json"
+    ]  # fmt: skip

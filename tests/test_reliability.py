@@ -257,6 +257,7 @@ def test_write_failure_of_the_results_leaves_out_as_it_was(tmp_path, monkeypatch
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
     monkeypatch.setattr(fomas.files, "write_netcdf", full)
+    monkeypatch.setattr(fomas.files, "write_nc3_plan", full)  # (written without xarray)
     out = tmp_path / "out"
     assert main(["run", "example1", "--out", str(out), *SHORT]) == 4
     err = _err(capsys)

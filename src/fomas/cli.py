@@ -178,7 +178,7 @@ def cmd_run(args) -> int:
 
 
 def _run(args, figures) -> int:
-    from fomas.files import OutputDir, check_format, check_target, write_netcdf
+    from fomas.files import OutputDir, check_format, check_target, write_nc3_plan, write_netcdf
 
     sc = _scenario(args)
     out = Path(args.out or f"results/{sc.name}")
@@ -195,7 +195,7 @@ def _run(args, figures) -> int:
                 stage.on_discard(figures.close)
                 _early_figures(figures, sw, stage.path / "figures")
             _interrupt_note(args, f"nothing was written and {out} is as it was")
-            from fomas.results import _dataset_of, _dataset_parts, _frame_of
+            from fomas.results import _dataset_of, _dataset_parts, _frame_of, _nc3_of
             from fomas.scenario.run import simulated
 
             res, _, extra, label = simulated(
@@ -203,18 +203,26 @@ def _run(args, figures) -> int:
                 grid_point=args.grid_point,
             )  # fmt: skip
             parts = _dataset_parts(res, sw, extra, sc, label, True)  # to_dataset's
-            handed = figures is None
-            if not handed:  # drawn (from the arrays) while xarray is imported
+            handed, frame = figures is None, None
+            if not handed:  # drawn (from the arrays) while the results are written
                 with contextlib.suppress(ValueError):  # (a run's is one realization's)
-                    figures.submit(_frame_of(parts), stage.path / "figures")
+                    frame = _frame_of(parts)
+                    figures.submit(frame, stage.path / "figures")
                     handed = True
-            no_dask = _xarray_without_dask()  # (first needed by the run's dataset)
-            ds = _dataset_of(parts)
-            if not handed:
-                figures.submit(ds, stage.path / "figures")
-            from fomas.analysis import summary
+            # results.nc as xarray writes it, without xarray (None: xarray writes it)
+            plan = _nc3_of(frame) if frame is not None and fmt == "netcdf3" else None
+            if plan is None:
+                no_dask = _xarray_without_dask()  # (first needed by the run's dataset)
+                ds = _dataset_of(parts)
+                if not handed:
+                    figures.submit(ds, stage.path / "figures")
+                from fomas.analysis import summary
 
-            summ = summary(ds)
+                summ = summary(ds)
+            else:  # the same summary from the same arrays
+                from fomas.analysis.metrics import _summary
+
+                ds, no_dask, summ = None, False, _summary(frame)
             if args.bound and res.status == "ok":
                 from fomas.bound import annotate, bound_claims, reach
 
@@ -233,7 +241,14 @@ def _run(args, figures) -> int:
             with _hidden(*_NO_DASK) if no_dask else contextlib.nullcontext():
                 stage.write_all(
                     [
-                        ("results.nc", lambda p: write_netcdf(ds, p, fmt)),
+                        (
+                            "results.nc",
+                            lambda p: (
+                                write_netcdf(ds, p, fmt)
+                                if plan is None
+                                else write_nc3_plan(plan, p)
+                            ),
+                        ),
                         ("summary.json", lambda p: p.write_text(_json(summ))),
                         ("figures", lambda p: _figures(figures, ds, p)),
                     ],

@@ -56,11 +56,13 @@ __all__ = [
     "check_out",
     "check_target",
     "clean_stale",
+    "nc3_plan",
     "netcdf_attrs",
     "netcdf_engine",
     "owned",
     "read_marker",
     "write_marker",
+    "write_nc3_plan",
     "write_netcdf",
 ]
 
@@ -305,6 +307,161 @@ def write_netcdf(ds: Any, path: Path, format: str = "netcdf3") -> None:
         return
     ds.attrs = netcdf_attrs(ds.attrs)
     atomic_write(Path(path), lambda p: ds.to_netcdf(p, engine="scipy"))
+
+
+#: Names NetCDF-3 and xarray take as they are (anything else is left to xarray).
+_NC3_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def _nc3_attr(value: Any) -> Any:
+    """An attribute's value as xarray's NetCDF-3 encoding gives it to scipy (a 1-d array
+    or bytes), or None where this module does not encode it itself."""
+    if isinstance(value, bytes):
+        return value
+    if isinstance(value, str):
+        return value.encode("utf-8")
+    if not isinstance(value, int | float | np.integer | np.floating | list | tuple | np.ndarray):
+        return None
+    arr = np.atleast_1d(np.asarray(value))
+    if arr.ndim != 1 or arr.size == 0:
+        return None
+    return _nc3_array(arr)
+
+
+def _nc3_array(arr: Any) -> Any:
+    """``arr`` in NetCDF-3's types as xarray writes it (64-bit integers as 32-bit ones
+    where they fit), or None (another type: left to xarray)."""
+    if arr.dtype == np.float64 or arr.dtype == np.int32:
+        return arr
+    if arr.dtype == np.int64:
+        small = arr.astype(np.int32)
+        return small if np.array_equal(small, arr) else None
+    return None
+
+
+def nc3_plan(variables: Sequence[tuple], attrs: dict[str, Any]) -> tuple | None:
+    """What :func:`write_netcdf` (``"netcdf3"``) writes for a dataset of these
+    variables and attributes, prepared without xarray; None where a value needs an
+    encoding done only by xarray (then write the dataset with :func:`write_netcdf`).
+
+    The file is the one xarray writes through scipy, byte for byte: the attributes
+    through :func:`netcdf_attrs`, then as xarray encodes them for NetCDF-3 (text as
+    UTF-8, numbers as 1-d arrays, 64-bit integers as 32-bit ones); float variables with
+    a NaN ``_FillValue`` after their own attributes; 64-bit integer variables as 32-bit
+    ones; the dimensions in the order the variables first use them. Only float64 and
+    (32- or 64-bit) integer arrays of one dimension or more are taken here.
+
+    Parameters
+    ----------
+    variables : sequence of (name, dims, array, attrs)
+        The dataset's variables, coordinates included, in the dataset's order.
+    attrs : dict
+        The dataset's attributes.
+
+    Returns
+    -------
+    tuple or None
+        The plan for :func:`write_nc3_plan`, or None.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> import xarray as xr
+    >>> from fomas.files import nc3_plan, write_nc3_plan, write_netcdf
+    >>> t, x = np.arange(3.0), np.arange(6.0).reshape(3, 2)
+    >>> variables = [("x", ("time", "state"), x, {}), ("time", ("time",), t, {"units": "s"})]
+    >>> plan = nc3_plan(variables, {"seed": 2**40, "q": 0.85})
+    >>> ds = xr.Dataset({"x": (("time", "state"), x)}, coords={"time": ("time", t, {"units": "s"})},
+    ...                 attrs={"seed": 2**40, "q": 0.85})
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     write_nc3_plan(plan, Path(d) / "a.nc")
+    ...     write_netcdf(ds, Path(d) / "b.nc")
+    ...     (Path(d) / "a.nc").read_bytes() == (Path(d) / "b.nc").read_bytes()
+    True
+    >>> nc3_plan([("flags", ("time",), np.array([True, False, True]), {})], {}) is None
+    True
+    """
+    ok = _NC3_NAME.fullmatch
+    enc_attrs = {}
+    for k, v in netcdf_attrs(attrs).items():
+        e = _nc3_attr(v)
+        if not (isinstance(k, str) and ok(k)) or e is None:
+            return None
+        enc_attrs[k] = e
+    dims: dict[str, int] = {}
+    out = []
+    for name, vdims, arr, vattrs in variables:
+        arr = np.asarray(arr)
+        data = _nc3_array(arr) if arr.ndim >= 1 else None
+        if data is None or not (isinstance(name, str) and ok(name)):
+            return None
+        if len(vdims) != arr.ndim or not all(isinstance(d, str) and ok(d) for d in vdims):
+            return None
+        for d, n in zip(vdims, arr.shape, strict=True):
+            if dims.setdefault(d, n) != n:
+                return None
+        va = {}
+        for k, v in vattrs.items():
+            e = _nc3_attr(v)
+            if not (isinstance(k, str) and ok(k)) or k == "_FillValue" or e is None:
+                return None
+            va[k] = e
+        if data.dtype == np.float64:
+            va["_FillValue"] = np.atleast_1d(np.float64(np.nan))
+        out.append((name, tuple(vdims), data, va))
+    if any(n == 0 for n in dims.values()):
+        return None  # (a zero length is NetCDF-3's unlimited dimension: left to xarray)
+    return enc_attrs, dims, out
+
+
+def write_nc3_plan(plan: tuple, path: Path) -> None:
+    """Write :func:`nc3_plan`'s ``plan`` as a NetCDF-3 (64-bit offset) file, atomically
+    (see :func:`atomic_write`): the file :func:`write_netcdf` writes for its dataset.
+
+    Parameters
+    ----------
+    plan : tuple
+        From :func:`nc3_plan`.
+    path : pathlib.Path or str
+        The file to write (replaced if it exists).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> from scipy.io import netcdf_file
+    >>> from fomas.files import nc3_plan, write_nc3_plan
+    >>> plan = nc3_plan([("x", ("time",), np.arange(3.0), {})], {"seed": 7})
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     write_nc3_plan(plan, Path(d) / "run.nc")
+    ...     f = netcdf_file(Path(d) / "run.nc", mmap=False)
+    ...     print(f.variables["x"][:].tolist(), int(f.seed))
+    ...     f.close()
+    [0.0, 1.0, 2.0] 7
+    """
+    from scipy.io import netcdf_file
+
+    attrs, dims, variables = plan
+
+    def write(p: Path) -> None:
+        f = netcdf_file(str(p), mode="w", mmap=None, version=2)
+        try:
+            for k, v in attrs.items():
+                setattr(f, k, v)
+            for d, n in dims.items():
+                f.createDimension(d, n)
+            for name, vdims, data, va in variables:
+                var = f.createVariable(name, data.dtype, vdims)
+                for k, v in va.items():
+                    setattr(var, k, v)
+                var[...] = data
+        finally:
+            f.close()
+
+    atomic_write(Path(path), write)
 
 
 def netcdf_engine(path: Path) -> str:

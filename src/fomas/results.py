@@ -635,6 +635,22 @@ def _frame_of(parts) -> Frame:
     return Frame(variables, [c for c in coords if c != "realization"], out)
 
 
+def _nc3_of(frame) -> tuple | None:
+    """:func:`fomas.files.nc3_plan` of the dataset :func:`_dataset_of` builds for a
+    one-realization run, from its :func:`_frame_of` frame (its variables in the
+    dataset's order: the series, the coordinates, then the late variables; the time in
+    seconds): ``fomas run`` writes ``results.nc`` from it without importing xarray,
+    the same bytes (None: the dataset is written by xarray)."""
+    from fomas.files import nc3_plan
+
+    names = [n for n in frame.variables if n not in frame.coords and n not in _LATE]
+    names += [n for n in frame.variables if n in frame.coords]
+    names += [n for n in _LATE if n in frame.variables]
+    units = {"time": {"units": "s"}}
+    variables = [(n, *frame.variables[n], units.get(n, {})) for n in names]
+    return nc3_plan(variables, frame.attrs)
+
+
 def unpack_events(steps: list, bits: list, R: int, N: int, chunk: int = 1024):
     """Event lists (step, realization, follower) from packed per-step flags.
 

@@ -7,14 +7,17 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 
 from fomas._checks import positive_float
+from fomas.analysis._frame import Frame
 from fomas.errors import InputError
 from fomas.network import hull_distance as _hull_distance
+
+if TYPE_CHECKING:  # (xarray is imported where a dataset is checked: a frame needs none)
+    import xarray as xr
 
 #: Saturation counts a channel saturated within this of its bound.
 _SAT_SLACK = 1e-12
@@ -33,13 +36,27 @@ def _trapezoid(y: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def _check_dataset(ds: Any) -> xr.Dataset:
+    import xarray as xr
+
     if not isinstance(ds, xr.Dataset):
         raise InputError(f"`ds` must be an xarray.Dataset, got {type(ds).__name__}")
     return ds
 
 
+def _data_vars(ds) -> list[str]:
+    """The data variables' names of a dataset or of a :class:`~fomas.analysis._frame.Frame`."""
+    if isinstance(ds, Frame):
+        return [v for v in ds.variables if v not in ds.coords]
+    return [str(v) for v in ds.data_vars]
+
+
+def _values(ds, name: str) -> np.ndarray:
+    """``ds[name].values`` of a dataset or a frame."""
+    return ds.values(name) if isinstance(ds, Frame) else ds[name].values
+
+
 def _missing(ds: xr.Dataset, names: Sequence[str], purpose: str) -> InputError:
-    have = ", ".join(sorted(str(v) for v in ds.data_vars)) or "none"
+    have = ", ".join(sorted(_data_vars(ds))) or "none"
     lacks = ", ".join(f"`{n}`" for n in names)
     return InputError(f"the dataset lacks {lacks}, needed for {purpose}; it has: {have}")
 
@@ -47,10 +64,12 @@ def _missing(ds: xr.Dataset, names: Sequence[str], purpose: str) -> InputError:
 def _var(ds: xr.Dataset, name: str, dims: tuple[str, ...], purpose: str) -> np.ndarray:
     if name not in ds.variables:
         raise _missing(ds, [name], purpose)
-    da = ds[name]
-    if set(da.dims) != set(dims):
-        raise InputError(f"`{name}` must have dims {dims}, got {da.dims}")
-    return np.asarray(da.transpose(*dims).values, dtype=float)
+    have = ds.dims(name) if isinstance(ds, Frame) else ds[name].dims
+    if set(have) != set(dims):
+        raise InputError(f"`{name}` must have dims {dims}, got {have}")
+    if isinstance(ds, Frame):
+        return np.asarray(ds.values(name, dims), dtype=float)
+    return np.asarray(ds[name].transpose(*dims).values, dtype=float)
 
 
 def _attr(ds: xr.Dataset, name: str, purpose: str) -> Any:
@@ -125,6 +144,10 @@ def select_realization(ds: xr.Dataset, realization: int | None) -> xr.Dataset:
     >>> one["e"].values.tolist(), one["event_time"].values.tolist()
     ([3.0, 4.0, 5.0], [0.2, 0.3])
     """
+    if isinstance(ds, Frame):  # (internal) one realization's arrays
+        if realization not in (None, 0):
+            raise InputError(f"a frame holds one realization, got realization={realization!r}")
+        return ds
     ds = _check_dataset(ds)
     if "realization" not in ds.dims:
         if realization not in (None, 0):
@@ -184,8 +207,8 @@ def _limits(ds: xr.Dataset, name: str, m: int) -> np.ndarray:
 
 
 def _status(ds: xr.Dataset) -> str:
-    if "status" in ds.data_vars:
-        return str(_scalar(ds["status"].values))
+    if "status" in _data_vars(ds):
+        return str(_scalar(_values(ds, "status")))
     return str(_attr(ds, "status", "the run's outcome"))
 
 
@@ -220,7 +243,7 @@ def _run(ds: xr.Dataset, realization: int | None) -> _Run:
     ds = select_realization(ds, realization)
     if "time" not in ds.coords:
         raise InputError("the dataset lacks the `time` coordinate")
-    t_all = np.asarray(ds["time"].values, dtype=float)
+    t_all = np.asarray(_values(ds, "time"), dtype=float)
     if t_all.ndim != 1 or t_all.size == 0 or np.any(np.diff(t_all) <= 0):
         raise InputError(f"`time` must be a non-empty increasing 1-d coordinate, got {t_all!r}")
     e = _error(ds)
@@ -230,15 +253,15 @@ def _run(ds: xr.Dataset, realization: int | None) -> _Run:
     if n_ok == 0:
         raise InputError("`e` is not finite at the first saved time: nothing to measure")
     n_f = err_all.shape[1]
-    ids = np.asarray(ds["follower"].values) if "follower" in ds.coords else np.arange(n_f)
+    ids = np.asarray(_values(ds, "follower")) if "follower" in ds.coords else np.arange(n_f)
     u_raw = _var(ds, "u_raw", ("time", "follower", "input"), "the saturated fraction")
     u_sat = _var(ds, "u_sat", ("time", "follower", "input"), "the control effort")
     m = u_raw.shape[-1]
     for name in ("event_time", "event_follower"):
         if name not in ds.variables:
             raise _missing(ds, [name], "the event counts")
-    ev_t = np.asarray(ds["event_time"].values, dtype=float).reshape(-1)
-    ev_f = np.asarray(ds["event_follower"].values).reshape(-1)
+    ev_t = np.asarray(_values(ds, "event_time"), dtype=float).reshape(-1)
+    ev_f = np.asarray(_values(ds, "event_follower")).reshape(-1)
     if ev_t.shape != ev_f.shape:
         raise InputError(
             f"`event_time` and `event_follower` must have the same length, "

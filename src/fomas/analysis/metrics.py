@@ -41,10 +41,9 @@ Examples
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 
 from fomas.analysis.data import (
     _SAT_SLACK,
@@ -60,6 +59,9 @@ from fomas.analysis.data import (
     _trapezoid,
 )
 from fomas.errors import InputError
+
+if TYPE_CHECKING:  # (imported where a dataset is built: a summary of a frame needs none)
+    import xarray as xr
 
 __all__ = [
     "FOLLOWER_METRICS",
@@ -466,7 +468,15 @@ def summary(
     >>> len(s["followers"]), s["swarm"]["events_total"], [c["holds"] for c in s["claims"]]
     (2, 3, [True, True, True, True])
     """
-    ds = _check_dataset(ds)
+    return _summary(_check_dataset(ds), band, hull_tol, realization)
+
+
+def _summary(
+    ds, band: float = 0.02, hull_tol: float = 1e-6, realization: int | None = None
+) -> dict[str, Any]:
+    """:func:`summary` of a dataset or of a one-realization
+    :class:`~fomas.analysis._frame.Frame` (the same arrays give the same summary:
+    ``fomas run`` measures its frame without importing xarray)."""
     band = _check_band(band)
     hull_tol = _check_tol(hull_tol)
     run = _run(ds, realization)
@@ -609,6 +619,8 @@ def per_realization_metrics(
         data[f"swarm_{k}"] = (("realization",), np.asarray(vals, dtype=dtype))
     for k, vals in extra.items():
         data[k] = (("realization",), np.asarray(vals, dtype=bool))
+    import xarray as xr
+
     return xr.Dataset(
         data,
         coords={"realization": labels, "follower": ids},

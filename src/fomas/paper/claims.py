@@ -4,15 +4,17 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 
 from fomas._checks import positive_float
 from fomas.analysis.data import _check_dataset, _num, _Run, _run
 from fomas.analysis.metrics import settling_time, summary
 from fomas.errors import InputError
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 __all__ = ["claims"]
 
