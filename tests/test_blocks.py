@@ -278,7 +278,7 @@ def test_the_drivers_are_compiled_ahead_only_where_that_can_help(monkeypatch):
     ahead = Ahead.start(blocks)
     assert ahead is not None
     assert ahead.pid > 0
-    ahead.wait()  # it compiled both drivers (here: found them compiled already)
+    ahead.wait()  # it compiled the step (here: found it compiled already)
     assert (ahead.pid, ahead.returncode) == (None, 0)
 
 
@@ -329,21 +329,24 @@ def spy_wait(self):
     wait(self)
     codes.append(self.returncode)
 B.Ahead.wait = spy_wait
-ds, _ = run(load("platoon").with_overrides(["simulation.t_end=0.2"]))
+ds, _ = run(load("platoon").with_overrides(["simulation.t_end=0.2", "noise.sigma=0.01"]))
 np.save(sys.argv[1], ds["x"].values)
 (ahead, step, rhs), = seen
+from fomas.fractional._kernels import push_single_block as noise
 print(json.dumps({
     "forked": ahead is not None, "codes": codes,
-    "hits": [sum(d.stats.cache_hits.values()) for d in (step, rhs)],
-    "misses": [sum(d.stats.cache_misses.values()) for d in (step, rhs)],
+    "hits": [sum(d.stats.cache_hits.values()) for d in (step, rhs, noise)],
+    "misses": [sum(d.stats.cache_misses.values()) for d in (step, rhs, noise)],
 }))
 """
 
 
 def test_on_a_cold_cache_the_block_loads_the_drivers_the_forked_process_compiled(tmp_path):
-    """With empty caches, the forked process compiles the composed step and rhs for the
-    very types the block calls them with: the block's own compilation finds both in the
-    cache (a hit each, no miss), and the run gives the bits of a run from a warm cache."""
+    """With empty caches, the forked process compiles the plant noise's block push and
+    the composed step for the very types they are called with, and this process the rhs
+    after PECE's kernels: the step and the noise push are found in the cache (a hit
+    each, no miss) and the rhs compiled (its one miss was its compile here), and the run
+    gives the bits of a run from a warm cache."""
     import json
     import os
     import subprocess
@@ -363,10 +366,11 @@ def test_on_a_cold_cache_the_block_loads_the_drivers_the_forked_process_compiled
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
-    assert got == {"forked": True, "codes": [0], "hits": [1, 1], "misses": [0, 0]}
+    # the step and the plant noise's push from the forked process, the rhs compiled here
+    assert got == {"forked": True, "codes": [0], "hits": [1, 0, 1], "misses": [0, 1, 0]}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FomasWarning)
-        ds, _ = run(load("platoon").with_overrides(["simulation.t_end=0.2"]))
+        ds, _ = run(load("platoon").with_overrides(["simulation.t_end=0.2", "noise.sigma=0.01"]))
     assert np.array_equal(np.load(tmp_path / "x.npy"), ds["x"].values)
 
 

@@ -66,14 +66,26 @@ def _cached(dispatcher) -> bool:
         return True
 
 
-class Ahead:
-    """The composed step and rhs compiled into the disk cache by a forked process.
+def _drivers(block) -> tuple:
+    """The composed step and rhs the compiled ``block`` calls (None, None under numba off)."""
+    names = getattr(getattr(block, "py_func", None), "__globals__", {})
+    step, rhs = names.get("step"), names.get("rhs")
+    if not (hasattr(step, "compile") and hasattr(rhs, "compile")):
+        return None, None  # NUMBA_DISABLE_JIT: nothing compiles
+    return step, rhs
 
-    On a cold cache the block's compilation would compile them inside its own, one after
-    the other, after PECE's kernels; a process forked when the block is set up compiles
-    them for the types the block calls them with, on the other core, while this one
-    compiles PECE's and the noise's kernels, and the block then loads them from the
-    cache (:meth:`wait`, before its first call). The compiled code is the same either
+
+class Ahead:
+    """The composed step compiled into the disk cache by a forked process.
+
+    On a cold cache the block's compilation would compile the composed step and rhs
+    inside its own, one after the other, after PECE's kernels; a process forked when the
+    block is set up compiles the plant noise's block push and the step (the larger) for
+    the types they are called with, on the other core, while this one compiles PECE's
+    kernels and then the rhs (:meth:`Blocks._compile_drivers`); this process then loads
+    the noise push and the step from the cache (the step in :meth:`wait`, before the
+    block's first call). A new combination of parts, whose PECE and noise kernels are
+    cached already, so waits for the step alone. The compiled code is the same either
     way: only who compiles it differs. Nothing is forked where it could not help or
     might not be safe: the block already cached, numba off, ``FOMAS_COMPILE_AHEAD=0``, or
     where :func:`fomas._forked.can_fork` says no (one core, a system other than Linux,
@@ -95,9 +107,8 @@ class Ahead:
         from fomas._forked import can_fork, fork_helper
 
         block = blocks.block.fn
-        names = getattr(getattr(block, "py_func", None), "__globals__", {})
-        step, rhs = names.get("step"), names.get("rhs")
-        if not (hasattr(step, "compile") and hasattr(rhs, "compile")):
+        step, _ = _drivers(block)
+        if step is None:
             return None  # NUMBA_DISABLE_JIT: nothing compiles
         if os.environ.get("FOMAS_COMPILE_AHEAD") == "0" or _cached(block):
             return None
@@ -110,7 +121,8 @@ class Ahead:
                 import warnings
 
                 warnings.simplefilter("ignore")
-                blocks._compile_drivers(step, rhs)
+                blocks._compile_noise()  # first: the command needs it at its first block
+                blocks._compile_drivers(step, None)
                 code = 0
             finally:
                 os._exit(code)
@@ -229,6 +241,8 @@ class Blocks:
         self.ahead = Ahead.start(self)
         try:
             _compile_pece(st, self.bk)
+            if self.ahead is not None:  # the forked process compiles the step meanwhile
+                self._compile_drivers(None, _drivers(block.fn)[1])
         except BaseException:
             self.stop()
             raise
@@ -291,22 +305,35 @@ class Blocks:
             and st.t0 == 0.0
         )
 
+    def _compile_noise(self) -> None:
+        """Compile the plant noise's block push (in :class:`Ahead`'s process) by computing
+        the run's first block of noise sums there: the same arrays, so the same types
+        as this process's first block asks for. What the forked process draws and
+        pushes is its own copy's (this process's draws and history are untouched)."""
+        st = self.run.stepper
+        if st.has_noise and isinstance(st.noise_hist, SingleHistory):
+            st.noise_block()
+
     def _compile_drivers(self, step, rhs) -> None:
-        """Compile the composed ``step`` and ``rhs`` for the types :func:`fomas.sim.step.block`
-        calls them with (in :class:`Ahead`'s process). The rows of the time tables are
+        """Compile the composed ``step`` and ``rhs`` (either may be None: not this one) for
+        the types :func:`fomas.sim.step.block` calls them with (the step in
+        :class:`Ahead`'s process, the rhs in this one). The rows of the time tables are
         typed from tables of two times: the disturbance's (a function of time only), and
         the leaders' input's shape; no hook's or measurement's table is made there."""
         run, bk = self.run, self.bk
         ts = bk.t0 + np.arange(2) * bk.h
-        Z = _own(np.zeros((2, 1, 1)) if run.dist is None else run.dist.table(ts))
         L = np.zeros((2, run.ro.BL.shape[1]))
         y2 = run.stepper.yflat.reshape(run.stepper.shape)
         h = float(bk.h)
-        ty = step.typeof_pyval
-        step.compile(tuple(ty(a) for a in (y2, bk.vm, bk.yh, L[0], 0 * h, 0, True, run.io, run.pk)))
-        ty = rhs.typeof_pyval
-        args = (y2, bk.F2, bk.t0 + 0 * h, Z[0], L[0], run.ro, run.pk.fault, run.pk.reference)
-        rhs.compile(tuple(ty(a) for a in args))
+        if step is not None:
+            ty = step.typeof_pyval
+            args = (y2, bk.vm, bk.yh, L[0], 0 * h, 0, True, run.io, run.pk)
+            step.compile(tuple(ty(a) for a in args))
+        if rhs is not None:
+            Z = _own(np.zeros((2, 1, 1)) if run.dist is None else run.dist.table(ts))
+            ty = rhs.typeof_pyval
+            args = (y2, bk.F2, bk.t0 + 0 * h, Z[0], L[0], run.ro, run.pk.fault, run.pk.reference)
+            rhs.compile(tuple(ty(a) for a in args))
 
     def _chunk(self, c0: int) -> None:
         """Tabulate steps ``c0 .. c1 - 1`` (times ``t_{c0} .. t_{c1}``)."""
