@@ -118,10 +118,14 @@ class Ahead:
         if pid == 0:  # pragma: no cover - the child's side (its effect is tested)
             code = 1
             try:
+                import contextlib
                 import warnings
 
                 warnings.simplefilter("ignore")
-                blocks._compile_noise()  # first: the command needs it at its first block
+                # first: the command needs it at its first block (an error there is the
+                # command's to meet and report, not this process's)
+                with contextlib.suppress(Exception):
+                    blocks._compile_noise()
                 blocks._compile_drivers(step, None)
                 code = 0
             finally:
