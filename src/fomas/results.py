@@ -421,7 +421,7 @@ def _graph_coords(swarm) -> dict[str, np.ndarray]:
 def _graph_frame(swarm) -> Frame:
     """:func:`graph_dataset`'s variables and coordinates as a ``Frame`` of numpy arrays
     (:mod:`fomas.analysis._frame`), built without xarray: ``fomas run`` hands it to its
-    figure process before the run, while xarray is still being imported.
+    figure process before the run (the command imports no xarray for its figures).
 
     Parameters
     ----------
@@ -610,7 +610,8 @@ def _frame_of(parts) -> Frame:
     """:func:`to_dataset`'s dataset of a one-realization run, from :func:`_dataset_parts`'
     ``parts``, as a ``Frame`` (:mod:`fomas.analysis._frame`) built without xarray: the
     same variables, dims, arrays, coordinates and attributes. ``fomas run`` hands it to
-    its figure process before it imports xarray (a ValueError for a batch's parts)."""
+    its figure process, measures its summary and writes ``results.nc`` from it
+    (:func:`_nc3_of`), without xarray (a ValueError for a batch's parts)."""
     from fomas.analysis._frame import Frame
 
     data, coords, out = parts

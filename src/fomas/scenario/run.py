@@ -106,8 +106,9 @@ def simulated(
 ):
     """:func:`run`'s simulation, before its dataset: ``(result, swarm, attrs,
     realization)``, the last three what :func:`fomas.results.to_dataset` takes (the
-    realization None for a batch). ``fomas run`` hands the result's arrays to its
-    figure process before it imports xarray for the dataset.
+    realization None for a batch). ``fomas run`` builds its frame from it
+    (:func:`fomas.results._frame_of`): its figures, summary and NetCDF-3 file need no
+    dataset.
 
     Parameters
     ----------
