@@ -221,3 +221,65 @@ def test_compare_has_the_gap_to_bound_and_the_improvement(tmp_path, capsys):
     assert "Gap to bound" in (out / "compare.tex").read_text()
     assert main(["compare", "example2", "--out", str(tmp_path / "x"), "--baseline", "nope"]) == 2
     assert "--baseline 'nope' is not a row" in capsys.readouterr().err
+
+
+def test_the_free_run_keeps_the_scenarios_parts_and_their_compiled_loop():
+    """The free response (input held at zero) is run with the scenario's own trigger,
+    reference and sensors: the same states, to the bit, as the bare swarm's (ideal
+    reference, periodic trigger, no sensor noise or spoofing), and, for a plain-law
+    scenario, the same compiled step as the scenario's own run."""
+    from fomas.seeds import realization_seeds
+    from fomas.sim import simulate
+
+    for name in ("example2", "surveillance-2d"):  # an estimator; spoofing and sensor noise
+        sc = load(name).with_overrides(["simulation.t_end=0.5"])
+        sim = sc.data["simulation"]
+        first, bare = fb._free_swarms(sc.swarm())
+        assert first.trigger == sc.swarm().trigger
+        assert first.reference == sc.swarm().reference
+        seeds = realization_seeds(int(sim["seed"]), 1)
+        kw = {"seeds": seeds, "method": sim["method"], "save_every": 5}
+        a = simulate(first, 0.5, float(sim["h"]), **kw)
+        b = simulate(bare, 0.5, float(sim["h"]), **kw)
+        assert a.status == b.status == "ok"
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.x_leaders, b.x_leaders)
+        if name == "example2":  # (the double integrators at rest stay at rest)
+            assert np.abs(a.x[-1] - a.x[0]).max() > 1e-3  # the states moved
+
+    # the kernels bound into the compiled loop: the scenario's own (a plain law) and the
+    # free run's are the same, so one compiled step and block serve both
+    from fomas.sim.loop import Run
+
+    sc = load("example2").with_overrides(["simulation.t_end=0.1"])
+    sim = sc.data["simulation"]
+    solver = (sim["method"], sim["history"], sim["start"], float(sim["history_tol"]))
+    first, bare = fb._free_swarms(sc.swarm())
+    bind = {
+        k: Run(sw, 0.001, 100, realization_seeds(2, 1), solver)._bind
+        for k, sw in (("own", sc.swarm()), ("free", first), ("bare", bare))
+    }
+    assert bind["free"] == bind["own"]
+    assert bind["bare"] != bind["own"]  # (what the free run compiled before)
+
+
+def test_the_free_run_falls_back_to_the_bare_swarm(monkeypatch):
+    """A part that does not take the zero-gain law (an error at its check) leaves the
+    free response to the bare swarm, with the same bound."""
+    from fomas.errors import ConfigError
+    from fomas.sim import simulate
+
+    sc = load("example2").with_overrides(["simulation.t_end=1.0", "simulation.h=0.01"])
+    want = fb._problem(sc, 0.5, 0.05, 0, None).e_free
+    seen = []
+
+    def picky(sw, *a, **k):
+        seen.append(type(sw.reference).__name__)
+        if type(sw.reference).__name__ != "IdealReference":
+            raise ConfigError("this reference needs a law with a gain")
+        return simulate(sw, *a, **k)
+
+    monkeypatch.setattr("fomas.sim.simulate", picky)
+    got = fb._problem(sc, 0.5, 0.05, 0, None).e_free
+    assert seen == ["ReferenceEstimator", "IdealReference"]
+    np.testing.assert_array_equal(got, want)

@@ -22,7 +22,7 @@ TINY = [
 def test_the_kernel_is_the_engines_own_noise_response(history):
     """With the input held at zero, a noisy run minus the same run without noise is the
     sum of the kernel's responses to the run's own draws, to rounding."""
-    from fomas.bound import _free_swarm
+    from fomas.bound import _free_swarms
     from fomas.fractional.noise import BrownianIncrements
     from fomas.seeds import realization_seeds, stream
     from fomas.sim import simulate
@@ -33,7 +33,7 @@ def test_the_kernel_is_the_engines_own_noise_response(history):
     h, T = float(sim["h"]), float(sim["t_end"])
     n_steps = round(T / h)
     sw = sc.swarm()
-    quiet = _free_swarm(sw)
+    quiet = _free_swarms(sw)[0]  # the run the bound takes its free response from
     noisy = replace(quiet, sigma=sw.sigma)
     seeds = realization_seeds(int(sim["seed"]), 1)
     solver = (sim["method"], sim["history"], sim["start"], float(sim["history_tol"]))

@@ -48,12 +48,13 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from fomas.errors import InputError
+from fomas.errors import ConfigError, FomasWarning, InputError
 
 __all__ = ["DEFAULT_GRID_H", "Reach", "annotate", "bound_claims", "check_window", "reach"]
 
@@ -242,18 +243,27 @@ def _arrivals(sw, h: float, N: int) -> np.ndarray:
     return np.where(out < 0, math.ceil(d.tau_max / h), out)
 
 
-def _free_swarm(sw):
-    """The swarm with its input held at zero, the plant noise off and nothing that only
-    the noise or the controller's information would change."""
+def _free_swarms(sw) -> tuple:
+    """The swarm with its input held at zero and the plant noise off, twice over.
+
+    The law becomes the plain law with zero gain and surface. In the first swarm every
+    other part stays the scenario's: with no input, the trigger, the reference, the
+    links and the sensors change only what the law is told, never the states, so the
+    free response is the same as with an ideal reference; and the free run shares the
+    compiled loop of the scenario's own run when its law is the plain law. The second
+    also drops those parts (an ideal reference, a periodic trigger, no links, sensor
+    noise or spoofing): the run to fall back on where the first fails."""
     from fomas.control.estimator import IdealReference
     from fomas.control.laws import PlainLaw
     from fomas.control.triggers import Periodic
 
     n, m = sw.agents.n, sw.agents.m
-    return replace(
-        sw, controller=PlainLaw(K=0.0, C=np.zeros((m, n))), reference=IdealReference(),
-        trigger=Periodic(), sigma=0.0, sensor_noise=None, gps_spoofing=(), links=None,
+    free = replace(sw, controller=PlainLaw(K=0.0, C=np.zeros((m, n))), sigma=0.0)
+    bare = replace(
+        free, reference=IdealReference(), trigger=Periodic(), sensor_noise=None,
+        gps_spoofing=(), links=None,
     )  # fmt: skip
+    return free, bare
 
 
 def _responses(A: np.ndarray, B: np.ndarray, q: float, h: float, n_steps: int, method: str):
@@ -318,10 +328,21 @@ def _problem(sc, t0: float, grid_h: float, realization: int, grid_point: int | N
     save = math.gcd(Hs, t0s) if t0s else Hs
     key = () if grid_point is None else (int(grid_point),)
     seeds = realization_seeds(int(sim["seed"]), 1, start=realization, key=key)
-    res = simulate(
-        _free_swarm(sw), T, h, seeds=seeds, method=sim["method"], history=sim["history"],
-        start=sim["start"], history_tol=float(sim["history_tol"]), save_every=save,
-    )  # fmt: skip
+    first, bare = _free_swarms(sw)
+    for free in (first, bare):
+        with warnings.catch_warnings():  # what the zero-gain law is told is nobody's concern
+            warnings.simplefilter("ignore", FomasWarning)
+            try:
+                res = simulate(
+                    free, T, h, seeds=seeds, method=sim["method"], history=sim["history"],
+                    start=sim["start"], history_tol=float(sim["history_tol"]), save_every=save,
+                )  # fmt: skip
+            except (ConfigError, InputError):
+                if free is bare:
+                    raise
+                continue  # a part that does not take the zero-gain law: the bare swarm
+        if res.status == "ok":
+            break
     if res.status != "ok":
         raise InputError(f"the scenario's free response (input held at 0) diverges: {res.message}")
     steps = np.round(res.t / h).astype(np.int64)
