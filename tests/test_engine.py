@@ -629,3 +629,22 @@ def test_the_incoming_edges_are_scipys_compressed_rows():
         for got, ref in zip(_incoming(edges.reshape(E, 3), N), want, strict=True):
             assert got.dtype == ref.dtype
             assert got.tobytes() == ref.tobytes()
+
+
+def test_the_sliding_mode_law_binds_one_step_adaptive_or_not():
+    """Without ``adaptive`` the law has no states and its rates are never called: its
+    compiled step is the adaptive law's (the paper's baselines compile it once), and
+    the run is the one without rates."""
+    from fomas.seeds import realization_seeds
+    from fomas.sim.loop import Run
+
+    sw = _compiled_cases()["smc-adaptive"]
+    fixed = replace(sw, controller=replace(sw.controller, adaptive=False))
+    solver = ("pece", "auto", "none", 1e-12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FomasWarning)  # (the eq. 4 trigger's Lemma 5)
+        binds = [Run(s, 1e-3, 10, realization_seeds(3, 1), solver)._bind for s in (sw, fixed)]
+        res = simulate(fixed, 0.05, 1e-3, seed=3)
+    assert binds[0] == binds[1]
+    assert res.est is None
+    assert res.status == "ok"

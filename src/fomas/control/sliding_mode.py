@@ -26,7 +26,7 @@ import numpy as np
 
 from fomas._checks import finite_array
 from fomas._jit import kernel, mn, mx, row_dot, sgn
-from fomas.control.laws import Law, gain_matrix, no_rates, surface_matrix
+from fomas.control.laws import Law, gain_matrix, surface_matrix
 from fomas.errors import InputError
 from fomas.parts import Context, StateSpec
 
@@ -210,6 +210,8 @@ class SlidingModeLaw(Law):
     H: float = 0.0
     boundary_layer: float = 0.05
     name: str = "smc"
+    # adaptive or not: without ``adaptive`` the law has no states and the engine never
+    # calls its rates, so one compiled step serves both (the paper's baselines run both)
     kernels: ClassVar = {"control": smc_control, "rates": smc_rates}
 
     def __post_init__(self):
@@ -225,16 +227,6 @@ class SlidingModeLaw(Law):
                 f"`rho_hat0` must be in [rho_min, 1] = [{r:g}, 1], got {self.rho_hat0!r}"
             )
         object.__setattr__(self, "rho_hat0", r0)
-
-    def kernel_map(self) -> dict:
-        """The kernels: the adaptive rates only when ``adaptive``.
-
-        Returns
-        -------
-        dict of str to callable
-            ``"control"`` and ``"rates"`` (the rates of nothing when not adaptive).
-        """
-        return dict(self.kernels) if self.adaptive else {"control": smc_control, "rates": no_rates}
 
     @property
     def needs_delayed_s(self) -> bool:
