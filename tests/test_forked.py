@@ -188,6 +188,38 @@ def test_compare_warms_its_later_rows_on_a_cold_cache_with_the_same_document(tmp
     assert a == b
 
 
+def test_compare_forks_the_warmer_first_when_the_first_rows_loop_is_not_cached(
+    tmp_path, monkeypatch
+):
+    """Where the first row's compiled loop is not in the cache, the warmer starts before
+    the first row runs (the later rows compile beside it from the start), once."""
+    import fomas.cli as cli
+    import fomas.sim.blocks as blocks
+    from fomas._forked import Warmer
+    from fomas.compose import compose_block
+    from fomas.scenario import load
+    from fomas.sim.loop import kernel_bindings
+
+    asked = []
+    monkeypatch.setattr(blocks, "_cached", lambda d: asked.append(d) or False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FomasWarning)  # (the eq. 4 trigger's Lemma 5)
+        sw = load("example2").swarm()
+    assert cli._first_row_cold({"first": sw, "second": None})
+    assert asked == [compose_block(kernel_bindings(sw.parts()))]  # the first row's own block
+
+    started, ran = [], []
+    orig_start, orig_sim = Warmer.start.__func__, cli._simulate
+    monkeypatch.setattr(
+        Warmer, "start", classmethod(lambda c, j: started.append(len(ran)) or orig_start(c, j))
+    )
+    monkeypatch.setattr(cli, "_simulate", lambda *a, **k: ran.append(1) or orig_sim(*a, **k))
+    args = ["compare", "example2", "--quiet", "--set", "simulation.t_end=0.3", "--no-bound"]
+    assert cli.main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert started == [0]  # before any row ran, and not again after the first
+    assert len(ran) == 6
+
+
 def test_compiles_sees_what_numba_compiles_and_not_what_it_has():
     import numba
 

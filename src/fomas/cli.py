@@ -402,6 +402,10 @@ def cmd_compare(args) -> int:
                 stage.on_discard(bound_job.stop)
             results, summaries = {}, {}
             warm = None
+            if _first_row_cold(swarms):  # the later rows compiled from the end, at once
+                warm = _warm_rows(list(variants.values()))
+                if warm is not None:
+                    stage.on_discard(warm.stop)
             for k, (name, var) in enumerate(variants.items()):
                 label = f"[{k + 1}/{len(variants)}] {name}"
                 if warm is not None:
@@ -413,7 +417,7 @@ def cmd_compare(args) -> int:
                         var, swarms[name], _progress(args.quiet, label), attrs={"baseline": name}
                     )
                 results[name], summaries[name] = ds, summ
-                if k == 0 and compiled:  # a cold cache: the later rows compiled from the end
+                if k == 0 and compiled and warm is None:  # a cold cache after all
                     warm = _warm_rows(list(variants.values()))
                     if warm is not None:
                         stage.on_discard(warm.stop)
@@ -457,6 +461,19 @@ def _compiles():
 
     with event.install_listener("numba:compile", Seen()):
         yield seen
+
+
+def _first_row_cold(swarms: dict) -> bool:
+    """Whether the compiled loop of the first row is not in the kernel cache (then the
+    others are likely not either); False where that cannot be told."""
+    try:
+        from fomas.compose import compose_block
+        from fomas.sim.blocks import _cached
+        from fomas.sim.loop import kernel_bindings
+
+        return not _cached(compose_block(kernel_bindings(next(iter(swarms.values())).parts())))
+    except Exception:  # a plug-in part the composer refuses: its run will say so
+        return False
 
 
 def _warm_rows(variants: list):

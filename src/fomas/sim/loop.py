@@ -48,6 +48,22 @@ def _incoming(edges: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray, np.nda
     return indptr, eidx, data, deg + 0.0  # (-0.0 as +0.0: scipy's sum adds its identity)
 
 
+def kernel_bindings(parts: dict) -> dict:
+    """The kernel bound to each name of the step's templates (:data:`fomas.compose.SLOTS`)
+    for a swarm's parts (:meth:`fomas.swarm.Swarm.parts`): what the compiled step and
+    block of a run are composed of."""
+    from fomas.control.laws import law_args
+    from fomas.network.links import LinkModel
+
+    # the defaults of the optional kernels: the links' (never called without a link
+    # model) and the law's x (a law's "args" kernel replaces it)
+    bind = {SLOTS[("links", "links")]: LinkModel.kernels["links"], "law_args": law_args}
+    for slot, p in parts.items():
+        if p is not None:
+            bind.update({SLOTS[(slot, k)]: fn for k, fn in p.kernel_map().items()})
+    return bind
+
+
 class _Parts(NamedTuple):
     law: tuple
     trigger: tuple
@@ -181,14 +197,7 @@ class Run:
         if delayed:
             hooks.append(parts["delay"].hook(ctx, pk["sdelay"]))
         self.hooks = [hk for hk in hooks if hk is not None]
-        from fomas.control.laws import law_args
-
-        # the defaults of the optional kernels: the links' (never called without a link
-        # model) and the law's x (a law's "args" kernel replaces it)
-        bind = {SLOTS[("links", "links")]: LinkModel.kernels["links"], "law_args": law_args}
-        for slot, p in parts.items():
-            if p is not None:
-                bind.update({SLOTS[(slot, k)]: fn for k, fn in p.kernel_map().items()})
+        bind = kernel_bindings(parts)
         step, rhs = compose(bind)
         self._step, self._rhs = Bound(step), Bound(rhs)
         self._bind = bind
