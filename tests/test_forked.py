@@ -188,11 +188,12 @@ def test_compare_warms_its_later_rows_on_a_cold_cache_with_the_same_document(tmp
     assert a == b
 
 
-def test_compare_forks_the_warmer_first_when_the_first_rows_loop_is_not_cached(
+def test_compare_forks_its_helpers_in_the_first_row_when_its_loop_is_not_cached(
     tmp_path, monkeypatch
 ):
-    """Where the first row's compiled loop is not in the cache, the warmer starts before
-    the first row runs (the later rows compile beside it from the start), once."""
+    """Where the first row's compiled loop is not in the cache, the warmer (and the
+    bound's process) fork while the first row runs, once its PECE kernels are compiled
+    (the later rows compile beside it from then on, and inherit those kernels), once."""
     import fomas.cli as cli
     import fomas.sim.blocks as blocks
     from fomas._forked import Warmer
@@ -216,8 +217,11 @@ def test_compare_forks_the_warmer_first_when_the_first_rows_loop_is_not_cached(
     monkeypatch.setattr(cli, "_simulate", lambda *a, **k: ran.append(1) or orig_sim(*a, **k))
     args = ["compare", "example2", "--quiet", "--set", "simulation.t_end=0.3", "--no-bound"]
     assert cli.main([*args, "--out", str(tmp_path / "a")]) == 0
-    assert started == [0]  # before any row ran, and not again after the first
+    assert started == [1]  # during the first row, and not again after it
     assert len(ran) == 6
+    assert cli.main([*args, "--out", str(tmp_path / "b"), "--set", "controller.K=2.0"]) == 0
+    assert started == [1, 7]  # (nothing left waiting from the command before)
+    assert not blocks.AFTER_PECE
 
 
 def test_compiles_sees_what_numba_compiles_and_not_what_it_has():

@@ -396,31 +396,46 @@ def cmd_compare(args) -> int:
             out, command="compare", force=args.force, need_bytes=held, refuse=_refuse_store
         ) as stage:
             _interrupt_note(args, f"nothing was written and {out} is as it was")
-            # the bound needs nothing from the rows: computed beside them where it can be
-            bound_job = None if args.no_bound else _bound_beside(sc, t0)
-            if bound_job is not None:  # stopped before a failed output is removed
-                stage.on_discard(bound_job.stop)
+            from fomas.sim.blocks import AFTER_PECE
+
             results, summaries = {}, {}
-            warm = None
-            if _first_row_cold(swarms):  # the later rows compiled from the end, at once
-                warm = _warm_rows(list(variants.values()))
+            bound_job = warm = None
+            cold = _first_row_cold(swarms)
+
+            def helpers() -> None:
+                # the bound needs nothing from the rows: computed beside them where it can
+                # be; on a cold cache the later rows compiled from the end meanwhile
+                nonlocal bound_job, warm
+                bound_job = None if args.no_bound else _bound_beside(sc, t0)
+                if bound_job is not None:  # stopped before a failed output is removed
+                    stage.on_discard(bound_job.stop)
+                warm = _warm_rows(list(variants.values())) if cold else None
                 if warm is not None:
                     stage.on_discard(warm.stop)
-            for k, (name, var) in enumerate(variants.items()):
-                label = f"[{k + 1}/{len(variants)}] {name}"
-                if warm is not None:
-                    warm.before(k)  # claims the row, or waits while the process compiles it
-                if not args.quiet and not sys.stderr.isatty():
-                    print(label, file=sys.stderr)  # a log gets the rows, a terminal the bars
-                with _compiles() as compiled:
-                    ds, summ, _ = _simulate(
-                        var, swarms[name], _progress(args.quiet, label), attrs={"baseline": name}
-                    )
-                results[name], summaries[name] = ds, summ
-                if k == 0 and compiled and warm is None:  # a cold cache after all
-                    warm = _warm_rows(list(variants.values()))
+
+            # forked once the first row's PECE kernels compiled (they inherit them), or now
+            with _after_first_pece(helpers, cold):
+                for k, (name, var) in enumerate(variants.items()):
+                    label = f"[{k + 1}/{len(variants)}] {name}"
                     if warm is not None:
-                        stage.on_discard(warm.stop)
+                        warm.before(k)  # claims the row, or waits while the process compiles it
+                    if not args.quiet and not sys.stderr.isatty():
+                        print(label, file=sys.stderr)  # a log gets the rows, a terminal the bars
+                    with _compiles() as compiled:
+                        ds, summ, _ = _simulate(
+                            var,
+                            swarms[name],
+                            _progress(args.quiet, label),
+                            attrs={"baseline": name},
+                        )
+                    results[name], summaries[name] = ds, summ
+                    if helpers in AFTER_PECE:  # the first row took no block: forked now
+                        AFTER_PECE.remove(helpers)
+                        helpers()
+                    if k == 0 and compiled and warm is None:  # a cold cache after all
+                        warm = _warm_rows(list(variants.values()))
+                        if warm is not None:
+                            stage.on_discard(warm.stop)
             if warm is not None:
                 warm.stop()
             bound = None
@@ -461,6 +476,24 @@ def _compiles():
 
     with event.install_listener("numba:compile", Seen()):
         yield seen
+
+
+@contextlib.contextmanager
+def _after_first_pece(fn, wait: bool):
+    """``fn()`` now, or (``wait``) once this process's next block has compiled its PECE
+    kernels (:data:`fomas.sim.blocks.AFTER_PECE`); never after the block exits."""
+    from fomas.sim.blocks import AFTER_PECE
+
+    if not wait:
+        fn()
+        yield
+        return
+    AFTER_PECE.append(fn)
+    try:
+        yield
+    finally:
+        if fn in AFTER_PECE:
+            AFTER_PECE.remove(fn)
 
 
 def _first_row_cold(swarms: dict) -> bool:

@@ -35,6 +35,12 @@ def _own(a: np.ndarray) -> np.ndarray:
     return np.array(a, dtype=np.float64, order="C")
 
 
+#: Called once each, in order, right after a block's PECE kernels are compiled or loaded
+#: (``fomas compare`` forks its helpers there on a cold cache: they inherit the compiled
+#: kernels instead of compiling them again beside this process).
+AFTER_PECE: list = []
+
+
 def _compile_pece(st, bk) -> None:
     """Compile PECE's predictor and corrector for the block's types first: the block
     calls them, and a callee compiled inside the block's own compilation would be
@@ -245,6 +251,8 @@ class Blocks:
         self.ahead = Ahead.start(self)
         try:
             _compile_pece(st, self.bk)
+            while AFTER_PECE:  # (their forks inherit PECE's compiled kernels)
+                AFTER_PECE.pop(0)()
             if self.ahead is not None:  # the forked process compiles the step meanwhile
                 self._compile_drivers(None, _drivers(block.fn)[1])
         except BaseException:
