@@ -19,6 +19,16 @@ pytestmark = pytest.mark.skipif(
 )
 
 
+@pytest.fixture(autouse=True)
+def _can_still_fork():
+    """Nothing forks while another thread runs: a test run before these in the same
+    process may have left one for good (dask's offload thread, after a sweep on a
+    cluster), and then these are skipped, not failed."""
+    if not can_fork():
+        names = [th.name for th in threading.enumerate()]
+        pytest.skip(f"forks only with no other thread; this process runs {names}")
+
+
 def test_the_value_its_warnings_and_its_error_come_back():
     def value():
         warnings.warn("from the process", FomasWarning, stacklevel=1)
