@@ -480,8 +480,9 @@ def _compiles():
 
 @contextlib.contextmanager
 def _after_first_pece(fn, wait: bool):
-    """``fn()`` now, or (``wait``) once this process's next block has compiled its PECE
-    kernels (:data:`fomas.sim.blocks.AFTER_PECE`); never after the block exits."""
+    """``fn()`` now, or (``wait``) once the next run of this process that takes the
+    compiled blocks has compiled their PECE kernels (:data:`fomas.sim.blocks.AFTER_PECE`);
+    not once the ``with`` statement has ended."""
     from fomas.sim.blocks import AFTER_PECE
 
     if not wait:
