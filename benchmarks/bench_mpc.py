@@ -1,6 +1,6 @@
 """The memory-aware MPC against the bound and the sliding-mode law on Example 2.
 
-    python benchmarks/bench_mpc.py           (Example 2, T = 20 s; about 6 minutes)
+    python benchmarks/bench_mpc.py [--seeds N]   (Example 2, T = 20 s; about 10 minutes)
 
 For Example 2 with noise and delay off (faults and disturbance as in the file, unknown to
 the laws), and for Example 2 as in the file, it prints each law's mean gap to the bound
@@ -31,7 +31,13 @@ the sixth the same with the late window ``[15, 20]`` weighed 1.35 times more in 
 largest error (``t_late = 15, late_weight = 1.35``): the issue's two windows as the
 law's spec. Both are tuned on the first case. The seventh is the fifth's law given the
 true target (``reference.kind = "ideal"``): what the law reaches with the information
-the bound has.
+the bound has. The eighth is the law with ``lumped = "history"``: the input on the
+states that is not the law's own command (the bias, the disturbance, the noise) rebuilt
+interval by interval from the measurements, and its memory carried in the prediction;
+the ninth the same given the disturbance's frequency, its sinusoid fitted to that
+history over 20 s. Last, since one seed's largest error is noisy, the proposed row,
+the MPC and the two history rows on seeds 1 to N (``--seeds``, default 6), as in the
+file: the means over the seeds.
 """
 
 from __future__ import annotations
@@ -79,7 +85,18 @@ ROWS = {
         f"controller={{ law = 'mpc', {OMEGA} }}",
         "trigger={ kind = 'periodic', period = 0.02 }", "reference={ kind = 'ideal' }",
     ],
+    "MPC, the lumped input's history": [
+        "controller={ law = 'mpc', lumped = 'history' }",
+        "trigger={ kind = 'periodic', period = 0.02 }",
+    ],
+    "MPC, history, omega given": [
+        "controller={ law = 'mpc', lumped = 'history', omega = 0.3, smooth = 20.0 }",
+        "trigger={ kind = 'periodic', period = 0.02 }",
+    ],
 }  # fmt: skip
+#: the rows set side by side over several seeds (one seed's largest error is noisy)
+SEEDED = ("proposed (sliding mode, eq. 4)", "memory-aware MPC (sampled)",
+          "MPC, the lumped input's history", "MPC, history, omega given")  # fmt: skip
 QUIET = ["noise.sigma=0", "delay.tau=0"]
 
 
@@ -172,6 +189,7 @@ def noise_and_delay() -> None:
         "linear, C = [2, 2], every step": [
             "controller={ law = 'plain', K = 1.0, C = [[2.0, 2.0]] }", every_step
         ],
+        "MPC, the lumped input's history": ROWS["MPC, the lumped input's history"],
         "linear, C = [1, 1.5], every step": [
             "controller={ law = 'plain', K = 1.0, C = [[1.0, 1.5]] }", every_step
         ],
@@ -186,8 +204,26 @@ def noise_and_delay() -> None:
             print(f"{name:34s} {tau:>6s} {window_errors(ds, 5.0).max():15.4f} {en[-1].mean():7.4f}")
 
 
+def seeds(n: int) -> None:
+    """Example 2 as in the file, seeds 1 to ``n``: the means over the seeds."""
+    print(f"\n== Example 2 as in the file, seeds 1 to {n} (means over the seeds)")
+    print(f"{'law':34s} {'max 5-20':>9s} {'final':>7s} {'mean of followers max 5-20':>27s}")
+    for name in SEEDED:
+        got = []
+        for seed in range(1, n + 1):
+            sc = load("example2").with_overrides([f"simulation.seed={seed}", *ROWS[name]])
+            ds, _ = run(sc)
+            e5 = window_errors(ds, 5.0)
+            en = np.linalg.norm(ds["e"].transpose("time", "follower", "state").values, axis=2)
+            got.append((e5.max(), en[-1].mean(), e5.mean()))
+        g = np.mean(got, axis=0)
+        print(f"{name:34s} {g[0]:9.4f} {g[1]:7.4f} {g[2]:27.4f}")
+
+
 def main() -> None:
-    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=6, help="seeds of the last table (default 6)")
+    args = ap.parse_args()
     measure("noise and delay off", QUIET)
     print("targets: mpc gap <= 1.3 on [5, 20] and <= 1.5 on [15, 20]")
     measure("as in the file", [])
@@ -195,6 +231,7 @@ def main() -> None:
     print("        with fewer events than periodic (18 followers x 20001 steps)")
     noise_floor()
     noise_and_delay()
+    seeds(args.seeds)
 
 
 if __name__ == "__main__":

@@ -101,6 +101,49 @@ def test_the_harmonic_model_predicts_a_sinusoid_exactly_and_the_fit_finds_it():
         np.testing.assert_allclose(th[1:], delta, atol=2e-3)
 
 
+def test_the_lumped_inputs_history_is_rebuilt_and_predicts_exactly():
+    # lumped = "history": at each update the law takes the constant input on the states
+    # over the last interval that makes its model meet the measured state. With the
+    # plant's own rho (held at 1) and a constant bias, that history is the bias B b from
+    # the first interval on, and the prediction, the history's memory included, is the
+    # engine's trajectory to rounding
+    law = 'controller={ law = "mpc", lumped = "history", rho_min = 1.0 }'
+    r, res, n_steps = _run(["delay.tau=0.25", "fault.rho=1.0", "fault.bias=0.1", law])
+    p = r.pk.law._replace(FA=r.pk.law.FA * 0.0)
+    B = r.sw.agents.B[:, 0]
+    assert p.hist == 1
+    assert np.all(p.nr[0] > 100)  # an interval at every update
+    np.testing.assert_allclose(p.rd[0, :, 0], np.tile(0.1 * B, (r.N, 1)), atol=1e-10)
+    assert np.abs(p.rd[0, :, 1:]).max() <= 1e-10  # nothing changes after
+    np.testing.assert_allclose(p.rbar[0], p.rlev[0], atol=1e-10)
+    x = res.x[:, 0]
+    K = p.pts.shape[0]
+    worst, moved = 0.0, 0.0
+    for i in range(r.N):
+        for k in (0, 700, 1500, 2200):
+            out = np.zeros(K * r.n)
+            mpc_predict(p, 0, i, k, x[k, i].copy(), np.zeros(r.n), np.ones(1), 0 * B, out)
+            ks = k + p.pts
+            ok = ks <= n_steps
+            worst = max(worst, np.abs(out.reshape(K, r.n)[ok] - x[ks[ok], i]).max())
+            moved = max(moved, np.abs(x[ks[ok], i] - x[k, i]).max())
+    assert moved > 0.1
+    assert worst <= 1e-10
+
+
+def test_the_harmonic_fit_of_the_history_finds_the_sinusoid():
+    # with omega, the history's levels are fitted as c0 + c1 sin(omega t) + c2 cos(omega
+    # t) on each state: the bias on the input's state, the file's amplitude on both
+    r, _, _ = _run([
+        'controller={ law = "mpc", lumped = "history", omega = 0.3, rho_min = 1.0, '
+        "smooth = 10.0 }", "delay.tau=0", "fault.rho=1.0", "fault.bias=0.1",
+        'disturbance={ kind = "sinusoid", amplitude = 0.08, omega = 0.3, channel = "state" }',
+        "simulation.t_end=6",
+    ])  # fmt: skip
+    true = np.array([0.1 * r.sw.agents.B[:, 0], [0.08, 0.08], [0.0, 0.0]])
+    assert np.abs(r.pk.law.Hc[0] - true).max() <= 5e-3
+
+
 WINDOW_LAW = (
     'controller={ law = "mpc", horizon = 8.0, spacing = 0.1, block = 0.1, growth = 1.1, '
     "every = 0.1, gamma = 0.0, lam = 0.0, t_fit = 0.0, t_from = %s%s }"
@@ -201,6 +244,10 @@ def test_bad_keys_are_refused():
         load("example2").with_overrides(['controller={ law = "mpc", horizon = -1.0 }']).swarm()
     with pytest.raises(ConfigError, match="late_weight"):
         load("example2").with_overrides(['controller={ law = "mpc", late_weight = 0.0 }']).swarm()
+    with pytest.raises(ConfigError, match="lumped"):
+        load("example2").with_overrides(['controller={ law = "mpc", lumped = "both" }']).swarm()
+    with pytest.raises(ConfigError, match="smooth"):
+        load("example2").with_overrides(['controller={ law = "mpc", smooth = -1.0 }']).swarm()
     with pytest.raises(ConfigError, match="block"):
         load("example2").with_overrides(
             ['controller={ law = "mpc", horizon = 0.1, block = 0.5 }']

@@ -40,6 +40,27 @@ engine's trajectory to rounding (``tests/test_mpc.py``), for a start without cor
 default, is not shift-invariant, so with it the superposition is approximate (1.2e-3 on
 Example 2 with ``trap``; ``simulation.start = "none"`` makes it exact again).
 
+``lumped = "history"`` models the input on the states that is not the law's own command
+(the bias, the disturbance, the noise) another way. At each update the law takes the one
+constant input over the interval since its last update that makes its model (the free
+response, its commands with the fitted ``rho``, the inputs before) meet the measured
+state, so it rebuilds that input's whole history, and the prediction carries the
+history's Caputo memory: a velocity the noise gave the follower a moment ago goes on
+moving its position in the prediction, where ``"fit"`` holds the present deviation as
+an offset. From now on it expects the history's level smoothed over ``smooth`` seconds
+or, given ``omega``, the sinusoid fitted to the levels: a least-squares fit in the
+input, where the noise is white, not in the state, where its memory makes it look like
+a drift. With the plant's own ``rho`` and a constant bias it rebuilds the bias to
+1e-12 and predicts the engine's trajectory to rounding (``tests/test_mpc.py``). On
+Example 2 as in the file (``benchmarks/bench_mpc.py``) it answers the noise better: gap
+to the bound 2.90 against 3.17, largest error on [5, 20] s 0.251 against 0.265 (means
+over seeds 1 to 6: 0.244 against 0.250, and 0.195 against 0.204 per follower), the
+final error unchanged (0.094); with the noise alone, its velocity error's spread after
+10 s is 0.029 against 0.038 (the sliding-mode law's 0.027). Given ``omega``, the noise
+no longer spoils the fit: 2.84 and 0.242, against 4.20 and 0.416 with ``"fit"``. With
+noise and delay off it is worse (1.83 on [5, 20] s against 1.49): the smoothed level
+lags the disturbance's swing, which the held present effect does not.
+
 The law does not reach the bound's figures: on Example 2 with noise and delay off,
 sampled at its updates, its mean gap to the bound is 1.49 on [5, 20] s and 2.35 on
 [15, 20] s (the sliding-mode law's 1.77 and 2.49); with the file's noise and delay 3.17
@@ -156,6 +177,20 @@ class MPCParams(NamedTuple):
     Kc: np.ndarray  # (P m + 1, P m + 1) the normal matrix's Cholesky factor
     rz: np.ndarray  # (P m + 1,) the dual residual
     wr: np.ndarray  # (rows,) work
+    # the lumped input's history (lumped = "history"; hist = 1): its changes, like ju's
+    hist: int
+    rt: np.ndarray  # (R, N, C) the steps from which each change holds
+    rd: np.ndarray  # (R, N, C, n) the changes
+    nr: np.ndarray  # (R, N)
+    rlev: np.ndarray  # (R, N, n) the level now (the last interval's input)
+    rbar: np.ndarray  # (R, N, n) ... smoothed: what the law expects from now on
+    smooth: float  # seconds of the smoothing and of the harmonic fit's memory
+    om: float  # omega
+    HF: np.ndarray  # (R, N, nh, nh) the harmonic fit's normal matrix (nh = 3; 1 unused)
+    Hb: np.ndarray  # (R, N, nh, n)
+    Hc: np.ndarray  # (R, N, nh, n) its coefficients: constant, sin, cos
+    Wr: np.ndarray  # (max(n, 3), max(n, 3) + 1)
+    dr: np.ndarray  # (max(n, 3),)
 
 
 @kernel
@@ -175,6 +210,7 @@ def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
     lag = p.lag
     nj = p.nj[r, i]
     fitted = p.FA[r, i, 0, 0] > 0.0
+    fit = p.hist == 0
     for kk in range(p.pts.shape[0]):
         tk = k + p.pts[kk]
         Pk, P0 = _at(p.Phi, tk), _at(p.Phi, k)
@@ -184,11 +220,15 @@ def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
             acc = vm[a] - yh[a]
             for b in range(n):
                 acc += (Pk[a, b] - P0[a, b]) * p.v0[r, i, b]
-                acc += (Dk[a, b] - D0[a, b]) * delta[b]
+                if fit:
+                    acc += (Dk[a, b] - D0[a, b]) * delta[b]
                 if fitted:
                     acc -= (Lk[a, b] - L0[a, b]) * p.y0[b]
-            for b in range(n, nd):  # the harmonic pair's columns
-                acc += (Dk[a, b] - D0[a, b]) * delta[b]
+            if fit:
+                for b in range(n, nd):  # the harmonic pair's columns
+                    acc += (Dk[a, b] - D0[a, b]) * delta[b]
+            else:  # lumped = "history"
+                acc += _history_effect(p, r, i, k, tk, a)
             for j in range(nj):
                 T = p.S0 if p.jt[r, i, j] + lag == 0 else p.S
                 d1 = tk - p.jt[r, i, j] - lag
@@ -198,6 +238,93 @@ def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
                     s0 = _at(T, d0)[a, c] if d0 > 0 else 0.0
                     acc += (s1 - s0) * p.ju[r, i, j, c] * rho[c]
             out[kk * n + a] = acc
+
+
+@kernel
+def _history_effect(p, r, i, k, tk, a):
+    """State ``a``'s part of the prediction at step ``tk`` from the lumped input's
+    history (``lumped = "history"``): how the inputs measured so far go on acting (their
+    Caputo memory, the noise's included), and the change from the last interval's level
+    to the one the law expects (the smoothed level, or the fitted sinusoid)."""
+    n = p.rlev.shape[2]
+    acc = 0.0
+    for q in range(p.nr[r, i]):
+        d1, d0 = tk - p.rt[r, i, q], k - p.rt[r, i, q]
+        for b in range(n):
+            g1 = _at(p.Sd, d1)[a, b] if d1 > 0 else 0.0
+            g0 = _at(p.Sd, d0)[a, b] if d0 > 0 else 0.0
+            acc += (g1 - g0) * p.rd[r, i, q, b]
+    G = _at(p.Sd, tk - k)
+    if p.HF.shape[2] == 1:
+        for b in range(n):
+            acc += G[a, b] * (p.rbar[r, i, b] - p.rlev[r, i, b])
+    else:  # c0 + c1 sin(omega t) + c2 cos(omega t), t = (k + d) h: Sd's sin and cos columns
+        sk, ck = math.sin(p.om * k * p.h), math.cos(p.om * k * p.h)
+        for b in range(n):
+            c0, c1, c2 = p.Hc[r, i, 0, b], p.Hc[r, i, 1, b], p.Hc[r, i, 2, b]
+            gs, gc = G[a, n + b], G[a, 2 * n + b]
+            acc += G[a, b] * (c0 - p.rlev[r, i, b])
+            acc += (sk * gc + ck * gs) * c1 + (ck * gc - sk * gs) * c2
+    return acc
+
+
+@kernel
+def _history_update(p, r, i, k, kp, vm, rho):
+    """At an update (step ``k``; the last at ``kp``): the lumped input on the states over
+    ``[kp, k)``, the one constant that makes the law's model (the free response, the
+    commands with ``rho``, the inputs before) meet the measured state ``vm``; then its
+    smoothed level and, when ``omega > 0``, the harmonic fit of the levels (least
+    squares, forgetting over ``smooth`` seconds)."""
+    n, m = vm.shape[0], p.S.shape[2]
+    U = p.U
+    _command_response(p, r, i, k, U)
+    P0 = _at(p.Phi, k)
+    G = _at(p.Sd, k - kp)
+    W = p.Wr
+    for a in range(n):
+        y = vm[a]
+        for b in range(n):
+            y -= P0[a, b] * p.v0[r, i, b]
+        for c in range(m):
+            y -= U[a, c] * rho[c]
+        for q in range(p.nr[r, i]):
+            Gq = _at(p.Sd, k - p.rt[r, i, q])
+            for b in range(n):
+                y -= Gq[a, b] * p.rd[r, i, q, b]
+        for b in range(n):
+            W[a, b] = G[a, b]
+        W[a, n] = y
+    q = p.nr[r, i]
+    if q >= p.rt.shape[2] or not _solve(W, n, p.dr):
+        return
+    f = math.exp(-(k - kp) * p.h / p.smooth) if p.smooth > 0 else 0.0
+    p.rt[r, i, q] = kp
+    for b in range(n):
+        p.rd[r, i, q, b] = p.dr[b]
+        p.rlev[r, i, b] += p.dr[b]
+        old = p.rbar[r, i, b] if q > 0 else p.rlev[r, i, b]
+        p.rbar[r, i, b] = f * old + (1.0 - f) * p.rlev[r, i, b]
+    p.nr[r, i] = q + 1
+    nh = p.HF.shape[2]
+    if nh == 1:
+        return
+    tm = 0.5 * (k + kp) * p.h  # the interval's middle
+    F, g = p.HF[r, i], p.Hb[r, i]
+    for a in range(nh):
+        pa = 1.0 if a == 0 else (math.sin(p.om * tm) if a == 1 else math.cos(p.om * tm))
+        for b in range(n):
+            g[a, b] = f * g[a, b] + pa * p.rlev[r, i, b]
+        for c in range(nh):
+            pc = 1.0 if c == 0 else (math.sin(p.om * tm) if c == 1 else math.cos(p.om * tm))
+            F[a, c] = f * F[a, c] + pa * pc
+    for b in range(n):
+        for a in range(nh):
+            for c in range(nh):
+                W[a, c] = F[a, c] + (1e-9 if a == c else 0.0)
+            W[a, nh] = g[a, b]
+        if _solve(W, nh, p.dr):
+            for a in range(nh):
+                p.Hc[r, i, a, b] = p.dr[a]
 
 
 @kernel
@@ -587,6 +714,7 @@ def _update(p, t, i, vm, yh, r, out):
         for c in range(m):
             out[c] = p.ucur[r, i, c]
         return
+    kp = p.last[r, i]
     p.last[r, i] = k
     if t >= p.t_fit:
         _fit_target(p, r, i, k, yh)
@@ -595,6 +723,8 @@ def _update(p, t, i, vm, yh, r, out):
             p.y0[a] = 0.0
     _fit_plant(p, r, i, k, vm)
     rho, delta = p.th[:m], p.th[m:]
+    if p.hist == 1 and 0 <= kp < k:
+        _history_update(p, r, i, k, kp, vm, rho)
     mpc_predict(p, r, i, k, vm, yh, rho, delta, p.base)
     nx = p.g.shape[0]
     for a in range(nx):
@@ -742,7 +872,8 @@ class MPCLaw(Law):
         lumped input is then fitted as a constant plus ``a sin(omega t) + b cos(omega
         t)`` on each state, its amplitude and phase learned online like ``rho`` and the
         bias, and the prediction follows the sinusoid over the horizon (an internal
-        model). 0: a constant lumped input only.
+        model); with ``lumped = "history"``, fitted to the rebuilt input. 0: a constant
+        lumped input only.
     spacing : float, default 0.0
         Seconds between the horizon points where the error is predicted and weighed,
         ``>= 0`` (rounded to whole steps; the horizon's end is always one): points on
@@ -762,6 +893,16 @@ class MPCLaw(Law):
         spec (such as ``[15, 20]`` beside ``[5, 20]``).
     late_weight : float, default 1.0
         The weight from ``t_late`` on, ``> 0`` (1: none).
+    lumped : {"fit", "history"}, default "fit"
+        How the law models the input on the states that is not its own command (the
+        bias, the disturbance, the noise): ``"fit"``, a constant (plus a sinusoid, with
+        ``omega``) fitted to the measured trajectory, its present effect held over the
+        horizon; ``"history"``, rebuilt at every update from the measurements and
+        carried in the prediction with its Caputo memory (see the module docstring).
+    smooth : float, default 1.0
+        Seconds, ``>= 0``, over which ``lumped = "history"`` smooths the rebuilt input
+        for what it expects from now on (0: the last interval's input), and the memory
+        of its harmonic fit when ``omega > 0``.
     name : str, default "mpc"
         The law's name in results and tables.
 
@@ -769,10 +910,10 @@ class MPCLaw(Law):
     ------
     fomas.errors.InputError
         When a time is not positive (``horizon``, ``block``, ``every``) or negative
-        (``t_fit``, ``tau``, ``spacing``, ``t_from``, ``t_late``), ``lam``, ``Qv``,
-        ``gamma`` or ``omega`` is negative, ``late_weight`` is not positive, ``forget``
-        is not in (0, 1], ``growth < 1``, ``iters < 1`` or ``ipm_iters < 1``, ``cost``
-        is unknown, or ``block > horizon``.
+        (``t_fit``, ``tau``, ``spacing``, ``t_from``, ``t_late``, ``smooth``), ``lam``,
+        ``Qv``, ``gamma`` or ``omega`` is negative, ``late_weight`` is not positive,
+        ``forget`` is not in (0, 1], ``growth < 1``, ``iters < 1`` or ``ipm_iters < 1``,
+        ``cost`` or ``lumped`` is unknown, or ``block > horizon``.
 
     Examples
     --------
@@ -820,6 +961,8 @@ class MPCLaw(Law):
     t_from: float = 0.0
     t_late: float = 0.0
     late_weight: float = 1.0
+    lumped: str = "fit"
+    smooth: float = 1.0
     name: str = "mpc"
     kernels: ClassVar = {"control": mpc_control, "rates": no_rates, "args": mpc_args}
     keys: ClassVar = {
@@ -828,7 +971,7 @@ class MPCLaw(Law):
         "rho_min": "number", "prior": "number", "cost": "string", "gamma": "number",
         "growth": "number", "ipm_iters": "integer", "omega": "number",
         "spacing": "number", "t_from": "number", "t_late": "number",
-        "late_weight": "number",
+        "late_weight": "number", "lumped": "string", "smooth": "number",
     }  # fmt: skip
 
     @classmethod
@@ -882,11 +1025,16 @@ class MPCLaw(Law):
             raise InputError(
                 f"`controller.cost` must be 'minimax' or 'quadratic', got {self.cost!r}"
             )
+        if self.lumped not in ("fit", "history"):
+            raise InputError(f"`controller.lumped` must be 'fit' or 'history', got {self.lumped!r}")
         if not (math.isfinite(float(self.growth)) and float(self.growth) >= 1.0):
             raise InputError(f"`controller.growth` must be >= 1, got {self.growth!r}")
         if int(self.ipm_iters) < 1:
             raise InputError(f"`controller.ipm_iters` must be >= 1, got {self.ipm_iters!r}")
-        for nm in ("lam", "Qv", "tau", "t_fit", "gamma", "omega", "spacing", "t_from", "t_late"):
+        for nm in (
+            "lam", "Qv", "tau", "t_fit", "gamma", "omega", "spacing", "t_from", "t_late",
+            "smooth",
+        ):  # fmt: skip
             if float(finite_array(nm, getattr(self, nm))) < 0:
                 raise InputError(f"`controller.{nm}` must be >= 0, got {getattr(self, nm)!r}")
         lw = float(finite_array("late_weight", self.late_weight))
@@ -986,6 +1134,7 @@ class MPCLaw(Law):
         f64 = lambda a: np.ascontiguousarray(np.broadcast_to(a, (N, m)), dtype=float)  # noqa: E731
         C = ctx.n_steps // max(1, round(self.every / h)) + 2  # at most one change per update
         rows, nz = 2 * K * n + 2 * P * m, P * m + 1
+        nh, nw = (3 if float(self.omega) > 0 else 1), max(n, 3)
         return MPCParams(
             h=float(h), every=max(1, round(self.every / h)), P=P, Bs=Bs,
             ends=np.asarray(ends, dtype=np.int64), lag=lag,
@@ -1012,4 +1161,9 @@ class MPCLaw(Law):
             Hz=np.zeros((nz, nz)), cz=np.zeros(nz), zz=np.zeros(nz), lm=np.zeros(rows),
             sl=np.zeros(rows), dz=np.zeros(nz), dla=np.zeros(rows), dsa=np.zeros(rows),
             dsv=np.zeros(rows), Kc=np.zeros((nz, nz)), rz=np.zeros(nz), wr=np.zeros(rows),
+            hist=1 if self.lumped == "history" else 0, rt=np.zeros((R, N, C), dtype=np.int64),
+            rd=np.zeros((R, N, C, n)), nr=np.zeros((R, N), dtype=np.int64),
+            rlev=np.zeros((R, N, n)), rbar=np.zeros((R, N, n)), smooth=float(self.smooth),
+            om=float(self.omega), HF=np.zeros((R, N, nh, nh)), Hb=np.zeros((R, N, nh, n)),
+            Hc=np.zeros((R, N, nh, n)), Wr=np.zeros((nw, nw + 1)), dr=np.zeros(nw),
         )  # fmt: skip
