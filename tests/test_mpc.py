@@ -5,7 +5,7 @@ import copy
 import numpy as np
 import pytest
 
-from fomas.control.mpc import mpc_predict
+from fomas.control.mpc import MPCHistoryParams, mpc_predict
 from fomas.scenario import load
 from fomas.scenario.run import run
 from fomas.seeds import realization_seeds
@@ -111,7 +111,7 @@ def test_the_lumped_inputs_history_is_rebuilt_and_predicts_exactly():
     r, res, n_steps = _run(["delay.tau=0.25", "fault.rho=1.0", "fault.bias=0.1", law])
     p = r.pk.law._replace(FA=r.pk.law.FA * 0.0)
     B = r.sw.agents.B[:, 0]
-    assert p.hist == 1
+    assert isinstance(p, MPCHistoryParams)
     assert np.all(p.nr[0] > 100)  # an interval at every update
     np.testing.assert_allclose(p.rd[0, :, 0], np.tile(0.1 * B, (r.N, 1)), atol=1e-10)
     assert np.abs(p.rd[0, :, 1:]).max() <= 1e-10  # nothing changes after
@@ -140,6 +140,7 @@ def test_the_harmonic_fit_of_the_history_finds_the_sinusoid():
         'disturbance={ kind = "sinusoid", amplitude = 0.08, omega = 0.3, channel = "state" }',
         "simulation.t_end=6",
     ])  # fmt: skip
+    assert not isinstance(_run([])[0].pk.law, MPCHistoryParams)  # "fit": none kept
     true = np.array([0.1 * r.sw.agents.B[:, 0], [0.08, 0.08], [0.0, 0.0]])
     assert np.abs(r.pk.law.Hc[0] - true).max() <= 5e-3
 

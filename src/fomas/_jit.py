@@ -19,6 +19,7 @@ import numpy as np
 __all__ = [
     "NJIT",
     "NJIT_ALLOC",
+    "OVERLOAD",
     "Bound",
     "compile_glue",
     "driver",
@@ -47,6 +48,12 @@ NJIT = {
     # function, and the wrapper of a function of many arrays is a third of its compile
     "no_cfunc_wrapper": True,
 }
+
+
+#: Options of the implementations of fomas's overloads (helpers dispatched on their
+#: arguments' types, :func:`numba.extending.overload`): NJIT's arithmetic, no
+#: reference counting.
+OVERLOAD = {"nogil": True, "error_model": "numpy", "boundscheck": False, "_nrt": False}
 
 
 #: Options of the compiled functions that allocate (the fractional histories' kernels).

@@ -95,9 +95,10 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
+from numba.extending import overload
 
 from fomas._checks import finite_array
-from fomas._jit import driver, kernel
+from fomas._jit import OVERLOAD, driver, inner, kernel
 from fomas.control.laws import Law, no_rates
 from fomas.errors import InputError
 from fomas.parts import Context
@@ -177,20 +178,73 @@ class MPCParams(NamedTuple):
     Kc: np.ndarray  # (P m + 1, P m + 1) the normal matrix's Cholesky factor
     rz: np.ndarray  # (P m + 1,) the dual residual
     wr: np.ndarray  # (rows,) work
-    # the lumped input's history (lumped = "history"; hist = 1): its changes, like ju's
-    hist: int
-    rt: np.ndarray  # (R, N, C) the steps from which each change holds
-    rd: np.ndarray  # (R, N, C, n) the changes
-    nr: np.ndarray  # (R, N)
-    rlev: np.ndarray  # (R, N, n) the level now (the last interval's input)
-    rbar: np.ndarray  # (R, N, n) ... smoothed: what the law expects from now on
-    smooth: float  # seconds of the smoothing and of the harmonic fit's memory
-    om: float  # omega
-    HF: np.ndarray  # (R, N, nh, nh) the harmonic fit's normal matrix (nh = 3; 1 unused)
-    Hb: np.ndarray  # (R, N, nh, n)
-    Hc: np.ndarray  # (R, N, nh, n) its coefficients: constant, sin, cos
-    Wr: np.ndarray  # (max(n, 3), max(n, 3) + 1)
-    dr: np.ndarray  # (max(n, 3),)
+
+
+#: The law's memory of the lumped input's history (``lumped = "history"``), beside
+#: :class:`MPCParams`'s fields in :data:`MPCHistoryParams`: its changes, like ``ju``'s.
+HISTORY_FIELDS = [
+    ("rt", np.ndarray),  # (R, N, C) the steps from which each change holds
+    ("rd", np.ndarray),  # (R, N, C, n) the changes
+    ("nr", np.ndarray),  # (R, N)
+    ("rlev", np.ndarray),  # (R, N, n) the level now (the last interval's input)
+    ("rbar", np.ndarray),  # (R, N, n) ... smoothed: what the law expects from now on
+    ("smooth", float),  # seconds of the smoothing and of the harmonic fit's memory
+    ("om", float),  # omega
+    ("HF", np.ndarray),  # (R, N, nh, nh) the harmonic fit's normal matrix (nh 3, or 1)
+    ("Hb", np.ndarray),  # (R, N, nh, n)
+    ("Hc", np.ndarray),  # (R, N, nh, n) its coefficients: constant, sin, cos
+    ("Wr", np.ndarray),  # (max(n, 3), max(n, 3) + 1)
+    ("dr", np.ndarray),  # (max(n, 3),)
+]
+
+#: The law's parameters with ``lumped = "history"``: another type, so that numba
+#: compiles the history's kernels only into the laws that keep one
+#: (:func:`_is_history`).
+MPCHistoryParams = NamedTuple(  # type: ignore[misc]
+    "MPCHistoryParams", [*MPCParams.__annotations__.items(), *HISTORY_FIELDS]
+)
+
+
+def _is_history(p) -> bool:
+    """Whether ``p`` keeps the lumped input's history (a constant in compiled code)."""
+    return isinstance(p, MPCHistoryParams)
+
+
+def _lumped_update(p, r, i, k, kp, vm, rho) -> None:
+    """:func:`_history_update` where ``p`` keeps a history; else nothing."""
+    if isinstance(p, MPCHistoryParams):
+        _history_update(p, r, i, k, kp, vm, rho)
+
+
+def _lumped_effect(p, r, i, k, tk, a) -> float:
+    """:func:`_history_effect` where ``p`` keeps a history; else 0."""
+    if isinstance(p, MPCHistoryParams):
+        return _history_effect(p, r, i, k, tk, a)
+    return 0.0
+
+
+def _keeps_history(p) -> bool:
+    return getattr(p, "instance_class", None) is MPCHistoryParams
+
+
+@overload(_is_history, jit_options=OVERLOAD, inline="always")
+def _ol_is_history(p):
+    yes = _keeps_history(p)
+    return lambda p: yes
+
+
+@overload(_lumped_update, jit_options=OVERLOAD, inline="always")
+def _ol_lumped_update(p, r, i, k, kp, vm, rho):
+    if _keeps_history(p):
+        return lambda p, r, i, k, kp, vm, rho: _history_update(p, r, i, k, kp, vm, rho)
+    return lambda p, r, i, k, kp, vm, rho: None
+
+
+@overload(_lumped_effect, jit_options=OVERLOAD, inline="always")
+def _ol_lumped_effect(p, r, i, k, tk, a):
+    if _keeps_history(p):
+        return lambda p, r, i, k, tk, a: _history_effect(p, r, i, k, tk, a)
+    return lambda p, r, i, k, tk, a: 0.0
 
 
 @kernel
@@ -210,7 +264,7 @@ def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
     lag = p.lag
     nj = p.nj[r, i]
     fitted = p.FA[r, i, 0, 0] > 0.0
-    fit = p.hist == 0
+    fit = not _is_history(p)
     for kk in range(p.pts.shape[0]):
         tk = k + p.pts[kk]
         Pk, P0 = _at(p.Phi, tk), _at(p.Phi, k)
@@ -228,7 +282,7 @@ def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
                 for b in range(n, nd):  # the harmonic pair's columns
                     acc += (Dk[a, b] - D0[a, b]) * delta[b]
             else:  # lumped = "history"
-                acc += _history_effect(p, r, i, k, tk, a)
+                acc += _lumped_effect(p, r, i, k, tk, a)
             for j in range(nj):
                 T = p.S0 if p.jt[r, i, j] + lag == 0 else p.S
                 d1 = tk - p.jt[r, i, j] - lag
@@ -240,7 +294,7 @@ def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
             out[kk * n + a] = acc
 
 
-@kernel
+@inner
 def _history_effect(p, r, i, k, tk, a):
     """State ``a``'s part of the prediction at step ``tk`` from the lumped input's
     history (``lumped = "history"``): how the inputs measured so far go on acting (their
@@ -268,7 +322,7 @@ def _history_effect(p, r, i, k, tk, a):
     return acc
 
 
-@kernel
+@inner
 def _history_update(p, r, i, k, kp, vm, rho):
     """At an update (step ``k``; the last at ``kp``): the lumped input on the states over
     ``[kp, k)``, the one constant that makes the law's model (the free response, the
@@ -723,8 +777,8 @@ def _update(p, t, i, vm, yh, r, out):
             p.y0[a] = 0.0
     _fit_plant(p, r, i, k, vm)
     rho, delta = p.th[:m], p.th[m:]
-    if p.hist == 1 and 0 <= kp < k:
-        _history_update(p, r, i, k, kp, vm, rho)
+    if 0 <= kp < k:
+        _lumped_update(p, r, i, k, kp, vm, rho)
     mpc_predict(p, r, i, k, vm, yh, rho, delta, p.base)
     nx = p.g.shape[0]
     for a in range(nx):
@@ -1134,8 +1188,7 @@ class MPCLaw(Law):
         f64 = lambda a: np.ascontiguousarray(np.broadcast_to(a, (N, m)), dtype=float)  # noqa: E731
         C = ctx.n_steps // max(1, round(self.every / h)) + 2  # at most one change per update
         rows, nz = 2 * K * n + 2 * P * m, P * m + 1
-        nh, nw = (3 if float(self.omega) > 0 else 1), max(n, 3)
-        return MPCParams(
+        p = MPCParams(
             h=float(h), every=max(1, round(self.every / h)), P=P, Bs=Bs,
             ends=np.asarray(ends, dtype=np.int64), lag=lag,
             pts=np.asarray(pts, dtype=np.int64), k_from=round(float(self.t_from) / h),
@@ -1161,9 +1214,14 @@ class MPCLaw(Law):
             Hz=np.zeros((nz, nz)), cz=np.zeros(nz), zz=np.zeros(nz), lm=np.zeros(rows),
             sl=np.zeros(rows), dz=np.zeros(nz), dla=np.zeros(rows), dsa=np.zeros(rows),
             dsv=np.zeros(rows), Kc=np.zeros((nz, nz)), rz=np.zeros(nz), wr=np.zeros(rows),
-            hist=1 if self.lumped == "history" else 0, rt=np.zeros((R, N, C), dtype=np.int64),
-            rd=np.zeros((R, N, C, n)), nr=np.zeros((R, N), dtype=np.int64),
-            rlev=np.zeros((R, N, n)), rbar=np.zeros((R, N, n)), smooth=float(self.smooth),
-            om=float(self.omega), HF=np.zeros((R, N, nh, nh)), Hb=np.zeros((R, N, nh, n)),
-            Hc=np.zeros((R, N, nh, n)), Wr=np.zeros((nw, nw + 1)), dr=np.zeros(nw),
+        )  # fmt: skip
+        if self.lumped != "history":
+            return p
+        nh, nw = (3 if float(self.omega) > 0 else 1), max(n, 3)
+        return MPCHistoryParams(
+            *p, rt=np.zeros((R, N, C), dtype=np.int64), rd=np.zeros((R, N, C, n)),
+            nr=np.zeros((R, N), dtype=np.int64), rlev=np.zeros((R, N, n)),
+            rbar=np.zeros((R, N, n)), smooth=float(self.smooth), om=float(self.omega),
+            HF=np.zeros((R, N, nh, nh)), Hb=np.zeros((R, N, nh, n)), Hc=np.zeros((R, N, nh, n)),
+            Wr=np.zeros((nw, nw + 1)), dr=np.zeros(nw),
         )  # fmt: skip
