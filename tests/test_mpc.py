@@ -249,6 +249,10 @@ def test_bad_keys_are_refused():
         load("example2").with_overrides(['controller={ law = "mpc", lumped = "both" }']).swarm()
     with pytest.raises(ConfigError, match="smooth"):
         load("example2").with_overrides(['controller={ law = "mpc", smooth = -1.0 }']).swarm()
+    with pytest.raises(ConfigError, match="smooth"):
+        load("example2").with_overrides(
+            ['controller={ law = "mpc", lumped = "history", omega = 0.3, smooth = 0.0 }']
+        ).swarm()
     with pytest.raises(ConfigError, match="block"):
         load("example2").with_overrides(
             ['controller={ law = "mpc", horizon = 0.1, block = 0.5 }']

@@ -224,6 +224,7 @@ def _lumped_effect(p, r, i, k, tk, a) -> float:
 
 
 def _keeps_history(p) -> bool:
+    """Whether a numba type is :data:`MPCHistoryParams`'s (the overloads' dispatch)."""
     return getattr(p, "instance_class", None) is MPCHistoryParams
 
 
@@ -328,10 +329,10 @@ def _history_update(p, r, i, k, kp, vm, rho):
     ``[kp, k)``, the one constant that makes the law's model (the free response, the
     commands with ``rho``, the inputs before) meet the measured state ``vm``; then its
     smoothed level and, when ``omega > 0``, the harmonic fit of the levels (least
-    squares, forgetting over ``smooth`` seconds)."""
+    squares, forgetting over ``smooth`` seconds). ``p.U`` holds the commands' response
+    at step ``k``: :func:`_fit_plant` has just computed it."""
     n, m = vm.shape[0], p.S.shape[2]
     U = p.U
-    _command_response(p, r, i, k, U)
     P0 = _at(p.Phi, k)
     G = _at(p.Sd, k - kp)
     W = p.Wr
@@ -363,14 +364,14 @@ def _history_update(p, r, i, k, kp, vm, rho):
     if nh == 1:
         return
     tm = 0.5 * (k + kp) * p.h  # the interval's middle
+    st, ct = math.sin(p.om * tm), math.cos(p.om * tm)
     F, g = p.HF[r, i], p.Hb[r, i]
     for a in range(nh):
-        pa = 1.0 if a == 0 else (math.sin(p.om * tm) if a == 1 else math.cos(p.om * tm))
+        pa = 1.0 if a == 0 else (st if a == 1 else ct)
         for b in range(n):
             g[a, b] = f * g[a, b] + pa * p.rlev[r, i, b]
         for c in range(nh):
-            pc = 1.0 if c == 0 else (math.sin(p.om * tm) if c == 1 else math.cos(p.om * tm))
-            F[a, c] = f * F[a, c] + pa * pc
+            F[a, c] = f * F[a, c] + pa * (1.0 if c == 0 else (st if c == 1 else ct))
     for b in range(n):
         for a in range(nh):
             for c in range(nh):
@@ -956,7 +957,7 @@ class MPCLaw(Law):
     smooth : float, default 1.0
         Seconds, ``>= 0``, over which ``lumped = "history"`` smooths the rebuilt input
         for what it expects from now on (0: the last interval's input), and the memory
-        of its harmonic fit when ``omega > 0``.
+        of its harmonic fit when ``omega > 0`` (then ``> 0``).
     name : str, default "mpc"
         The law's name in results and tables.
 
@@ -967,7 +968,8 @@ class MPCLaw(Law):
         (``t_fit``, ``tau``, ``spacing``, ``t_from``, ``t_late``, ``smooth``), ``lam``,
         ``Qv``, ``gamma`` or ``omega`` is negative, ``late_weight`` is not positive,
         ``forget`` is not in (0, 1], ``growth < 1``, ``iters < 1`` or ``ipm_iters < 1``,
-        ``cost`` or ``lumped`` is unknown, or ``block > horizon``.
+        ``cost`` or ``lumped`` is unknown, ``block > horizon``, or ``smooth = 0`` with
+        ``lumped = "history"`` and ``omega > 0``.
 
     Examples
     --------
@@ -1081,6 +1083,11 @@ class MPCLaw(Law):
             )
         if self.lumped not in ("fit", "history"):
             raise InputError(f"`controller.lumped` must be 'fit' or 'history', got {self.lumped!r}")
+        if self.lumped == "history" and float(self.omega) > 0 and not float(self.smooth) > 0:
+            raise InputError(
+                f"`controller.smooth` must be > 0 s with `lumped = 'history'` and `omega` > 0 "
+                f"(the seconds its sinusoid is fitted over), got {self.smooth!r}"
+            )
         if not (math.isfinite(float(self.growth)) and float(self.growth) >= 1.0):
             raise InputError(f"`controller.growth` must be >= 1, got {self.growth!r}")
         if int(self.ipm_iters) < 1:
