@@ -212,13 +212,13 @@ def _is_history(p) -> bool:
 
 def _lumped_update(p, r, i, k, kp, vm, rho) -> None:
     """:func:`_history_update` where ``p`` keeps a history; else nothing."""
-    if isinstance(p, MPCHistoryParams):
+    if _is_history(p):
         _history_update(p, r, i, k, kp, vm, rho)
 
 
 def _lumped_effect(p, r, i, k, tk, a) -> float:
     """:func:`_history_effect` where ``p`` keeps a history; else 0."""
-    if isinstance(p, MPCHistoryParams):
+    if _is_history(p):
         return _history_effect(p, r, i, k, tk, a)
     return 0.0
 
