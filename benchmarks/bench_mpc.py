@@ -35,9 +35,11 @@ the bound has. The eighth is the law with ``lumped = "history"``: the input on t
 states that is not the law's own command (the bias, the disturbance, the noise) rebuilt
 interval by interval from the measurements, and its memory carried in the prediction;
 the ninth the same given the disturbance's frequency, its sinusoid fitted to that
-history over 20 s. Last, since one seed's largest error is noisy, the proposed row,
-the MPC and the two history rows on seeds 1 to N (``--seeds``, default 6), as in the
-file: the means over the seeds.
+history over 20 s; the tenth the eighth told that the final error counts: the last
+0.2 s of the run weigh 4 times more in its largest error, its horizon stops at the
+run's end (``t_from = 0.001``) and points every 0.1 s watch up to it. Last, since one
+seed's errors are noisy, the proposed row, the MPC and the three history rows on seeds
+1 to N (``--seeds``, default 6), as in the file: the means over the seeds.
 """
 
 from __future__ import annotations
@@ -59,6 +61,9 @@ WINDOW = (
 #: from 2 s (after the estimator's transient)
 OMEGA = WINDOW.replace("gamma = 0.0", "gamma = 0.01") + ", omega = 0.3"
 TWO = f"{OMEGA}, t_fit = 2.0, t_late = 15.0, late_weight = 1.35"  # and a later window
+#: the final instant as the law's spec: the last 0.2 s weigh 4 times more, the horizon
+#: stops at the run's end (any ``t_from > 0``), and points every 0.1 s watch up to it
+END = "t_from = 0.001, t_late = 19.8, late_weight = 4.0, spacing = 0.1"
 ROWS = {
     "proposed (sliding mode, eq. 4)": [
         "controller={ law = 'smc', C = [[1.0, 1.0]], K = 2.5, eta = 0.1, adaptive = true, "
@@ -93,10 +98,15 @@ ROWS = {
         "controller={ law = 'mpc', lumped = 'history', omega = 0.3, smooth = 20.0 }",
         "trigger={ kind = 'periodic', period = 0.02 }",
     ],
+    "MPC, history, the run's end weighed": [
+        f"controller={{ law = 'mpc', lumped = 'history', {END} }}",
+        "trigger={ kind = 'periodic', period = 0.02 }",
+    ],
 }  # fmt: skip
 #: the rows set side by side over several seeds (one seed's largest error is noisy)
 SEEDED = ("proposed (sliding mode, eq. 4)", "memory-aware MPC (sampled)",
-          "MPC, the lumped input's history", "MPC, history, omega given")  # fmt: skip
+          "MPC, the lumped input's history", "MPC, history, omega given",
+          "MPC, history, the run's end weighed")  # fmt: skip
 QUIET = ["noise.sigma=0", "delay.tau=0"]
 
 

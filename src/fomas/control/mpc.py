@@ -85,7 +85,12 @@ on (``t_fit = 2``, after the estimator's transient), 1.07 (1.66 on [15, 20] s), 
 the true target. A window ends with the run: points after it leave the max. A second
 window weighed more (``t_late = 15, late_weight = 1.35``) brings the law to 1.26 on
 [5, 20] s and 1.46 on [15, 20] s with the estimator (noise and delay off); with the
-file's noise the window settings are worse than the defaults.
+file's noise the window settings are worse than the defaults. The same weight on the
+run's last instants makes the final error the law's spec: with ``lumped = "history"``,
+``t_late = 19.8, late_weight = 4``, ``t_from = 0.001`` (the horizon stops at the run's
+end) and ``spacing = 0.1``, Example 2 as in the file ends at 0.045, under half the
+sliding-mode law's 0.094 (seeds 1 to 6: 0.045 against 0.105), its largest error on
+[5, 20] s 0.269 (the default's 0.265).
 """
 
 from __future__ import annotations
