@@ -36,8 +36,8 @@ states that is not the law's own command (the bias, the disturbance, the noise) 
 interval by interval from the measurements, and its memory carried in the prediction;
 the ninth the same given the disturbance's frequency, its sinusoid fitted to that
 history over 20 s; the tenth the eighth told that the final error counts: the last
-0.2 s of the run weigh 4 times more in its largest error, its horizon stops at the
-run's end (``t_from = 0.001``) and points every 0.1 s watch up to it. Last, since one
+0.2 s of the run weigh 4 times more in its largest error, the points after the run's
+end leave it, and points every 0.1 s watch up to the end. Last, since one
 seed's errors are noisy, the proposed row, the MPC and the three history rows on seeds
 1 to N (``--seeds``, default 6), as in the file: the means over the seeds.
 """
@@ -61,9 +61,9 @@ WINDOW = (
 #: from 2 s (after the estimator's transient)
 OMEGA = WINDOW.replace("gamma = 0.0", "gamma = 0.01") + ", omega = 0.3"
 TWO = f"{OMEGA}, t_fit = 2.0, t_late = 15.0, late_weight = 1.35"  # and a later window
-#: the final instant as the law's spec: the last 0.2 s weigh 4 times more, the horizon
-#: stops at the run's end (any ``t_from > 0``), and points every 0.1 s watch up to it
-END = "t_from = 0.001, t_late = 19.8, late_weight = 4.0, spacing = 0.1"
+#: the final instant as the law's spec: the last 0.2 s weigh 4 times more (the points
+#: after the run's end leave the max), and points every 0.1 s watch up to the end
+END = "t_late = 19.8, late_weight = 4.0, spacing = 0.1"
 ROWS = {
     "proposed (sliding mode, eq. 4)": [
         "controller={ law = 'smc', C = [[1.0, 1.0]], K = 2.5, eta = 0.1, adaptive = true, "

@@ -203,25 +203,31 @@ def test_with_the_specs_window_the_law_comes_to_the_bound():
 def test_the_window_ends_with_the_run_and_a_later_window_weighs_more():
     # the rows |g_j x + b_j| <= s of an update at 4 s of the 8 s run (horizon 8 s): the
     # points after the run's end are out of the max; with t_late = 6, late_weight = 1.5
-    # the points from 6 s on weigh 1.5 times more, the others the same
+    # the points from 6 s on weigh 1.5 times more, the others the same. A late window
+    # alone (no t_from) ends with the run too; with neither, the points after it count
     from fomas.control.mpc import mpc_control
 
     rows = []
-    for late in ("", ", t_late = 6.0, late_weight = 1.5"):
-        r, n_steps = _engine_run(_window_case(3.0, late))
+    cases = [(3.0, ""), (3.0, ", t_late = 6.0, late_weight = 1.5"),
+             (0.0, ", t_late = 6.0, late_weight = 1.5"), (0.0, "")]  # fmt: skip
+    for t_from, late in cases:
+        r, n_steps = _engine_run(_window_case(t_from, late))
         p = copy.deepcopy(r.pk.law)
         vm = np.array([0.3, -0.2])
         mpc_control(p, 4.0, 0, (None, None, vm, np.zeros(2), *[None] * 4, 0), np.zeros(1))
         nb = p.base.shape[0]
         rows.append((p.Gm[:nb].copy(), p.hv[:nb].copy()))
-    (G0, b0), (G1, b1) = rows
+    (G0, b0), (G1, b1), (G2, b2), (G3, _) = rows
     ts = np.repeat(4000 + p.pts, r.n)  # each row's step
     past, late = ts > n_steps, (ts >= 6000) & (ts <= n_steps)
     assert past.sum() > 0
     assert late.sum() > 0
-    for G, b in rows:
+    for G, b in rows[:3]:
         assert not np.any(G[past])
         assert not np.any(b[past])
+    np.testing.assert_array_equal(G2, G1)  # (every point of an update at 4 s is past 3 s)
+    np.testing.assert_array_equal(b2, b1)
+    assert np.count_nonzero(np.any(G3[past] != 0, axis=1)) > 0.9 * np.sum(past)
     assert np.count_nonzero(np.any(G0[~past] != 0, axis=1)) > 0.9 * np.sum(~past)
     np.testing.assert_array_equal(G1[~late], G0[~late])
     np.testing.assert_allclose(G1[late], 1.5 * G0[late], rtol=1e-14, atol=0)

@@ -87,8 +87,8 @@ window weighed more (``t_late = 15, late_weight = 1.35``) brings the law to 1.26
 [5, 20] s and 1.46 on [15, 20] s with the estimator (noise and delay off); with the
 file's noise the window settings are worse than the defaults. The same weight on the
 run's last instants makes the final error the law's spec: with ``lumped = "history"``,
-``t_late = 19.8, late_weight = 4``, ``t_from = 0.001`` (the horizon stops at the run's
-end) and ``spacing = 0.1``, Example 2 as in the file ends at 0.045, under half the
+``t_late = 19.8, late_weight = 4`` (points after the run's end leave the max) and
+``spacing = 0.1``, Example 2 as in the file ends at 0.045, under half the
 sliding-mode law's 0.094 (seeds 1 to 6: 0.045 against 0.105), its largest error on
 [5, 20] s 0.269 (the default's 0.265).
 """
@@ -119,7 +119,7 @@ class MPCParams(NamedTuple):
     ends: np.ndarray  # (P,) the blocks' ends, in steps from the update
     pts: np.ndarray  # (K,) the horizon points, in steps from the update
     k_from: int  # points before this step are left out of the max
-    k_end: int  # ... and after this one (the run's end, with a window; else never)
+    k_end: int  # ... and after this one (the run's end, with a window or a late one)
     k_late: int  # from this step on, points weigh `w_late` times more in the max
     w_late: float
     lag: int  # input delay, steps
@@ -950,7 +950,9 @@ class MPCLaw(Law):
     t_late : float, default 0.0
         From this time (s) on, ``>= 0``, the horizon points weigh ``late_weight`` times
         more in the largest error: a tighter tolerance for a second, later window of the
-        spec (such as ``[15, 20]`` beside ``[5, 20]``).
+        spec (such as ``[15, 20]`` beside ``[5, 20]``), or, close to the run's end, the
+        final error as the spec. It ends with the run too: with ``t_late > 0`` the
+        points after the run's end leave the max.
     late_weight : float, default 1.0
         The weight from ``t_late`` on, ``> 0`` (1: none).
     lumped : {"fit", "history"}, default "fit"
@@ -1204,7 +1206,7 @@ class MPCLaw(Law):
             h=float(h), every=max(1, round(self.every / h)), P=P, Bs=Bs,
             ends=np.asarray(ends, dtype=np.int64), lag=lag,
             pts=np.asarray(pts, dtype=np.int64), k_from=round(float(self.t_from) / h),
-            k_end=ctx.n_steps if float(self.t_from) > 0 else 1 << 60,
+            k_end=ctx.n_steps if float(self.t_from) > 0 or float(self.t_late) > 0 else 1 << 60,
             k_late=round(float(self.t_late) / h), w_late=float(self.late_weight),
             Phi=Phi, S0=S0, S=S, Sd=Sd, PhiL=PhiL, M=M, MtQ=np.ascontiguousarray(M.T @ Q),
             MQM=np.ascontiguousarray(MQM), DtD=np.ascontiguousarray(D.T @ D),
