@@ -431,3 +431,54 @@ def test_a_glue_function_keeps_its_callees_code_and_its_results():
     assert len(calls(glued)) >= 1  # the glue still calls it
     for x, n in [(0.1, 5), (-2.5, 17), (1e300, 3)]:
         assert usual(x, n) == glued(x, n)
+
+
+def test_a_linker_is_always_glue_and_only_it():
+    """A :func:`~fomas._jit.linker` (the MPC law's update) is compiled as glue however it
+    is reached (here from another compiled function, as the composed step reaches the
+    law): it still calls its callee, and computes what the same loop compiled the usual
+    way does."""
+    import numba as nb
+
+    from fomas._jit import _LINKERS, linker
+
+    opts = {"no_cfunc_wrapper": True, "no_cpython_wrapper": True}
+
+    @nb.njit(**opts)
+    def lk_callee(x, k):
+        return x * 3.0 + k
+
+    def lk_glued(x, n):
+        acc = 0.0
+        for k in range(n):
+            acc = lk_callee(acc, k) * 0.5 + x
+        return acc
+
+    def lk_usual(x, n):  # the same code, another name
+        acc = 0.0
+        for k in range(n):
+            acc = lk_callee(acc, k) * 0.5 + x
+        return acc
+
+    glued, usual = linker(lk_glued), nb.njit(**opts)(lk_usual)
+
+    @nb.njit
+    def top(x, n):
+        return glued(x, n), usual(x, n)
+
+    try:
+        assert lk_glued.__qualname__ in _LINKERS
+        assert lk_usual.__qualname__ not in _LINKERS
+        for x, n in [(0.1, 5), (-2.5, 17), (1e300, 3)]:
+            a, b = top(x, n)
+            assert a == b
+
+        def calls(f):  # the loop's calls of the callee (its mangled name holds "9lk_callee")
+            (cr,) = f.overloads.values()
+            ir = cr.library.get_llvm_str()
+            return [ln for ln in ir.splitlines() if " call " in ln and "9lk_callee" in ln]
+
+        assert len(calls(glued)) >= 1  # the linker still calls it
+        assert calls(usual) == []  # the usual final passes inline it
+    finally:
+        _LINKERS.discard(lk_glued.__qualname__)

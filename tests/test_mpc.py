@@ -2,16 +2,26 @@
 
 import copy
 
+import numba
 import numpy as np
 import pytest
 
-from fomas.control.mpc import MPCHistoryParams, mpc_predict
+from fomas.control import mpc
+from fomas.control.mpc import MPCHistoryParams
 from fomas.scenario import load
 from fomas.scenario.run import run
 from fomas.seeds import realization_seeds
 from fomas.sim.loop import Run
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning")
+
+
+@numba.njit
+def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
+    """The law's prediction, called from Python (the law's own is for compiled callers
+    only)."""
+    mpc.mpc_predict(p, r, i, k, vm, yh, rho, delta, out)
+
 
 BASE = [
     'controller={ law = "mpc" }', "noise.sigma=0", 'disturbance={ kind = "none" }',

@@ -25,6 +25,7 @@ __all__ = [
     "driver",
     "inner",
     "kernel",
+    "linker",
     "mn",
     "mx",
     "row_dot",
@@ -105,6 +106,8 @@ _load_cached_without_registries()
 
 #: Names of the functions being compiled as glue (see :func:`compile_glue`).
 _GLUE: set[str] = set()
+#: Qualified names of the :func:`linker` functions: always compiled as glue.
+_LINKERS: set[str] = set()
 
 
 def _glue_without_final_passes() -> bool:
@@ -131,7 +134,7 @@ def _glue_without_final_passes() -> bool:
         return True
 
     def _optimize_final_module(self):
-        if self.name in _GLUE:
+        if self.name in _GLUE or self.name in _LINKERS:
             return None
         return passes(self)
 
@@ -176,6 +179,19 @@ def inner(fn):
     C-Python wrapper (the block calls the composed step and rhs; Python never does), a
     fifth of a driver's compile."""
     return nb.njit(**{**NJIT, "inline": "never", "no_cpython_wrapper": True})(fn)
+
+
+def linker(fn):
+    """:func:`inner` compiled as glue (a decorator): its final module, where the
+    compiled functions it calls are linked in, is not optimized again (see
+    :func:`_glue_without_final_passes`). For a compiled caller whose heavy parts are
+    compiled functions of their own (the MPC law's update): their code was optimized
+    when they were compiled, its own function is optimized before linking, and each
+    level of callers would otherwise run LLVM's module passes over all of it again.
+    Its qualified name should be distinctive: a library of that name is never
+    optimized at the module level."""
+    _LINKERS.add(fn.__qualname__)
+    return inner(fn)
 
 
 @kernel

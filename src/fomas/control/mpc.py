@@ -103,7 +103,7 @@ import numpy as np
 from numba.extending import overload
 
 from fomas._checks import finite_array
-from fomas._jit import OVERLOAD, driver, inner, kernel
+from fomas._jit import OVERLOAD, driver, inner, kernel, linker
 from fomas.control.laws import Law, no_rates
 from fomas.errors import InputError
 from fomas.parts import Context
@@ -259,7 +259,7 @@ def _at(T, k):
     return T[min(k, T.shape[0] - 1)]
 
 
-@kernel
+@inner
 def mpc_predict(p, r, i, k, vm, yh, rho, delta, out):
     """The predicted error ``(K n,)`` at the horizon points if the command stays, with
     the effectiveness ``rho`` (m,) and the lumped input's coefficients ``delta``
@@ -413,7 +413,7 @@ def _solve(W, size, out):
     return True
 
 
-@kernel
+@inner
 def _fit_target(p, r, i, k, yh):
     """One step of the target fit: ``y0_hat`` into ``p.y0`` (zeros until fitted)."""
     n = yh.shape[0]
@@ -455,7 +455,7 @@ def _command_response(p, r, i, k, U):
                     U[a, c] += Sd[a, c] * p.ju[r, i, j, c]
 
 
-@kernel
+@inner
 def _fit_plant(p, r, i, k, vm):
     """One step of the fit of ``rho`` (per channel) and the lumped input on the states
     (the bias, slow disturbances) as coefficients ``delta`` of its basis (a constant, and
@@ -494,7 +494,7 @@ def _fit_plant(p, r, i, k, vm):
         p.th[c] = min(max(p.th[c], p.rho_lo), 1.0)
 
 
-@kernel
+@inner
 def _qp(p, i, u, x):
     """FISTA on ``min x^T Hq x + 2 g^T x`` over the box ``lo - u <= x <= hi - u`` (per
     block and channel), from ``x`` (warm start) into ``x``."""
@@ -705,8 +705,8 @@ def _ipm(H, c, g, b, lo, hi, nb, z, lam, sl, dz, ds, dla, dsa, K, rhs, wr, iters
     return iters
 
 
-@driver
-def _minimax(p, i, k, u, rho, x):
+@linker
+def _mpc_minimax(p, i, k, u, rho, x):
     """The minimax plan: with ``e = base + M (rho x)`` the predicted error at the
     horizon points, ``min s + gamma/2 e^T Q e + lam/2 |D x|^2`` subject to ``|w_a e_ja| <=
     s`` at the horizon points from ``t_from`` on and the saturation box ``lo - u <= x <=
@@ -756,15 +756,18 @@ def mpc_args(io, r, i, vm, yh, est, lin):
 @kernel
 def mpc_control(p, t, i, x, out):
     """At an update: predict, solve the QP, apply the first block; else hold
-    (:func:`_update`)."""
-    _update(p, t, i, x[2], x[3], x[8], out)
+    (:func:`_mpc_update`)."""
+    _mpc_update(p, t, i, x[2], x[3], x[8], out)
 
 
-@driver
-def _update(p, t, i, vm, yh, r, out):
+@linker
+def _mpc_update(p, t, i, vm, yh, r, out):
     """:func:`mpc_control` of follower ``i`` of realization ``r``, from its measured
-    state ``vm`` and its reference ``yh``. A driver: its types are the same in every
-    combination of parts, so it compiles once, not inside each composed step."""
+    state ``vm`` and its reference ``yh``. Never inlined: its types are the same in
+    every combination of parts, so it compiles once, not inside each composed step;
+    and a linker (:func:`fomas._jit.linker`): the fit, the prediction and the solvers
+    are compiled functions of their own, each optimized once, not again in its
+    module."""
     m = out.shape[0]
     k = int(np.rint(t / p.h))
     if k == 0 and p.nj[r, i] == 0:
@@ -800,7 +803,7 @@ def _update(p, t, i, vm, yh, r, out):
         b = a + m if a + m < nx else a
         p.xk[a] = plan[b]
     if p.cost == 1:
-        _minimax(p, i, k, u, rho, p.xk)
+        _mpc_minimax(p, i, k, u, rho, p.xk)
     else:
         _qp(p, i, u, p.xk)
     changed = False
