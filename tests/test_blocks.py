@@ -438,6 +438,8 @@ def test_a_linker_is_always_glue_and_only_it():
     is reached (here from another compiled function, as the composed step reaches the
     law): it still calls its callee, and computes what the same loop compiled the usual
     way does."""
+    import types
+
     import numba as nb
 
     from fomas._jit import _LINKERS, linker
@@ -460,18 +462,22 @@ def test_a_linker_is_always_glue_and_only_it():
             acc = lk_callee(acc, k) * 0.5 + x
         return acc
 
-    glued, usual = linker(lk_glued), nb.njit(**opts)(lk_usual)
+    glued, usual = linker(nb.njit(**opts)(lk_glued)), nb.njit(**opts)(lk_usual)
+    # the linker's very name and code in another module: not a linker
+    twin = types.FunctionType(lk_glued.__code__, {}, "lk_glued", None, lk_glued.__closure__)
+    twin.__qualname__, twin.__module__ = lk_glued.__qualname__, "elsewhere"
+    twin = nb.njit(**opts)(twin)
 
     @nb.njit
     def top(x, n):
-        return glued(x, n), usual(x, n)
+        return glued(x, n), usual(x, n), twin(x, n)
 
     try:
         assert lk_glued.__qualname__ in _LINKERS
         assert lk_usual.__qualname__ not in _LINKERS
         for x, n in [(0.1, 5), (-2.5, 17), (1e300, 3)]:
-            a, b = top(x, n)
-            assert a == b
+            a, b, c = top(x, n)
+            assert a == b == c
 
         def calls(f):  # the loop's calls of the callee (its mangled name holds "9lk_callee")
             (cr,) = f.overloads.values()
@@ -480,5 +486,6 @@ def test_a_linker_is_always_glue_and_only_it():
 
         assert len(calls(glued)) >= 1  # the linker still calls it
         assert calls(usual) == []  # the usual final passes inline it
+        assert calls(twin) == []
     finally:
-        _LINKERS.discard(lk_glued.__qualname__)
+        _LINKERS.pop(lk_glued.__qualname__)

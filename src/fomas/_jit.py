@@ -106,8 +106,24 @@ _load_cached_without_registries()
 
 #: Names of the functions being compiled as glue (see :func:`compile_glue`).
 _GLUE: set[str] = set()
-#: Qualified names of the :func:`linker` functions: always compiled as glue.
-_LINKERS: set[str] = set()
+#: The :func:`linker` functions: their libraries' names (numba names a function's
+#: library by its qualified name), each with the mangled-name prefixes of the linkers
+#: of that name (their modules' paths in them).
+_LINKERS: dict[str, set[str]] = {}
+
+
+def _is_linker(library) -> bool:
+    """Whether a code library is a :func:`linker`'s (its name, then its own code's
+    mangled name: a function of another module of the same name is not)."""
+    prefixes = _LINKERS.get(library.name)
+    if not prefixes:
+        return False
+    return any(
+        fn.name.startswith(prefix)
+        for fn in library._final_module.functions
+        if not fn.is_declaration
+        for prefix in prefixes
+    )
 
 
 def _glue_without_final_passes() -> bool:
@@ -134,7 +150,7 @@ def _glue_without_final_passes() -> bool:
         return True
 
     def _optimize_final_module(self):
-        if self.name in _GLUE or self.name in _LINKERS:
+        if self.name in _GLUE or _is_linker(self):
             return None
         return passes(self)
 
@@ -182,16 +198,20 @@ def inner(fn):
 
 
 def linker(fn):
-    """:func:`inner` compiled as glue (a decorator): its final module, where the
-    compiled functions it calls are linked in, is not optimized again (see
-    :func:`_glue_without_final_passes`). For a compiled caller whose heavy parts are
-    compiled functions of their own (the MPC law's update): their code was optimized
-    when they were compiled, its own function is optimized before linking, and each
-    level of callers would otherwise run LLVM's module passes over all of it again.
-    Its qualified name should be distinctive: a library of that name is never
-    optimized at the module level."""
-    _LINKERS.add(fn.__qualname__)
-    return inner(fn)
+    """Mark the compiled function ``fn`` as glue whichever way it is compiled, and
+    return it (a decorator, above numba's): its final module, where the compiled
+    functions it calls are linked in, is not optimized again (see
+    :func:`_glue_without_final_passes`). For a caller whose heavy parts are compiled
+    functions of their own (the MPC law's update, PECE's step around the history's
+    push): their code was optimized when they were compiled, its own function is
+    optimized before linking, and each level of callers would otherwise run LLVM's
+    module passes over all of it again."""
+    from numba.core.itanium_mangler import mangle_identifier
+
+    py = fn.py_func
+    ident = mangle_identifier(f"{py.__module__}.{py.__qualname__}")  # N...E
+    _LINKERS.setdefault(py.__qualname__, set()).add("_Z" + ident[:-1])
+    return fn
 
 
 @kernel

@@ -706,6 +706,7 @@ def _ipm(H, c, g, b, lo, hi, nb, z, lam, sl, dz, ds, dla, dsa, K, rhs, wr, iters
 
 
 @linker
+@inner
 def _mpc_minimax(p, i, k, u, rho, x):
     """The minimax plan: with ``e = base + M (rho x)`` the predicted error at the
     horizon points, ``min s + gamma/2 e^T Q e + lam/2 |D x|^2`` subject to ``|w_a e_ja| <=
@@ -761,6 +762,7 @@ def mpc_control(p, t, i, x, out):
 
 
 @linker
+@inner
 def _mpc_update(p, t, i, vm, yh, r, out):
     """:func:`mpc_control` of follower ``i`` of realization ``r``, from its measured
     state ``vm`` and its reference ``yh``. Never inlined: its types are the same in

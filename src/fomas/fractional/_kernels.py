@@ -24,6 +24,7 @@ import numba as nb
 import numpy as np
 
 from fomas._jit import NJIT_ALLOC as _JIT
+from fomas._jit import linker
 
 _SMALL = 8  # up to this many states, the mode loop runs innermost
 
@@ -402,6 +403,7 @@ def push_single_block(X, count, H, OUT, order, use_order):
                         orow[col] = acc[i]
 
 
+@linker
 @nb.njit(**_JIT)
 def push_single_p(order, x, count, H, out):
     """:func:`push_single` on a history that keeps state ``order[j]`` in column ``j``."""
@@ -415,6 +417,7 @@ def push_single_p(order, x, count, H, out):
         out[order[j]] = ob[j]
 
 
+@linker
 @nb.njit(**_JIT)
 def push_pece_p(order, x, count, H, out_r, out_t):
     """:func:`push_pece` on a history that keeps state ``order[j]`` in column ``j``."""

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from fomas._jit import NJIT_ALLOC, Bound
+from fomas._jit import NJIT_ALLOC, Bound, linker
 from fomas.fractional._drivers import LOOP_JIT, eval_rhs, finish
 from fomas.fractional._kernels import (
     PeceState,
@@ -56,6 +56,7 @@ def correct(y0, T, newest, fp, Nz, has_noise, out):
         out[i] = v
 
 
+@linker
 @nb.njit(**NJIT_ALLOC)
 def predict_step(n, f, H, order, use_order, Nz, has_noise, y0, R, T, yp, check):
     """The plain predictor in one call from Python: ``f`` checked (with ``check``: the
@@ -73,6 +74,7 @@ def predict_step(n, f, H, order, use_order, Nz, has_noise, y0, R, T, yp, check):
     return -1
 
 
+@linker
 @nb.njit(**NJIT_ALLOC)
 def correct_step(fp, y0, T, newest, Nz, has_noise, y, check):
     """The plain corrector in one call from Python: ``fp`` checked (as in
@@ -88,6 +90,7 @@ def correct_step(fp, y0, T, newest, Nz, has_noise, y, check):
 _NO_NRT = {**NJIT_ALLOC, "_nrt": False}
 
 
+@linker
 @nb.njit(**_NO_NRT)
 def predict_entry(n, f, H, order, use_order, Nz, has_noise, y0, R, T, yp, check):
     """:func:`predict_step` called from Python without numba's runtime.
@@ -99,6 +102,7 @@ def predict_entry(n, f, H, order, use_order, Nz, has_noise, y0, R, T, yp, check)
     return predict_step(n, f, H, order, use_order, Nz, has_noise, y0, R, T, yp, check)
 
 
+@linker
 @nb.njit(**_NO_NRT)
 def correct_entry(fp, y0, T, newest, Nz, has_noise, y, check, out, k):
     """:func:`correct_step` called from Python without numba's runtime; ``y`` is also
