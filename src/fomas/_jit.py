@@ -208,7 +208,7 @@ def linker(fn):
     module passes over all of it again."""
     from numba.core.itanium_mangler import mangle_identifier
 
-    py = fn.py_func
+    py = getattr(fn, "py_func", fn)  # the function itself under NUMBA_DISABLE_JIT
     ident = mangle_identifier(f"{py.__module__}.{py.__qualname__}")  # N...E
     _LINKERS.setdefault(py.__qualname__, set()).add("_Z" + ident[:-1])
     return fn

@@ -137,9 +137,11 @@ def _compose_module(
     if inner:
         if not body.startswith("@driver\n"):
             raise ValueError(f"{template} is not a driver")
-        body = "@inner" + body[len("@driver") :]
+        # a linker too: its stages are inlined and optimized in its own function, and
+        # the drivers it calls (the MPC law's update) are not optimized again in it
+        body = "@linker\n@inner" + body[len("@driver") :]
     lines = [
-        "from fomas._jit import driver, inner, kernel",
+        "from fomas._jit import driver, inner, kernel, linker",
         "from fomas.sim.step import *  # noqa: F403",
     ]
     digest = hashlib.sha256(f"{__version__} {numba.__version__} {NJIT}\n{body}".encode())
