@@ -7,6 +7,7 @@ bits of the Python loop around the compiled step.
 
 from __future__ import annotations
 
+import os
 import sys
 import warnings
 from dataclasses import replace
@@ -489,3 +490,65 @@ def test_a_linker_is_always_glue_and_only_it():
         assert calls(twin) == []
     finally:
         _LINKERS.pop(lk_glued.__qualname__)
+
+
+_INNER_MODULE = """
+import numba as nb
+from fomas._jit import inner
+
+@inner
+def lz_callee(x, k):
+    if k < 0:
+        raise ValueError("negative k")
+    if k == 7:
+        print("seven", x)
+    return x * 2.0 + k
+
+@nb.njit(cache=True)
+def lz_top(x, k):
+    return lz_callee(x, k) + 1.0
+"""
+
+_TWIN_MODULE = """
+import numba as nb
+import lzmod
+
+@nb.njit
+def lz_callee(x, k):  # the inner function's name, in another module, calling it
+    return lzmod.lz_callee(x, k) - 1.0
+"""
+
+_INNER_RUN = """
+import sys
+sys.path.insert(0, sys.argv[1])
+import lzmod, lztwin
+out = [lzmod.lz_top(1.5, 3), lzmod.lz_top(1.5, 7), lztwin.lz_callee(1.5, 3)]
+try:
+    lzmod.lz_top(1.0, -2)
+except ValueError as e:
+    out.append(str(e))
+libs = [cr.library for cr in lzmod.lz_callee.overloads.values()]
+print(out, [getattr(lib, "_compiled_object", None) is None for lib in libs])
+"""
+
+
+def test_an_inner_function_has_no_machine_code_and_works_in_its_callers(tmp_path):
+    """An :func:`~fomas._jit.inner` function's library stops at LLVM's IR (no machine
+    code of its own: its caller's holds it), yet its caller computes, prints and raises
+    through it, compiled and then loaded from the cache in a new process; a function of
+    its name in another module that calls it is compiled as any other."""
+    import subprocess
+
+    (tmp_path / "lzmod.py").write_text(_INNER_MODULE)
+    (tmp_path / "lztwin.py").write_text(_TWIN_MODULE)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    for run in range(2):  # compiled, then from the cache (for the other module's call)
+        r = subprocess.run(
+            [sys.executable, "-c", _INNER_RUN, str(tmp_path)],
+            env=env, capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr[-2000:]
+        lines = r.stdout.strip().splitlines()
+        assert lines[0] == "seven 1.5"
+        # the callee's library has no object code, compiled or loaded (its IR)
+        assert lines[-1] == "[7.0, 11.0, 5.0, 'negative k'] [True]", run

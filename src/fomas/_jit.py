@@ -112,18 +112,36 @@ _GLUE: set[str] = set()
 _LINKERS: dict[str, set[str]] = {}
 
 
-def _is_linker(library) -> bool:
-    """Whether a code library is a :func:`linker`'s (its name, then its own code's
-    mangled name: a function of another module of the same name is not)."""
-    prefixes = _LINKERS.get(library.name)
+#: The :func:`inner` functions, as :data:`_LINKERS`: their libraries get no machine code.
+_INNER: dict[str, set[str]] = {}
+#: The inner functions' environments (numba's, by their symbols' names): set in each
+#: library that links them in, once it is in the JIT engine.
+_ENVS: dict[str, Any] = {}
+
+
+def _register(table: dict[str, set[str]], fn) -> None:
+    """Enter the compiled function ``fn`` in ``table`` (its qualified name, then the
+    prefix of its mangled names: ``_ZN`` and its module's path and name)."""
+    try:
+        from numba.core.itanium_mangler import mangle_identifier
+    except ImportError:  # pragma: no cover - another numba: compiled as any other
+        return
+    py = getattr(fn, "py_func", fn)  # the function itself under NUMBA_DISABLE_JIT
+    ident = mangle_identifier(f"{py.__module__}.{py.__qualname__}")  # N...E
+    table.setdefault(py.__qualname__, set()).add("_Z" + ident[:-1])
+
+
+def _is_in(library, table: dict[str, set[str]]) -> bool:
+    """Whether a code library is that of a function in ``table`` (:data:`_LINKERS`,
+    :data:`_INNER`): its name, then its own function's mangled name (a function of the
+    same name in another module is not). Its own function is the first its module
+    defines: the callees linked in come after it, and a caller of the same name that
+    links a function of the table is not that function."""
+    prefixes = table.get(library.name)
     if not prefixes:
         return False
-    return any(
-        fn.name.startswith(prefix)
-        for fn in library._final_module.functions
-        if not fn.is_declaration
-        for prefix in prefixes
-    )
+    own = next((fn.name for fn in library._final_module.functions if not fn.is_declaration), "")
+    return any(own.startswith(prefix) for prefix in prefixes)
 
 
 def _glue_without_final_passes() -> bool:
@@ -150,7 +168,7 @@ def _glue_without_final_passes() -> bool:
         return True
 
     def _optimize_final_module(self):
-        if self.name in _GLUE or _is_linker(self):
+        if self.name in _GLUE or _is_in(self, _LINKERS):
             return None
         return passes(self)
 
@@ -160,6 +178,70 @@ def _glue_without_final_passes() -> bool:
 
 
 _glue_without_final_passes()
+
+
+def _inner_without_machine_code() -> bool:
+    """Let the libraries of :func:`inner` functions stop at LLVM's IR (True where
+    installed).
+
+    Python never calls an inner function; its callers link its (optimized) IR into
+    their own module, and their machine code holds it. Numba still emits machine code
+    for every library it compiles, so the MPC law's solver was emitted once in its own
+    library, then again in each caller's up to the compiled block. Here an inner
+    function's library is finalized without being added to the JIT engine (no machine
+    code, no symbols), is cached as its IR (numba's "bitcode" kind, loaded for a caller
+    that links it) rather than as object code, and its environment (numba's, which
+    ``print`` needs) is set in each library that links it in, once that library is in
+    the engine (the symbol is not in the engine before). Where numba lacks these
+    internals (another version), every library gets its machine code as before.
+    """
+    try:
+        from numba.core.codegen import CPUCodeLibrary, JITCPUCodegen
+
+        final = CPUCodeLibrary._finalize_final_module
+        serialize = CPUCodeLibrary.serialize_using_object_code
+        set_env = JITCPUCodegen.set_env
+        CPUCodeLibrary._finalize_dynamic_globals  # noqa: B018 - used below
+        CPUCodeLibrary._verify_declare_only_symbols  # noqa: B018
+    except (ImportError, AttributeError):  # pragma: no cover - another numba
+        return False
+    if getattr(final, "_fomas", False):
+        return True
+
+    def _finalize_final_module(self):
+        if _is_in(self, _INNER):
+            self._finalize_dynamic_globals()
+            self._verify_declare_only_symbols()
+            self._finalized = True
+            return
+        final(self)
+        engine = self._codegen._engine
+        for env_name, env in _ENVS.items():  # an inner callee's, linked in here
+            if engine.get_global_value_address(env_name):
+                set_env(self._codegen, env_name, env)
+
+    def serialize_using_object_code(self):
+        if _is_in(self, _INNER):
+            return self.serialize_using_bitcode()
+        return serialize(self)
+
+    def _set_env(self, env_name, env):
+        # the address, not numba's table of symbols: an inner function's library loaded
+        # from an older cache entry (its object code) enters its symbols in the table
+        # without adding its code to the engine
+        if self._engine.get_global_value_address(env_name):
+            set_env(self, env_name, env)
+        else:
+            _ENVS[env_name] = env  # an inner function's: set where a caller links it
+
+    _finalize_final_module._fomas = True  # type: ignore[attr-defined]
+    CPUCodeLibrary._finalize_final_module = _finalize_final_module
+    CPUCodeLibrary.serialize_using_object_code = serialize_using_object_code
+    JITCPUCodegen.set_env = _set_env
+    return True
+
+
+_inner_without_machine_code()
 
 
 def compile_glue(fn, sig: tuple) -> None:
@@ -193,8 +275,11 @@ def driver(fn):
 def inner(fn):
     """:func:`driver` for compiled callers only (a decorator): without numba's
     C-Python wrapper (the block calls the composed step and rhs; Python never does), a
-    fifth of a driver's compile."""
-    return nb.njit(**{**NJIT, "inline": "never", "no_cpython_wrapper": True})(fn)
+    fifth of a driver's compile; and without machine code of its own (see
+    :func:`_inner_without_machine_code`): its callers link its code into theirs."""
+    fn = nb.njit(**{**NJIT, "inline": "never", "no_cpython_wrapper": True})(fn)
+    _register(_INNER, fn)
+    return fn
 
 
 def linker(fn):
@@ -206,11 +291,7 @@ def linker(fn):
     push): their code was optimized when they were compiled, its own function is
     optimized before linking, and each level of callers would otherwise run LLVM's
     module passes over all of it again."""
-    from numba.core.itanium_mangler import mangle_identifier
-
-    py = getattr(fn, "py_func", fn)  # the function itself under NUMBA_DISABLE_JIT
-    ident = mangle_identifier(f"{py.__module__}.{py.__qualname__}")  # N...E
-    _LINKERS.setdefault(py.__qualname__, set()).add("_Z" + ident[:-1])
+    _register(_LINKERS, fn)
     return fn
 
 
