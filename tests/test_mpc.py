@@ -289,9 +289,14 @@ def _minimax_program(seed, nx=12, nb=40, gamma=0.0):
     return g, b, lo, hi, H, c
 
 
-def _solve(g, b, lo, hi, H, c, iters=60):
-    from fomas.control.mpc import _ipm
+@numba.njit
+def _ipm(H, c, g, b, lo, hi, nb, z, lam, sl, dz, ds, dla, dsa, K, rhs, wr, iters):
+    """The law's interior-point solver, called from Python (the law's own is for
+    compiled callers only)."""
+    return mpc._ipm(H, c, g, b, lo, hi, nb, z, lam, sl, dz, ds, dla, dsa, K, rhs, wr, iters)
 
+
+def _solve(g, b, lo, hi, H, c, iters=60):
     nb, nx = g.shape
     nz, rows = nx + 1, 2 * nb + 2 * nx
     z, w = np.zeros(nz), [np.zeros(rows) for _ in range(6)]

@@ -103,7 +103,7 @@ import numpy as np
 from numba.extending import overload
 
 from fomas._checks import finite_array
-from fomas._jit import OVERLOAD, driver, inner, kernel, linker
+from fomas._jit import OVERLOAD, inner, kernel, linker
 from fomas.control.laws import Law, no_rates
 from fomas.errors import InputError
 from fomas.parts import Context
@@ -565,7 +565,7 @@ def _rows_t(g, nb, nx, w, sign, out):
         out[a] += sign * (w[2 * nb + a] - w[2 * nb + nx + a])
 
 
-@driver
+@inner
 def _ipm(H, c, g, b, lo, hi, nb, z, lam, sl, dz, ds, dla, dsa, K, rhs, wr, iters):
     """The minimax program ``min 1/2 z^T H z + c^T z`` over ``z = (x, s)`` subject to
     ``|g_j x + b_j| <= s`` (``j < nb``) and ``lo <= x <= hi`` (infinite bounds: no row):
