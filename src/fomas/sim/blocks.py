@@ -255,6 +255,10 @@ class Blocks:
                 AFTER_PECE.pop(0)()
             if self.ahead is not None:  # the forked process compiles the step meanwhile
                 self._compile_drivers(None, _drivers(block.fn)[1])
+                # and, while it still does, the events' decoding the run's end needs
+                from fomas.results import unpack_events
+
+                unpack_events([run.n_steps], [np.packbits(np.zeros(R * N, bool))], R, N)
         except BaseException:
             self.stop()
             raise
