@@ -149,7 +149,8 @@ def _stored(kind: str, args: tuple[float, ...], build) -> SOEKernel:
     except OSError:
         return build()
     try:
-        with np.load(path) as z:
+        # the file opened here: numpy leaves it open when the archive is damaged
+        with open(path, "rb") as fh, np.load(fh) as z:
             rates, weights, meta = z["rates"], z["weights"], z["meta"]
         if rates.dtype == weights.dtype == meta.dtype == np.float64 and meta.shape == (4,):
             rates.setflags(write=False)
