@@ -110,8 +110,6 @@ _GLUE: set[str] = set()
 #: library by its qualified name), each with the mangled-name prefixes of the linkers
 #: of that name (their modules' paths in them).
 _LINKERS: dict[str, set[str]] = {}
-
-
 #: The :func:`inner` functions, as :data:`_LINKERS`: their libraries get no machine code.
 _INNER: dict[str, set[str]] = {}
 #: The inner functions' environments (numba's, by their symbols' names): set in each
