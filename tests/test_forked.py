@@ -11,7 +11,7 @@ import warnings
 
 import pytest
 
-from fomas._forked import Forked, can_fork
+from fomas._forked import Forked, can_fork, fork_map
 from fomas.errors import ConfigError, FomasWarning
 
 pytestmark = pytest.mark.skipif(
@@ -102,6 +102,65 @@ def test_nothing_is_forked_where_it_is_not_safe_or_not_wanted(monkeypatch):
     assert Forked.start(lambda: 1) is None
 
 
+def test_fork_map_gives_the_serial_list_half_of_it_computed_there(monkeypatch):
+    parent = os.getpid()
+    got = fork_map(lambda x: (x * x, os.getpid()), range(7))
+    assert [v for v, _ in got] == [x * x for x in range(7)]  # in the items' order
+    assert [pid == parent for _, pid in got] == [True, False] * 3 + [True]
+    assert fork_map(lambda x: (x, os.getpid()), [5]) == [(5, parent)]  # one item: here
+    assert fork_map(str, []) == []
+    monkeypatch.setenv("FOMAS_FORK", "0")  # nothing forked: all here, the same values
+    assert fork_map(lambda x: (x * x, os.getpid()), range(7)) == [(x * x, parent) for x in range(7)]
+
+
+def test_fork_map_raises_the_error_of_either_half_and_leaves_no_process():
+    def fails_at_3(x):
+        if x == 3:  # an odd item: computed in the forked process
+            raise ConfigError(f"item {x} refused")
+        return x
+
+    with pytest.raises(ConfigError, match="item 3 refused"):
+        fork_map(fails_at_3, range(6))
+    kids = f"/proc/{os.getpid()}/task/{os.getpid()}/children"
+
+    def slow_odd_fails_even(x):
+        if x % 2:
+            time.sleep(60)  # the forked half would take a minute
+        raise ValueError("here first")
+
+    t = time.monotonic()
+    with pytest.raises(ValueError, match="here first"):
+        fork_map(slow_odd_fails_even, range(4))
+    assert time.monotonic() - t < 10  # the forked half was stopped, not waited for
+    if os.path.exists(kids):
+        with open(kids) as fh:
+            assert fh.read().split() == []  # and reaped
+
+
+def test_the_bound_is_the_same_with_its_programs_forked(monkeypatch):
+    import numpy as np
+
+    from fomas.bound import bound_claims, reach
+    from fomas.scenario import load
+
+    sc = load("example2").with_overrides([
+        "simulation.t_end=2", "simulation.h=0.01", "noise.sigma=0",
+        "network.followers=4", "network.leaders=2", 'trigger={ kind = "periodic" }',
+    ])  # fmt: skip
+
+    def bound():
+        b = reach(sc, t0=1.0, grid_h=0.1, noise=False)
+        claims = bound_claims(b, within=1.0, settle_by=1.2)
+        return b.bounds, b.swarm_mean_bound, b.hull_bounds, [c["measured"] for c in claims]
+
+    forked = bound()
+    monkeypatch.setenv("FOMAS_FORK", "0")
+    serial = bound()
+    for a, b in zip(forked[:3], serial[:3], strict=True):
+        np.testing.assert_array_equal(a, b)  # the same bits
+    assert forked[3] == serial[3]
+
+
 def test_compare_computes_the_bound_beside_its_rows_with_the_same_document(tmp_path, monkeypatch):
     """``fomas compare`` forks the bound while its rows run: the same compare.json (rows,
     gaps and the bound's figures) as with the bound computed after the rows."""
@@ -121,7 +180,8 @@ def test_compare_computes_the_bound_beside_its_rows_with_the_same_document(tmp_p
     assert started == [True]
     monkeypatch.setenv("FOMAS_FORK", "0")
     assert main([*args, "--out", str(tmp_path / "b")]) == 0
-    assert started == [True, False]
+    # nothing forked: the bound computed here, its programs too (fomas._forked.fork_map)
+    assert len(started) > 1 and not any(started[1:])
     a, b = (json.loads((tmp_path / d / "compare.json").read_text()) for d in "ab")
     assert a["bound"]["followers"] == b["bound"]["followers"]
     assert a == b
@@ -137,6 +197,18 @@ def test_a_ctrl_c_during_compare_leaves_no_process_behind(tmp_path):
            "--quiet", "--set", "simulation.t_end=4"]  # fmt: skip
     rc, err, kids = interrupt_after_fork(cmd, cwd=tmp_path, settle=0.5)
     assert kids, "compare forked nothing"
+    assert_stopped_cleanly(rc, err, kids, out)
+
+
+def test_a_ctrl_c_during_the_bounds_programs_leaves_no_process_behind(tmp_path):
+    """Ctrl-C while ``fomas bound`` solves its programs in two processes: exit 130, no
+    JSON file, and the forked process gone."""
+    from forking import assert_stopped_cleanly, interrupt_after_fork
+
+    out = tmp_path / "bound.json"
+    cmd = [sys.executable, "-m", "fomas.cli", "bound", "example2", "--json", str(out)]
+    rc, err, kids = interrupt_after_fork(cmd, cwd=tmp_path, settle=0.5)
+    assert kids, "bound forked nothing"
     assert_stopped_cleanly(rc, err, kids, out)
 
 

@@ -26,7 +26,9 @@ import warnings
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["HELPER_TIMEOUT_S", "Forked", "Warmer", "can_fork", "end_helper", "fork_helper"]
+__all__ = [
+    "HELPER_TIMEOUT_S", "Forked", "Warmer", "can_fork", "end_helper", "fork_helper", "fork_map",
+]  # fmt: skip
 
 #: The longest a command waits for one helper's work before it does the work itself.
 HELPER_TIMEOUT_S = 900.0
@@ -167,6 +169,25 @@ class Forked:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def fork_map(fn: Callable[[Any], Any], items) -> list:
+    """``[fn(x) for x in items]``, the odd-numbered items computed in a forked process
+    (:class:`Forked`) while this one computes the others: for independent jobs of about
+    the same cost (the bound's linear programs, one per follower). The values are in the
+    items' order and are those of the serial list (each job is computed whole in one
+    process or the other); serial where no process is forked or there are fewer than
+    two items, and the forked half computed here if its process gives no value."""
+    items = list(items)
+    job = Forked.start(lambda: [fn(x) for x in items[1::2]]) if len(items) > 1 else None
+    if job is None:
+        return [fn(x) for x in items]
+    with job:
+        even = [fn(x) for x in items[0::2]]
+        odd = job.result()
+    out: list = [None] * len(items)
+    out[0::2], out[1::2] = even, odd
+    return out
 
 
 class Warmer:

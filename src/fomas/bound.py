@@ -50,10 +50,12 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field, replace
+from functools import partial
 from typing import Any
 
 import numpy as np
 
+from fomas._forked import fork_map
 from fomas.errors import ConfigError, FomasWarning, InputError
 
 __all__ = ["DEFAULT_GRID_H", "Reach", "annotate", "bound_claims", "check_window", "reach"]
@@ -511,8 +513,7 @@ def _swarm(
         lam = np.where(lam < 1e-12, 0.0, lam)
         lam /= lam.sum()
         val = 0.0
-        for i in range(N):
-            v, prof = _weighted(P, i, lam)
+        for i, (v, prof) in enumerate(fork_map(partial(_weighted, P, lam=lam), range(N))):
             val += v / N
             cols[i].append(prof)
         if val > lower:
@@ -559,7 +560,7 @@ def _swarm_bounds(P: _Problem, sols: list | None = None) -> tuple[float, float]:
         z = _swarm_direct(P)
         return z, z
     if sols is None:
-        sols = [_follower(P, i) for i in range(P.e_free.shape[1])]
+        sols = fork_map(lambda i: _follower(P, i), range(P.e_free.shape[1]))
     return _swarm(P, sols)
 
 
@@ -719,10 +720,10 @@ def reach(
     h = float(sc.data["simulation"]["h"])
     P = _problem(sc, float(t0), gh, realization, grid_point)
     N = P.e_free.shape[1]
-    sols = [_follower(P, i) for i in range(N)]
+    sols = fork_map(lambda i: _follower(P, i), range(N))
     bounds = np.array([max(0.0, s) for s, _, _ in sols])
     zs, reached = _swarm_bounds(P, sols) if swarm else (None, None)
-    hb = np.array([_hull(P, i) for i in range(N)]) if hull else None
+    hb = np.array(fork_map(lambda i: _hull(P, i), range(N))) if hull else None
     nf = None
     if noise:
         from fomas.floor import noise_floor
@@ -841,7 +842,7 @@ def bound_claims(
     # table 2: every follower settles into the band by settle_by
     if b.t0 - 1e-9 <= settle_by <= b.t_end:
         keep = window(settle_by)
-        late = np.array([_window_bound(P, i, keep) for i in range(P.e_free.shape[1])])
+        late = np.array(fork_map(lambda i: _window_bound(P, i, keep), range(P.e_free.shape[1])))
         k = int((late > band).sum())
         N = late.size
         yes = bool((late * math.sqrt(P.e_free.shape[2]) <= band).all())
