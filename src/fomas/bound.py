@@ -396,6 +396,14 @@ def _bounds(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return b
 
 
+#: HiGHS's options for a follower's minimax program (:func:`_follower`): its presolve
+#: finds nothing to remove in that dense program and costs a fifth of its time (the same
+#: simplex iterations, the same solution and duals to the bit, measured on Example 2's
+#: 18 followers). The swarm's weighted programs keep it: there another optimal vertex
+#: moved the certified swarm bound in its ninth digit.
+_DENSE = {"presolve": False}
+
+
 def _linprog(c, A_ub, b_ub, bounds, A_eq=None, b_eq=None):
     from scipy.optimize import linprog
 
@@ -424,6 +432,7 @@ def _follower(P: _Problem, i: int) -> tuple[float, np.ndarray, np.ndarray]:
         c, A_ub=np.vstack([np.hstack([Gs, ones]), np.hstack([-Gs, ones])]),
         b_ub=np.concatenate([-es, es]),
         bounds=[*map(tuple, _bounds(P.lo[i], P.hi[i])), (0.0, None)], method="highs",
+        options=_DENSE,
     )  # fmt: skip
     if sol.status != 0:
         raise RuntimeError(f"the bound's linear program failed for follower {i}: {sol.message}")
