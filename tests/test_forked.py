@@ -140,9 +140,12 @@ def test_fork_map_raises_the_error_of_either_half_and_leaves_no_process():
 def test_the_bound_is_the_same_with_its_programs_forked(monkeypatch):
     import numpy as np
 
+    import fomas.bound
     from fomas.bound import bound_claims, reach
     from fomas.scenario import load
 
+    # the swarm's bound by its duality rounds (Example 2's size), not as one program
+    monkeypatch.setattr(fomas.bound, "DIRECT_NNZ", 0)
     sc = load("example2").with_overrides([
         "simulation.t_end=2", "simulation.h=0.01", "noise.sigma=0",
         "network.followers=4", "network.leaders=2", 'trigger={ kind = "periodic" }',
@@ -181,7 +184,8 @@ def test_compare_computes_the_bound_beside_its_rows_with_the_same_document(tmp_p
     monkeypatch.setenv("FOMAS_FORK", "0")
     assert main([*args, "--out", str(tmp_path / "b")]) == 0
     # nothing forked: the bound computed here, its programs too (fomas._forked.fork_map)
-    assert len(started) > 1 and not any(started[1:])
+    assert len(started) > 1
+    assert not any(started[1:])
     a, b = (json.loads((tmp_path / d / "compare.json").read_text()) for d in "ab")
     assert a["bound"]["followers"] == b["bound"]["followers"]
     assert a == b
