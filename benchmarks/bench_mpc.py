@@ -49,6 +49,7 @@ import time
 
 import numpy as np
 
+from fomas._forked import fork_map
 from fomas.bound import _bounds, _follower, _sub, reach, window_errors
 from fomas.scenario import load
 from fomas.scenario.run import run
@@ -144,7 +145,8 @@ def measure(label: str, base: list[str]) -> None:
     P = b.problem
     times = P.out_steps * P.h
     keep15 = times >= 15.0 - 1e-9
-    b15 = np.array([_follower(_sub(P, keep15), i)[0] for i in range(len(b.bounds))])
+    sub = _sub(P, keep15)  # the late window's programs on both cores, as fomas bound's
+    b15 = np.array(fork_map(lambda i: _follower(sub, i)[0], range(len(b.bounds))))
     print(f"\n== Example 2, {label} (bound: {time.perf_counter() - t:.1f} s)")
     print(f"bound: mean {b.bounds.mean():.4f} on [5, 20] s, {b15.mean():.4f} on [15, 20] s")
     if b.noise is not None:  # what the noise the delay leaves unanswered costs any law
