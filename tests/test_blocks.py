@@ -395,43 +395,50 @@ def test_a_ctrl_c_while_the_drivers_compile_ahead_leaves_no_process(tmp_path):
     assert_stopped_cleanly(rc, err, kids, out)
 
 
-def test_a_glue_function_keeps_its_callees_code_and_its_results():
-    """``compile_glue`` skips LLVM's module passes over the final module only: the glue
-    still calls its callee (it is not inlined again, as numba's final passes would) and
-    computes what the usual compile does; a function compiled the usual way meanwhile is
+def test_a_linker_called_from_python_keeps_its_callees_code_and_its_results():
+    """A :func:`~fomas._jit.linker` with numba's C-Python wrapper (the compiled block,
+    which the engine calls from Python) skips LLVM's module passes over its final module
+    only: it still calls its callee (not inlined again, as numba's final passes would)
+    and computes what the usual compile does; the same loop compiled the usual way is
     optimized as always."""
     import numba as nb
 
-    from fomas._jit import _GLUE, compile_glue
+    from fomas._jit import _LINKERS, linker
 
-    def make():
-        @nb.njit(no_cfunc_wrapper=True)
-        def callee(x, k):
-            return x * 3.0 + k
+    @nb.njit(no_cfunc_wrapper=True)
+    def callee(x, k):
+        return x * 3.0 + k
 
-        @nb.njit(no_cfunc_wrapper=True)
-        def glue_loop(x, n):
-            acc = 0.0
-            for k in range(n):
-                acc = callee(acc, k) * 0.5 + x
-            return acc
+    def glue_loop(x, n):
+        acc = 0.0
+        for k in range(n):
+            acc = callee(acc, k) * 0.5 + x
+        return acc
 
-        return glue_loop
+    def usual_loop(x, n):  # the same code, another name
+        acc = 0.0
+        for k in range(n):
+            acc = callee(acc, k) * 0.5 + x
+        return acc
 
     sig = (nb.float64, nb.int64)
-    usual, glued = make(), make()
-    usual.compile(sig)
-    compile_glue(glued, sig)
-    assert not _GLUE
+    glued = linker(nb.njit(no_cfunc_wrapper=True)(glue_loop))
+    usual = nb.njit(no_cfunc_wrapper=True)(usual_loop)
+    try:
+        usual.compile(sig)
+        glued.compile(sig)
 
-    def calls(f):  # the glue's calls of the callee (numba's mangled name holds "6callee")
-        ir = f.inspect_llvm(sig)
-        return [ln for ln in ir.splitlines() if " call " in ln and "6callee" in ln]
+        def calls(f):  # the loop's calls of the callee (numba's mangled name holds "6callee")
+            ir = f.inspect_llvm(sig)
+            return [ln for ln in ir.splitlines() if " call " in ln and "6callee" in ln]
 
-    assert calls(usual) == []  # the usual final passes inline the callee
-    assert len(calls(glued)) >= 1  # the glue still calls it
-    for x, n in [(0.1, 5), (-2.5, 17), (1e300, 3)]:
-        assert usual(x, n) == glued(x, n)
+        assert calls(usual) == []  # the usual final passes inline the callee
+        assert len(calls(glued)) >= 1  # the linker still calls it
+        for x, n in [(0.1, 5), (-2.5, 17), (1e300, 3)]:
+            assert usual(x, n) == glued(x, n)  # from Python, through its wrapper
+    finally:
+        _LINKERS.pop(glue_loop.__qualname__)
+    assert glue_loop.__qualname__ not in _LINKERS
 
 
 def test_a_linker_is_always_glue_and_only_it():

@@ -21,7 +21,6 @@ __all__ = [
     "NJIT_ALLOC",
     "OVERLOAD",
     "Bound",
-    "compile_glue",
     "driver",
     "inner",
     "kernel",
@@ -104,8 +103,6 @@ def _load_cached_without_registries() -> bool:
 
 _load_cached_without_registries()
 
-#: Names of the functions being compiled as glue (see :func:`compile_glue`).
-_GLUE: set[str] = set()
 #: The :func:`linker` functions: their libraries' names (numba names a function's
 #: library by its qualified name), each with the mangled-name prefixes of the linkers
 #: of that name (their modules' paths in them).
@@ -143,8 +140,8 @@ def _is_in(library, table: dict[str, set[str]]) -> bool:
 
 
 def _glue_without_final_passes() -> bool:
-    """Let :func:`compile_glue` skip the module passes of a glue function's final
-    module (True where installed).
+    """Let a :func:`linker`'s library skip the module passes of its final module (True
+    where installed).
 
     Once numba has linked a function's callees into its final module, it runs LLVM's
     whole module pipeline over all of it again, the callees' code included, which was
@@ -166,7 +163,7 @@ def _glue_without_final_passes() -> bool:
         return True
 
     def _optimize_final_module(self):
-        if self.name in _GLUE or _is_in(self, _LINKERS):
+        if _is_in(self, _LINKERS):
             return None
         return passes(self)
 
@@ -242,19 +239,6 @@ def _inner_without_machine_code() -> bool:
 _inner_without_machine_code()
 
 
-def compile_glue(fn, sig: tuple) -> None:
-    """``fn.compile(sig)`` without LLVM's module passes over its final module, where
-    its callees are linked in (see :func:`_glue_without_final_passes`): for a function
-    whose work is in the compiled functions it calls. A callee compiled meanwhile (not
-    yet cached) is optimized as always; only ``fn``'s own (qualified) name is skipped."""
-    name = fn.py_func.__qualname__  # the name numba gives the function's library
-    _GLUE.add(name)
-    try:
-        fn.compile(sig)
-    finally:
-        _GLUE.discard(name)
-
-
 def kernel(fn):
     """``numba.njit`` with :data:`NJIT` (a decorator)."""
     return nb.njit(**NJIT)(fn)
@@ -288,7 +272,8 @@ def linker(fn):
     functions of their own (the MPC law's update, PECE's step around the history's
     push): their code was optimized when they were compiled, its own function is
     optimized before linking, and each level of callers would otherwise run LLVM's
-    module passes over all of it again."""
+    module passes over all of it again. The compiled block is one too
+    (:func:`fomas.compose.compose_block`)."""
     _register(_LINKERS, fn)
     return fn
 
@@ -365,10 +350,8 @@ class Bound:
     caller guarantees the types: C-contiguous arrays of the first call's dtypes and ranks.
     """
 
-    def __init__(self, fn: Callable[..., Any], glue: bool = False) -> None:
+    def __init__(self, fn: Callable[..., Any]) -> None:
         self.fn = fn
-        #: Compiled with :func:`compile_glue` (a loop around compiled callees).
-        self.glue = glue
         self.call = self._first
 
     def _first(self, *args: Any) -> Any:
@@ -389,7 +372,4 @@ class Bound:
         return self.call
 
     def _compile(self, sig: tuple, args: tuple) -> None:
-        if self.glue:
-            compile_glue(self.fn, sig)
-        else:
-            self.fn.compile(sig)
+        self.fn.compile(sig)

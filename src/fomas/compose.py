@@ -269,8 +269,11 @@ def compose_block(bindings: Mapping[str, Callable[..., Any]]) -> Callable:
     >>> compose_block(names).py_func.__name__
     'block'
     """
+    from fomas._jit import linker
     from fomas.fractional.methods.pece import correct_step, predict_step
 
     step, rhs = compose(bindings, inner=True)
     names = {"step": step, "rhs": rhs, "predict_step": predict_step, "correct_step": correct_step}
-    return _module("block", names).block
+    # a linker (fomas._jit.linker): a loop around compiled callees, whose final module
+    # is not optimized again once they are linked in
+    return linker(_module("block", names).block)

@@ -375,7 +375,7 @@ class Run:
         from fomas.compose import compose_block
         from fomas.sim.blocks import Blocks
 
-        blocks = Blocks(self, Bound(compose_block(self._bind), glue=True), rec)
+        blocks = Blocks(self, Bound(compose_block(self._bind)), rec)
         nstep, n_steps = 0, self.n_steps
         next_progress = _time.perf_counter() + 0.5
         try:
