@@ -68,6 +68,25 @@ def test_the_swarm_bound_split_by_duality_brackets_the_whole_program(short):
     lower, reached = fb._swarm(P, sols)
     assert lower <= b.swarm_mean_bound * (1 + 1e-7)
     assert reached >= b.swarm_mean_bound * (1 - 1e-7)
+    # its budget is a count of programs, not a clock: no round after the first when it
+    # holds fewer than one round's programs, and the first round's figures still bracket
+    calls = []
+    weighted = fb._weighted
+
+    def counted(*args, **kw):
+        calls.append(1)
+        return weighted(*args, **kw)
+
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(fb, "_weighted", counted)
+        m.setenv("FOMAS_FORK", "0")  # every program counted in this process
+        first = fb._swarm(P, sols, rtol=0.0, max_solves=b.bounds.size - 1)
+        assert len(calls) == b.bounds.size
+        calls.clear()
+        more = fb._swarm(P, sols, rtol=0.0, max_iter=2, max_solves=10**6)
+        assert len(calls) == 3 * b.bounds.size
+    assert first[0] <= b.swarm_mean_bound * (1 + 1e-7) <= first[1] * (1 + 2e-7)
+    assert first[0] <= more[0] <= b.swarm_mean_bound * (1 + 1e-7)
     assert b.hull_bounds.shape == b.bounds.shape
     assert (b.hull_bounds >= 0).all()
 

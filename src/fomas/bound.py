@@ -490,11 +490,13 @@ def _master(cols: list[list[np.ndarray]]) -> tuple[float, np.ndarray]:
 
 
 def _swarm(
-    P: _Problem, sols: list, rtol: float = 0.005, max_iter: int = 8, time_limit: float = 20.0
+    P: _Problem, sols: list, rtol: float = 0.005, max_iter: int = 8, max_solves: int = 2400
 ) -> tuple[float, float]:
     """``min_w max_k mean_i ||e_i(t_k)||_inf``: a certified lower bound and the value an
-    input reaches, within ``rtol`` of each other unless ``max_iter`` rounds or
-    ``time_limit`` seconds ran out (both are valid whenever the loop stops).
+    input reaches, within ``rtol`` of each other unless ``max_iter`` rounds ran out, or
+    the rounds after the first would solve more than ``max_solves`` followers' programs
+    (both figures are valid whenever the loop stops). The budget is a count, not a
+    clock: the same scenario gives the same figures on any machine, however loaded.
 
     The followers' programs are coupled only through the time-wise mean, so Lagrangian
     duality splits them: for any time weights ``lam`` (``lam >= 0``, summing to 1),
@@ -512,10 +514,8 @@ def _swarm(
     lam = np.mean([lam for _, _, lam in sols], axis=0)
     lower, best = 0.0, lam
     upper = float(np.mean([c[0] for c in cols], axis=0).max())
-    start = time.perf_counter()
-    for k in range(max_iter + 1):
-        if k and time.perf_counter() - start > time_limit:
-            break
+    rounds = min(max_iter, max_solves // max(N, 1))
+    for k in range(rounds + 1):
         if k:
             upper, dual = _master(cols)
             lam = 0.5 * dual + 0.5 * best
