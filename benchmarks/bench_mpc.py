@@ -14,8 +14,11 @@ program per follower). With the file's noise and delay, the noise floor
 file's noise alone, every law's model exact: the spread of each state's error after
 10 s; and the file's noise and delay alone with the true target, where the MPC and linear
 state feedback updated at every step are set side by side (the swarm's largest error on
-``[5, 20]`` and the final error, with the delay and without). Times are the runs' wall
-times on this machine.
+``[5, 20]`` and the final error, with the delay and without); and the file's noise alone
+with no delay, where linear state feedback's gains grow, with the saturation and
+without: the noise moves both states and the input reaches the position only through
+the velocity, so no gain takes both errors down. Times are the runs' wall times on this
+machine.
 
 The third row is the MPC law given the disturbance's frequency (``omega = 0.3``, the
 file's; its amplitude and phase, ``rho`` and the bias are learned), with finer blocks
@@ -216,6 +219,38 @@ def noise_and_delay() -> None:
             print(f"{name:34s} {tau:>6s} {window_errors(ds, 5.0).max():15.4f} {en[-1].mean():7.4f}")
 
 
+def noise_tradeoff() -> None:
+    """The file's noise alone, no delay, the true target: linear state feedback at every
+    step, its gains growing, with the saturation and without. The noise moves both
+    states, and the input reaches the position only through the velocity: a gain that
+    takes the position's error down takes the velocity's up."""
+    clean = [
+        "reference={ kind = 'ideal' }", "disturbance={ kind = 'none' }", "delay.tau=0",
+        "fault={ rho = { uniform = [1.0, 1.0] }, bias = { normal = [0.0, 0.0] } }",
+    ]  # fmt: skip
+    laws = {name: ROWS[name] for name in ("memory-aware MPC (sampled)",
+                                          "MPC, the lumped input's history")}  # fmt: skip
+    for c1, c2 in ((2.0, 2.0), (10.0, 10.0), (50.0, 20.0), (200.0, 50.0)):
+        laws[f"linear, C = [{c1:g}, {c2:g}], every step"] = [
+            f"controller={{ law = 'plain', K = 1.0, C = [[{c1}, {c2}]] }}",
+            "trigger={ kind = 'periodic', period = 0.001 }",
+        ]
+    print("\n== Example 2, the file's noise alone, no delay, true target: after 10 s")
+    print(f"{'law':34s} {'saturation':>10s} {'std e1':>7s} {'std e2':>7s} "
+          f"{'mean of followers max':>22s} {'swarm max':>10s}")  # fmt: skip
+    for name, sets in laws.items():
+        for sat in ([], ["saturation={}"]):
+            if sat and "MPC" in name:
+                continue  # the law plans inside the saturation it is given
+            ds, _ = run(load("example2").with_overrides([*clean, *sets, *sat]))
+            e = ds["e"].transpose("time", "follower", "state").values
+            late = e[ds["time"].values >= 10.0]
+            sd = late.std(axis=0).mean(axis=0)
+            peak = np.abs(late).max(axis=(0, 2))
+            print(f"{name:34s} {'none' if sat else '1.2':>10s} {sd[0]:7.4f} {sd[1]:7.4f} "
+                  f"{peak.mean():22.4f} {peak.max():10.4f}")  # fmt: skip
+
+
 def seeds(n: int) -> None:
     """Example 2 as in the file, seeds 1 to ``n``: the means over the seeds."""
     print(f"\n== Example 2 as in the file, seeds 1 to {n} (means over the seeds)")
@@ -243,6 +278,7 @@ def main() -> None:
     print("        with fewer events than periodic (18 followers x 20001 steps)")
     noise_floor()
     noise_and_delay()
+    noise_tradeoff()
     seeds(args.seeds)
 
 
