@@ -119,9 +119,10 @@ def joint_gap(P, bounds5, keep15, r5: float) -> np.ndarray:
     input paths whose max error on the whole window is at most ``r5`` times its bound."""
     from scipy.optimize import linprog
 
-    out = []
-    for i, b5 in enumerate(bounds5):
-        b15 = _follower(_sub(P, keep15), i)[0]
+    sub = _sub(P, keep15)
+
+    def follower(i: int) -> float:
+        b5, b15 = bounds5[i], _follower(sub, i)[0]
         ef, G = P.e_free[:, i], P.G(i)
         K, n, J = G.shape
         Gs, es = G.reshape(-1, J), ef.ravel()
@@ -137,8 +138,9 @@ def joint_gap(P, bounds5, keep15, r5: float) -> np.ndarray:
         c[-1] = 1.0
         bnds = [*map(tuple, _bounds(P.lo[i], P.hi[i])), (0.0, None)]
         sol = linprog(c, A_ub=A, b_ub=b, bounds=bnds, method="highs")
-        out.append(sol.x[-1] / b15 if sol.status == 0 and b15 > 0 else np.inf)
-    return np.asarray(out)
+        return sol.x[-1] / b15 if sol.status == 0 and b15 > 0 else np.inf
+
+    return np.asarray(fork_map(follower, range(len(bounds5))))  # both cores, as fomas bound
 
 
 def measure(label: str, base: list[str]) -> None:
