@@ -234,6 +234,53 @@ def test_progress_is_richs_bar_on_a_terminal_and_nothing_elsewhere():
     assert left.progress is None
 
 
+def test_a_terminal_is_told_once_when_the_kernels_compile_and_a_log_never():
+    import io
+    import os
+
+    import numba
+
+    from fomas.cli import COMPILE_NOTE, _compile_note
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    def fresh():  # a function numba has never compiled (no disk cache)
+        return numba.njit(lambda x: x + 1.0)
+
+    tty = Tty()
+    with _compile_note(False, tty):
+        assert fresh()(1.0) == 2.0
+        assert fresh()(2.0) == 3.0  # a second compile: said once
+    assert tty.getvalue() == COMPILE_NOTE + "\n"
+    with _compile_note(False, tty):
+        f = fresh()
+        f(1.0)
+        tty.truncate(0)
+        tty.seek(0)
+    with _compile_note(False, tty):
+        f(2.0)  # compiled already: nothing compiles, nothing is said
+    assert tty.getvalue() == ""
+    for quiet, stream in ((True, Tty()), (False, io.StringIO())):
+        with _compile_note(quiet, stream):
+            fresh()(1.0)
+        assert stream.getvalue() == ""
+    # a process forked inside it (one compiling ahead) says nothing
+    r, w = os.pipe()
+    tty = Tty()
+    with _compile_note(False, tty):
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover - the child's side
+            fresh()(1.0)
+            os.write(w, tty.getvalue().encode() or b"-")
+            os._exit(0)
+        os.waitpid(pid, 0)
+    assert os.read(r, 4096) == b"-"
+    os.close(r)
+    os.close(w)
+
+
 def test_results_as_compressed_netcdf4(tmp_path):
     import numpy as np
     import xarray as xr

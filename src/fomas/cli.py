@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import re
 import sys
 import warnings
@@ -198,10 +199,11 @@ def _run(args, figures) -> int:
             from fomas.results import _dataset_of, _dataset_parts, _frame_of, _nc3_of
             from fomas.scenario.run import simulated
 
-            res, _, extra, label = simulated(
-                sc, swarm=sw, progress=_progress(args.quiet), realization=args.realization,
-                grid_point=args.grid_point,
-            )  # fmt: skip
+            with _compile_note(args.quiet):
+                res, _, extra, label = simulated(
+                    sc, swarm=sw, progress=_progress(args.quiet), realization=args.realization,
+                    grid_point=args.grid_point,
+                )  # fmt: skip
             parts = _dataset_parts(res, sw, extra, sc, label, True)  # to_dataset's
             handed, frame = figures is None, None
             if not handed:  # drawn (from the arrays) while the results are written
@@ -414,7 +416,7 @@ def cmd_compare(args) -> int:
                     stage.on_discard(warm.stop)
 
             # forked once the first row's PECE kernels compiled (they inherit them), or now
-            with _after_first_pece(helpers, cold):
+            with _after_first_pece(helpers, cold), _compile_note(args.quiet):
                 for k, (name, var) in enumerate(variants.items()):
                     label = f"[{k + 1}/{len(variants)}] {name}"
                     if warm is not None:
@@ -457,6 +459,42 @@ def cmd_compare(args) -> int:
         print(f"wrote {out}/compare.csv, compare.md, compare.tex, compare.json, figures/")
     _maybe_report(args, out)
     return 0
+
+
+#: What a terminal is told when the command's process first compiles a kernel.
+COMPILE_NOTE = (
+    "compiling fomas's kernels for this combination of parts (once: they are cached on "
+    "disk, and later runs load them) ..."
+)
+
+
+@contextlib.contextmanager
+def _compile_note(quiet: bool, stream=None):
+    """On a terminal, unless ``quiet``: :data:`COMPILE_NOTE` once, when this process first
+    compiles a kernel rather than loading it from the cache (the first run of a
+    combination of parts on a machine), so that the seconds before the first step are
+    not taken for a hang. A log (stderr not a terminal) gets nothing, as it gets no bar;
+    printing starts no thread, so the processes the run forks are forked as before."""
+    stream = stream if stream is not None else sys.stderr
+    if quiet or not getattr(stream, "isatty", lambda: False)():
+        yield
+        return
+    from numba.core import event
+
+    said: list[bool] = []
+    pid = os.getpid()  # not a process forked meanwhile (one compiling ahead inherits this)
+
+    class Note(event.Listener):
+        def on_start(self, ev) -> None:
+            if not said and os.getpid() == pid:
+                said.append(True)
+                print(COMPILE_NOTE, file=stream, flush=True)
+
+        def on_end(self, ev) -> None:
+            pass
+
+    with event.install_listener("numba:compile", Note()):
+        yield
 
 
 @contextlib.contextmanager
@@ -628,7 +666,8 @@ def cmd_bound(args) -> int:
     check_window(sc, args.t0, args.grid_h)  # before the swarm is built and warns
     with _live_warnings():
         sc.swarm()  # every part checked before any work
-        b = reach(sc, t0=args.t0, grid_h=args.grid_h, realization=args.realization)
+        with _compile_note(args.quiet):
+            b = reach(sc, t0=args.t0, grid_h=args.grid_h, realization=args.realization)
     claims = bound_claims(b)
     seed = int(sc.data["simulation"]["seed"])
     doc = {"written_by": "fomas bound", "scenario": sc.name, "seed": seed,
