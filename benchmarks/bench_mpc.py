@@ -40,7 +40,9 @@ interval by interval from the measurements, and its memory carried in the predic
 the ninth the same given the disturbance's frequency, its sinusoid fitted to that
 history over 20 s; the tenth the eighth told that the final error counts: the last
 0.2 s of the run weigh 4 times more in its largest error, the points after the run's
-end leave it, and points every 0.1 s watch up to the end. Last, since one
+end leave it, and points every 0.1 s watch up to the end. The eleventh is linear state
+feedback, ``u = -(e1 + 1.5 e2)`` (the plain law), the followers broadcasting every
+0.02 s as the MPC's do: what a law with no model of the plant reaches. Last, since one
 seed's errors are noisy, the proposed row, the MPC and the three history rows on seeds
 1 to N (``--seeds``, default 6), as in the file: the means over the seeds.
 """
@@ -104,6 +106,10 @@ ROWS = {
     ],
     "MPC, history, the run's end weighed": [
         f"controller={{ law = 'mpc', lumped = 'history', {END} }}",
+        "trigger={ kind = 'periodic', period = 0.02 }",
+    ],
+    "linear, C = [1, 1.5], every 0.02 s": [
+        "controller={ law = 'plain', K = 1.0, C = [[1.0, 1.5]] }",
         "trigger={ kind = 'periodic', period = 0.02 }",
     ],
 }  # fmt: skip
