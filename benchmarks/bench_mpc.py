@@ -17,8 +17,9 @@ state feedback updated at every step are set side by side (the swarm's largest e
 ``[5, 20]`` and the final error, with the delay and without); and the file's noise alone
 with no delay, where linear state feedback's gains grow, with the saturation and
 without: the noise moves both states and the input reaches the position only through
-the velocity, so no gain takes both errors down. Times are the runs' wall times on this
-machine.
+the velocity, so no gain takes both errors down; and Example 2 as in the file with the
+delay removed, where linear feedback can take gains the delay rules out. Times are the
+runs' wall times on this machine.
 
 The third row is the MPC law given the disturbance's frequency (``omega = 0.3``, the
 file's; its amplitude and phase, ``rho`` and the bias are learned), with finer blocks
@@ -259,6 +260,23 @@ def noise_tradeoff() -> None:
                   f"{peak.mean():22.4f} {peak.max():10.4f}")  # fmt: skip
 
 
+def delay_free() -> None:
+    """Example 2 as in the file with the delay removed: linear state feedback at high
+    gains, which the delay rules out (with it, ``C = [[5, 5]]`` comes to 0.50)."""
+    print("\n== Example 2 as in the file but no delay: linear state feedback, every 0.02 s")
+    print(f"{'law':34s} {'max 5-20':>9s} {'mean of followers max 5-20':>27s} {'final':>7s}")
+    for c in (5.0, 10.0, 20.0):
+        sets = [
+            f"controller={{ law = 'plain', K = 1.0, C = [[{c}, {c}]] }}",
+            "trigger={ kind = 'periodic', period = 0.02 }", "delay.tau=0",
+        ]  # fmt: skip
+        ds, _ = run(load("example2").with_overrides(sets))
+        e5 = window_errors(ds, 5.0)
+        en = np.linalg.norm(ds["e"].transpose("time", "follower", "state").values, axis=2)
+        print(f"{f'linear, C = [{c:g}, {c:g}]':34s} {e5.max():9.4f} {e5.mean():27.4f} "
+              f"{en[-1].mean():7.4f}")  # fmt: skip
+
+
 def seeds(n: int) -> None:
     """Example 2 as in the file, seeds 1 to ``n``: the means over the seeds."""
     print(f"\n== Example 2 as in the file, seeds 1 to {n} (means over the seeds)")
@@ -287,6 +305,7 @@ def main() -> None:
     noise_floor()
     noise_and_delay()
     noise_tradeoff()
+    delay_free()
     seeds(args.seeds)
 
 
