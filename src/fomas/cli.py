@@ -479,21 +479,32 @@ def _compile_note(quiet: bool, stream=None):
     if quiet or not getattr(stream, "isatty", lambda: False)():
         yield
         return
-    from numba.core import event
-
     said: list[bool] = []
     pid = os.getpid()  # not a process forked meanwhile (one compiling ahead inherits this)
 
-    class Note(event.Listener):
+    def note(_) -> None:
+        if not said and os.getpid() == pid:
+            said.append(True)
+            print(COMPILE_NOTE, file=stream, flush=True)
+
+    with _on_compile(note):
+        yield
+
+
+@contextlib.contextmanager
+def _on_compile(fn):
+    """``fn(dispatcher)`` each time numba starts compiling a function (not loading it
+    from its cache) while the ``with`` statement runs."""
+    from numba.core import event
+
+    class Listener(event.Listener):
         def on_start(self, ev) -> None:
-            if not said and os.getpid() == pid:
-                said.append(True)
-                print(COMPILE_NOTE, file=stream, flush=True)
+            fn(ev.data.get("dispatcher") if isinstance(ev.data, dict) else None)
 
         def on_end(self, ev) -> None:
             pass
 
-    with event.install_listener("numba:compile", Note()):
+    with event.install_listener("numba:compile", Listener()):
         yield
 
 
@@ -501,18 +512,8 @@ def _compile_note(quiet: bool, stream=None):
 def _compiles():
     """A list that holds one entry per function numba compiles (not loads from its
     cache) while the block runs."""
-    from numba.core import event
-
     seen: list[object] = []
-
-    class Seen(event.Listener):
-        def on_start(self, ev) -> None:
-            seen.append(ev.data.get("dispatcher") if isinstance(ev.data, dict) else None)
-
-        def on_end(self, ev) -> None:
-            pass
-
-    with event.install_listener("numba:compile", Seen()):
+    with _on_compile(seen.append):
         yield seen
 
 
