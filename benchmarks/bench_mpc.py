@@ -119,17 +119,21 @@ SEEDED = ("proposed (sliding mode, eq. 4)", "memory-aware MPC (sampled)",
           "MPC, the lumped input's history", "MPC, history, omega given",
           "MPC, history, the run's end weighed")  # fmt: skip
 QUIET = ["noise.sigma=0", "delay.tau=0"]
+#: the true target, no fault and no disturbance: what is left is the noise (and the delay)
+CLEAN = [
+    "reference={ kind = 'ideal' }", "disturbance={ kind = 'none' }",
+    "fault={ rho = { uniform = [1.0, 1.0] }, bias = { normal = [0.0, 0.0] } }",
+]  # fmt: skip
 
 
-def joint_gap(P, bounds5, keep15, r5: float) -> np.ndarray:
-    """Per follower: the smallest max error on the late window over its bound, among the
-    input paths whose max error on the whole window is at most ``r5`` times its bound."""
+def joint_gap(P, bounds5, bounds15, keep15, r5: float) -> np.ndarray:
+    """Per follower: the smallest max error on the late window (``keep15``) over its bound
+    there (``bounds15``), among the input paths whose max error on the whole window is at
+    most ``r5`` times its bound (``bounds5``)."""
     from scipy.optimize import linprog
 
-    sub = _sub(P, keep15)
-
     def follower(i: int) -> float:
-        b5, b15 = bounds5[i], _follower(sub, i)[0]
+        b5, b15 = bounds5[i], bounds15[i]
         ef, G = P.e_free[:, i], P.G(i)
         K, n, J = G.shape
         Gs, es = G.reshape(-1, J), ef.ravel()
@@ -180,7 +184,7 @@ def measure(label: str, base: list[str]) -> None:
               f"{e5.max():9.4f} {en[-1].mean():7.4f} {ds.sizes['event']:8d} "
               f"{wall:6.1f}s")  # fmt: skip
     if base == QUIET:
-        g = joint_gap(P, b.bounds, keep15, 1.3)
+        g = joint_gap(P, b.bounds, b15, keep15, 1.3)
         print(f"{'the whole run known (one LP)':34s} {'<= 1.3':>9s} {np.mean(g):10.3f}")
 
 
@@ -203,10 +207,6 @@ def noise_floor() -> None:
 
 def noise_and_delay() -> None:
     """The file's noise and delay alone, the true target: what simple laws reach there."""
-    clean = [
-        "reference={ kind = 'ideal' }", "disturbance={ kind = 'none' }",
-        "fault={ rho = { uniform = [1.0, 1.0] }, bias = { normal = [0.0, 0.0] } }",
-    ]  # fmt: skip
     every_step = "trigger={ kind = 'periodic', period = 0.001 }"
     laws = {
         "memory-aware MPC (sampled)": ROWS["memory-aware MPC (sampled)"],
@@ -222,7 +222,7 @@ def noise_and_delay() -> None:
     print(f"{'law':34s} {'delay':>6s} {'swarm max 5-20':>15s} {'final':>7s}")
     for name, sets in laws.items():
         for delay in ([], ["delay.tau=0"]):
-            ds, _ = run(load("example2").with_overrides([*clean, *sets, *delay]))
+            ds, _ = run(load("example2").with_overrides([*CLEAN, *sets, *delay]))
             en = np.linalg.norm(ds["e"].transpose("time", "follower", "state").values, axis=2)
             tau = "0" if delay else "0.25"
             print(f"{name:34s} {tau:>6s} {window_errors(ds, 5.0).max():15.4f} {en[-1].mean():7.4f}")
@@ -233,10 +233,7 @@ def noise_tradeoff() -> None:
     step, its gains growing, with the saturation and without. The noise moves both
     states, and the input reaches the position only through the velocity: a gain that
     takes the position's error down takes the velocity's up."""
-    clean = [
-        "reference={ kind = 'ideal' }", "disturbance={ kind = 'none' }", "delay.tau=0",
-        "fault={ rho = { uniform = [1.0, 1.0] }, bias = { normal = [0.0, 0.0] } }",
-    ]  # fmt: skip
+    clean = [*CLEAN, "delay.tau=0"]
     laws = {name: ROWS[name] for name in ("memory-aware MPC (sampled)",
                                           "MPC, the lumped input's history")}  # fmt: skip
     for c1, c2 in ((2.0, 2.0), (10.0, 10.0), (50.0, 20.0), (200.0, 50.0)):
