@@ -321,7 +321,7 @@ start = B.Ahead.start.__func__
 def spy(cls, blocks):
     ahead = start(cls, blocks)
     names = blocks.block.fn.py_func.__globals__
-    seen.append((ahead, names["step"], names["rhs"], blocks.block.fn))
+    seen.append((ahead, names["step"], names["rhs"]))
     return ahead
 B.Ahead.start = classmethod(spy)
 wait = B.Ahead.wait
@@ -332,23 +332,21 @@ def spy_wait(self):
 B.Ahead.wait = spy_wait
 ds, _ = run(load("platoon").with_overrides(["simulation.t_end=0.2", "noise.sigma=0.01"]))
 np.save(sys.argv[1], ds["x"].values)
-(ahead, step, rhs, block), = seen
+(ahead, step, rhs), = seen
 from fomas.fractional._kernels import push_single_block as noise
-parts = (step, rhs, noise, B._enter(block), block)
 print(json.dumps({
     "forked": ahead is not None, "codes": codes,
-    "hits": [sum(d.stats.cache_hits.values()) for d in parts],
-    "misses": [sum(d.stats.cache_misses.values()) for d in parts],
+    "hits": [sum(d.stats.cache_hits.values()) for d in (step, rhs, noise)],
+    "misses": [sum(d.stats.cache_misses.values()) for d in (step, rhs, noise)],
 }))
 """
 
 
 def test_on_a_cold_cache_the_block_loads_the_drivers_the_forked_process_compiled(tmp_path):
-    """With empty caches, the forked process compiles the plant noise's block push, the
-    composed step and then the block's entry from Python for the very types they are
-    called with, and this process the rhs after PECE's kernels and then the block: the
-    step, the noise push and the entry are found in the cache (a hit each, no miss), the
-    rhs and the block compiled (their one miss was their compile here), and the run
+    """With empty caches, the forked process compiles the plant noise's block push and
+    the composed step for the very types they are called with, and this process the rhs
+    after PECE's kernels: the step and the noise push are found in the cache (a hit
+    each, no miss) and the rhs compiled (its one miss was its compile here), and the run
     gives the bits of a run from a warm cache."""
     import json
     import os
@@ -369,11 +367,8 @@ def test_on_a_cold_cache_the_block_loads_the_drivers_the_forked_process_compiled
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout.strip().splitlines()[-1])
-    # the step, the plant noise's push and the entry from the forked process, the rhs
-    # and the block compiled here
-    assert got == {
-        "forked": True, "codes": [0], "hits": [1, 0, 1, 1, 0], "misses": [0, 1, 0, 0, 1]
-    }  # fmt: skip
+    # the step and the plant noise's push from the forked process, the rhs compiled here
+    assert got == {"forked": True, "codes": [0], "hits": [1, 0, 1], "misses": [0, 1, 0]}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", FomasWarning)
         ds, _ = run(load("platoon").with_overrides(["simulation.t_end=0.2", "noise.sigma=0.01"]))
@@ -398,56 +393,6 @@ def test_a_ctrl_c_while_the_drivers_compile_ahead_leaves_no_process(tmp_path):
     rc, err, kids = interrupt_after_fork(cmd, cwd=tmp_path, env=env)
     assert kids, "the compiling process never started"
     assert_stopped_cleanly(rc, err, kids, out)
-
-
-def _scaled_sum(x, t, n):
-    """A stand-in for the block: writes into ``x``, reads a tuple, returns three ints."""
-    done = 0
-    for i in range(n):
-        x[i] = x[i] * t.k + t.a[i]
-        done += 1
-    if n > x.size:
-        return n, 2, done
-    return n, 0, done
-
-
-def test_a_function_called_through_its_address_computes_what_its_source_does():
-    """A :func:`~fomas._jit.by_address` function (no C-Python wrapper, as the compiled
-    block) called from Python through :func:`~fomas._jit.call_at` with the address
-    :func:`~fomas._jit.address` gives for the arguments' types: the same results and
-    writes as the plain Python function, for each compiled type."""
-    from collections import namedtuple
-
-    import numba as nb
-
-    from fomas._jit import address, by_address, call_at
-
-    fn = by_address(_scaled_sum)
-    if not hasattr(fn, "compile"):
-        pytest.skip("numba is off")
-
-    @nb.njit
-    def caller(addr, x, t, n):
-        return call_at(addr, (x, t, n))
-
-    T = namedtuple("T", "a k")
-    for k in (2.0, 3):  # two types of `t`: two compiled functions, two addresses
-        t = T(np.arange(5.0), k)
-        x, ref = np.linspace(1, 2, 5), np.linspace(1, 2, 5)
-        addr = address(fn, (x, t, 4))
-        assert caller(addr, x, t, 4) == _scaled_sum(ref, t, 4) == (4, 0, 4)
-        np.testing.assert_array_equal(x, ref)
-    assert address(fn, (x, t, 4)) == addr  # compiled once per type
-
-
-def test_only_a_function_returning_three_integers_has_an_address_to_call():
-    from fomas._jit import address, by_address
-
-    fn = by_address(lambda x: (x, 1.5, x))
-    if not hasattr(fn, "compile"):
-        pytest.skip("numba is off")
-    with pytest.raises(TypeError, match=r"returns .*float64.*not UniTuple\(int64 x 3\)"):
-        address(fn, (np.int64(2),))
 
 
 def test_a_linker_called_from_python_keeps_its_callees_code_and_its_results():

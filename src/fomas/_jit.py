@@ -20,11 +20,7 @@ __all__ = [
     "NJIT",
     "NJIT_ALLOC",
     "OVERLOAD",
-    "TRIPLE",
     "Bound",
-    "address",
-    "by_address",
-    "call_at",
     "driver",
     "inner",
     "kernel",
@@ -266,83 +262,6 @@ def inner(fn):
     fn = nb.njit(**{**NJIT, "inline": "never", "no_cpython_wrapper": True})(fn)
     _register(_INNER, fn)
     return fn
-
-
-def by_address(fn):
-    """``numba.njit`` with :data:`NJIT`, never inlined and without numba's C-Python
-    wrapper, for a function Python calls through its address (a decorator): see
-    :func:`address` and :func:`call_at`.
-
-    The wrapper unboxes every argument from its Python object and keeps all of them live
-    up to the one call; LLVM's cost of that grows faster than the number of arguments. The
-    compiled block takes about a hundred arrays and fifty scalars in its tuples: its
-    wrapper was a third of its compile, on the critical path of a cold run. Its caller
-    through the address (:func:`fomas.sim.blocks.enter`) has the same wrapper, but
-    depends only on the arguments' types, so it compiles beside the block (in the
-    process forked to compile ahead), not after it.
-    """
-    return nb.njit(**{**NJIT, "inline": "never", "no_cpython_wrapper": True})(fn)
-
-
-#: The type of what a function called through :func:`call_at` returns: three integers.
-TRIPLE = nb.types.UniTuple(nb.types.int64, 3)
-
-
-def address(fn, args: tuple) -> int:
-    """The machine address of the compiled :func:`by_address` function ``fn`` for the types
-    of ``args`` (compiled, or loaded from the cache, first).
-
-    Raises
-    ------
-    TypeError
-        Where that compiled function does not return :data:`TRIPLE` (what
-        :func:`call_at` reads back).
-    """
-    sig = tuple(fn.typeof_pyval(a) for a in args)
-    if sig not in fn.overloads:
-        fn.compile(sig)
-    cres = fn.overloads[sig]
-    if cres.signature.return_type != TRIPLE:
-        raise TypeError(
-            f"{fn.py_func.__qualname__} returns {cres.signature.return_type}, "
-            f"not {TRIPLE}: it cannot be called through its address"
-        )
-    return cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name)
-
-
-def _call_at():
-    from numba.core import cgutils
-    from numba.extending import intrinsic
-
-    @intrinsic
-    def call_at(typingctx, addr, args):
-        """``fn(*args)`` for the compiled function ``fn`` at ``addr`` (:func:`address`),
-        which returns :data:`TRIPLE`, in numba's own calling convention (compiled code
-        only).
-
-        The caller guarantees that ``fn`` was compiled for exactly the types of
-        ``args``: :func:`address` for the same values gives the address. An exception
-        ``fn`` raises goes on to the caller, as from a direct call.
-        """
-        if not isinstance(addr, nb.types.Integer) or not isinstance(args, nb.types.BaseTuple):
-            return None
-        argtys = tuple(args)
-
-        def codegen(context, builder, signature, llargs):
-            fnty = context.call_conv.get_function_type(TRIPLE, argtys)
-            fnptr = builder.inttoptr(llargs[0], fnty.as_pointer())
-            vals = [builder.extract_value(llargs[1], i) for i in range(len(argtys))]
-            status, res = context.call_conv.call_function(builder, fnptr, TRIPLE, argtys, vals)
-            with cgutils.if_unlikely(builder, status.is_error):
-                context.call_conv.return_status_propagate(builder, status)
-            return res
-
-        return TRIPLE(addr, args), codegen
-
-    return call_at
-
-
-call_at = _call_at()
 
 
 def linker(fn):

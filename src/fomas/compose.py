@@ -140,12 +140,8 @@ def _compose_module(
         # a linker too: its stages are inlined and optimized in its own function, and
         # the drivers it calls (the MPC law's update) are not optimized again in it
         body = "@linker\n@inner" + body[len("@driver") :]
-    if template == "block":  # its entry from Python, in the same module (step.enter)
-        body += "\n\n" + inspect.getsource(
-            step.enter.py_func if hasattr(step.enter, "py_func") else step.enter
-        )
     lines = [
-        "from fomas._jit import by_address, call_at, driver, inner, kernel, linker",
+        "from fomas._jit import driver, inner, kernel, linker",
         "from fomas.sim.step import *  # noqa: F403",
     ]
     digest = hashlib.sha256(f"{__version__} {numba.__version__} {NJIT}\n{body}".encode())

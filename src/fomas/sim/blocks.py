@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from fomas._jit import Bound, address
 from fomas.fractional.history import SingleHistory
 from fomas.fractional.methods.pece import _NO_ORDER, PECE
 
@@ -73,12 +72,6 @@ def _cached(dispatcher) -> bool:
         return True
 
 
-def _enter(block):
-    """The entry from Python composed beside the compiled ``block``
-    (:func:`fomas.sim.step.enter`)."""
-    return block.py_func.__globals__["enter"]
-
-
 def _drivers(block) -> tuple:
     """The composed step and rhs the compiled ``block`` calls (None, None under numba off)."""
     names = getattr(getattr(block, "py_func", None), "__globals__", {})
@@ -98,11 +91,8 @@ class Ahead:
     kernels and then the rhs (:meth:`Blocks._compile_drivers`); this process then loads
     the noise push and the step from the cache (the step in :meth:`wait`, before the
     block's first call). A new combination of parts, whose PECE and noise kernels are
-    cached already, so waits for the step alone. Once the step is in the cache, the
-    process says so (:meth:`wait_step`: this one compiles the block then) and goes on to
-    the block's entry from Python (:func:`~fomas.sim.step.enter`, for the types of the
-    block's first call), which this process loads in :meth:`wait`. The compiled code is
-    the same either way: only who compiles it differs. Nothing is forked where it could not help or
+    cached already, so waits for the step alone. The compiled code is the same either
+    way: only who compiles it differs. Nothing is forked where it could not help or
     might not be safe: the block already cached, numba off, ``FOMAS_COMPILE_AHEAD=0``, or
     where :func:`fomas._forked.can_fork` says no (one core, a system other than Linux,
     other threads running, a daemon process such as a sweep's worker, ``FOMAS_FORK=0``).
@@ -110,11 +100,9 @@ class Ahead:
     one (``PR_SET_PDEATHSIG``); it writes nothing but numba's cache.
     """
 
-    def __init__(self, pid: int, fd: int | None = None) -> None:
+    def __init__(self, pid: int) -> None:
         self.pid: int | None = pid
-        #: The read end of the pipe the process writes to once the step is compiled.
-        self.fd = fd
-        #: The process's exit code once :meth:`wait` has seen it end (0: all compiled).
+        #: The process's exit code once :meth:`wait` has seen it end (0: both compiled).
         self.returncode: int | None = None
 
     @classmethod
@@ -132,7 +120,6 @@ class Ahead:
             return None
         if not can_fork():  # Linux, two cores, no other thread, no daemon, no FOMAS_FORK=0
             return None
-        rfd, wfd = os.pipe()
         pid = fork_helper()
         if pid == 0:  # pragma: no cover - the child's side (its effect is tested)
             code = 1
@@ -140,58 +127,25 @@ class Ahead:
                 import contextlib
                 import warnings
 
-                os.close(rfd)
                 warnings.simplefilter("ignore")
                 # first: the command needs it at its first block (an error there is the
                 # command's to meet and report, not this process's)
                 with contextlib.suppress(Exception):
                     blocks._compile_noise()
                 blocks._compile_drivers(step, None)
-                with contextlib.suppress(OSError):  # no reader: the command is past it
-                    os.write(wfd, b"s")  # the step is in the cache: the block compiles now
-                os.close(wfd)
-                blocks._compile_enter()
                 code = 0
             finally:
                 os._exit(code)
-        os.close(wfd)
-        if pid is None:
-            os.close(rfd)
-            return None
-        return cls(pid, rfd)
-
-    def wait_step(self) -> None:
-        """Wait until the process has the composed step in the cache (or has ended, or
-        hangs: the block's compilation then compiles the step itself)."""
-        import os
-        import select
-
-        from fomas._forked import HELPER_TIMEOUT_S
-
-        fd, self.fd = self.fd, None
-        if fd is None:
-            return
-        try:
-            ready, _, _ = select.select([fd], [], [], HELPER_TIMEOUT_S)
-            if ready:
-                os.read(fd, 1)  # b"s", or b"" where the process ended before the step
-        except BaseException:
-            self.stop()
-            raise
-        finally:
-            os.close(fd)
+        return None if pid is None else cls(pid)
 
     def wait(self) -> None:
-        """Wait for the process to end (whatever it managed: what it did not compile is
-        compiled here, a driver by the block's own compilation)."""
+        """Wait for the process to end (whatever it managed: a driver it did not compile
+        is compiled by the block's own compilation)."""
         import os
         import time
 
         from fomas._forked import HELPER_TIMEOUT_S
 
-        if self.fd is not None:
-            fd, self.fd = self.fd, None
-            os.close(fd)
         if self.pid is None:
             return
         deadline = time.monotonic() + HELPER_TIMEOUT_S
@@ -218,11 +172,6 @@ class Ahead:
 
         pid, self.pid = self.pid, None
         end_helper(pid)
-        if self.fd is not None:
-            import os
-
-            fd, self.fd = self.fd, None
-            os.close(fd)
 
 
 def _record_io(run, rec):
@@ -299,8 +248,6 @@ class Blocks:
         self.tabs = ()
         self.rc = _record_io(run, rec)
         self.pool = None
-        #: The compiled block's entry from Python (:meth:`_entry`), made at the first call.
-        self.call = None
         self.ahead = Ahead.start(self)
         try:
             _compile_pece(st, self.bk)
@@ -426,9 +373,21 @@ class Blocks:
         HK = np.concatenate(hooks, axis=1) if hooks else np.zeros((K, 0))
         self.tabs = (_own(Z), _own(L), _own(SP), self._no_sn if SN is None else _own(SN), _own(HK))
 
-    def _args(self, nstep: int) -> tuple:
-        """The arguments of the block's call from step ``nstep``: its tables tabulated,
-        and its plant noise's sums computed, as far as that call reaches."""
+    def run_to(self, nstep: int, rec) -> tuple[int, int]:
+        """Run from step ``nstep`` as far as the tables and the buffers reach.
+
+        Parameters
+        ----------
+        nstep : int
+            The first step; the stepper is at it.
+        rec : fomas.results.Recorder
+            Where the recorded steps and the events go.
+
+        Returns
+        -------
+        tuple of int
+            ``(n, code)`` as :func:`fomas.sim.step.block` returns them.
+        """
         from fomas.sim.engine import BlockTables
 
         run, st = self.run, self.run.stepper
@@ -448,66 +407,18 @@ class Blocks:
             Z=Z, L=L, SP=SP, SN=SN, HK=HK, k0=nstep - self.c0, NZ=NZ, nz0=nz0, H=hist.state,
             order=hist.order if use else _NO_ORDER, use_order=use, newest=hist.newest,
         )  # fmt: skip
-        y = st.yflat
-        return (
-            y, y.reshape(st.shape), nstep, n1, run.n_steps, self.bk, tb, self.rc, run.io,
-            run.pk, run.ro,
-        )  # fmt: skip
-
-    def _entry(self, args: tuple):
-        """The callable that runs the compiled block on arguments of the types of
-        ``args``: :func:`~fomas.sim.step.enter` with the block's address, the block
-        compiled (or loaded) first; the block itself under ``NUMBA_DISABLE_JIT``. On a
-        cold cache with :class:`Ahead`'s process, the block compiles once that process
-        has compiled the composed step, and the entry is loaded once it has compiled
-        that too."""
-        block = self.block.fn
-        if not hasattr(block, "compile"):  # NUMBA_DISABLE_JIT: plain Python
-            return block
-        if self.ahead is not None:
-            self.ahead.wait_step()
-        addr = address(block, args)
-        if self.ahead is not None:  # the entry, compiled beside the block
-            self.ahead.wait()
-            self.ahead = None
-        call = Bound(_enter(block)).resolve(addr, *args)
-
-        def run_block(*a):
-            return call(addr, *a)
-
-        return run_block
-
-    def _compile_enter(self) -> None:
-        """Compile the block's entry from Python (:func:`fomas.sim.step.enter`) for the
-        types of the block's first call (in :class:`Ahead`'s process: the tables and noise
-        sums it makes are its own copy's)."""
-        enter = _enter(self.block.fn)
-        enter.compile(tuple(enter.typeof_pyval(a) for a in (0, *self._args(0))))
-
-    def run_to(self, nstep: int, rec) -> tuple[int, int]:
-        """Run from step ``nstep`` as far as the tables and the buffers reach.
-
-        Parameters
-        ----------
-        nstep : int
-            The first step; the stepper is at it.
-        rec : fomas.results.Recorder
-            Where the recorded steps and the events go.
-
-        Returns
-        -------
-        tuple of int
-            ``(n, code)`` as :func:`fomas.sim.step.block` returns them.
-        """
-        st = self.run.stepper
-        args = self._args(nstep)
-        n1, bk = args[3], args[5]
+        bk = self.bk
         K = n1 - nstep
         bk.nfire[:K] = 0
         self.rc.k[0] = rec.k
-        if self.call is None:
-            self.call = self._entry(args)
-        n_at, code, done = self.call(*args)
+        y = st.yflat
+        if self.ahead is not None:  # the drivers, compiled beside this process's kernels
+            self.ahead.wait()
+            self.ahead = None
+        n_at, code, done = self.block.call(
+            y, y.reshape(st.shape), nstep, n1, run.n_steps, bk, tb, self.rc, run.io, run.pk,
+            run.ro,
+        )  # fmt: skip
         rec.k = int(self.rc.k[0])
         st.n = nstep + done
         st.n_rhs += 2 * done

@@ -24,7 +24,7 @@ states. Every sum runs in a fixed order, entry by entry, so a realization's resu
 never depends on the batch it runs in.
 """
 
-from fomas._jit import by_address, call_at, driver, kernel, row_dot
+from fomas._jit import driver, kernel, row_dot
 
 # --- bindings: fomas.compose binds these names in each composed stage ---
 from fomas.agents.actuators import fault_stage as fault
@@ -424,7 +424,7 @@ def rhs(y, out, t, zeta, lin, ro, pf, pr):
         leaders_rhs(ro, r, y, lin, out)
 
 
-@by_address
+@kernel
 def block(y, y2, n0, n1, n_steps, bk, tb, rc, io, pk, ro):
     """Steps ``n0 .. n1 - 1`` of the closed loop and of PECE, in one call (module docstring).
 
@@ -438,8 +438,7 @@ def block(y, y2, n0, n1, n_steps, bk, tb, rc, io, pk, ro):
 
     Returns ``(n, code, pece_steps)``: ``code`` 0 when all the steps were taken (``n``
     is ``n1``), 1 when step ``n_steps`` was taken (the run is done), 2 when the state
-    at step ``n`` is beyond ``bk.limit`` (nothing of step ``n`` is taken). Python calls
-    it through its address (:func:`fomas._jit.by_address`, :func:`fomas.sim.blocks.enter`).
+    at step ``n`` is beyond ``bk.limit`` (nothing of step ``n`` is taken).
     """
     done = 0
     t0, h = bk.t0, bk.h
@@ -473,19 +472,3 @@ def block(y, y2, n0, n1, n_steps, bk, tb, rc, io, pk, ro):
         correct_step(bk.FP, bk.y0, bk.Ts, tb.newest, Nz, bk.has_noise, y, bk.check)
         done += 1
     return n1, 0, done
-
-
-@driver
-def enter(addr, y, y2, n0, n1, n_steps, bk, tb, rc, io, pk, ro):
-    """The compiled :func:`block` at ``addr`` (:func:`fomas._jit.address` for these
-    arguments' types), called from Python (:class:`fomas.sim.blocks.Blocks`).
-
-    The block has no C-Python wrapper of its own (:func:`fomas._jit.by_address`): this
-    function unboxes its arguments instead, and its compile needs their types only, not
-    the block, the composed step or the rhs, so on a cold cache the process forked to
-    compile ahead (:class:`fomas.sim.blocks.Ahead`) compiles it while the command
-    compiles the block. It is composed into the block's module (:mod:`fomas.compose`):
-    one cache index per combination of parts, as the block's, never one holding the
-    types of every combination (a plug-in's among them).
-    """
-    return call_at(addr, (y, y2, n0, n1, n_steps, bk, tb, rc, io, pk, ro))
